@@ -1,0 +1,222 @@
+//! Scenario definitions: which SUMO network, which signals act as agents with which phases and
+//! neighbours, how observations and rewards are measured there, and which demand groups drive it.
+//!
+//! Built-in networks register themselves in an [`inventory`] registry ([`NetworkEntry`]), so the
+//! host finds `--network grid5x5` without a hand-kept list; a new network is one `submit!` away.
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+pub mod demand;
+pub mod grid5x5;
+
+pub use demand::{DemandGroup, OdRate};
+
+/// Errors while building a scenario.
+#[derive(Debug, thiserror::Error)]
+pub enum NetworkError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("netconvert failed on {config}: {message}")]
+    Netconvert { config: PathBuf, message: String },
+    #[error("{path}, line {line}: {msg}")]
+    Demand { path: PathBuf, line: u64, msg: String },
+    #[error("demand directory {dir}: {msg}")]
+    DemandDir { dir: PathBuf, msg: String },
+    #[error("unknown network {name:?}; built-in networks: {known}")]
+    Unknown { name: String, known: String },
+}
+
+/// How per-lane observations are measured and normalised.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObservationConfig {
+    /// Vehicles count toward wave and queue when within this many metres of the stop line;
+    /// `None` counts the whole lane.
+    pub zone_m: Option<f64>,
+    /// Whether agents observe the lead vehicle's waiting time (the grid does, Monaco does not).
+    pub wait: bool,
+    /// `cumulative` (accumulated waiting time of the lead vehicle, the paper's "cumulative
+    /// delay") or `current` (seconds since it last moved).
+    pub wait_kind: WaitMetric,
+    pub wave_norm: f64,
+    pub wave_clip: f64,
+    pub wait_norm: f64,
+    pub wait_clip: f64,
+    /// A vehicle slower than this (m/s) counts as halting; SUMO's lane definition is 0.1.
+    pub halt_speed: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WaitMetric {
+    Cumulative,
+    Current,
+}
+
+impl Default for ObservationConfig {
+    fn default() -> Self {
+        ObservationConfig {
+            zone_m: Some(50.0),
+            wait: true,
+            wait_kind: WaitMetric::Cumulative,
+            wave_norm: 5.0,
+            wave_clip: 2.0,
+            wait_norm: 100.0,
+            wait_clip: 2.0,
+            halt_speed: 0.1,
+        }
+    }
+}
+
+/// The local reward r_i = −Σ_l (min(queue_l, cap) + wait_coef · wait_l).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardConfig {
+    pub wait_coef: f64,
+    /// Per-lane cap on the queue term (Monaco: 10); `None` leaves it uncapped.
+    pub queue_cap: Option<f64>,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        RewardConfig { wait_coef: 0.2, queue_cap: None }
+    }
+}
+
+/// The vehicle type every inserted vehicle uses (derived from SUMO's default passenger car).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleTypeSpec {
+    pub id: String,
+    pub length: f64,
+    pub accel: f64,
+    pub decel: f64,
+    pub speed_dev: Option<f64>,
+}
+
+/// A signal that becomes an agent.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SignalSpec {
+    /// The SUMO traffic-light id.
+    pub id: String,
+    /// The action set as SUMO state strings, one per action; their length is the light's number
+    /// of controlled links.
+    pub phases: Vec<String>,
+    /// Neighbour signal ids, in the order agents see them.
+    pub neighbours: Vec<String>,
+    /// (row, column) when the network is a grid; row 0 is the south row.
+    pub grid_pos: Option<(u32, u32)>,
+}
+
+/// Shape of the network, for estimators that read it as an image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    Grid { rows: u32, cols: u32 },
+    General,
+}
+
+/// Everything the host needs to turn a SUMO network into an environment.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub name: String,
+    pub net_file: PathBuf,
+    pub layout: Layout,
+    /// Agents in their stable order.
+    pub signals: Vec<SignalSpec>,
+    pub observation: ObservationConfig,
+    pub reward: RewardConfig,
+    pub vehicle_type: VehicleTypeSpec,
+    /// SUMO's `--time-to-teleport` (s).
+    pub time_to_teleport: f64,
+    /// The K training groups, in the order windows use them (paper group 1..K).
+    pub training_groups: Vec<DemandGroup>,
+    /// Groups seen only at evaluation (the paper's group 12).
+    pub unseen_groups: Vec<DemandGroup>,
+}
+
+impl Scenario {
+    /// Training groups followed by unseen groups: the evaluation set.
+    pub fn evaluation_groups(&self) -> impl Iterator<Item = &DemandGroup> {
+        self.training_groups.iter().chain(self.unseen_groups.iter())
+    }
+
+    /// Replaces the demand groups with CSV files from `dir`: `<name>.csv` for each training group
+    /// name (in the scenario's order) and every other `*.csv` as an unseen group, sorted by name.
+    pub fn load_demand_dir(&mut self, dir: &Path) -> Result<(), NetworkError> {
+        let bad = |msg: String| NetworkError::DemandDir { dir: dir.to_path_buf(), msg };
+        let entries = std::fs::read_dir(dir).map_err(|e| bad(e.to_string()))?;
+        let mut csvs: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+            .collect();
+        csvs.sort();
+        let mut training = Vec::new();
+        for g in &self.training_groups {
+            let path = dir.join(format!("{}.csv", g.name));
+            if !path.exists() {
+                return Err(bad(format!("missing {}.csv (needed for training group {:?})", g.name, g.name)));
+            }
+            training.push(DemandGroup::read_csv(&path)?);
+        }
+        let unseen = csvs
+            .iter()
+            .filter(|p| !self.training_groups.iter().any(|g| p.file_stem().is_some_and(|s| s == g.name.as_str())))
+            .map(|p| DemandGroup::read_csv(p))
+            .collect::<Result<Vec<_>, _>>()?;
+        self.training_groups = training;
+        self.unseen_groups = unseen;
+        Ok(())
+    }
+}
+
+/// What building a scenario may use.
+#[derive(Debug, Clone)]
+pub struct BuildContext {
+    /// Where generated files are cached (one sub-folder per network and definition hash).
+    pub cache_dir: PathBuf,
+    /// The `netconvert` binary.
+    pub netconvert: PathBuf,
+}
+
+/// A built-in network, registered with `inventory::submit!`.
+pub struct NetworkEntry {
+    pub name: &'static str,
+    pub description: &'static str,
+    pub build: fn(&BuildContext) -> Result<Scenario, NetworkError>,
+}
+
+inventory::collect!(NetworkEntry);
+
+/// All built-in networks, sorted by name.
+pub fn builtin_networks() -> Vec<&'static NetworkEntry> {
+    let mut v: Vec<_> = inventory::iter::<NetworkEntry>.into_iter().collect();
+    v.sort_by_key(|e| e.name);
+    v
+}
+
+/// Builds the built-in network called `name`.
+pub fn build_builtin(name: &str, ctx: &BuildContext) -> Result<Scenario, NetworkError> {
+    match builtin_networks().into_iter().find(|e| e.name == name) {
+        Some(e) => (e.build)(ctx),
+        None => Err(NetworkError::Unknown {
+            name: name.to_string(),
+            known: builtin_networks().iter().map(|e| e.name).collect::<Vec<_>>().join(", "),
+        }),
+    }
+}
+
+/// Writes a file through a temporary file in the same folder and a rename, so readers never see
+/// a half-written file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir)?;
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)
+}

@@ -1,0 +1,209 @@
+//! The controller role: one plugin instance drives every agent of the network.
+//!
+//! Plugin authors implement the plain Rust traits [`Controller`] and [`ControllerPlugin`];
+//! [`crate::export_controller!`] wraps them in [`Guarded`], which implements the ABI trait
+//! [`ControllerAbi`] and turns every panic into a [`PluginError`] naming the plugin.
+use abi_stable::sabi_trait;
+use abi_stable::std_types::{RBox, RErr, ROk, RResult, RSlice, RString, RVec};
+use abi_stable::StableAbi;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use crate::{EnvSpec, ErrorKind, Manifest, Observation, PluginError};
+
+/// Whether an action is for learning (explore, record) or for evaluation.
+#[repr(u8)]
+#[derive(StableAbi, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActMode {
+    Train,
+    Eval,
+}
+
+/// A named number a controller reports after an update, e.g. `loss/policy`.
+#[repr(C)]
+#[derive(StableAbi, Debug, Clone, PartialEq)]
+pub struct Stat {
+    pub name: RString,
+    pub value: f64,
+}
+
+/// What an update did.
+#[repr(C)]
+#[derive(StableAbi, Debug, Clone, PartialEq, Default)]
+pub struct UpdateReport {
+    /// Whether parameters changed.
+    pub updated: bool,
+    pub stats: RVec<Stat>,
+}
+
+/// The controller an author writes. Only `act` is required.
+///
+/// Call order per episode: `start_episode`, then per decision `act` → `observe`, and
+/// `end_window` after the last decision of every demand window.
+pub trait Controller: Send + 'static {
+    /// A new episode begins; `seed` is this episode's stream for the plugin's own sampling.
+    fn start_episode(&mut self, seed: u64) -> Result<(), PluginError> {
+        let _ = seed;
+        Ok(())
+    }
+    /// One action per agent, in `EnvSpec::agents` order, each below that agent's action count.
+    fn act(&mut self, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError>;
+    /// Local rewards of the step just taken (one per agent), the observation after it, and
+    /// whether the episode ended.
+    fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
+        let _ = (rewards, next, done);
+        Ok(())
+    }
+    /// A demand window ended: a learning controller updates here (unless frozen).
+    fn end_window(&mut self) -> Result<UpdateReport, PluginError> {
+        Ok(UpdateReport::default())
+    }
+    /// Everything needed to resume: parameters, optimiser state, counters.
+    fn save(&self) -> Result<Vec<u8>, PluginError> {
+        Ok(Vec::new())
+    }
+    fn load(&mut self, bytes: &[u8]) -> Result<(), PluginError> {
+        let _ = bytes;
+        Ok(())
+    }
+    /// A frozen controller acts but never updates (Phase II).
+    fn set_frozen(&mut self, frozen: bool) {
+        let _ = frozen;
+    }
+}
+
+/// How the host creates a controller and learns about it.
+pub trait ControllerPlugin: Controller + Sized {
+    fn manifest() -> Manifest;
+    /// `config` is TOML (empty for all defaults); `seed` derives from the run's master seed.
+    fn create(spec: &EnvSpec, config: &str, seed: u64) -> Result<Self, PluginError>;
+}
+
+/// The controller as it crosses the boundary. Methods are only ever appended, after the
+/// `last_prefix_field`, so plugins built against an older 0.1.x keep loading.
+#[sabi_trait]
+pub trait ControllerAbi: Send {
+    fn start_episode(&mut self, seed: u64) -> RResult<(), PluginError>;
+    fn act(&mut self, obs: &Observation, mode: ActMode) -> RResult<RVec<u32>, PluginError>;
+    fn observe(&mut self, rewards: RSlice<'_, f32>, next: &Observation, done: bool) -> RResult<(), PluginError>;
+    fn end_window(&mut self) -> RResult<UpdateReport, PluginError>;
+    fn save(&self) -> RResult<RVec<u8>, PluginError>;
+    fn load(&mut self, bytes: RSlice<'_, u8>) -> RResult<(), PluginError>;
+    #[sabi(last_prefix_field)]
+    fn set_frozen(&mut self, frozen: bool) -> RResult<(), PluginError>;
+}
+
+/// A boxed controller trait object, as the host holds it.
+pub type ControllerBox = ControllerAbi_TO<'static, RBox<()>>;
+
+/// Turns a caught panic payload into an error.
+pub fn panic_error(plugin: &str, payload: Box<dyn std::any::Any + Send>) -> PluginError {
+    let text = payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "non-string panic payload".into());
+    PluginError { plugin: plugin.into(), kind: ErrorKind::Panic, message: text.into() }
+}
+
+/// A controller behind a panic guard. After a panic it refuses every further call: its state
+/// may be half-updated.
+pub struct Guarded<C> {
+    inner: C,
+    name: String,
+    poisoned: bool,
+}
+
+impl<C: Controller> Guarded<C> {
+    pub fn new(inner: C, name: String) -> Self {
+        Guarded { inner, name, poisoned: false }
+    }
+
+    fn name_error(&self, mut e: PluginError) -> PluginError {
+        e.plugin = self.name.as_str().into();
+        e
+    }
+
+    fn poisoned_error(&self) -> PluginError {
+        self.name_error(PluginError::new(ErrorKind::Panic, "called again after an earlier panic"))
+    }
+
+    fn call_mut<R>(&mut self, f: impl FnOnce(&mut C) -> Result<R, PluginError>) -> RResult<R, PluginError> {
+        if self.poisoned {
+            return RErr(self.poisoned_error());
+        }
+        match catch_unwind(AssertUnwindSafe(|| f(&mut self.inner))) {
+            Ok(Ok(v)) => ROk(v),
+            Ok(Err(e)) => RErr(self.name_error(e)),
+            Err(payload) => {
+                self.poisoned = true;
+                RErr(panic_error(&self.name, payload))
+            }
+        }
+    }
+
+    fn call_ref<R>(&self, f: impl FnOnce(&C) -> Result<R, PluginError>) -> RResult<R, PluginError> {
+        if self.poisoned {
+            return RErr(self.poisoned_error());
+        }
+        match catch_unwind(AssertUnwindSafe(|| f(&self.inner))) {
+            Ok(Ok(v)) => ROk(v),
+            Ok(Err(e)) => RErr(self.name_error(e)),
+            Err(payload) => RErr(panic_error(&self.name, payload)),
+        }
+    }
+}
+
+impl<C: Controller> ControllerAbi for Guarded<C> {
+    fn start_episode(&mut self, seed: u64) -> RResult<(), PluginError> {
+        self.call_mut(|c| c.start_episode(seed))
+    }
+    fn act(&mut self, obs: &Observation, mode: ActMode) -> RResult<RVec<u32>, PluginError> {
+        self.call_mut(|c| c.act(obs, mode).map(RVec::from))
+    }
+    fn observe(&mut self, rewards: RSlice<'_, f32>, next: &Observation, done: bool) -> RResult<(), PluginError> {
+        self.call_mut(|c| c.observe(rewards.as_slice(), next, done))
+    }
+    fn end_window(&mut self) -> RResult<UpdateReport, PluginError> {
+        self.call_mut(|c| c.end_window())
+    }
+    fn save(&self) -> RResult<RVec<u8>, PluginError> {
+        self.call_ref(|c| c.save().map(RVec::from))
+    }
+    fn load(&mut self, bytes: RSlice<'_, u8>) -> RResult<(), PluginError> {
+        self.call_mut(|c| c.load(bytes.as_slice()))
+    }
+    fn set_frozen(&mut self, frozen: bool) -> RResult<(), PluginError> {
+        self.call_mut(|c| {
+            c.set_frozen(frozen);
+            Ok(())
+        })
+    }
+}
+
+/// Creates a guarded controller; what `export_controller!` exports as the constructor.
+pub extern "C" fn new_controller<T: ControllerPlugin>(
+    spec: &EnvSpec,
+    config: abi_stable::std_types::RStr<'_>,
+    seed: u64,
+) -> RResult<ControllerBox, PluginError> {
+    let name = match catch_unwind(T::manifest) {
+        Ok(m) => m.name.into_string(),
+        Err(p) => return RErr(panic_error("<unknown>", p)),
+    };
+    match catch_unwind(AssertUnwindSafe(|| T::create(spec, config.as_str(), seed))) {
+        Ok(Ok(c)) => ROk(ControllerAbi_TO::from_value(Guarded::new(c, name), abi_stable::sabi_trait::TD_Opaque)),
+        Ok(Err(mut e)) => {
+            e.plugin = name.into();
+            RErr(e)
+        }
+        Err(p) => RErr(panic_error(&name, p)),
+    }
+}
+
+/// The manifest accessor `export_controller!` exports.
+pub extern "C" fn manifest_of<T: ControllerPlugin>() -> RResult<Manifest, PluginError> {
+    match catch_unwind(T::manifest) {
+        Ok(m) => ROk(m),
+        Err(p) => RErr(panic_error("<unknown>", p)),
+    }
+}

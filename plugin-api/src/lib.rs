@@ -1,0 +1,75 @@
+//! The stable boundary between the drmarl host and its plugins.
+//!
+//! Only plain data crosses it: [`EnvSpec`] once at creation, then [`Observation`]s, rewards as
+//! `f32` slices, actions as `u32`s, checkpoints as bytes, configuration as TOML text. No tensors,
+//! no SUMO handles, no Rust std collections. Layout and version are checked by abi_stable when
+//! the host loads a library; a panic inside a plugin is caught and returned as a
+//! [`PluginError`] naming the plugin.
+//!
+//! A controller plugin in full:
+//! ```ignore
+//! use plugin_api::*;
+//! struct AlwaysZero;
+//! impl Controller for AlwaysZero {
+//!     fn act(&mut self, obs: &Observation, _: ActMode) -> Result<Vec<u32>, PluginError> {
+//!         Ok(vec![0; obs.n_agents()])
+//!     }
+//! }
+//! impl ControllerPlugin for AlwaysZero {
+//!     fn manifest() -> Manifest { manifest("always-zero", env!("CARGO_PKG_VERSION"), "phase 0 forever") }
+//!     fn create(_: &EnvSpec, _: &str, _: u64) -> Result<Self, PluginError> { Ok(AlwaysZero) }
+//! }
+//! export_controller!(AlwaysZero);
+//! ```
+// abi_stable's derive macros trip these lints on recent Rust (toolchain.md §D).
+#![allow(non_local_definitions, non_camel_case_types)]
+
+pub use abi_stable;
+
+pub mod config;
+pub mod controller;
+mod error;
+mod manifest;
+mod module;
+mod observation;
+mod spec;
+pub mod testing;
+
+pub use config::parse_config;
+pub use controller::{ActMode, Controller, ControllerAbi, ControllerAbi_TO, ControllerBox, ControllerPlugin, Stat, UpdateReport};
+pub use error::{ErrorKind, PluginError};
+pub use manifest::{Manifest, PluginKind};
+pub use module::{NewControllerFn, PluginModule, PluginModule_Ref};
+pub use observation::Observation;
+pub use spec::{AgentSpec, EnvSpec, GraphEdge, GridPos, Layout, LinkSpec};
+
+/// The plugin-api version this library was built with (the ABI version).
+pub const ABI_VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// Names of the per-lane observation features the host offers (see `EnvSpec::lane_features`).
+pub mod features {
+    /// Vehicles within the detection zone, divided by `wave_norm` and clipped.
+    pub const WAVE: &str = "wave";
+    /// Waiting time of the lead vehicle in the zone, divided by `wait_norm` and clipped
+    /// (only on networks that observe waiting, such as the grid).
+    pub const WAIT: &str = "wait";
+    /// Vehicles within the detection zone, raw count.
+    pub const VEHICLES: &str = "vehicles";
+    /// Halting vehicles within the detection zone, raw count.
+    pub const QUEUE: &str = "queue";
+    /// Halting vehicles on the whole lane, raw count.
+    pub const LANE_QUEUE: &str = "lane_queue";
+}
+
+/// A manifest for a non-learning controller with an empty config.
+pub fn manifest(name: &str, version: &str, description: &str) -> Manifest {
+    Manifest {
+        name: name.into(),
+        kind: PluginKind::Controller,
+        version: version.into(),
+        description: description.into(),
+        learns: false,
+        needs: Default::default(),
+        config_schema: Default::default(),
+    }
+}

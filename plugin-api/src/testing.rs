@@ -1,0 +1,70 @@
+//! Builders for plugin unit tests: an [`EnvSpec`] and [`Observation`]s without a simulator.
+use abi_stable::std_types::{RNone, RVec};
+
+use crate::{AgentSpec, EnvSpec, Layout, LinkSpec, Observation};
+
+/// An agent with the given phases and links `(in_lane, out_lane)`; lanes are named
+/// `<id>_in<k>` / `<id>_out<k>`.
+pub fn agent(id: &str, phases: &[&str], links: &[(u32, u32)]) -> AgentSpec {
+    let n_in = links.iter().map(|l| l.0 + 1).max().unwrap_or(0);
+    let n_out = links.iter().map(|l| l.1 + 1).max().unwrap_or(0);
+    AgentSpec {
+        id: id.into(),
+        phases: phases.iter().map(|p| (*p).into()).collect(),
+        in_lanes: (0..n_in).map(|k| format!("{id}_in{k}").into()).collect(),
+        out_lanes: (0..n_out).map(|k| format!("{id}_out{k}").into()).collect(),
+        links: links.iter().map(|&(i, o)| LinkSpec { in_lane: i, out_lane: o }).collect(),
+        neighbours: RVec::new(),
+        grid_pos: RNone,
+    }
+}
+
+/// A spec over `agents` offering `features`, with the paper's timing (5 s, 2 s, 600 s, K = 11).
+pub fn spec(agents: Vec<AgentSpec>, features: &[&str]) -> EnvSpec {
+    EnvSpec {
+        network: "test".into(),
+        layout: Layout::General,
+        agents: agents.into(),
+        lane_features: features.iter().map(|f| (*f).into()).collect(),
+        graph: RVec::new(),
+        decision_interval_s: 5.0,
+        clearance_s: 2.0,
+        window_s: 600.0,
+        n_groups: 11,
+    }
+}
+
+/// An all-zero observation shaped for `spec`; fill it with [`set_lane`] and [`set_out`].
+pub fn observation(spec: &EnvSpec) -> Observation {
+    let nf = spec.lane_features.len();
+    let mut lane_offsets = vec![0u32];
+    let mut out_offsets = vec![0u32];
+    for a in spec.agents.iter() {
+        lane_offsets.push(lane_offsets.last().copied().unwrap_or(0) + a.in_lanes.len() as u32);
+        out_offsets.push(out_offsets.last().copied().unwrap_or(0) + a.out_lanes.len() as u32);
+    }
+    let lanes = *lane_offsets.last().unwrap_or(&0) as usize;
+    let outs = *out_offsets.last().unwrap_or(&0) as usize;
+    Observation {
+        time_s: 0.0,
+        n_features: nf as u32,
+        lanes: vec![0.0; lanes * nf].into(),
+        lane_offsets: lane_offsets.into(),
+        out_queue: vec![0.0; outs].into(),
+        out_offsets: out_offsets.into(),
+        last_action: vec![0; spec.agents.len()].into(),
+    }
+}
+
+/// Sets feature `f` of incoming lane `l` of agent `a`.
+pub fn set_lane(obs: &mut Observation, a: usize, l: usize, f: usize, value: f32) {
+    let row = obs.lane_offsets[a] as usize + l;
+    let nf = obs.n_features as usize;
+    obs.lanes[row * nf + f] = value;
+}
+
+/// Sets the queue of outgoing lane `o` of agent `a`.
+pub fn set_out(obs: &mut Observation, a: usize, o: usize, value: f32) {
+    let i = obs.out_offsets[a] as usize + o;
+    obs.out_queue[i] = value;
+}

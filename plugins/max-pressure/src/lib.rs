@@ -1,0 +1,210 @@
+//! Max-pressure control (Varaiya 2013): each agent runs the phase whose served movements have the
+//! largest total pressure.
+//!
+//! The pressure of a controlled link is the number of halting vehicles on its incoming lane
+//! minus the number halting on its outgoing lane (whole lanes). A phase's pressure is the sum
+//! over the links it shows green (`G` or `g`); a lane with two green links counts twice, as it
+//! feeds two movements. Ties keep the running phase when it is among the best, otherwise take
+//! the lowest action index. A phase is held at least `min_green_s`.
+use plugin_api::{
+    config, export_controller, features, parse_config, ActMode, AgentSpec, Controller, ControllerPlugin, EnvSpec,
+    Manifest, Observation, PluginError, PluginKind,
+};
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Shortest time (s) a phase runs before the controller may switch; rounded up to whole
+    /// decision intervals. 5 s = may switch at every decision.
+    pub min_green_s: f64,
+    /// Which incoming queue to use: `lane` (whole lane) or `zone` (the detection zone only).
+    pub queue: QueueSource,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum QueueSource {
+    Lane,
+    Zone,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config { min_green_s: 5.0, queue: QueueSource::Lane }
+    }
+}
+
+pub const CONFIG_SCHEMA: &str = r#"# max-pressure
+# Shortest time (s) a phase runs before switching; whole decision intervals (5 s).
+min_green_s = 5.0
+# Incoming queue used for pressure: "lane" (whole lane) or "zone" (detection zone).
+queue = "lane"
+"#;
+
+pub struct MaxPressure {
+    agents: Vec<AgentSpec>,
+    feature: usize,
+    min_hold: u32,
+    /// Decisions the current phase has been held, per agent.
+    held: Vec<u32>,
+    current: Vec<u32>,
+}
+
+/// Pressure of every action of one agent.
+pub fn phase_pressures(agent: &AgentSpec, in_queue: &[f32], out_queue: &[f32]) -> Vec<f32> {
+    (0..agent.n_actions())
+        .map(|action| {
+            agent
+                .links
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| agent.link_is_green(action, *k))
+                .map(|(_, l)| in_queue[l.in_lane as usize] - out_queue[l.out_lane as usize])
+                .sum()
+        })
+        .collect()
+}
+
+/// The best action: highest value; ties keep `current` if it is among them, else lowest index.
+pub fn best_action(values: &[f32], current: u32) -> u32 {
+    let best = values.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    if values.get(current as usize).is_some_and(|v| *v >= best) {
+        return current;
+    }
+    values.iter().position(|v| *v >= best).unwrap_or(0) as u32
+}
+
+impl Controller for MaxPressure {
+    fn start_episode(&mut self, _seed: u64) -> Result<(), PluginError> {
+        self.held.iter_mut().for_each(|h| *h = 0);
+        self.current.iter_mut().for_each(|c| *c = 0);
+        Ok(())
+    }
+
+    fn act(&mut self, obs: &Observation, _mode: ActMode) -> Result<Vec<u32>, PluginError> {
+        let mut actions = Vec::with_capacity(self.agents.len());
+        for (a, agent) in self.agents.iter().enumerate() {
+            let choice = if self.held[a] > 0 && self.held[a] < self.min_hold {
+                self.current[a]
+            } else {
+                let queue: Vec<f32> = obs.feature(a, self.feature).collect();
+                best_action(&phase_pressures(agent, &queue, obs.out_queue(a)), self.current[a])
+            };
+            if choice == self.current[a] {
+                self.held[a] += 1;
+            } else {
+                self.current[a] = choice;
+                self.held[a] = 1;
+            }
+            actions.push(choice);
+        }
+        Ok(actions)
+    }
+}
+
+impl ControllerPlugin for MaxPressure {
+    fn manifest() -> Manifest {
+        Manifest {
+            name: "max-pressure".into(),
+            kind: PluginKind::Controller,
+            version: env!("CARGO_PKG_VERSION").into(),
+            description: "runs the phase with the largest sum of upstream minus downstream halting vehicles".into(),
+            learns: false,
+            needs: vec!["lane feature: lane_queue or queue".into(), "outgoing lane queues".into()].into(),
+            config_schema: CONFIG_SCHEMA.into(),
+        }
+    }
+
+    fn create(spec: &EnvSpec, config_text: &str, _seed: u64) -> Result<Self, PluginError> {
+        let cfg: Config = parse_config(config_text)?;
+        config::check(cfg.min_green_s.is_finite() && cfg.min_green_s > 0.0, || {
+            format!("min_green_s = {} must be positive", cfg.min_green_s)
+        })?;
+        let feature = spec.require_feature(match cfg.queue {
+            QueueSource::Lane => features::LANE_QUEUE,
+            QueueSource::Zone => features::QUEUE,
+        })?;
+        let n = spec.agents.len();
+        Ok(MaxPressure {
+            agents: spec.agents.to_vec(),
+            feature,
+            min_hold: ((cfg.min_green_s / spec.decision_interval_s).ceil() as u32).max(1),
+            held: vec![0; n],
+            current: vec![0; n],
+        })
+    }
+}
+
+export_controller!(MaxPressure);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plugin_api::testing;
+
+    /// One junction with two approaches: links 0,1 from in-lane 0 (to out 0 and 1), link 2 from
+    /// in-lane 1 to out 1. Phase 0 serves links 0 and 1, phase 1 serves link 2.
+    fn setup(config: &str) -> (EnvSpec, MaxPressure) {
+        let a = testing::agent("j", &["GGr", "rrG"], &[(0, 0), (0, 1), (1, 1)]);
+        let spec = testing::spec(vec![a], &[features::WAVE, features::LANE_QUEUE]);
+        let mp = MaxPressure::create(&spec, config, 0).unwrap();
+        (spec, mp)
+    }
+
+    #[test]
+    fn pressures_by_hand() {
+        let (spec, _) = setup("");
+        // in queues 4, 3; out queues 1, 2.
+        // phase 0: (4-1) + (4-2) = 5; phase 1: 3-2 = 1.
+        assert_eq!(phase_pressures(&spec.agents[0], &[4.0, 3.0], &[1.0, 2.0]), [5.0, 1.0]);
+        // a long downstream queue turns pressure negative: (4-9) + (4-2) = -3.
+        assert_eq!(phase_pressures(&spec.agents[0], &[4.0, 3.0], &[9.0, 2.0]), [-3.0, 1.0]);
+    }
+
+    #[test]
+    fn picks_the_largest_pressure_and_keeps_the_phase_on_ties() {
+        let (spec, mut mp) = setup("");
+        let mut obs = testing::observation(&spec);
+        testing::set_lane(&mut obs, 0, 0, 1, 1.0);
+        testing::set_lane(&mut obs, 0, 1, 1, 6.0);
+        assert_eq!(mp.act(&obs, ActMode::Eval).unwrap(), [1]);
+        // Now phase 0: 2*2 = 4, phase 1: 4 -> tie, keep phase 1.
+        testing::set_lane(&mut obs, 0, 0, 1, 2.0);
+        testing::set_lane(&mut obs, 0, 1, 1, 4.0);
+        assert_eq!(mp.act(&obs, ActMode::Eval).unwrap(), [1]);
+        testing::set_lane(&mut obs, 0, 1, 1, 0.0);
+        assert_eq!(mp.act(&obs, ActMode::Eval).unwrap(), [0]);
+        assert_eq!(best_action(&[1.0, 1.0, 0.0], 2), 0);
+    }
+
+    #[test]
+    fn min_green_holds_the_phase() {
+        let (spec, mut mp) = setup("min_green_s = 15.0");
+        let mut obs = testing::observation(&spec);
+        testing::set_lane(&mut obs, 0, 1, 1, 6.0);
+        let seq: Vec<u32> = (0..4).map(|_| mp.act(&obs, ActMode::Eval).unwrap()[0]).collect();
+        assert_eq!(seq, [1, 1, 1, 1]);
+        testing::set_lane(&mut obs, 0, 1, 1, 0.0);
+        testing::set_lane(&mut obs, 0, 0, 1, 5.0);
+        // Held 4 decisions already (>= 3), so it may switch at once.
+        assert_eq!(mp.act(&obs, ActMode::Eval).unwrap(), [0]);
+        // Then it holds phase 0 for 3 decisions even if phase 1 becomes better.
+        testing::set_lane(&mut obs, 0, 0, 1, 0.0);
+        testing::set_lane(&mut obs, 0, 1, 1, 9.0);
+        assert_eq!(mp.act(&obs, ActMode::Eval).unwrap(), [0]);
+        assert_eq!(mp.act(&obs, ActMode::Eval).unwrap(), [0]);
+        assert_eq!(mp.act(&obs, ActMode::Eval).unwrap(), [1]);
+    }
+
+    #[test]
+    fn missing_feature_and_bad_config_are_errors() {
+        let a = testing::agent("j", &["G"], &[(0, 0)]);
+        let spec = testing::spec(vec![a], &[features::WAVE]);
+        let e = MaxPressure::create(&spec, "", 0).err().unwrap();
+        assert!(e.message.contains("lane_queue"), "{e}");
+        let (spec, _) = setup("");
+        assert!(MaxPressure::create(&spec, "queue = \"nope\"", 0).is_err());
+        assert!(MaxPressure::create(&spec, "min_green_s = 0.0", 0).is_err());
+    }
+}

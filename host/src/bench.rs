@@ -1,0 +1,251 @@
+//! `host bench`: the host's cost over SUMO itself.
+//!
+//! One episode of one demand group runs through the host (a controller plugin acting and full
+//! observation every 5 s, metrics every second). The host writes the vehicles it inserted as a
+//! route file, and bare `sumo` then runs that file on the same network with the same seed.
+//! So that both simulate the same traffic, the host runs the fixed-time plugin with its default
+//! plan (every phase 30 s, the 2 s clearance inside the first interval of a new phase) and bare
+//! SUMO runs the same plan as a static `tlLogic` (only the very first cycle differs: SUMO's
+//! program starts 2 s into the cycle). A third timing, libsumo stepping the same files with no
+//! reads at all, separates the cost of running SUMO in-process from the cost of the host's work.
+//! Each side runs `repeat` times, alternating; the ratios of medians are reported with the
+//! host's peak resident memory.
+use anyhow::{Context, Result};
+use clap::Args;
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use crate::demand::sample_window;
+use crate::env::{TrafficEnv, WINDOW_S};
+use crate::eval::{eval_plan, EvalBudget};
+use crate::plugin::PluginLibrary;
+use crate::rollout::{run_episode, WindowDemand};
+use crate::seeds::{derive, Stream};
+
+#[derive(Args, Clone, Debug)]
+pub struct BenchArgs {
+    #[arg(long, default_value = "grid5x5")]
+    pub network: String,
+    /// Demand group (1-based).
+    #[arg(long, default_value_t = 1)]
+    pub group: usize,
+    /// Episode length in seconds (multiple of 600).
+    #[arg(long, default_value_t = 3600)]
+    pub horizon: u32,
+    /// Timed repetitions of each side.
+    #[arg(long, default_value_t = 5)]
+    pub repeat: u32,
+    #[arg(long, default_value_t = 42)]
+    pub seed: u64,
+    /// Folder for the route file and bench.json.
+    #[arg(long, default_value = "out/bench")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Serialize)]
+pub struct BenchResult {
+    pub network: String,
+    pub group: String,
+    pub horizon_s: u32,
+    pub vehicles: usize,
+    pub host_s: Vec<f64>,
+    pub sumo_s: Vec<f64>,
+    pub libsumo_step_s: Vec<f64>,
+    pub host_median_s: f64,
+    pub sumo_median_s: f64,
+    pub libsumo_step_median_s: f64,
+    /// host / bare sumo
+    pub ratio: f64,
+    /// libsumo stepping alone / bare sumo
+    pub stepping_ratio: f64,
+    /// CPU seconds (user + system): less sensitive than wall time to other load on the machine.
+    pub host_cpu_s: Vec<f64>,
+    pub sumo_cpu_s: Vec<f64>,
+    pub cpu_ratio: f64,
+    pub host_peak_rss_mb: Option<f64>,
+}
+
+/// CPU seconds used so far by this process (`who = RUSAGE_SELF`) or its waited-for children.
+fn cpu_seconds(who: libc::c_int) -> f64 {
+    // SAFETY: getrusage fills the zeroed struct it is given.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(who, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(u.ru_utime) + tv(u.ru_stime)
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    if s.is_empty() {
+        return f64::NAN;
+    }
+    let m = s.len() / 2;
+    if s.len() % 2 == 1 {
+        s[m]
+    } else {
+        (s[m - 1] + s[m]) / 2.0
+    }
+}
+
+/// Writes the vehicles an evaluation episode inserts as a SUMO route file, sorted by departure.
+fn write_routes(env: &TrafficEnv, plan: &crate::rollout::EpisodePlan, path: &Path) -> Result<usize> {
+    let vt = &env.scenario().vehicle_type;
+    let mut vehicles = Vec::new();
+    for (w, (demand, seed)) in plan.windows.iter().enumerate() {
+        let WindowDemand::Group(k) = demand else { continue };
+        vehicles.extend(sample_window(&env.demand().rates[*k], w as f64 * WINDOW_S, WINDOW_S, *seed));
+    }
+    let routes = env.routes();
+    let mut order: Vec<usize> = (0..vehicles.len()).filter(|&i| routes[vehicles[i].pair].is_some()).collect();
+    order.sort_by(|&a, &b| vehicles[a].depart.total_cmp(&vehicles[b].depart).then(a.cmp(&b)));
+    let mut s = String::from("<routes>\n");
+    let _ = writeln!(
+        s,
+        "  <vType id=\"{}\" length=\"{}\" accel=\"{}\" decel=\"{}\"/>",
+        vt.id, vt.length, vt.accel, vt.decel
+    );
+    for (n, &i) in order.iter().enumerate() {
+        let v = &vehicles[i];
+        let edges = routes[v.pair].as_ref().map(|e| e.join(" ")).unwrap_or_default();
+        let _ = writeln!(
+            s,
+            "  <vehicle id=\"v{n}\" type=\"{}\" depart=\"{:.2}\" speedFactor=\"{:.4}\"><route edges=\"{edges}\"/></vehicle>",
+            vt.id, v.depart, v.speed_factor
+        );
+    }
+    s.push_str("</routes>\n");
+    networks::write_atomic(path, s.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    Ok(order.len())
+}
+
+/// Green seconds per phase of the fixed-time plugin's default plan.
+const FIXED_GREEN_S: f64 = 30.0;
+
+/// The fixed-time default plan as SUMO programs: per agent, for each action, the clearance from
+/// the previous action (2 s, when one is needed) and then its green for the rest of the 30 s.
+fn write_fixed_time_program(env: &TrafficEnv, path: &Path) -> Result<()> {
+    let clear = env.spec().clearance_s;
+    let mut s = String::from("<additional>\n");
+    for a in env.spec().agents.iter() {
+        let phases: Vec<&str> = a.phases.iter().map(|p| p.as_str()).collect();
+        let _ = writeln!(s, "  <tlLogic id=\"{}\" type=\"static\" programID=\"bench\" offset=\"{clear}\">", a.id);
+        for k in 0..phases.len() {
+            let prev = phases[(k + phases.len() - 1) % phases.len()];
+            match crate::env::clearance::clearance_state(prev, phases[k]) {
+                Some(c) if phases.len() > 1 => {
+                    let _ = writeln!(s, "    <phase duration=\"{clear}\" state=\"{c}\"/>");
+                    let _ = writeln!(s, "    <phase duration=\"{}\" state=\"{}\"/>", FIXED_GREEN_S - clear, phases[k]);
+                }
+                _ => {
+                    let _ = writeln!(s, "    <phase duration=\"{FIXED_GREEN_S}\" state=\"{}\"/>", phases[k]);
+                }
+            }
+        }
+        s.push_str("  </tlLogic>\n");
+    }
+    s.push_str("</additional>\n");
+    networks::write_atomic(path, s.as_bytes()).with_context(|| format!("writing {}", path.display()))
+}
+
+/// libsumo stepping the bench files, reading nothing.
+fn libsumo_step_only(args: &[String], horizon: u32) -> Result<f64> {
+    let t = Instant::now();
+    let mut sim = libsumo::Simulation::load(args).context("loading the bench files in libsumo")?;
+    for _ in 0..horizon {
+        sim.step()?;
+    }
+    sim.close()?;
+    Ok(t.elapsed().as_secs_f64())
+}
+
+pub fn run(args: &BenchArgs) -> Result<()> {
+    let scenario = crate::scenario::load(&args.network, None)?;
+    let net = scenario.net_file.clone();
+    let tt = scenario.time_to_teleport;
+    let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
+    let n_groups = env.demand().n_groups();
+    if args.group == 0 || args.group > n_groups {
+        anyhow::bail!("--group {} is out of range 1..={n_groups}", args.group);
+    }
+    let group = args.group - 1;
+    let budget = EvalBudget { rollouts: 1, horizon_s: args.horizon };
+    let plan = eval_plan(args.seed, group, 0, budget);
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let routes = args.out.join("bench.rou.xml");
+    let vehicles = write_routes(&env, &plan, &routes)?;
+    let program = args.out.join("bench.tls.add.xml");
+    write_fixed_time_program(&env, &program)?;
+    let lib = PluginLibrary::find("fixed-time")?;
+    let config = format!("green_s = [{FIXED_GREEN_S:.1}]");
+    let mut controller = lib.controller(env.spec(), &config, derive(args.seed, Stream::PluginInit, &[0]))?;
+    let sumo = libsumo::sumo_binary("sumo");
+    let sumo_args: Vec<String> = vec![
+        "-n".into(),
+        net.display().to_string(),
+        "-r".into(),
+        routes.display().to_string(),
+        "-a".into(),
+        program.display().to_string(),
+        "--end".into(),
+        args.horizon.to_string(),
+        "--seed".into(),
+        plan.sumo_seed.to_string(),
+        "--time-to-teleport".into(),
+        tt.to_string(),
+        "--no-step-log".into(),
+        "true".into(),
+        "--no-warnings".into(),
+        "true".into(),
+        "--duration-log.disable".into(),
+        "true".into(),
+    ];
+    let (mut host_s, mut sumo_s, mut step_s) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut host_cpu, mut sumo_cpu) = (Vec::new(), Vec::new());
+    for _ in 0..args.repeat.max(1) {
+        let (t, c) = (Instant::now(), cpu_seconds(libc::RUSAGE_SELF));
+        run_episode(&mut env, &mut controller, &plan, || {})?;
+        host_s.push(t.elapsed().as_secs_f64());
+        host_cpu.push(cpu_seconds(libc::RUSAGE_SELF) - c);
+        let (t, c) = (Instant::now(), cpu_seconds(libc::RUSAGE_CHILDREN));
+        let status = Command::new(&sumo)
+            .args(&sumo_args)
+            .stdout(std::process::Stdio::null())
+            .status()
+            .with_context(|| format!("running {}", sumo.display()))?;
+        sumo_s.push(t.elapsed().as_secs_f64());
+        sumo_cpu.push(cpu_seconds(libc::RUSAGE_CHILDREN) - c);
+        if !status.success() {
+            anyhow::bail!("bare sumo failed on {}", routes.display());
+        }
+        step_s.push(libsumo_step_only(&sumo_args, args.horizon)?);
+    }
+    let (hm, sm, lm) = (median(&host_s), median(&sumo_s), median(&step_s));
+    let result = BenchResult {
+        network: env.scenario().name.clone(),
+        group: env.demand().group_names[group].clone(),
+        horizon_s: args.horizon,
+        vehicles,
+        host_s,
+        sumo_s,
+        libsumo_step_s: step_s,
+        host_median_s: hm,
+        sumo_median_s: sm,
+        libsumo_step_median_s: lm,
+        ratio: hm / sm,
+        stepping_ratio: lm / sm,
+        cpu_ratio: median(&host_cpu) / median(&sumo_cpu),
+        host_cpu_s: host_cpu,
+        sumo_cpu_s: sumo_cpu,
+        host_peak_rss_mb: crate::memory_mb().map(|m| m.1),
+    };
+    let json = serde_json::to_string_pretty(&result)?;
+    networks::write_atomic(&args.out.join("bench.json"), json.as_bytes())?;
+    println!("{json}");
+    Ok(())
+}

@@ -1,0 +1,601 @@
+//! The traffic environment: a scenario's SUMO network driven in-process through libsumo.
+//!
+//! One decision step lasts `DECISION_S` (5 s) of simulated time in 1 s SUMO steps. An agent
+//! whose action changed first shows the clearance state of [`clearance`] for `CLEARANCE_S`
+//! (2 s), then its new phase; an unchanged agent keeps its green. After the step every agent
+//! observes, per incoming lane in link order, the features named in [`LANE_FEATURES`] and gets
+//! the local reward r_i = −Σ_l (min(queue_l, cap) + a · wait_l) (raw counts and seconds).
+//! Every simulated second the environment records the evaluation metrics ([`SecondRecord`]).
+use libsumo::{LaneSet, Simulation, SumoError, VehicleType, WaitKind, ZoneReading};
+use networks::{Layout as NetLayout, Scenario, WaitMetric};
+use plugin_api::abi_stable::std_types::{RNone, RSome, RVec};
+use plugin_api::{features, AgentSpec, EnvSpec, GraphEdge, GridPos, Layout, LinkSpec, Observation};
+use std::collections::{BTreeSet, HashMap};
+
+use crate::demand::{DemandTable, MixError, PlannedVehicle};
+
+pub mod clearance;
+
+/// Seconds between decisions.
+pub const DECISION_S: u32 = 5;
+/// Seconds of clearance after a phase change, inside the decision interval.
+pub const CLEARANCE_S: u32 = 2;
+/// Seconds per demand window.
+pub const WINDOW_S: f64 = 600.0;
+
+/// Errors of the environment.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error("SUMO failed while {doing}: {source}")]
+    Sumo { doing: String, source: SumoError },
+    #[error("network {network}: {message}")]
+    Network { network: String, message: String },
+    #[error("got {got} actions for {expected} agents")]
+    ActionCount { expected: usize, got: usize },
+    #[error("action {action} for agent {agent} is out of range: it has {n} actions")]
+    ActionRange { agent: String, action: u32, n: usize },
+    #[error(transparent)]
+    Mix(#[from] MixError),
+    #[error("no simulation is running (reset the environment first)")]
+    NotRunning,
+}
+
+trait Doing<T> {
+    fn doing(self, what: impl FnOnce() -> String) -> Result<T, EnvError>;
+}
+
+impl<T> Doing<T> for Result<T, SumoError> {
+    fn doing(self, what: impl FnOnce() -> String) -> Result<T, EnvError> {
+        self.map_err(|source| EnvError::Sumo { doing: what(), source })
+    }
+}
+
+/// Per-second evaluation metrics.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct SecondRecord {
+    /// Simulation time at the end of the second.
+    pub t: u32,
+    /// Halting vehicles on all controlled incoming lanes (the paper's queue).
+    pub queue: u32,
+    /// Mean speed of the vehicles in the network, m/s (0 when empty).
+    pub speed: f32,
+    /// Vehicles in the network.
+    pub vehicles: u32,
+    /// Vehicles due to depart that SUMO could not insert yet.
+    pub waiting_to_enter: u32,
+    /// Arrivals, departures and teleports since the episode began.
+    pub arrived: u32,
+    pub departed: u32,
+    pub teleports: u32,
+}
+
+/// What one decision step returns.
+#[derive(Debug, Clone)]
+pub struct StepOutcome {
+    pub rewards: Vec<f32>,
+    pub observation: Observation,
+}
+
+/// Totals of an episode, from SUMO's trip statistics and the host's counters.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct EpisodeStats {
+    pub inserted: u64,
+    pub unroutable_vehicles: u64,
+    pub departed: u64,
+    pub arrived: u64,
+    pub teleports: u64,
+    pub waiting_to_enter_at_end: u64,
+    /// Means over arrived vehicles (s).
+    pub mean_travel_time: f64,
+    pub mean_delay: f64,
+    pub mean_depart_delay: f64,
+}
+
+#[derive(Debug, Clone)]
+struct AgentRuntime {
+    id: String,
+    phases: Vec<String>,
+    /// Ranges into the flat incoming / outgoing lane lists.
+    lanes: std::ops::Range<usize>,
+    outs: std::ops::Range<usize>,
+}
+
+struct Running {
+    sim: Simulation,
+    in_set: LaneSet,
+    out_set: LaneSet,
+    routes_added: Vec<bool>,
+    zone_read: ZoneReading,
+    in_halting: Vec<i32>,
+    out_halting: Vec<i32>,
+    prev: Vec<u32>,
+    vehicle_counter: u64,
+}
+
+/// A scenario turned into an environment. Create once; `reset` starts each episode.
+pub struct TrafficEnv {
+    scenario: Scenario,
+    spec: EnvSpec,
+    agents: Vec<AgentRuntime>,
+    in_lanes: Vec<String>,
+    out_lanes: Vec<String>,
+    zones: Vec<f64>,
+    /// Whether each flat incoming lane is its first occurrence (a lane shared by two agents
+    /// counts once in the network queue).
+    first_occurrence: Vec<bool>,
+    demand: DemandTable,
+    /// Route edges per demand pair from the empty network; `None` = unroutable.
+    routes: Vec<Option<Vec<String>>>,
+    wait_feature: bool,
+    running: Option<Running>,
+    seconds: Vec<SecondRecord>,
+    stats: EpisodeStats,
+    /// Agent whose signal state is recorded every second (debugging, tests).
+    trace_agent: Option<usize>,
+    trace: Vec<String>,
+}
+
+/// Names of the per-lane features, in storage order, for a scenario.
+pub fn lane_features(scenario: &Scenario) -> Vec<&'static str> {
+    let mut f = vec![features::WAVE];
+    if scenario.observation.wait {
+        f.push(features::WAIT);
+    }
+    f.extend([features::VEHICLES, features::QUEUE, features::LANE_QUEUE]);
+    f
+}
+
+fn base_args(scenario: &Scenario) -> Vec<String> {
+    vec![
+        "-n".into(),
+        scenario.net_file.display().to_string(),
+        "--no-step-log".into(),
+        "true".into(),
+        "--no-warnings".into(),
+        "true".into(),
+        "--duration-log.disable".into(),
+        "true".into(),
+    ]
+}
+
+const VALID_STATE_CHARS: &str = "rRyYgGsuoO";
+
+impl TrafficEnv {
+    /// Inspects the network once (signals, links, lanes) and routes every demand pair on the
+    /// empty network.
+    pub fn new(scenario: Scenario) -> Result<TrafficEnv, EnvError> {
+        let net_err = |message: String| EnvError::Network { network: scenario.name.clone(), message };
+        if !scenario.net_file.exists() {
+            return Err(net_err(format!("network file {} does not exist", scenario.net_file.display())));
+        }
+        let mut sim = Simulation::load(&base_args(&scenario))
+            .doing(|| format!("loading {}", scenario.net_file.display()))?;
+        let known: BTreeSet<String> = sim.tls_ids().doing(|| "listing traffic lights".into())?.into_iter().collect();
+        if scenario.signals.is_empty() {
+            return Err(net_err("it has no controllable traffic lights".into()));
+        }
+        let index: HashMap<&str, usize> =
+            scenario.signals.iter().enumerate().map(|(i, s)| (s.id.as_str(), i)).collect();
+        let mut agents = Vec::new();
+        let mut specs = Vec::new();
+        let (mut in_lanes, mut out_lanes) = (Vec::new(), Vec::new());
+        for sig in &scenario.signals {
+            if !known.contains(&sig.id) {
+                return Err(net_err(format!("traffic light {:?} is not in the network", sig.id)));
+            }
+            let links = sim.tls_links(&sig.id).doing(|| format!("reading links of {}", sig.id))?;
+            if sig.phases.is_empty() {
+                return Err(net_err(format!("traffic light {} has no phases to choose from", sig.id)));
+            }
+            for (k, p) in sig.phases.iter().enumerate() {
+                if p.len() != links.len() {
+                    return Err(net_err(format!(
+                        "phase {k} of {} is {:?} ({} states) but the light controls {} links",
+                        sig.id,
+                        p,
+                        p.len(),
+                        links.len()
+                    )));
+                }
+                if let Some(c) = p.chars().find(|c| !VALID_STATE_CHARS.contains(*c)) {
+                    return Err(net_err(format!("phase {k} of {} has invalid state character {c:?}", sig.id)));
+                }
+            }
+            let (mut ins, mut outs): (Vec<String>, Vec<String>) = (Vec::new(), Vec::new());
+            let mut link_specs = Vec::new();
+            for l in &links {
+                if l.from.is_empty() {
+                    continue;
+                }
+                let i = ins.iter().position(|x| *x == l.from).unwrap_or_else(|| {
+                    ins.push(l.from.clone());
+                    ins.len() - 1
+                });
+                let o = outs.iter().position(|x| *x == l.to).unwrap_or_else(|| {
+                    outs.push(l.to.clone());
+                    outs.len() - 1
+                });
+                link_specs.push(LinkSpec { in_lane: i as u32, out_lane: o as u32 });
+            }
+            let neighbours = sig
+                .neighbours
+                .iter()
+                .map(|n| {
+                    index
+                        .get(n.as_str())
+                        .map(|&i| i as u32)
+                        .ok_or_else(|| net_err(format!("neighbour {n:?} of {} is not an agent", sig.id)))
+                })
+                .collect::<Result<Vec<u32>, _>>()?;
+            agents.push(AgentRuntime {
+                id: sig.id.clone(),
+                phases: sig.phases.clone(),
+                lanes: in_lanes.len()..in_lanes.len() + ins.len(),
+                outs: out_lanes.len()..out_lanes.len() + outs.len(),
+            });
+            specs.push(AgentSpec {
+                id: sig.id.as_str().into(),
+                phases: sig.phases.iter().map(|p| p.as_str().into()).collect(),
+                in_lanes: ins.iter().map(|s| s.as_str().into()).collect(),
+                out_lanes: outs.iter().map(|s| s.as_str().into()).collect(),
+                links: link_specs.into(),
+                neighbours: neighbours.into(),
+                grid_pos: match sig.grid_pos {
+                    Some((row, col)) => RSome(GridPos { row, col }),
+                    None => RNone,
+                },
+            });
+            in_lanes.extend(ins);
+            out_lanes.extend(outs);
+        }
+        let mut zones = Vec::with_capacity(in_lanes.len());
+        for lane in &in_lanes {
+            let length = sim.lane_length(lane).doing(|| format!("reading the length of lane {lane}"))?;
+            zones.push(scenario.observation.zone_m.map_or(length, |z| z.min(length)));
+        }
+        let mut seen = BTreeSet::new();
+        let first_occurrence = in_lanes.iter().map(|l| seen.insert(l.clone())).collect();
+
+        let demand = DemandTable::new(scenario.evaluation_groups());
+        let vt = &scenario.vehicle_type;
+        sim.define_vehicle_type(&vehicle_type(vt)).doing(|| "defining the vehicle type".into())?;
+        let mut routes = Vec::with_capacity(demand.pairs.len());
+        for (o, d) in &demand.pairs {
+            routes.push(match sim.find_route(o, d, &vt.id) {
+                Ok(edges) if !edges.is_empty() => Some(edges),
+                _ => None,
+            });
+        }
+        sim.close().doing(|| "closing the inspection run".into())?;
+
+        let mut graph = BTreeSet::new();
+        for (a, s) in specs.iter().enumerate() {
+            for &b in s.neighbours.iter() {
+                let (x, y) = ((a as u32).min(b), (a as u32).max(b));
+                if x != y {
+                    graph.insert((x, y));
+                }
+            }
+        }
+        let spec = EnvSpec {
+            network: scenario.name.as_str().into(),
+            layout: match scenario.layout {
+                NetLayout::Grid { rows, cols } => Layout::Grid { rows, cols },
+                NetLayout::General => Layout::General,
+            },
+            agents: specs.into(),
+            lane_features: lane_features(&scenario).into_iter().map(Into::into).collect(),
+            graph: graph.into_iter().map(|(a, b)| GraphEdge { a, b }).collect::<Vec<_>>().into(),
+            decision_interval_s: f64::from(DECISION_S),
+            clearance_s: f64::from(CLEARANCE_S),
+            window_s: WINDOW_S,
+            n_groups: scenario.training_groups.len() as u32,
+        };
+        let wait_feature = scenario.observation.wait;
+        Ok(TrafficEnv {
+            scenario,
+            spec,
+            agents,
+            in_lanes,
+            out_lanes,
+            zones,
+            first_occurrence,
+            demand,
+            routes,
+            wait_feature,
+            running: None,
+            seconds: Vec::new(),
+            stats: EpisodeStats::default(),
+            trace_agent: None,
+            trace: Vec::new(),
+        })
+    }
+
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    pub fn demand(&self) -> &DemandTable {
+        &self.demand
+    }
+
+    /// Demand pairs SUMO found no route for, as (origin, destination).
+    pub fn unroutable_pairs(&self) -> Vec<&(String, String)> {
+        self.demand.pairs.iter().zip(&self.routes).filter(|(_, r)| r.is_none()).map(|(p, _)| p).collect()
+    }
+
+    /// Records the signal state of agent `agent` after every simulated second (see
+    /// [`TrafficEnv::signal_trace`]); `None` stops recording.
+    pub fn trace_signal(&mut self, agent: Option<usize>) {
+        self.trace_agent = agent;
+        self.trace.clear();
+    }
+
+    /// The recorded signal states, one per simulated second of the current episode.
+    pub fn signal_trace(&self) -> &[String] {
+        &self.trace
+    }
+
+    /// The running simulation, read-only (tests compare the environment with raw SUMO reads).
+    pub fn simulation(&self) -> Option<&Simulation> {
+        self.running.as_ref().map(|r| &r.sim)
+    }
+
+    /// Incoming lanes of agent `a`, in observation order.
+    pub fn agent_lanes(&self, a: usize) -> &[String] {
+        &self.in_lanes[self.agents[a].lanes.clone()]
+    }
+
+    /// Detection-zone length (m) of each incoming lane of agent `a`.
+    pub fn agent_zones(&self, a: usize) -> &[f64] {
+        &self.zones[self.agents[a].lanes.clone()]
+    }
+
+    /// Route edges per demand pair (`None` = unroutable), computed on the empty network.
+    pub fn routes(&self) -> &[Option<Vec<String>>] {
+        &self.routes
+    }
+
+    /// The per-second records of the current episode.
+    pub fn seconds(&self) -> &[SecondRecord] {
+        &self.seconds
+    }
+
+    pub fn time(&self) -> Result<f64, EnvError> {
+        let run = self.running.as_ref().ok_or(EnvError::NotRunning)?;
+        run.sim.time().doing(|| "reading the time".into())
+    }
+
+    /// Starts an episode on an empty network with SUMO seeded by `sumo_seed`; returns the first
+    /// observation. Any running episode is closed first.
+    pub fn reset(&mut self, sumo_seed: u32) -> Result<Observation, EnvError> {
+        if let Some(run) = self.running.take() {
+            run.sim.close().doing(|| "closing the previous episode".into())?;
+        }
+        let mut args = base_args(&self.scenario);
+        args.extend([
+            "--seed".into(),
+            sumo_seed.to_string(),
+            "--time-to-teleport".into(),
+            self.scenario.time_to_teleport.to_string(),
+            // Accumulated waiting time then covers the whole episode ("cumulative").
+            "--waiting-time-memory".into(),
+            "1000000".into(),
+            "--device.tripinfo.probability".into(),
+            "1".into(),
+        ]);
+        let mut sim = Simulation::load(&args).doing(|| format!("loading {}", self.scenario.net_file.display()))?;
+        sim.define_vehicle_type(&vehicle_type(&self.scenario.vehicle_type))
+            .doing(|| "defining the vehicle type".into())?;
+        let in_set = sim.register_lanes(&self.in_lanes).doing(|| "registering incoming lanes".into())?;
+        let out_set = sim.register_lanes(&self.out_lanes).doing(|| "registering outgoing lanes".into())?;
+        for a in &self.agents {
+            sim.set_tls_state(&a.id, &a.phases[0]).doing(|| format!("setting the phase of {}", a.id))?;
+        }
+        self.running = Some(Running {
+            sim,
+            in_set,
+            out_set,
+            routes_added: vec![false; self.routes.len()],
+            zone_read: ZoneReading::with_len(self.in_lanes.len()),
+            in_halting: vec![0; self.in_lanes.len()],
+            out_halting: vec![0; self.out_lanes.len()],
+            prev: vec![0; self.agents.len()],
+            vehicle_counter: 0,
+        });
+        self.seconds.clear();
+        self.trace.clear();
+        self.stats = EpisodeStats::default();
+        let (obs, _) = self.observe()?;
+        Ok(obs)
+    }
+
+    /// Adds planned vehicles (pair indices into [`TrafficEnv::demand`]); vehicles of unroutable
+    /// pairs are skipped and counted.
+    pub fn insert(&mut self, vehicles: &[PlannedVehicle]) -> Result<(), EnvError> {
+        let run = self.running.as_mut().ok_or(EnvError::NotRunning)?;
+        let vtype = &self.scenario.vehicle_type.id;
+        for v in vehicles {
+            let Some(edges) = self.routes.get(v.pair).and_then(|r| r.as_ref()) else {
+                self.stats.unroutable_vehicles += 1;
+                continue;
+            };
+            let route = format!("r{}", v.pair);
+            if !run.routes_added[v.pair] {
+                run.sim.add_route(&route, edges).doing(|| format!("adding route {route}"))?;
+                run.routes_added[v.pair] = true;
+            }
+            let id = format!("v{}", run.vehicle_counter);
+            run.vehicle_counter += 1;
+            run.sim
+                .add_vehicle(&id, &route, vtype, v.depart, Some(v.speed_factor))
+                .doing(|| format!("adding vehicle {id}"))?;
+            self.stats.inserted += 1;
+        }
+        Ok(())
+    }
+
+    /// Runs one decision step with one action per agent.
+    pub fn step(&mut self, actions: &[u32]) -> Result<StepOutcome, EnvError> {
+        if actions.len() != self.agents.len() {
+            return Err(EnvError::ActionCount { expected: self.agents.len(), got: actions.len() });
+        }
+        for (a, &act) in self.agents.iter().zip(actions) {
+            if act as usize >= a.phases.len() {
+                return Err(EnvError::ActionRange { agent: a.id.clone(), action: act, n: a.phases.len() });
+            }
+        }
+        let run = self.running.as_mut().ok_or(EnvError::NotRunning)?;
+        let mut clearing = Vec::new();
+        for (i, a) in self.agents.iter().enumerate() {
+            let (old, new) = (run.prev[i] as usize, actions[i] as usize);
+            if old == new {
+                continue;
+            }
+            let state = match clearance::clearance_state(&a.phases[old], &a.phases[new]) {
+                Some(s) => {
+                    clearing.push(i);
+                    s
+                }
+                None => a.phases[new].clone(),
+            };
+            run.sim.set_tls_state(&a.id, &state).doing(|| format!("setting the phase of {}", a.id))?;
+            run.prev[i] = actions[i];
+        }
+        for sec in 0..DECISION_S {
+            if sec == CLEARANCE_S {
+                let run = self.running.as_mut().ok_or(EnvError::NotRunning)?;
+                for &i in &clearing {
+                    let a = &self.agents[i];
+                    run.sim
+                        .set_tls_state(&a.id, &a.phases[actions[i] as usize])
+                        .doing(|| format!("setting the phase of {}", a.id))?;
+                }
+            }
+            self.advance_second()?;
+        }
+        let (observation, rewards) = self.observe()?;
+        Ok(StepOutcome { rewards, observation })
+    }
+
+    fn advance_second(&mut self) -> Result<(), EnvError> {
+        let run = self.running.as_mut().ok_or(EnvError::NotRunning)?;
+        run.sim.step().doing(|| "advancing the simulation".into())?;
+        run.sim.read_halting(&run.in_set, &mut run.in_halting).doing(|| "reading lane queues".into())?;
+        let queue: i32 = run.in_halting.iter().zip(&self.first_occurrence).filter(|(_, f)| **f).map(|(h, _)| *h).sum();
+        let (speed, vehicles) = run.sim.mean_vehicle_speed().doing(|| "reading vehicle speeds".into())?;
+        let c = run.sim.step_counts().doing(|| "reading step counters".into())?;
+        let last = self.seconds.last().copied().unwrap_or_default();
+        // Episodes start at 0 with 1 s steps, so the n-th record is at t = n.
+        self.seconds.push(SecondRecord {
+            t: self.seconds.len() as u32 + 1,
+            queue: queue.max(0) as u32,
+            speed: speed as f32,
+            vehicles: vehicles as u32,
+            waiting_to_enter: c.pending,
+            arrived: last.arrived + c.arrived,
+            departed: last.departed + c.departed,
+            teleports: last.teleports + c.teleports_started,
+        });
+        if let Some(a) = self.trace_agent {
+            let id = &self.agents[a].id;
+            self.trace.push(run.sim.tls_state(id).doing(|| format!("reading the state of {id}"))?);
+        }
+        Ok(())
+    }
+
+    /// Reads the observation and the local rewards at the current time. The whole-lane halting
+    /// counts of the incoming lanes come from the last second's metric read.
+    fn observe(&mut self) -> Result<(Observation, Vec<f32>), EnvError> {
+        let run = self.running.as_mut().ok_or(EnvError::NotRunning)?;
+        let o = &self.scenario.observation;
+        let kind = match o.wait_kind {
+            WaitMetric::Cumulative => WaitKind::Accumulated,
+            WaitMetric::Current => WaitKind::SinceLastMove,
+        };
+        run.sim
+            .read_zone(&run.in_set, &self.zones, o.halt_speed, kind, &mut run.zone_read)
+            .doing(|| "reading incoming lanes".into())?;
+        if self.seconds.is_empty() {
+            run.sim.read_halting(&run.in_set, &mut run.in_halting).doing(|| "reading lane queues".into())?;
+        }
+        run.sim.read_halting(&run.out_set, &mut run.out_halting).doing(|| "reading outgoing lanes".into())?;
+        let time_s = run.sim.time().doing(|| "reading the time".into())?;
+        let nf = if self.wait_feature { 5 } else { 4 };
+        let z = &run.zone_read;
+        let mut lanes = Vec::with_capacity(self.in_lanes.len() * nf);
+        for l in 0..self.in_lanes.len() {
+            lanes.push(((f64::from(z.count[l]) / o.wave_norm).clamp(0.0, o.wave_clip)) as f32);
+            if self.wait_feature {
+                lanes.push(((f64::from(z.lead_wait[l]) / o.wait_norm).clamp(0.0, o.wait_clip)) as f32);
+            }
+            lanes.push(z.count[l]);
+            lanes.push(z.halting[l]);
+            lanes.push(run.in_halting[l] as f32);
+        }
+        let r = &self.scenario.reward;
+        let rewards = self
+            .agents
+            .iter()
+            .map(|a| {
+                let total: f64 = a
+                    .lanes
+                    .clone()
+                    .map(|l| {
+                        let q = f64::from(z.halting[l]);
+                        r.queue_cap.map_or(q, |cap| q.min(cap)) + r.wait_coef * f64::from(z.lead_wait[l])
+                    })
+                    .sum();
+                -total as f32
+            })
+            .collect();
+        let mut lane_offsets = vec![0u32];
+        let mut out_offsets = vec![0u32];
+        for a in &self.agents {
+            lane_offsets.push(a.lanes.end as u32);
+            out_offsets.push(a.outs.end as u32);
+        }
+        let obs = Observation {
+            time_s,
+            n_features: nf as u32,
+            lanes: lanes.into(),
+            lane_offsets: lane_offsets.into(),
+            out_queue: run.out_halting.iter().map(|&h| h as f32).collect::<Vec<_>>().into(),
+            out_offsets: out_offsets.into(),
+            last_action: RVec::from(run.prev.clone()),
+        };
+        Ok((obs, rewards))
+    }
+
+    /// Ends the episode: reads SUMO's trip statistics and closes the simulation.
+    pub fn finish(&mut self) -> Result<EpisodeStats, EnvError> {
+        let run = self.running.take().ok_or(EnvError::NotRunning)?;
+        let stat = |key: &str| -> f64 {
+            run.sim
+                .parameter("", &format!("device.tripinfo.vehicleTripStatistics.{key}"))
+                .ok()
+                .and_then(|s| s.trim().parse().ok())
+                .unwrap_or(f64::NAN)
+        };
+        let last = self.seconds.last().copied().unwrap_or_default();
+        let mut stats = self.stats.clone();
+        stats.departed = u64::from(last.departed);
+        stats.arrived = u64::from(last.arrived);
+        stats.teleports = u64::from(last.teleports);
+        stats.waiting_to_enter_at_end = u64::from(last.waiting_to_enter);
+        stats.mean_travel_time = stat("duration");
+        stats.mean_delay = stat("timeLoss");
+        stats.mean_depart_delay = stat("departDelay");
+        run.sim.close().doing(|| "closing the episode".into())?;
+        self.stats = stats.clone();
+        Ok(stats)
+    }
+}
+
+fn vehicle_type(v: &networks::VehicleTypeSpec) -> VehicleType {
+    VehicleType { id: v.id.clone(), length: v.length, accel: v.accel, decel: v.decel, speed_dev: v.speed_dev }
+}

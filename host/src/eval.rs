@@ -1,0 +1,176 @@
+//! The evaluation protocol: every controller on every demand group, the same seeds for all.
+//!
+//! Group g, rollout r runs `horizon / 600` windows of group g. Its SUMO seed, its vehicles and
+//! the plugin's episode seed derive from (master seed, g, r) only, so every controller sees the
+//! same vehicles. Per group: queue = mean over rollouts and seconds of the network queue, speed
+//! = the same of the mean vehicle speed (environment.md §7.1). Worst case = highest queue and
+//! lowest speed over all groups (unseen included, as in the paper) and over training groups.
+use plugin_api::ActMode;
+use serde::Serialize;
+
+use crate::env::{SecondRecord, TrafficEnv, WINDOW_S};
+use crate::plugin::Controller;
+use crate::rollout::{run_episode, EpisodePlan, RunError, WindowDemand};
+use crate::seeds::{derive, sumo_seed, Stream};
+
+/// Tag separating evaluation streams from training streams.
+const EVAL: u64 = 0xE7A1;
+
+/// How much evaluation to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct EvalBudget {
+    pub rollouts: u32,
+    pub horizon_s: u32,
+}
+
+impl EvalBudget {
+    /// `smoke`: 1 rollout x 600 s (CI); `quick`: 2 x 3600 s; `paper`: 10 x 3600 s.
+    pub fn named(name: &str) -> Option<EvalBudget> {
+        match name {
+            "smoke" => Some(EvalBudget { rollouts: 1, horizon_s: 600 }),
+            "quick" => Some(EvalBudget { rollouts: 2, horizon_s: 3600 }),
+            "paper" => Some(EvalBudget { rollouts: 10, horizon_s: 3600 }),
+            _ => None,
+        }
+    }
+
+    pub fn windows(&self) -> usize {
+        ((f64::from(self.horizon_s) / WINDOW_S).ceil() as usize).max(1)
+    }
+}
+
+/// The seeds of one evaluation episode.
+pub fn eval_plan(master: u64, group: usize, rollout: u32, budget: EvalBudget) -> EpisodePlan {
+    let (g, r) = (group as u64, u64::from(rollout));
+    EpisodePlan {
+        sumo_seed: sumo_seed(derive(master, Stream::Sumo, &[EVAL, g, r])),
+        plugin_seed: derive(master, Stream::PluginEpisode, &[EVAL, g, r]),
+        windows: (0..budget.windows())
+            .map(|w| (WindowDemand::Group(group), derive(master, Stream::Demand, &[EVAL, g, r, w as u64])))
+            .collect(),
+        mode: ActMode::Eval,
+    }
+}
+
+/// Mean, min and max over rollouts at one second.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct SeriesPoint {
+    pub t: u32,
+    pub queue_mean: f64,
+    pub queue_min: f64,
+    pub queue_max: f64,
+    pub speed_mean: f64,
+    pub speed_min: f64,
+    pub speed_max: f64,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct GroupResult {
+    /// 1-based, the paper's numbering.
+    pub index: usize,
+    pub name: String,
+    pub unseen: bool,
+    pub queue: f64,
+    pub speed: f64,
+    /// Means over rollouts.
+    pub arrived: f64,
+    pub mean_travel_time: f64,
+    pub mean_delay: f64,
+    pub teleports: f64,
+    pub waiting_to_enter_at_end: f64,
+    pub unroutable_vehicles: f64,
+    #[serde(skip)]
+    pub series: Vec<SeriesPoint>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Average {
+    pub queue: f64,
+    pub speed: f64,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Worst {
+    pub queue: f64,
+    pub speed: f64,
+    pub queue_group: String,
+    pub speed_group: String,
+}
+
+/// Average and worst case over a set of groups.
+pub fn summarise(groups: &[GroupResult]) -> (Average, Worst) {
+    let n = groups.len().max(1) as f64;
+    let avg = Average {
+        queue: groups.iter().map(|g| g.queue).sum::<f64>() / n,
+        speed: groups.iter().map(|g| g.speed).sum::<f64>() / n,
+    };
+    let wq = groups.iter().max_by(|a, b| a.queue.total_cmp(&b.queue));
+    let ws = groups.iter().min_by(|a, b| a.speed.total_cmp(&b.speed));
+    let worst = Worst {
+        queue: wq.map_or(f64::NAN, |g| g.queue),
+        speed: ws.map_or(f64::NAN, |g| g.speed),
+        queue_group: wq.map(|g| g.name.clone()).unwrap_or_default(),
+        speed_group: ws.map(|g| g.name.clone()).unwrap_or_default(),
+    };
+    (avg, worst)
+}
+
+/// Aggregates the rollouts of one group.
+pub fn aggregate(index: usize, name: &str, unseen: bool, rollouts: &[(Vec<SecondRecord>, crate::env::EpisodeStats)]) -> GroupResult {
+    let n = rollouts.len().max(1) as f64;
+    let len = rollouts.iter().map(|r| r.0.len()).min().unwrap_or(0);
+    let mut series = Vec::with_capacity(len);
+    for i in 0..len {
+        let q: Vec<f64> = rollouts.iter().map(|r| f64::from(r.0[i].queue)).collect();
+        let s: Vec<f64> = rollouts.iter().map(|r| f64::from(r.0[i].speed)).collect();
+        let mm = |v: &[f64]| (v.iter().sum::<f64>() / v.len() as f64, v.iter().copied().fold(f64::INFINITY, f64::min), v.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+        let (qm, qmin, qmax) = mm(&q);
+        let (sm, smin, smax) = mm(&s);
+        series.push(SeriesPoint { t: rollouts[0].0[i].t, queue_mean: qm, queue_min: qmin, queue_max: qmax, speed_mean: sm, speed_min: smin, speed_max: smax });
+    }
+    let total: f64 = rollouts.iter().map(|r| r.0.len() as f64).sum::<f64>().max(1.0);
+    let mean_stat = |f: &dyn Fn(&crate::env::EpisodeStats) -> f64| rollouts.iter().map(|r| f(&r.1)).sum::<f64>() / n;
+    GroupResult {
+        index,
+        name: name.to_string(),
+        unseen,
+        queue: rollouts.iter().flat_map(|r| r.0.iter().map(|s| f64::from(s.queue))).sum::<f64>() / total,
+        speed: rollouts.iter().flat_map(|r| r.0.iter().map(|s| f64::from(s.speed))).sum::<f64>() / total,
+        arrived: mean_stat(&|s| s.arrived as f64),
+        mean_travel_time: mean_stat(&|s| s.mean_travel_time),
+        mean_delay: mean_stat(&|s| s.mean_delay),
+        teleports: mean_stat(&|s| s.teleports as f64),
+        waiting_to_enter_at_end: mean_stat(&|s| s.waiting_to_enter_at_end as f64),
+        unroutable_vehicles: mean_stat(&|s| s.unroutable_vehicles as f64),
+        series,
+    }
+}
+
+/// Evaluates `controller` on every evaluation group of `env`.
+/// `on_decision` is called after each decision, `on_group` after each group.
+pub fn evaluate(
+    env: &mut TrafficEnv,
+    controller: &mut Controller,
+    master: u64,
+    budget: EvalBudget,
+    mut on_decision: impl FnMut(),
+    mut on_group: impl FnMut(&GroupResult),
+) -> Result<Vec<GroupResult>, RunError> {
+    let n_train = env.scenario().training_groups.len();
+    let names: Vec<String> = env.scenario().evaluation_groups().map(|g| g.name.clone()).collect();
+    let mut results = Vec::new();
+    for (g, name) in names.iter().enumerate() {
+        let mut rollouts = Vec::new();
+        for r in 0..budget.rollouts {
+            let out = run_episode(env, controller, &eval_plan(master, g, r, budget), &mut on_decision)?;
+            let horizon = budget.horizon_s as usize;
+            let mut seconds = out.seconds;
+            seconds.truncate(horizon);
+            rollouts.push((seconds, out.stats));
+        }
+        let result = aggregate(g + 1, name, g >= n_train, &rollouts);
+        on_group(&result);
+        results.push(result);
+    }
+    Ok(results)
+}

@@ -1,0 +1,27 @@
+//! The drmarl host: SUMO in-process, demand, plugin loading, evaluation and reports.
+//!
+//! `host` (src/main.rs) is a thin command line over this library; the integration tests in
+//! `tests/` use it too.
+pub mod bench;
+pub mod demand;
+pub mod env;
+pub mod eval;
+pub mod plugin;
+pub mod records;
+pub mod report;
+pub mod rollout;
+pub mod scenario;
+pub mod seeds;
+
+/// Resident memory of this process now and at its peak (VmRSS, VmHWM) in MB, on Linux.
+pub fn memory_mb() -> Option<(f64, f64)> {
+    let text = std::fs::read_to_string("/proc/self/status").ok()?;
+    let field = |key: &str| {
+        text.lines()
+            .find(|l| l.starts_with(key))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<f64>().ok())
+            .map(|kb| kb / 1024.0)
+    };
+    Some((field("VmRSS:")?, field("VmHWM:")?))
+}

@@ -1,0 +1,232 @@
+//! Finding, loading and calling plugin libraries.
+//!
+//! A library is opened with `lib_header_from_path(..)?.init_root_module::<PluginModule_Ref>()`:
+//! abi_stable checks the plugin-api version and the layout of the root module before anything
+//! from the library runs. `RootModule::load_from_file` is not used because it caches one module
+//! per type and would hand back the first plugin for every later path. Libraries are never
+//! unloaded.
+use abi_stable::library::{lib_header_from_path, LibraryError, RootModuleError};
+use abi_stable::std_types::{RResult, RSlice};
+use plugin_api::{
+    ActMode, ControllerBox, EnvSpec, Manifest, Observation, PluginError, PluginKind, PluginModule_Ref, UpdateReport,
+};
+use std::path::{Path, PathBuf};
+
+/// Why a plugin could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error("plugin {name:?} not found; looked for {}", .tried.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))]
+    NotFound { name: String, tried: Vec<PathBuf> },
+    #[error("{path}: cannot be opened as a shared library: {message}")]
+    Open { path: PathBuf, message: String },
+    #[error("{path}: not a drmarl plugin (it exports no abi_stable root module)")]
+    NotAPlugin { path: PathBuf },
+    #[error(
+        "{path}: built against plugin-api {plugin}, but this host speaks plugin-api {host}; rebuild the plugin against plugin-api {host}"
+    )]
+    Version { path: PathBuf, plugin: String, host: String },
+    #[error("{path}: its types do not match this host's plugin-api {host} (same version, different layout): {detail}")]
+    Layout { path: PathBuf, host: String, detail: String },
+    #[error("{path}: the plugin failed while initialising: {message}")]
+    Init { path: PathBuf, message: String },
+    #[error("{path}: reading the manifest failed: {source}")]
+    Manifest { path: PathBuf, source: PluginError },
+    #[error("{path}: `{name}` is a {kind} plugin, not a controller")]
+    NotAController { path: PathBuf, name: String, kind: String },
+}
+
+/// Where `--plugin NAME` is looked for when it is not a path: the host's own folder (cargo puts
+/// plugin libraries beside the binary), its `deps/` parent if run from there, and the folders in
+/// `DRMARL_PLUGIN_PATH`.
+pub fn search_dirs() -> Vec<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Some(paths) = std::env::var_os("DRMARL_PLUGIN_PATH") {
+        dirs.extend(std::env::split_paths(&paths));
+    }
+    if let Some(dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+        if dir.ends_with("deps") {
+            if let Some(up) = dir.parent() {
+                dirs.push(up.to_path_buf());
+            }
+        }
+        dirs.push(dir);
+    }
+    dirs
+}
+
+/// File name of a plugin library: `fixed-time` → `libfixed_time.so`.
+pub fn library_file_name(name: &str) -> String {
+    format!("{}{}{}", std::env::consts::DLL_PREFIX, name.replace('-', "_"), std::env::consts::DLL_SUFFIX)
+}
+
+/// Resolves `--plugin` to a file: an existing path as given, else a plugin name.
+pub fn resolve(name_or_path: &str) -> Result<PathBuf, LoadError> {
+    let p = Path::new(name_or_path);
+    let looks_like_path = name_or_path.contains(std::path::MAIN_SEPARATOR) || name_or_path.ends_with(std::env::consts::DLL_SUFFIX);
+    if p.exists() || looks_like_path {
+        if p.exists() {
+            return Ok(p.to_path_buf());
+        }
+        return Err(LoadError::NotFound { name: name_or_path.into(), tried: vec![p.to_path_buf()] });
+    }
+    let file = library_file_name(name_or_path);
+    let tried: Vec<PathBuf> = search_dirs().into_iter().map(|d| d.join(&file)).collect();
+    tried
+        .iter()
+        .find(|p| p.exists())
+        .cloned()
+        .ok_or_else(|| LoadError::NotFound { name: name_or_path.into(), tried })
+}
+
+/// The first lines of abi_stable's (very long) layout report.
+fn first_lines(text: &str, n: usize) -> String {
+    text.lines().map(str::trim).filter(|l| !l.is_empty()).take(n).collect::<Vec<_>>().join(" / ")
+}
+
+/// A loaded plugin library.
+#[derive(Clone)]
+pub struct PluginLibrary {
+    pub path: PathBuf,
+    pub manifest: Manifest,
+    /// plugin-api version the library was built against.
+    pub abi_version: String,
+    module: PluginModule_Ref,
+}
+
+impl std::fmt::Debug for PluginLibrary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PluginLibrary").field("path", &self.path).field("name", &self.manifest.name).finish()
+    }
+}
+
+impl PluginLibrary {
+    /// Opens a plugin library and reads its manifest.
+    pub fn open(path: &Path) -> Result<PluginLibrary, LoadError> {
+        let path = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+        let header = lib_header_from_path(&path).map_err(|e| match e {
+            LibraryError::OpenError { err, .. } => LoadError::Open { path: path.clone(), message: err.to_string() },
+            LibraryError::GetSymbolError { .. } => LoadError::NotAPlugin { path: path.clone() },
+            other => LoadError::Open { path: path.clone(), message: first_lines(&other.to_string(), 3) },
+        })?;
+        let abi_version = header.version_strings().version.to_string();
+        let host = plugin_api::ABI_VERSION.to_string();
+        let module = header.init_root_module::<PluginModule_Ref>().map_err(|e| match e {
+            LibraryError::IncompatibleVersionNumber { actual_version, .. } => {
+                LoadError::Version { path: path.clone(), plugin: actual_version.to_string(), host: host.clone() }
+            }
+            LibraryError::AbiInstability(err) => {
+                LoadError::Layout { path: path.clone(), host: host.clone(), detail: first_lines(&err.to_string(), 4) }
+            }
+            LibraryError::RootModule { err: RootModuleError::Unwound, .. } => {
+                LoadError::Init { path: path.clone(), message: "panicked".into() }
+            }
+            other => LoadError::Init { path: path.clone(), message: first_lines(&other.to_string(), 4) },
+        })?;
+        let manifest = match (module.manifest())() {
+            RResult::ROk(m) => m,
+            RResult::RErr(e) => return Err(LoadError::Manifest { path, source: e }),
+        };
+        Ok(PluginLibrary { path, manifest, abi_version, module })
+    }
+
+    /// Resolves and opens `--plugin NAME|PATH`.
+    pub fn find(name_or_path: &str) -> Result<PluginLibrary, LoadError> {
+        Self::open(&resolve(name_or_path)?)
+    }
+
+    pub fn name(&self) -> &str {
+        self.manifest.name.as_str()
+    }
+
+    /// Creates a controller, or explains why this library cannot.
+    pub fn controller(&self, spec: &EnvSpec, config: &str, seed: u64) -> Result<Controller, ControllerError> {
+        if self.manifest.kind != PluginKind::Controller {
+            return Err(ControllerError::Load(LoadError::NotAController {
+                path: self.path.clone(),
+                name: self.name().to_string(),
+                kind: kind_name(self.manifest.kind).into(),
+            }));
+        }
+        let Some(ctor) = self.module.new_controller().into_option() else {
+            return Err(ControllerError::Load(LoadError::NotAController {
+                path: self.path.clone(),
+                name: self.name().to_string(),
+                kind: "controller without a constructor".into(),
+            }));
+        };
+        match (ctor.0)(spec, config.into(), seed) {
+            RResult::ROk(inner) => Ok(Controller { inner, name: self.name().to_string() }),
+            RResult::RErr(e) => Err(ControllerError::Plugin(e)),
+        }
+    }
+}
+
+pub fn kind_name(kind: PluginKind) -> &'static str {
+    match kind {
+        PluginKind::Controller => "controller",
+        PluginKind::EstimatorBackbone => "estimator backbone",
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerError {
+    #[error(transparent)]
+    Load(#[from] LoadError),
+    #[error(transparent)]
+    Plugin(#[from] PluginError),
+}
+
+/// A live controller instance; every call returns the plugin's error as a Rust `Result`.
+pub struct Controller {
+    inner: ControllerBox,
+    name: String,
+}
+
+fn lift<T>(r: RResult<T, PluginError>) -> Result<T, PluginError> {
+    r.into_result()
+}
+
+impl Controller {
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    pub fn start_episode(&mut self, seed: u64) -> Result<(), PluginError> {
+        lift(self.inner.start_episode(seed))
+    }
+    pub fn act(&mut self, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
+        lift(self.inner.act(obs, mode)).map(|v| v.into_vec())
+    }
+    pub fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
+        lift(self.inner.observe(RSlice::from_slice(rewards), next, done))
+    }
+    pub fn end_window(&mut self) -> Result<UpdateReport, PluginError> {
+        lift(self.inner.end_window())
+    }
+    pub fn save(&self) -> Result<Vec<u8>, PluginError> {
+        lift(self.inner.save()).map(|v| v.into_vec())
+    }
+    pub fn load(&mut self, bytes: &[u8]) -> Result<(), PluginError> {
+        lift(self.inner.load(RSlice::from_slice(bytes)))
+    }
+    pub fn set_frozen(&mut self, frozen: bool) -> Result<(), PluginError> {
+        lift(self.inner.set_frozen(frozen))
+    }
+}
+
+/// The libraries found in the search folders, for `host plugins`.
+pub fn discover() -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    for dir in search_dirs() {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for e in entries.flatten() {
+            let p = e.path();
+            let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            if name.starts_with(std::env::consts::DLL_PREFIX) && name.ends_with(std::env::consts::DLL_SUFFIX) {
+                found.push(p);
+            }
+        }
+    }
+    found.sort();
+    found.dedup();
+    found
+}

@@ -1,0 +1,227 @@
+//! The report of an evaluation: report.json (machine), report.md (people), groups.csv and
+//! timeseries.csv. Every file is written through a temporary file and a rename.
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::eval::{summarise, Average, EvalBudget, GroupResult, Worst};
+
+pub const SCHEMA: &str = "drmarl.report.v1";
+
+#[derive(Debug, Clone, Serialize)]
+pub struct PluginInfo {
+    pub name: String,
+    pub version: String,
+    pub abi_version: String,
+    pub path: String,
+    pub config: String,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ControllerReport {
+    pub label: String,
+    pub plugin: PluginInfo,
+    pub groups: Vec<GroupResult>,
+    /// Over all evaluation groups (unseen included, as in the paper).
+    pub average: Average,
+    pub worst: Worst,
+    /// Over the training groups only.
+    pub average_training: Average,
+    pub worst_training: Worst,
+    /// Wall-clock seconds of this controller's evaluation (differs between runs).
+    pub wall_s: f64,
+}
+
+impl ControllerReport {
+    pub fn new(label: String, plugin: PluginInfo, groups: Vec<GroupResult>, wall_s: f64) -> Self {
+        let (average, worst) = summarise(&groups);
+        let training: Vec<GroupResult> = groups.iter().filter(|g| !g.unseen).cloned().collect();
+        let (average_training, worst_training) = summarise(&training);
+        ControllerReport { label, plugin, groups, average, worst, average_training, worst_training, wall_s }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct GroupInfo {
+    pub index: usize,
+    pub name: String,
+    pub unseen: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub schema: &'static str,
+    pub network: String,
+    pub seed: u64,
+    pub budget_name: String,
+    pub budget: EvalBudget,
+    pub host_version: &'static str,
+    pub groups: Vec<GroupInfo>,
+    /// Demand pairs SUMO could not route, skipped at insertion (origin, destination).
+    pub unroutable_pairs: Vec<(String, String)>,
+    pub controllers: Vec<ControllerReport>,
+}
+
+fn pct(new: f64, base: f64) -> String {
+    if base.abs() < 1e-12 {
+        "–".into()
+    } else {
+        format!("{:+.1} %", 100.0 * (new - base) / base)
+    }
+}
+
+impl Report {
+    pub fn markdown(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "# Evaluation on {}\n", self.network);
+        let _ = writeln!(
+            s,
+            "Master seed {}, budget `{}`: {} rollout(s) x {} s per group; identical seeds for every controller.\n",
+            self.seed, self.budget_name, self.budget.rollouts, self.budget.horizon_s
+        );
+        let _ = writeln!(s, "Queue = halting vehicles on all controlled incoming lanes (mean over seconds and rollouts); speed = mean speed of vehicles in the network (m/s). * = unseen group.\n");
+        let mut header = String::from("| group |");
+        let mut rule = String::from("|---|");
+        for c in &self.controllers {
+            let _ = write!(header, " {} queue | {} speed |", c.label, c.label);
+            rule.push_str("---:|---:|");
+        }
+        let base = self.controllers.first();
+        if self.controllers.len() > 1 {
+            for c in &self.controllers[1..] {
+                let _ = write!(header, " {} Δqueue |", c.label);
+                rule.push_str("---:|");
+            }
+        }
+        let _ = writeln!(s, "{header}\n{rule}");
+        for (i, g) in self.groups.iter().enumerate() {
+            let mark = if g.unseen { "*" } else { "" };
+            let _ = write!(s, "| {} {}{} |", g.index, g.name, mark);
+            for c in &self.controllers {
+                let _ = write!(s, " {:.2} | {:.2} |", c.groups[i].queue, c.groups[i].speed);
+            }
+            if let (Some(b), true) = (base, self.controllers.len() > 1) {
+                for c in &self.controllers[1..] {
+                    let _ = write!(s, " {} |", pct(c.groups[i].queue, b.groups[i].queue));
+                }
+            }
+            s.push('\n');
+        }
+        let _ = write!(s, "| **average** |");
+        for c in &self.controllers {
+            let _ = write!(s, " **{:.2}** | **{:.2}** |", c.average.queue, c.average.speed);
+        }
+        if let (Some(b), true) = (base, self.controllers.len() > 1) {
+            for c in &self.controllers[1..] {
+                let _ = write!(s, " {} |", pct(c.average.queue, b.average.queue));
+            }
+        }
+        s.push('\n');
+        let _ = write!(s, "| **worst** |");
+        for c in &self.controllers {
+            let _ = write!(s, " **{:.2}** ({}) | **{:.2}** ({}) |", c.worst.queue, c.worst.queue_group, c.worst.speed, c.worst.speed_group);
+        }
+        if let (Some(b), true) = (base, self.controllers.len() > 1) {
+            for c in &self.controllers[1..] {
+                let _ = write!(s, " {} |", pct(c.worst.queue, b.worst.queue));
+            }
+        }
+        s.push_str("\n\n");
+        let _ = writeln!(s, "Over the training groups only:\n");
+        let _ = writeln!(s, "| controller | average queue | average speed | worst queue (group) | worst speed (group) |\n|---|---:|---:|---|---|");
+        for c in &self.controllers {
+            let _ = writeln!(
+                s,
+                "| {} | {:.2} | {:.2} | {:.2} ({}) | {:.2} ({}) |",
+                c.label, c.average_training.queue, c.average_training.speed, c.worst_training.queue, c.worst_training.queue_group, c.worst_training.speed, c.worst_training.speed_group
+            );
+        }
+        let _ = writeln!(s, "\nPer group, mean over rollouts: arrived vehicles, mean travel time and delay (s) of arrived vehicles, teleports, vehicles still waiting to enter at the end.\n");
+        let _ = writeln!(s, "| controller | group | arrived | travel time | delay | teleports | waiting to enter |\n|---|---|---:|---:|---:|---:|---:|");
+        for c in &self.controllers {
+            for g in &c.groups {
+                let _ = writeln!(
+                    s,
+                    "| {} | {} {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.0} |",
+                    c.label, g.index, g.name, g.arrived, g.mean_travel_time, g.mean_delay, g.teleports, g.waiting_to_enter_at_end
+                );
+            }
+        }
+        if !self.unroutable_pairs.is_empty() {
+            let _ = writeln!(s, "\n{} demand pair(s) have no route in this network and were skipped:", self.unroutable_pairs.len());
+            for (o, d) in self.unroutable_pairs.iter().take(20) {
+                let _ = writeln!(s, "- {o} → {d}");
+            }
+        }
+        let _ = writeln!(s, "\nPlugins:\n");
+        for c in &self.controllers {
+            let _ = writeln!(s, "- **{}**: `{}` {} (plugin-api {}), {}, evaluated in {:.1} s", c.label, c.plugin.name, c.plugin.version, c.plugin.abi_version, c.plugin.path, c.wall_s);
+        }
+        s
+    }
+
+    fn groups_csv(&self) -> Result<Vec<u8>, csv::Error> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.write_record([
+            "controller", "group_index", "group_name", "unseen", "queue", "speed", "arrived", "mean_travel_time", "mean_delay",
+            "teleports", "waiting_to_enter_at_end", "unroutable_vehicles",
+        ])?;
+        for c in &self.controllers {
+            for g in &c.groups {
+                w.write_record([
+                    c.label.clone(),
+                    g.index.to_string(),
+                    g.name.clone(),
+                    g.unseen.to_string(),
+                    format!("{:.6}", g.queue),
+                    format!("{:.6}", g.speed),
+                    format!("{:.3}", g.arrived),
+                    format!("{:.3}", g.mean_travel_time),
+                    format!("{:.3}", g.mean_delay),
+                    format!("{:.3}", g.teleports),
+                    format!("{:.3}", g.waiting_to_enter_at_end),
+                    format!("{:.3}", g.unroutable_vehicles),
+                ])?;
+            }
+        }
+        w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
+    }
+
+    fn timeseries_csv(&self) -> Result<Vec<u8>, csv::Error> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.write_record(["controller", "group_index", "t", "queue_mean", "queue_min", "queue_max", "speed_mean", "speed_min", "speed_max"])?;
+        for c in &self.controllers {
+            for g in &c.groups {
+                for p in &g.series {
+                    w.write_record([
+                        c.label.clone(),
+                        g.index.to_string(),
+                        p.t.to_string(),
+                        format!("{:.3}", p.queue_mean),
+                        format!("{:.0}", p.queue_min),
+                        format!("{:.0}", p.queue_max),
+                        format!("{:.4}", p.speed_mean),
+                        format!("{:.4}", p.speed_min),
+                        format!("{:.4}", p.speed_max),
+                    ])?;
+                }
+            }
+        }
+        w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
+    }
+
+    /// Writes report.json, report.md, groups.csv and timeseries.csv into `dir`.
+    pub fn write(&self, dir: &Path) -> anyhow::Result<()> {
+        use anyhow::Context;
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let put = |name: &str, bytes: &[u8]| {
+            let p = dir.join(name);
+            networks::write_atomic(&p, bytes).with_context(|| format!("writing {}", p.display()))
+        };
+        put("report.json", serde_json::to_string_pretty(self)?.as_bytes())?;
+        put("report.md", self.markdown().as_bytes())?;
+        put("groups.csv", &self.groups_csv()?)?;
+        put("timeseries.csv", &self.timeseries_csv()?)?;
+        Ok(())
+    }
+}

@@ -1,0 +1,90 @@
+//! One episode: windows of demand, a decision every 5 s, the controller in the loop.
+use plugin_api::{ActMode, PluginError, UpdateReport};
+
+use crate::demand::sample_window;
+use crate::env::{EnvError, EpisodeStats, SecondRecord, TrafficEnv, DECISION_S, WINDOW_S};
+use crate::plugin::Controller;
+
+/// Where a window's demand comes from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum WindowDemand {
+    /// Group k of the environment's demand table (0-based).
+    Group(usize),
+    /// Explicit per-pair rates (a mixture).
+    Rates(Vec<f64>),
+}
+
+/// Everything that makes an episode reproducible.
+#[derive(Debug, Clone)]
+pub struct EpisodePlan {
+    pub sumo_seed: u32,
+    pub plugin_seed: u64,
+    /// Demand of each window and the seed of its vehicle sampling.
+    pub windows: Vec<(WindowDemand, u64)>,
+    pub mode: ActMode,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(transparent)]
+    Plugin(#[from] PluginError),
+}
+
+#[derive(Debug, Clone)]
+pub struct EpisodeOutcome {
+    pub seconds: Vec<SecondRecord>,
+    pub stats: EpisodeStats,
+    /// Mean over decisions and agents of the local reward.
+    pub mean_reward: f64,
+    pub decisions: u64,
+    pub updates: Vec<UpdateReport>,
+}
+
+/// Decisions per window.
+pub fn decisions_per_window() -> u64 {
+    (WINDOW_S as u64) / u64::from(DECISION_S)
+}
+
+/// Runs one episode; `on_decision` is called after every decision (progress bars).
+pub fn run_episode(
+    env: &mut TrafficEnv,
+    controller: &mut Controller,
+    plan: &EpisodePlan,
+    mut on_decision: impl FnMut(),
+) -> Result<EpisodeOutcome, RunError> {
+    let mut obs = env.reset(plan.sumo_seed)?;
+    controller.start_episode(plan.plugin_seed)?;
+    let per_window = decisions_per_window();
+    let (mut reward_sum, mut reward_n, mut decisions) = (0.0f64, 0u64, 0u64);
+    let mut updates = Vec::new();
+    for (w, (demand, seed)) in plan.windows.iter().enumerate() {
+        let t0 = env.time()?;
+        let vehicles = match demand {
+            WindowDemand::Group(k) => sample_window(&env.demand().rates[*k], t0, WINDOW_S, *seed),
+            WindowDemand::Rates(r) => sample_window(r, t0, WINDOW_S, *seed),
+        };
+        env.insert(&vehicles)?;
+        for d in 0..per_window {
+            let actions = controller.act(&obs, plan.mode)?;
+            let out = env.step(&actions)?;
+            let done = w + 1 == plan.windows.len() && d + 1 == per_window;
+            controller.observe(&out.rewards, &out.observation, done)?;
+            reward_sum += out.rewards.iter().map(|r| f64::from(*r)).sum::<f64>();
+            reward_n += out.rewards.len() as u64;
+            decisions += 1;
+            obs = out.observation;
+            on_decision();
+        }
+        updates.push(controller.end_window()?);
+    }
+    let stats = env.finish()?;
+    Ok(EpisodeOutcome {
+        seconds: env.seconds().to_vec(),
+        stats,
+        mean_reward: if reward_n > 0 { reward_sum / reward_n as f64 } else { 0.0 },
+        decisions,
+        updates,
+    })
+}

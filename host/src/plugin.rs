@@ -78,6 +78,19 @@ pub fn resolve(name_or_path: &str) -> Result<PathBuf, LoadError> {
         .ok_or_else(|| LoadError::NotFound { name: name_or_path.into(), tried })
 }
 
+/// Whether a plugin built against plugin-api `plugin` may load into a host speaking `host`:
+/// same major, and for 0.x also the same minor (cargo's semver rules for breaking changes).
+pub fn abi_compatible(host: &str, plugin: &str) -> bool {
+    let parse = |v: &str| -> Option<(u64, u64)> {
+        let mut it = v.split('.');
+        Some((it.next()?.parse().ok()?, it.next()?.parse().ok()?))
+    };
+    match (parse(host), parse(plugin)) {
+        (Some((hm, hn)), Some((pm, pn))) => hm == pm && (hm != 0 || hn == pn),
+        _ => false,
+    }
+}
+
 /// The first lines of abi_stable's (very long) layout report.
 fn first_lines(text: &str, n: usize) -> String {
     text.lines().map(str::trim).filter(|l| !l.is_empty()).take(n).collect::<Vec<_>>().join(" / ")
@@ -110,6 +123,11 @@ impl PluginLibrary {
         })?;
         let abi_version = header.version_strings().version.to_string();
         let host = plugin_api::ABI_VERSION.to_string();
+        // Checked here, before abi_stable's own checks, so a version mismatch is reported as one
+        // (abi_stable accepts a newer 0.x minor and then fails the layout comparison instead).
+        if !abi_compatible(&host, &abi_version) {
+            return Err(LoadError::Version { path, plugin: abi_version, host });
+        }
         let module = header.init_root_module::<PluginModule_Ref>().map_err(|e| match e {
             LibraryError::IncompatibleVersionNumber { actual_version, .. } => {
                 LoadError::Version { path: path.clone(), plugin: actual_version.to_string(), host: host.clone() }
@@ -229,4 +247,24 @@ pub fn discover() -> Vec<PathBuf> {
     found.sort();
     found.dedup();
     found
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn versions_follow_cargos_breaking_change_rules() {
+        assert!(abi_compatible("0.1.0", "0.1.7"));
+        assert!(!abi_compatible("0.1.0", "0.2.0"));
+        assert!(!abi_compatible("0.2.0", "0.1.0"));
+        assert!(abi_compatible("1.2.0", "1.0.3"));
+        assert!(!abi_compatible("1.0.0", "2.0.0"));
+        assert!(!abi_compatible("0.1.0", "garbage"));
+    }
+
+    #[test]
+    fn plugin_names_map_to_library_files() {
+        assert_eq!(library_file_name("max-pressure"), "libmax_pressure.so");
+    }
 }

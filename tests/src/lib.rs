@@ -22,3 +22,97 @@ pub fn target_dir() -> PathBuf {
     let exe = std::env::current_exe().unwrap_or_default();
     exe.parent().and_then(Path::parent).map(Path::to_path_buf).unwrap_or_default()
 }
+
+/// The workspace root.
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").canonicalize().unwrap_or_default()
+}
+
+/// The `host` binary of the profile the tests were built with.
+pub fn host_bin() -> PathBuf {
+    let p = target_dir().join("host");
+    assert!(p.exists(), "{} is missing: build the workspace first (scripts/test.sh does)", p.display());
+    p
+}
+
+/// A plugin library of this workspace, e.g. `fixed-time` -> target/<profile>/libfixed_time.so.
+pub fn plugin_lib(name: &str) -> PathBuf {
+    let p = target_dir().join(format!("lib{}.so", name.replace('-', "_")));
+    assert!(p.exists(), "{} is missing: build the workspace first (scripts/test.sh does)", p.display());
+    p
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).expect("create dir");
+    for e in std::fs::read_dir(from).expect("read dir").flatten() {
+        let (src, dst) = (e.path(), to.join(e.file_name()));
+        if src.is_dir() {
+            if e.file_name() != "target" {
+                copy_dir(&src, &dst);
+            }
+        } else {
+            std::fs::copy(&src, &dst).expect("copy file");
+        }
+    }
+}
+
+/// Builds a crate the way an outside user would: copied out of the workspace into `work`, its
+/// `path = ".../plugin-api"` dependency pointed at `plugin_api` (default: this workspace's), with
+/// this workspace's Cargo.lock so dependency versions match. Returns the cdylib.
+pub fn build_outside_crate(src: &Path, work: &Path, plugin_api: Option<&Path>) -> PathBuf {
+    let name = src.file_name().expect("crate folder").to_string_lossy().into_owned();
+    let dst = work.join(&name);
+    copy_dir(src, &dst);
+    let api = plugin_api.map(Path::to_path_buf).unwrap_or_else(|| workspace_root().join("plugin-api"));
+    let manifest = dst.join("Cargo.toml");
+    let text = std::fs::read_to_string(&manifest).expect("manifest");
+    let text: String = text
+        .lines()
+        .map(|l| {
+            if l.trim_start().starts_with("plugin-api") && l.contains("path") {
+                format!("plugin-api = {{ path = {:?} }}", api.display().to_string())
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(&manifest, text + "\n[workspace]\n").expect("write manifest");
+    std::fs::copy(workspace_root().join("Cargo.lock"), dst.join("Cargo.lock")).expect("copy Cargo.lock");
+    // One target folder for every outside build keeps abi_stable compiled once.
+    let target = workspace_root().join("target/outside");
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let out = std::process::Command::new(cargo)
+        .args(["build", "--quiet", "--manifest-path"])
+        .arg(&manifest)
+        .env("CARGO_TARGET_DIR", &target)
+        .output()
+        .expect("cargo runs");
+    assert!(out.status.success(), "building {name} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    let lib = target.join("debug").join(format!("lib{}.so", name.replace('-', "_")));
+    assert!(lib.exists(), "{} was not built", lib.display());
+    lib
+}
+
+/// Runs `cargo test` in a crate that [`build_outside_crate`] copied into `work`.
+pub fn test_outside_crate(src: &Path, work: &Path) {
+    let name = src.file_name().expect("crate folder").to_string_lossy().into_owned();
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let out = std::process::Command::new(cargo)
+        .args(["test", "--quiet", "--manifest-path"])
+        .arg(work.join(&name).join("Cargo.toml"))
+        .env("CARGO_TARGET_DIR", workspace_root().join("target/outside"))
+        .output()
+        .expect("cargo runs");
+    assert!(out.status.success(), "cargo test in {name} failed:\n{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+}
+
+/// Runs the host binary with `args`; returns (exit code, stdout, stderr).
+pub fn run_host(args: &[&str]) -> (i32, String, String) {
+    let out = std::process::Command::new(host_bin()).args(args).output().expect("host runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}

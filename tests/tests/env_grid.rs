@@ -135,7 +135,7 @@ fn episode(env: &mut TrafficEnv, sumo_seed: u32, demand_seed: u64) -> Vec<host::
     let rates = env.demand().rates[0].clone();
     env.insert(&sample_window(&rates, 0.0, WINDOW_S, demand_seed)).unwrap();
     for step in 0..120u32 {
-        env.step(&vec![(step / 4) % 5; 25]).unwrap();
+        env.step(&[(step / 4) % 5; 25]).unwrap();
     }
     env.finish().unwrap();
     env.seconds().to_vec()

@@ -20,7 +20,7 @@ fn small_net(dir: &tempfile::TempDir) -> PathBuf {
     net
 }
 
-fn args(net: &PathBuf) -> Vec<String> {
+fn args(net: &std::path::Path) -> Vec<String> {
     vec!["-n".into(), net.display().to_string(), "--no-step-log".into(), "--no-warnings".into()]
 }
 
@@ -93,7 +93,7 @@ fn vehicles_routes_and_lane_reads() {
     sim.step_until(3.0).unwrap();
     assert_eq!(sim.vehicle_ids().unwrap(), vec!["v0".to_string()]);
     let lane = format!("{from}_0");
-    let set = sim.register_lanes(&[lane.clone()]).unwrap();
+    let set = sim.register_lanes(std::slice::from_ref(&lane)).unwrap();
     let length = sim.lane_length(&lane).unwrap();
     let mut zone = ZoneReading::with_len(1);
     sim.read_zone(&set, &[length], 0.1, WaitKind::SinceLastMove, &mut zone).unwrap();

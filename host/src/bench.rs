@@ -185,9 +185,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let config = format!("green_s = [{FIXED_GREEN_S:.1}]");
     let mut controller = lib.controller(env.spec(), &config, derive(args.seed, Stream::PluginInit, &[0]))?;
     let sumo = libsumo::sumo_binary("sumo");
-    let sumo_args: Vec<String> = vec![
-        "-n".into(),
-        net.display().to_string(),
+    let mut sumo_args = crate::env::quiet_args(&net);
+    sumo_args.extend([
         "-r".into(),
         routes.display().to_string(),
         "-a".into(),
@@ -198,13 +197,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         plan.sumo_seed.to_string(),
         "--time-to-teleport".into(),
         tt.to_string(),
-        "--no-step-log".into(),
-        "true".into(),
-        "--no-warnings".into(),
-        "true".into(),
-        "--duration-log.disable".into(),
-        "true".into(),
-    ];
+    ]);
     let (mut host_s, mut sumo_s, mut step_s) = (Vec::new(), Vec::new(), Vec::new());
     let (mut host_cpu, mut sumo_cpu) = (Vec::new(), Vec::new());
     for _ in 0..args.repeat.max(1) {

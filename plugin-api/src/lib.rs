@@ -28,6 +28,7 @@ pub use abi_stable;
 
 pub mod config;
 pub mod controller;
+pub mod hold;
 mod error;
 mod manifest;
 mod module;

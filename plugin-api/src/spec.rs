@@ -35,6 +35,17 @@ impl AgentSpec {
             .is_some_and(|c| *c == b'G' || *c == b'g')
     }
 
+    /// Incoming lanes (indices into `in_lanes`) every link of which is green in `action`: the
+    /// lanes whose vehicles may all go.
+    pub fn served_in_lanes(&self, action: usize) -> Vec<usize> {
+        (0..self.in_lanes.len())
+            .filter(|&lane| {
+                let mut links = (0..self.links.len()).filter(|&k| self.links[k].in_lane as usize == lane).peekable();
+                links.peek().is_some() && links.all(|k| self.link_is_green(action, k))
+            })
+            .collect()
+    }
+
     /// Incoming lanes (indices into `in_lanes`) with at least one green link in `action`.
     pub fn green_in_lanes(&self, action: usize) -> Vec<usize> {
         let mut v: Vec<usize> = (0..self.links.len())

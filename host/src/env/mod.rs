@@ -145,10 +145,12 @@ pub fn lane_features(scenario: &Scenario) -> Vec<&'static str> {
     f
 }
 
-fn base_args(scenario: &Scenario) -> Vec<String> {
+/// SUMO arguments every run of `net` uses: the network, and no step log, warnings or duration
+/// report on the console.
+pub fn quiet_args(net: &std::path::Path) -> Vec<String> {
     vec![
         "-n".into(),
-        scenario.net_file.display().to_string(),
+        net.display().to_string(),
         "--no-step-log".into(),
         "true".into(),
         "--no-warnings".into(),
@@ -168,7 +170,7 @@ impl TrafficEnv {
         if !scenario.net_file.exists() {
             return Err(net_err(format!("network file {} does not exist", scenario.net_file.display())));
         }
-        let mut sim = Simulation::load(&base_args(&scenario))
+        let mut sim = Simulation::load(&quiet_args(&scenario.net_file))
             .doing(|| format!("loading {}", scenario.net_file.display()))?;
         let known: BTreeSet<String> = sim.tls_ids().doing(|| "listing traffic lights".into())?.into_iter().collect();
         if scenario.signals.is_empty() {
@@ -376,7 +378,7 @@ impl TrafficEnv {
         if let Some(run) = self.running.take() {
             run.sim.close().doing(|| "closing the previous episode".into())?;
         }
-        let mut args = base_args(&self.scenario);
+        let mut args = quiet_args(&self.scenario.net_file);
         args.extend([
             "--seed".into(),
             sumo_seed.to_string(),

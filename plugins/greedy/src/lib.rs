@@ -1,9 +1,11 @@
 //! Greedy control: each agent runs the phase that serves the most approaching vehicles.
 //!
-//! A phase serves an incoming lane when at least one of the lane's links is green (`G` or `g`)
-//! in it; its score is the sum, over the distinct lanes it serves, of the vehicles within the
-//! detection zone (the grid's 50 m; Monaco's whole lane). This is the "greedy" baseline of Chu et
-//! al. generalised to any phase set. Ties keep the running phase, else the lowest index.
+//! A phase serves an incoming lane when every link of the lane is green (`G` or `g`) in it, so
+//! all its vehicles may go; its score is the sum, over the lanes it serves, of the vehicles
+//! within the detection zone (the grid's 50 m; Monaco's whole lane). On the grid this is exactly
+//! the "greedy" baseline of Chu et al. (phase 1, E/W right + left, counts only the left-turn
+//! lanes), generalised to any phase set. Ties keep the running phase, else the lowest index.
+use plugin_api::hold::{best_action, PhaseHold};
 use plugin_api::{
     config, export_controller, features, parse_config, ActMode, AgentSpec, Controller, ControllerPlugin, EnvSpec,
     Manifest, Observation, PluginError, PluginKind,
@@ -32,13 +34,11 @@ pub struct Greedy {
     /// Per agent and action: the incoming lanes it serves.
     served: Vec<Vec<Vec<usize>>>,
     feature: usize,
-    min_hold: u32,
-    held: Vec<u32>,
-    current: Vec<u32>,
+    hold: PhaseHold,
 }
 
 fn served_lanes(agent: &AgentSpec) -> Vec<Vec<usize>> {
-    (0..agent.n_actions()).map(|a| agent.green_in_lanes(a)).collect()
+    (0..agent.n_actions()).map(|a| agent.served_in_lanes(a)).collect()
 }
 
 /// Vehicles served by every action, given the per-lane approaching counts.
@@ -48,34 +48,22 @@ pub fn scores(served: &[Vec<usize>], vehicles: &[f32]) -> Vec<f32> {
 
 impl Controller for Greedy {
     fn start_episode(&mut self, _seed: u64) -> Result<(), PluginError> {
-        self.held.iter_mut().for_each(|h| *h = 0);
-        self.current.iter_mut().for_each(|c| *c = 0);
+        self.hold.reset();
         Ok(())
     }
 
     fn act(&mut self, obs: &Observation, _mode: ActMode) -> Result<Vec<u32>, PluginError> {
-        let mut actions = Vec::with_capacity(self.served.len());
-        for (a, served) in self.served.iter().enumerate() {
-            let choice = if self.held[a] > 0 && self.held[a] < self.min_hold {
-                self.current[a]
-            } else {
-                let v: Vec<f32> = obs.feature(a, self.feature).collect();
-                let s = scores(served, &v);
-                let best = s.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                if s[self.current[a] as usize] >= best {
-                    self.current[a]
-                } else {
-                    s.iter().position(|x| *x >= best).unwrap_or(0) as u32
-                }
-            };
-            if choice == self.current[a] {
-                self.held[a] += 1;
-            } else {
-                self.current[a] = choice;
-                self.held[a] = 1;
-            }
-            actions.push(choice);
-        }
+        let actions = self
+            .served
+            .iter()
+            .enumerate()
+            .map(|(a, served)| {
+                self.hold.next(a, |current| {
+                    let vehicles: Vec<f32> = obs.feature(a, self.feature).collect();
+                    best_action(&scores(served, &vehicles), current)
+                })
+            })
+            .collect();
         Ok(actions)
     }
 }
@@ -99,13 +87,10 @@ impl ControllerPlugin for Greedy {
             format!("min_green_s = {} must be positive", cfg.min_green_s)
         })?;
         let feature = spec.require_feature(features::VEHICLES)?;
-        let n = spec.agents.len();
         Ok(Greedy {
             served: spec.agents.iter().map(served_lanes).collect(),
             feature,
-            min_hold: ((cfg.min_green_s / spec.decision_interval_s).ceil() as u32).max(1),
-            held: vec![0; n],
-            current: vec![0; n],
+            hold: PhaseHold::new(spec.agents.len(), cfg.min_green_s, spec.decision_interval_s),
         })
     }
 }
@@ -118,13 +103,24 @@ mod tests {
     use plugin_api::testing;
 
     #[test]
-    fn a_lane_with_two_green_links_counts_once() {
+    fn a_lane_counts_once_and_only_when_all_its_links_are_green() {
         // Lane 0 has links 0 and 1, lane 1 has link 2. Phase 0 greens links 0, 1; phase 1 link 2;
-        // phase 2 links 1 and 2 (permissive g on link 1).
-        let a = testing::agent("j", &["GGr", "rrG", "rgG"], &[(0, 0), (0, 1), (1, 1)]);
+        // phase 2 links 1 and 2 (lane 0 only half served); phase 3 everything (g is green).
+        let a = testing::agent("j", &["GGr", "rrG", "rgG", "gGG"], &[(0, 0), (0, 1), (1, 1)]);
         let served = served_lanes(&a);
-        assert_eq!(served, [vec![0], vec![1], vec![0, 1]]);
-        assert_eq!(scores(&served, &[3.0, 2.0]), [3.0, 2.0, 5.0]);
+        assert_eq!(served, [vec![0], vec![1], vec![1], vec![0, 1]]);
+        assert_eq!(scores(&served, &[3.0, 2.0]), [3.0, 2.0, 2.0, 5.0]);
+    }
+
+    #[test]
+    fn on_a_grid_node_it_scores_like_chu_et_als_greedy() {
+        // Links in the grid's order (N r s l, E r s l, S r s l, W r s l) over lanes
+        // [N0, E0, E1, S0, W0, W1]; the authors' flows per phase are
+        // [N0+S0, E1+W1, E0+W0, E0+E1, W0+W1].
+        let links = [(0, 0), (0, 1), (0, 2), (1, 3), (1, 0), (2, 1), (3, 2), (3, 3), (3, 0), (4, 1), (4, 2), (5, 3)];
+        let phases = ["GGgrrrGGgrrr", "rrrGrGrrrGrG", "rrrGGrrrrGGr", "rrrGGGrrrrrr", "rrrrrrrrrGGG"];
+        let a = testing::agent("nt13", &phases, &links);
+        assert_eq!(served_lanes(&a), [vec![0, 3], vec![2, 5], vec![1, 4], vec![1, 2], vec![4, 5]]);
     }
 
     #[test]

@@ -6,6 +6,7 @@
 //! over the links it shows green (`G` or `g`); a lane with two green links counts twice, as it
 //! feeds two movements. Ties keep the running phase when it is among the best, otherwise take
 //! the lowest action index. A phase is held at least `min_green_s`.
+use plugin_api::hold::{best_action, PhaseHold};
 use plugin_api::{
     config, export_controller, features, parse_config, ActMode, AgentSpec, Controller, ControllerPlugin, EnvSpec,
     Manifest, Observation, PluginError, PluginKind,
@@ -20,6 +21,16 @@ pub struct Config {
     pub min_green_s: f64,
     /// Which incoming queue to use: `lane` (whole lane) or `zone` (the detection zone only).
     pub queue: QueueSource,
+    /// `links`: every green link adds its pressure; `lanes`: only lanes whose links are all green
+    /// count, each with its queue minus the mean queue of its exits.
+    pub count: Count,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Count {
+    Links,
+    Lanes,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
@@ -31,7 +42,7 @@ pub enum QueueSource {
 
 impl Default for Config {
     fn default() -> Self {
-        Config { min_green_s: 5.0, queue: QueueSource::Lane }
+        Config { min_green_s: 5.0, queue: QueueSource::Lane, count: Count::Links }
     }
 }
 
@@ -40,15 +51,33 @@ pub const CONFIG_SCHEMA: &str = r#"# max-pressure
 min_green_s = 5.0
 # Incoming queue used for pressure: "lane" (whole lane) or "zone" (detection zone).
 queue = "lane"
+# "links": every green link adds (incoming - outgoing queue); "lanes": only lanes whose links
+# are all green count, each with its queue minus the mean queue of its exits.
+count = "links"
 "#;
 
 pub struct MaxPressure {
     agents: Vec<AgentSpec>,
     feature: usize,
-    min_hold: u32,
-    /// Decisions the current phase has been held, per agent.
-    held: Vec<u32>,
-    current: Vec<u32>,
+    hold: PhaseHold,
+    count: Count,
+}
+
+/// Pressure of every action, counting only fully served lanes: queue minus the mean queue of the
+/// lane's exits.
+pub fn lane_pressures(agent: &AgentSpec, in_queue: &[f32], out_queue: &[f32]) -> Vec<f32> {
+    (0..agent.n_actions())
+        .map(|action| {
+            agent
+                .served_in_lanes(action)
+                .into_iter()
+                .map(|lane| {
+                    let outs: Vec<f32> = agent.links.iter().filter(|l| l.in_lane as usize == lane).map(|l| out_queue[l.out_lane as usize]).collect();
+                    in_queue[lane] - outs.iter().sum::<f32>() / outs.len().max(1) as f32
+                })
+                .sum()
+        })
+        .collect()
 }
 
 /// Pressure of every action of one agent.
@@ -66,39 +95,28 @@ pub fn phase_pressures(agent: &AgentSpec, in_queue: &[f32], out_queue: &[f32]) -
         .collect()
 }
 
-/// The best action: highest value; ties keep `current` if it is among them, else lowest index.
-pub fn best_action(values: &[f32], current: u32) -> u32 {
-    let best = values.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    if values.get(current as usize).is_some_and(|v| *v >= best) {
-        return current;
-    }
-    values.iter().position(|v| *v >= best).unwrap_or(0) as u32
-}
-
 impl Controller for MaxPressure {
     fn start_episode(&mut self, _seed: u64) -> Result<(), PluginError> {
-        self.held.iter_mut().for_each(|h| *h = 0);
-        self.current.iter_mut().for_each(|c| *c = 0);
+        self.hold.reset();
         Ok(())
     }
 
     fn act(&mut self, obs: &Observation, _mode: ActMode) -> Result<Vec<u32>, PluginError> {
-        let mut actions = Vec::with_capacity(self.agents.len());
-        for (a, agent) in self.agents.iter().enumerate() {
-            let choice = if self.held[a] > 0 && self.held[a] < self.min_hold {
-                self.current[a]
-            } else {
-                let queue: Vec<f32> = obs.feature(a, self.feature).collect();
-                best_action(&phase_pressures(agent, &queue, obs.out_queue(a)), self.current[a])
-            };
-            if choice == self.current[a] {
-                self.held[a] += 1;
-            } else {
-                self.current[a] = choice;
-                self.held[a] = 1;
-            }
-            actions.push(choice);
-        }
+        let actions = self
+            .agents
+            .iter()
+            .enumerate()
+            .map(|(a, agent)| {
+                self.hold.next(a, |current| {
+                    let queue: Vec<f32> = obs.feature(a, self.feature).collect();
+                    let p = match self.count {
+                        Count::Links => phase_pressures(agent, &queue, obs.out_queue(a)),
+                        Count::Lanes => lane_pressures(agent, &queue, obs.out_queue(a)),
+                    };
+                    best_action(&p, current)
+                })
+            })
+            .collect();
         Ok(actions)
     }
 }
@@ -125,13 +143,11 @@ impl ControllerPlugin for MaxPressure {
             QueueSource::Lane => features::LANE_QUEUE,
             QueueSource::Zone => features::QUEUE,
         })?;
-        let n = spec.agents.len();
         Ok(MaxPressure {
             agents: spec.agents.to_vec(),
             feature,
-            min_hold: ((cfg.min_green_s / spec.decision_interval_s).ceil() as u32).max(1),
-            held: vec![0; n],
-            current: vec![0; n],
+            hold: PhaseHold::new(spec.agents.len(), cfg.min_green_s, spec.decision_interval_s),
+            count: cfg.count,
         })
     }
 }
@@ -163,6 +179,20 @@ mod tests {
     }
 
     #[test]
+    fn lane_pressures_by_hand() {
+        let (spec, _) = setup("");
+        // Phase 0 greens both links of lane 0: 4 - (1 + 2) / 2 = 2.5; lane 1 (link 2) is red.
+        // Phase 1 greens lane 1's only link: 3 - 2 = 1.
+        assert_eq!(lane_pressures(&spec.agents[0], &[4.0, 3.0], &[1.0, 2.0]), [2.5, 1.0]);
+        // A phase that greens only one of lane 0's two links serves no lane.
+        let a = testing::agent("j", &["Grr", "GrG"], &[(0, 0), (0, 1), (1, 1)]);
+        assert_eq!(lane_pressures(&a, &[4.0, 3.0], &[1.0, 2.0]), [0.0, 1.0]);
+        let (spec, _) = setup("count = \"lanes\"");
+        assert!(MaxPressure::create(&spec, "count = \"lanes\"", 0).is_ok());
+        assert!(MaxPressure::create(&spec, "count = \"movements\"", 0).is_err());
+    }
+
+    #[test]
     fn picks_the_largest_pressure_and_keeps_the_phase_on_ties() {
         let (spec, mut mp) = setup("");
         let mut obs = testing::observation(&spec);
@@ -175,7 +205,6 @@ mod tests {
         assert_eq!(mp.act(&obs, ActMode::Eval).unwrap(), [1]);
         testing::set_lane(&mut obs, 0, 1, 1, 0.0);
         assert_eq!(mp.act(&obs, ActMode::Eval).unwrap(), [0]);
-        assert_eq!(best_action(&[1.0, 1.0, 0.0], 2), 0);
     }
 
     #[test]

@@ -40,6 +40,10 @@ pub struct BenchArgs {
     pub repeat: u32,
     #[arg(long, default_value_t = 42)]
     pub seed: u64,
+    /// Further episodes run after the timings, recording resident memory after each (nothing is
+    /// kept between them), to show the episode loop does not grow.
+    #[arg(long, default_value_t = 20)]
+    pub memory_episodes: u32,
     /// Folder for the route file and bench.json.
     #[arg(long, default_value = "out/bench")]
     pub out: PathBuf,
@@ -66,6 +70,8 @@ pub struct BenchResult {
     pub sumo_cpu_s: Vec<f64>,
     pub cpu_ratio: f64,
     pub host_peak_rss_mb: Option<f64>,
+    /// Resident memory (MB) after each memory episode.
+    pub rss_after_episode_mb: Vec<f64>,
 }
 
 /// CPU seconds used so far by this process (`who = RUSAGE_SELF`) or its waited-for children.
@@ -218,6 +224,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         }
         step_s.push(libsumo_step_only(&sumo_args, args.horizon)?);
     }
+    let mut rss = Vec::new();
+    for _ in 0..args.memory_episodes {
+        run_episode(&mut env, &mut controller, &plan, || {})?;
+        rss.extend(crate::memory_mb().map(|m| m.0));
+    }
     let (hm, sm, lm) = (median(&host_s), median(&sumo_s), median(&step_s));
     let result = BenchResult {
         network: env.scenario().name.clone(),
@@ -236,6 +247,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         host_cpu_s: host_cpu,
         sumo_cpu_s: sumo_cpu,
         host_peak_rss_mb: crate::memory_mb().map(|m| m.1),
+        rss_after_episode_mb: rss,
     };
     let json = serde_json::to_string_pretty(&result)?;
     networks::write_atomic(&args.out.join("bench.json"), json.as_bytes())?;

@@ -152,6 +152,9 @@ fn bad_input_ends_in_a_clear_message_and_a_nonzero_exit() {
     fails_with(&["run", "--plugin", "fixed-time", "--demand-dir", &dd], &["Uniform.csv", "line 2"]);
     std::fs::remove_file(demand.join("Uniform.csv")).unwrap();
     fails_with(&["run", "--plugin", "fixed-time", "--demand-dir", &dd], &["missing Uniform.csv"]);
+    // An edge the network lacks is a typo, not an unroutable pair: fatal, with the group named.
+    std::fs::write(demand.join("Uniform.csv"), "origin_edge,dest_edge,veh_per_hour\nnp1_nt1,nt5_np66,10\n").unwrap();
+    fails_with(&["run", "--plugin", "fixed-time", "--demand-dir", &dd], &["nt5_np66", "groups Uniform", "edges the network does not have"]);
     // A library that is not a plugin.
     let sumo_lib = libsumo::sumo_home().join("lib64/libsumocpp.so").display().to_string();
     fails_with(&["run", "--plugin", &sumo_lib], &["not a drmarl plugin"]);

@@ -261,12 +261,31 @@ impl TrafficEnv {
         let demand = DemandTable::new(scenario.evaluation_groups());
         let vt = &scenario.vehicle_type;
         sim.define_vehicle_type(&vehicle_type(vt)).doing(|| "defining the vehicle type".into())?;
+        // SUMO raises an error for an edge it does not know (a typo in a demand file: fatal) and
+        // returns an empty route when the edges exist but do not connect (skipped and reported).
         let mut routes = Vec::with_capacity(demand.pairs.len());
-        for (o, d) in &demand.pairs {
+        let mut unknown = Vec::new();
+        for (p, (o, d)) in demand.pairs.iter().enumerate() {
             routes.push(match sim.find_route(o, d, &vt.id) {
                 Ok(edges) if !edges.is_empty() => Some(edges),
-                _ => None,
+                Ok(_) => None,
+                Err(e) => {
+                    let groups: Vec<&str> = demand
+                        .rates
+                        .iter()
+                        .zip(&demand.group_names)
+                        .filter(|(r, _)| r[p] > 0.0)
+                        .map(|(_, n)| n.as_str())
+                        .collect();
+                    unknown.push(format!("{o} -> {d} (groups {}): {e}", groups.join(", ")));
+                    None
+                }
             });
+        }
+        if !unknown.is_empty() {
+            let n = unknown.len();
+            unknown.truncate(5);
+            return Err(net_err(format!("{n} demand pair(s) name edges the network does not have: {}", unknown.join("; "))));
         }
         sim.close().doing(|| "closing the inspection run".into())?;
 

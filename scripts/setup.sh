@@ -1,13 +1,17 @@
 #!/usr/bin/env bash
-# Installs the real parts drmarl runs on into a cache outside the checkout:
-#   SUMO 1.28.0 (eclipse-sumo wheel) in a Python virtual environment keyed by version.
-# Idempotent: a second run only checks what is there and takes seconds.
-# Prints nothing on stdout but `export` lines, so `eval "$(scripts/setup.sh)"` works.
+# Installs the real parts drmarl runs on into one cached Python environment outside the checkout:
+#   SUMO 1.28.0 (eclipse-sumo wheel): sumo, netconvert, libsumo's headers and libsumocpp.so
+#   torch 2.13.0 (the PyPI wheel): libtorch for tch 0.26, which needs exactly this version
+# Each component is installed once and marked done by version; a second run takes seconds.
+# Prints only `export` lines on stdout, so `eval "$(scripts/setup.sh)"` prepares a shell for cargo:
+# SUMO_HOME for the libsumo binding, and LIBTORCH_USE_PYTORCH=1 with the environment's python
+# first on PATH for torch-sys. `DRMARL_NO_TORCH=1` skips torch (the baselines do not need it).
 set -euo pipefail
 
 SUMO_VERSION=1.28.0
+TORCH_VERSION=2.13.0
 CACHE="${DRMARL_CACHE:-$HOME/.cache/drmarl}"
-VENV="$CACHE/sumo-$SUMO_VERSION"
+VENV="$CACHE/env"
 log() { echo "setup: $*" >&2; }
 
 # SUMO's binaries need a few X/GL libraries even headless (toolchain.md §A).
@@ -22,17 +26,29 @@ if ((${#missing[@]})); then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libgl1 libx11-6 libxext6 libxrender1 >&2
 fi
 
-if [ ! -f "$VENV/.complete" ]; then
-  log "installing eclipse-sumo==$SUMO_VERSION into $VENV"
-  rm -rf "$VENV"
+if [ ! -x "$VENV/bin/python" ]; then
+  log "creating the Python environment $VENV"
   python3 -m venv "$VENV"
-  "$VENV/bin/pip" install -q --disable-pip-version-check "eclipse-sumo==$SUMO_VERSION" >&2
-  touch "$VENV/.complete"
+fi
+pip_install() {  # name version marker
+  if [ ! -f "$VENV/.$3" ]; then
+    log "installing $1==$2 into $VENV (once)"
+    "$VENV/bin/python" -m pip install -q --disable-pip-version-check "$1==$2" >&2
+    touch "$VENV/.$3"
+  fi
+}
+pip_install eclipse-sumo "$SUMO_VERSION" "sumo-$SUMO_VERSION.ok"
+if [ -z "${DRMARL_NO_TORCH:-}" ]; then
+  pip_install torch "$TORCH_VERSION" "torch-$TORCH_VERSION.ok"
 fi
 
 SUMO_HOME="$("$VENV/bin/python" -c 'import sumo; print(sumo.SUMO_HOME)')"
 [ -f "$SUMO_HOME/lib64/libsumocpp.so" ] || { log "error: $SUMO_HOME/lib64/libsumocpp.so missing; delete $VENV and rerun"; exit 1; }
-# The libsumo build script reads this file when SUMO_HOME is not set, so a plain
-# `cargo build` works after setup without exporting anything.
+# The libsumo build script reads this file when SUMO_HOME is not set.
 printf '%s\n' "$SUMO_HOME" > "$CACHE/sumo-home"
 echo "export SUMO_HOME=$SUMO_HOME"
+if [ -z "${DRMARL_NO_TORCH:-}" ]; then
+  echo "export VIRTUAL_ENV=$VENV"
+  echo "export PATH=$VENV/bin:\$PATH"
+  echo "export LIBTORCH_USE_PYTORCH=1"
+fi

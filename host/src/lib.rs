@@ -12,6 +12,7 @@ pub mod report;
 pub mod rollout;
 pub mod scenario;
 pub mod seeds;
+pub mod train;
 
 /// Resident memory of this process now and at its peak (VmRSS, VmHWM) in MB, on Linux.
 pub fn memory_mb() -> Option<(f64, f64)> {

@@ -27,6 +27,15 @@ impl JsonlSink {
         }
         Ok(JsonlSink { file: std::io::BufWriter::new(std::fs::File::create(path)?) })
     }
+
+    /// Appends to an existing log (a resumed run), or creates it.
+    pub fn append(path: &Path) -> std::io::Result<JsonlSink> {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+        Ok(JsonlSink { file: std::io::BufWriter::new(file) })
+    }
 }
 
 struct Tagged<'a> {

@@ -68,3 +68,50 @@ pub fn set_out(obs: &mut Observation, a: usize, o: usize, value: f32) {
     let i = obs.out_offsets[a] as usize + o;
     obs.out_queue[i] = value;
 }
+
+/// A `rows × cols` grid shaped like the paper's: per node 6 incoming lanes
+/// `[N0, E0, E1, S0, W0, W1]`, 12 links and the 5 phases of the 5x5 grid, neighbours in the order
+/// N, E, S, W; every lane feature of the host (`wave`, `wait`, `vehicles`, `queue`, `lane_queue`).
+pub fn grid_spec(rows: u32, cols: u32) -> EnvSpec {
+    const PHASES: [&str; 5] = ["GGgrrrGGgrrr", "rrrGrGrrrGrG", "rrrGGrrrrGGr", "rrrGGGrrrrrr", "rrrrrrrrrGGG"];
+    const LINKS: [(u32, u32); 12] = [(0, 0), (0, 1), (0, 2), (1, 3), (1, 0), (2, 1), (3, 2), (3, 3), (3, 0), (4, 1), (4, 2), (5, 3)];
+    let mut agents = Vec::new();
+    for r in 0..rows as i64 {
+        for c in 0..cols as i64 {
+            let mut a = agent(&format!("nt{}", r * cols as i64 + c + 1), &PHASES, &LINKS);
+            let mut n = Vec::new();
+            for (dr, dc) in [(1, 0), (0, 1), (-1, 0), (0, -1)] {
+                let (rr, cc) = (r + dr, c + dc);
+                if (0..rows as i64).contains(&rr) && (0..cols as i64).contains(&cc) {
+                    n.push((rr * cols as i64 + cc) as u32);
+                }
+            }
+            a.neighbours = n.into();
+            a.grid_pos = abi_stable::std_types::RSome(crate::GridPos { row: r as u32, col: c as u32 });
+            agents.push(a);
+        }
+    }
+    let mut s = spec(agents, &[crate::features::WAVE, crate::features::WAIT, crate::features::VEHICLES, crate::features::QUEUE, crate::features::LANE_QUEUE]);
+    s.layout = crate::Layout::Grid { rows, cols };
+    s
+}
+
+/// An observation of `spec` with every value drawn from `seed` (features in [0, 2), queues in
+/// [0, 8)), for tests that need varied inputs.
+pub fn varied_observation(spec: &EnvSpec, seed: u64) -> Observation {
+    let mut obs = observation(spec);
+    let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next = || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        (x >> 11) as f32 / (1u64 << 53) as f32
+    };
+    for v in obs.lanes.iter_mut() {
+        *v = 2.0 * next();
+    }
+    for v in obs.out_queue.iter_mut() {
+        *v = (8.0 * next()).floor();
+    }
+    obs
+}

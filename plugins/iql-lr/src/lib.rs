@@ -1,0 +1,461 @@
+//! IQL-LR: independent Q-learning with a linear Q-function per intersection (Chu et al. 2019's
+//! IQL-LR; algorithms.md §2.5). See README.md for the configuration.
+//!
+//! ```text
+//! Q_i(s)    = s W_i + b_i                 s = [own and neighbours' waves, own waits]
+//! target    = r + γ (1 − done) max_a' Q_i(s', a')      (same network, no gradient)
+//! loss_i    = mean over a minibatch of (Q_i(s, a) − target)²
+//! ```
+//! Each agent has a replay buffer of the last `buffer_size` transitions. Every `update_every`
+//! decisions, once the buffer holds a minibatch, `updates_per_call` TF1-Adam steps run, each on
+//! `batch_size` transitions drawn without replacement per agent. Exploration is ε-greedy with ε
+//! falling linearly from `epsilon_init` to `epsilon_min` over `epsilon_decay_steps` decisions;
+//! evaluation is greedy. The replay buffer and ε's position are part of the checkpoint, so a
+//! resumed run continues exactly.
+use plugin_api::{
+    config, parse_config, ActMode, Controller, ControllerPlugin, EnvSpec, Manifest, Observation, PluginError, PluginKind, Stat,
+    UpdateReport,
+};
+use rand::seq::index::sample;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rl_common::agent::RewardMode;
+use rl_common::checkpoint;
+use rl_common::device::{self, DeviceChoice};
+use rl_common::inputs::InputLayout;
+use rl_common::nn::{action_mask, agent_weights, init_rng, Params};
+use rl_common::optim::{clip_grad_norm_per_agent, AdamTf1};
+use rl_common::returns::scale_reward;
+use rl_common::sampling::argmax;
+use serde::Deserialize;
+use tch::{Device, Kind, Tensor};
+
+pub const CONFIG_SCHEMA: &str = include_str!("../config.toml");
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub gamma: f32,
+    pub lr: f64,
+    pub adam_epsilon: f64,
+    pub max_grad_norm: f64,
+    pub buffer_size: usize,
+    pub batch_size: usize,
+    pub update_every: usize,
+    pub updates_per_call: usize,
+    pub epsilon_init: f64,
+    pub epsilon_min: f64,
+    pub epsilon_decay_steps: u64,
+    pub reward: RewardMode,
+    pub reward_norm: f32,
+    pub reward_clip: f32,
+    pub device: DeviceChoice,
+    pub threads: usize,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            gamma: 0.99,
+            lr: 1e-4,
+            adam_epsilon: 1e-8,
+            max_grad_norm: 40.0,
+            buffer_size: 1000,
+            batch_size: 20,
+            update_every: 20,
+            updates_per_call: 10,
+            epsilon_init: 1.0,
+            epsilon_min: 0.01,
+            epsilon_decay_steps: 500_000,
+            reward: RewardMode::Local,
+            reward_norm: 3000.0,
+            reward_clip: 2.0,
+            device: DeviceChoice::Cpu,
+            threads: 1,
+        }
+    }
+}
+
+impl Config {
+    fn check(&self) -> Result<(), PluginError> {
+        config::check(self.gamma > 0.0 && self.gamma <= 1.0, || format!("gamma = {} must be in (0, 1]", self.gamma))?;
+        config::check(self.lr > 0.0 && self.lr.is_finite(), || format!("lr = {} must be positive", self.lr))?;
+        config::check(self.adam_epsilon > 0.0 && self.max_grad_norm > 0.0, || "adam_epsilon and max_grad_norm must be positive".into())?;
+        config::check(self.batch_size >= 1 && self.buffer_size >= self.batch_size, || {
+            format!("need 1 <= batch_size ({}) <= buffer_size ({})", self.batch_size, self.buffer_size)
+        })?;
+        config::check(self.update_every >= 1 && self.updates_per_call >= 1, || "update_every and updates_per_call must be at least 1".into())?;
+        config::check((0.0..=1.0).contains(&self.epsilon_init) && (0.0..=1.0).contains(&self.epsilon_min), || "epsilons must be in [0, 1]".into())?;
+        config::check(self.epsilon_decay_steps >= 1, || "epsilon_decay_steps must be at least 1".into())?;
+        config::check(self.reward_norm > 0.0 && self.reward_clip > 0.0, || "reward_norm and reward_clip must be positive".into())?;
+        config::check(self.threads > 0, || "threads must be at least 1".into())
+    }
+
+    /// ε after `steps` training decisions.
+    pub fn epsilon(&self, steps: u64) -> f64 {
+        let frac = (steps as f64 / self.epsilon_decay_steps as f64).min(1.0);
+        self.epsilon_init + (self.epsilon_min - self.epsilon_init) * frac
+    }
+}
+
+/// The last `cap` transitions of every agent, stored flat: states `[cap][A][D]`.
+struct Replay {
+    cap: usize,
+    agents: usize,
+    dim: usize,
+    len: usize,
+    next: usize,
+    s: Vec<f32>,
+    a: Vec<i64>,
+    r: Vec<f32>,
+    s2: Vec<f32>,
+    done: Vec<f32>,
+}
+
+impl Replay {
+    fn new(cap: usize, agents: usize, dim: usize) -> Self {
+        Replay {
+            cap,
+            agents,
+            dim,
+            len: 0,
+            next: 0,
+            s: vec![0.0; cap * agents * dim],
+            a: vec![0; cap * agents],
+            r: vec![0.0; cap * agents],
+            s2: vec![0.0; cap * agents * dim],
+            done: vec![0.0; cap],
+        }
+    }
+
+    fn push(&mut self, s: &[f32], a: &[u32], r: &[f32], s2: &[f32], done: bool) {
+        let (i, ad) = (self.next, self.agents * self.dim);
+        self.s[i * ad..(i + 1) * ad].copy_from_slice(s);
+        self.s2[i * ad..(i + 1) * ad].copy_from_slice(s2);
+        for k in 0..self.agents {
+            self.a[i * self.agents + k] = i64::from(a[k]);
+            self.r[i * self.agents + k] = r[k];
+        }
+        self.done[i] = if done { 1.0 } else { 0.0 };
+        self.next = (self.next + 1) % self.cap;
+        self.len = (self.len + 1).min(self.cap);
+    }
+
+    /// A minibatch with indices drawn per agent: (s, a, r, s', done), each `[A, B, ·]`.
+    fn minibatch(&self, batch: usize, rng: &mut ChaCha8Rng, device: Device) -> [Tensor; 5] {
+        let (n, d) = (self.agents, self.dim);
+        let (mut s, mut a, mut r, mut s2, mut done) =
+            (Vec::with_capacity(n * batch * d), Vec::with_capacity(n * batch), Vec::with_capacity(n * batch), Vec::with_capacity(n * batch * d), Vec::with_capacity(n * batch));
+        for k in 0..n {
+            for i in sample(rng, self.len, batch).into_iter() {
+                let row = (i * n + k) * d;
+                s.extend_from_slice(&self.s[row..row + d]);
+                s2.extend_from_slice(&self.s2[row..row + d]);
+                a.push(self.a[i * n + k]);
+                r.push(self.r[i * n + k]);
+                done.push(self.done[i]);
+            }
+        }
+        let (n, b, d) = (n as i64, batch as i64, d as i64);
+        [
+            Tensor::from_slice(&s).reshape([n, b, d]).to_device(device),
+            Tensor::from_slice(&a).reshape([n, b]).to_device(device),
+            Tensor::from_slice(&r).reshape([n, b]).to_device(device),
+            Tensor::from_slice(&s2).reshape([n, b, d]).to_device(device),
+            Tensor::from_slice(&done).reshape([n, b]).to_device(device),
+        ]
+    }
+}
+
+pub struct IqlLr {
+    cfg: Config,
+    layout: InputLayout,
+    device: Device,
+    params: Params,
+    w: Tensor,
+    b: Tensor,
+    mask: Tensor,
+    opt: AdamTf1,
+    replay: Replay,
+    rng: ChaCha8Rng,
+    /// Training decisions taken (ε's clock).
+    steps: u64,
+    since_update: usize,
+    /// The state and actions of the decision awaiting its reward.
+    pending: Option<(Vec<f32>, Vec<u32>)>,
+    frozen: bool,
+    losses: Vec<f64>,
+    shape: serde_json::Value,
+}
+
+impl IqlLr {
+    /// Every agent's state vector, `[A × D]`: waves then waits, each padded to the widest agent.
+    fn state(&self, obs: &Observation) -> Vec<f32> {
+        let (wave, wait) = (self.layout.wave_input(obs), self.layout.wait_input(obs));
+        let (w, t) = (self.layout.max_wave, self.layout.max_wait);
+        let mut out = Vec::with_capacity(self.layout.n_agents * (w + t));
+        for a in 0..self.layout.n_agents {
+            out.extend_from_slice(&wave[a * w..(a + 1) * w]);
+            if t > 0 {
+                out.extend_from_slice(&wait[a * t..(a + 1) * t]);
+            }
+        }
+        out
+    }
+
+    fn dim(&self) -> usize {
+        self.layout.max_wave + self.layout.max_wait
+    }
+
+    /// Q-values `[A, B, K]` of states `[A, B, D]`, invalid actions masked to −1e9.
+    fn q(&self, s: &Tensor) -> Tensor {
+        s.matmul(&self.w) + self.b.unsqueeze(1) + &self.mask
+    }
+
+    fn sgd_step(&mut self) {
+        let [s, a, r, s2, done] = self.replay.minibatch(self.cfg.batch_size, &mut self.rng, self.device);
+        let target = tch::no_grad(|| {
+            let best = self.q(&s2).amax(2, false);
+            &r + (1.0 - &done) * best * f64::from(self.cfg.gamma)
+        });
+        let q_a = self.q(&s).gather(2, &a.unsqueeze(2), false).squeeze_dim(2);
+        let per_agent = (&q_a - &target).square().mean_dim(1, false, Kind::Float);
+        let loss = per_agent.sum(Kind::Float);
+        self.params.zero_grad();
+        loss.backward();
+        let mut grads: Vec<Tensor> = self.params.tensors.iter().map(|t| t.grad().copy()).collect();
+        let _ = clip_grad_norm_per_agent(&mut grads, self.cfg.max_grad_norm);
+        self.opt.step(&self.params.tensors, &grads);
+        self.losses.push(per_agent.mean(Kind::Float).double_value(&[]));
+    }
+}
+
+impl Controller for IqlLr {
+    fn start_episode(&mut self, seed: u64) -> Result<(), PluginError> {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.pending = None;
+        Ok(())
+    }
+
+    fn act(&mut self, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
+        if obs.n_agents() != self.layout.n_agents {
+            return Err(PluginError::incompatible(format!("observation has {} agents, the controller {}", obs.n_agents(), self.layout.n_agents)));
+        }
+        let s = self.state(obs);
+        let (n, d) = (self.layout.n_agents, self.dim());
+        let q = tch::no_grad(|| self.q(&Tensor::from_slice(&s).reshape([n as i64, 1, d as i64]).to_device(self.device)));
+        let q: Vec<f32> = Vec::try_from(q.to_device(Device::Cpu).flatten(0, -1)).unwrap_or_default();
+        let k = self.layout.max_actions;
+        let training = mode == ActMode::Train && !self.frozen;
+        let eps = if training { self.cfg.epsilon(self.steps) } else { 0.0 };
+        let actions: Vec<u32> = (0..n)
+            .map(|a| {
+                let na = self.layout.n_actions[a];
+                if training && self.rng.random::<f64>() < eps {
+                    self.rng.random_range(0..na) as u32
+                } else {
+                    argmax(&q[a * k..a * k + na])
+                }
+            })
+            .collect();
+        if training {
+            self.steps += 1;
+            self.pending = Some((s, actions.clone()));
+        } else {
+            self.pending = None;
+        }
+        Ok(actions)
+    }
+
+    fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
+        let Some((s, a)) = self.pending.take() else { return Ok(()) };
+        let shaped: Vec<f32> = match self.cfg.reward {
+            RewardMode::Local => rewards.to_vec(),
+            RewardMode::Global => vec![rewards.iter().sum(); rewards.len()],
+        };
+        let r: Vec<f32> = shaped.iter().map(|x| scale_reward(*x, self.cfg.reward_norm, self.cfg.reward_clip)).collect();
+        let s2 = self.state(next);
+        self.replay.push(&s, &a, &r, &s2, done);
+        self.since_update += 1;
+        if self.since_update >= self.cfg.update_every {
+            self.since_update = 0;
+            if self.replay.len >= self.cfg.batch_size {
+                for _ in 0..self.cfg.updates_per_call {
+                    self.sgd_step();
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn end_window(&mut self) -> Result<UpdateReport, PluginError> {
+        // Updates run on IQL-LR's own schedule in `observe`; report what happened in the window.
+        let losses = std::mem::take(&mut self.losses);
+        if losses.is_empty() {
+            return Ok(UpdateReport::default());
+        }
+        Ok(UpdateReport {
+            updated: true,
+            stats: vec![
+                Stat { name: "loss/td".into(), value: losses.iter().sum::<f64>() / losses.len() as f64 },
+                Stat { name: "train/epsilon".into(), value: self.cfg.epsilon(self.steps) },
+                Stat { name: "train/sgd_steps".into(), value: losses.len() as f64 },
+            ]
+            .into(),
+        })
+    }
+
+    fn save(&self) -> Result<Vec<u8>, PluginError> {
+        let r = &self.replay;
+        let meta = serde_json::json!({
+            "plugin": "iql-lr", "version": 1, "shape": self.shape, "steps": self.steps,
+            "since_update": self.since_update, "replay_len": r.len, "replay_next": r.next,
+        });
+        let mut t = self.params.named();
+        t.extend(self.opt.state("adam"));
+        t.push(("replay.s".into(), Tensor::from_slice(&r.s)));
+        t.push(("replay.a".into(), Tensor::from_slice(&r.a)));
+        t.push(("replay.r".into(), Tensor::from_slice(&r.r)));
+        t.push(("replay.s2".into(), Tensor::from_slice(&r.s2)));
+        t.push(("replay.done".into(), Tensor::from_slice(&r.done)));
+        checkpoint::to_bytes(&meta, &t)
+    }
+
+    fn load(&mut self, bytes: &[u8]) -> Result<(), PluginError> {
+        let (meta, named) = checkpoint::from_bytes(bytes)?;
+        checkpoint::expect_meta(&meta, "plugin", &serde_json::json!("iql-lr"))?;
+        checkpoint::expect_meta(&meta, "shape", &self.shape)?;
+        self.params.load(&named).map_err(PluginError::checkpoint)?;
+        self.opt.load_state("adam", &named).map_err(PluginError::checkpoint)?;
+        let get_f = |k: &str| -> Result<Vec<f32>, PluginError> {
+            Vec::<f32>::try_from(checkpoint::tensor(&named, k)?).map_err(|e| PluginError::checkpoint(e.to_string()))
+        };
+        let num = |k: &str| meta.get(k).and_then(|v| v.as_u64()).ok_or_else(|| PluginError::checkpoint(format!("checkpoint lacks {k}")));
+        let r = &mut self.replay;
+        let (s, s2, rr, done) = (get_f("replay.s")?, get_f("replay.s2")?, get_f("replay.r")?, get_f("replay.done")?);
+        let a = Vec::<i64>::try_from(checkpoint::tensor(&named, "replay.a")?).map_err(|e| PluginError::checkpoint(e.to_string()))?;
+        if s.len() != r.s.len() || a.len() != r.a.len() || done.len() != r.done.len() {
+            return Err(PluginError::checkpoint("replay buffer of another size (buffer_size differs)"));
+        }
+        (r.s, r.s2, r.r, r.a, r.done) = (s, s2, rr, a, done);
+        r.len = num("replay_len")? as usize;
+        r.next = num("replay_next")? as usize;
+        self.steps = num("steps")?;
+        self.since_update = num("since_update")? as usize;
+        Ok(())
+    }
+
+    fn set_frozen(&mut self, frozen: bool) {
+        self.frozen = frozen;
+        self.pending = None;
+    }
+}
+
+impl ControllerPlugin for IqlLr {
+    fn manifest() -> Manifest {
+        Manifest {
+            name: "iql-lr".into(),
+            kind: PluginKind::Controller,
+            version: env!("CARGO_PKG_VERSION").into(),
+            description: "independent Q-learning with a linear Q-function per agent, replay and epsilon-greedy".into(),
+            learns: true,
+            needs: vec!["lane feature: wave".into(), "lane feature: wait (optional)".into()].into(),
+            config_schema: CONFIG_SCHEMA.into(),
+        }
+    }
+
+    fn create(spec: &EnvSpec, text: &str, seed: u64) -> Result<Self, PluginError> {
+        let cfg: Config = parse_config(text)?;
+        cfg.check()?;
+        let device = device::select(cfg.device, cfg.threads, "iql-lr");
+        let layout = InputLayout::new(spec, 1.0)?;
+        let d = layout.max_wave + layout.max_wait;
+        let mut rng = init_rng(seed);
+        let mut params = Params::default();
+        // Waves and waits are laid out [wave (max_wave) | wait (max_wait)]; an agent's real rows are
+        // its wave rows and its wait rows, so build the weights in two blocks.
+        let wave = agent_weights(&layout.wave_dims, layout.max_wave, layout.max_actions, &mut rng, device);
+        let w0 = if layout.max_wait > 0 {
+            let wait = agent_weights(&layout.wait_dims, layout.max_wait, layout.max_actions, &mut rng, device);
+            Tensor::cat(&[wave, wait], 1)
+        } else {
+            wave
+        };
+        let w = params.add("q.w", w0);
+        let b = params.add("q.b", Tensor::zeros([layout.n_agents as i64, layout.max_actions as i64], (Kind::Float, device)));
+        let mask = action_mask(&layout.n_actions, layout.max_actions, device);
+        let opt = AdamTf1::new(&params.tensors, cfg.lr, cfg.adam_epsilon);
+        let replay = Replay::new(cfg.buffer_size, layout.n_agents, d);
+        let shape = serde_json::json!({
+            "agents": layout.n_agents, "actions": layout.n_actions, "wave": layout.wave_dims, "wait": layout.wait_dims,
+            "network": spec.network.as_str(), "buffer_size": cfg.buffer_size,
+        });
+        Ok(IqlLr {
+            cfg,
+            layout,
+            device,
+            params,
+            w,
+            b,
+            mask,
+            opt,
+            replay,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x1011),
+            steps: 0,
+            since_update: 0,
+            pending: None,
+            frozen: false,
+            losses: Vec::new(),
+            shape,
+        })
+    }
+}
+
+plugin_api::export_controller!(IqlLr);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plugin_api::{features, testing};
+
+    fn one_agent() -> (EnvSpec, Observation) {
+        let a = testing::agent("j", &["Gr", "rG"], &[(0, 0), (1, 0)]);
+        let spec = testing::spec(vec![a], &[features::WAVE, features::WAIT]);
+        let obs = testing::observation(&spec);
+        (spec, obs)
+    }
+
+    #[test]
+    fn epsilon_falls_linearly_then_holds() {
+        let c = Config::default();
+        assert_eq!(c.epsilon(0), 1.0);
+        assert!((c.epsilon(250_000) - 0.505).abs() < 1e-9);
+        assert!((c.epsilon(500_000) - 0.01).abs() < 1e-12);
+        assert!((c.epsilon(2_000_000) - 0.01).abs() < 1e-12);
+    }
+
+    #[test]
+    fn td_loss_and_target_by_hand() {
+        // One agent, 4 inputs (2 lanes: wave, wait), 2 actions; W = 0, b = (1, 3): Q(s) = (1, 3) for
+        // every s. Transition r = 0.5, not done: target = 0.5 + 0.9 * max(1, 3) = 3.2; taking
+        // action 0, Q = 1, so the loss is (1 - 3.2)^2 = 4.84.
+        let (spec, obs) = one_agent();
+        let mut c = IqlLr::create(&spec, "gamma = 0.9\nbatch_size = 1\nbuffer_size = 1\nupdate_every = 1000", 0).unwrap();
+        tch::no_grad(|| {
+            c.w.shallow_clone().zero_();
+            c.b.shallow_clone().copy_(&Tensor::from_slice(&[1.0f32, 3.0]).reshape([1, 2]));
+        });
+        let s = c.state(&obs);
+        c.replay.push(&s, &[0], &[0.5], &s, false);
+        c.sgd_step();
+        assert!((c.losses[0] - 4.84).abs() < 1e-5, "{}", c.losses[0]);
+        // With done, the target is the reward alone: (1 - 0.5)^2 = 0.25.
+        c.replay.push(&s, &[0], &[0.5], &s, true);
+        tch::no_grad(|| {
+            c.w.shallow_clone().zero_();
+            c.b.shallow_clone().copy_(&Tensor::from_slice(&[1.0f32, 3.0]).reshape([1, 2]));
+        });
+        c.sgd_step();
+        assert!((c.losses[1] - 0.25).abs() < 1e-5, "{}", c.losses[1]);
+    }
+}

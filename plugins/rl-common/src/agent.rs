@@ -1,0 +1,274 @@
+//! The controller protocol of the actor-critic plugins (IA2C, MA2C, PPO), with the update left
+//! to each algorithm's [`Learner`].
+//!
+//! Per decision: build every agent's inputs, step the policy and value LSTMs, sample actions
+//! (evaluation may take the argmax), and in training record the transition. Rewards arrive in
+//! `observe`, shaped (local, global sum, or MA2C's spatial discount) and then scaled and clipped.
+//! At the end of a window the learner gets the rollout and the bootstrap values V(s_T), computed
+//! without advancing the LSTM (the authors advanced it twice, bug B4), and the rollout is cleared.
+use plugin_api::{ActMode, Controller, EnvSpec, Observation, PluginError, Stat, UpdateReport};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
+use tch::Tensor;
+
+use crate::actor_critic::{ActorCritic, Rollout, StepInputs};
+use crate::checkpoint;
+use crate::returns::scale_reward;
+use crate::sampling;
+
+/// What each agent learns from.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum RewardMode {
+    /// Its own local reward (the paper).
+    Local,
+    /// The sum of all agents' local rewards (the authors' Phase I for IA2C, PPO and IQL-LR).
+    Global,
+}
+
+/// How the shaped reward is built.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shaping {
+    Local,
+    Global,
+    /// r_i + α Σ_{j ∈ N(i)} r_j (MA2C).
+    Spatial(f32),
+}
+
+impl Shaping {
+    pub fn apply(self, rewards: &[f32], model: &ActorCritic) -> Vec<f32> {
+        match self {
+            Shaping::Local => rewards.to_vec(),
+            Shaping::Global => vec![rewards.iter().sum(); rewards.len()],
+            Shaping::Spatial(alpha) => model.layout.spatial_rewards(rewards, alpha),
+        }
+    }
+}
+
+/// How an evaluation action is chosen.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum EvalPolicy {
+    /// Sample from π, as the authors evaluate.
+    #[default]
+    Sample,
+    /// The most probable action.
+    Greedy,
+}
+
+/// An algorithm's update step.
+pub trait Learner: Send + 'static {
+    /// One update from a full rollout; `bootstrap[a]` is V(s_T), or 0 when the episode ended.
+    fn update(&mut self, model: &mut ActorCritic, rollout: &Rollout, bootstrap: &[f32], rng: &mut ChaCha8Rng) -> Result<UpdateReport, PluginError>;
+    /// Optimiser state for checkpoints.
+    fn state(&self) -> Vec<(String, Tensor)>;
+    fn load_state(&mut self, named: &[(String, Tensor)]) -> Result<(), PluginError>;
+}
+
+/// The fixed settings of an agent.
+#[derive(Debug, Clone)]
+pub struct AgentSettings {
+    pub plugin: &'static str,
+    pub shaping: Shaping,
+    pub reward_norm: f32,
+    pub reward_clip: f32,
+    pub eval_policy: EvalPolicy,
+    /// Keep the LSTM states before every step of a rollout (for learners that start mid-rollout).
+    pub record_states: bool,
+}
+
+pub struct ActorCriticAgent<L: Learner> {
+    settings: AgentSettings,
+    pub model: ActorCritic,
+    learner: L,
+    rollout: Rollout,
+    rng: ChaCha8Rng,
+    frozen: bool,
+    /// Inputs of the latest observed state (the bootstrap state at a window end).
+    next_inputs: Option<StepInputs>,
+    /// Whether the last `act` was recorded (training and not frozen).
+    recording: bool,
+    updates: u64,
+    shape: serde_json::Value,
+}
+
+impl<L: Learner> ActorCriticAgent<L> {
+    pub fn new(settings: AgentSettings, model: ActorCritic, learner: L, spec: &EnvSpec, seed: u64) -> Self {
+        let shape = serde_json::json!({
+            "agents": model.layout.n_agents,
+            "actions": model.layout.n_actions,
+            "wave": model.layout.wave_dims,
+            "wait": model.layout.wait_dims,
+            "network": spec.network.as_str(),
+        });
+        ActorCriticAgent {
+            settings,
+            model,
+            learner,
+            rollout: Rollout::default(),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            frozen: false,
+            next_inputs: None,
+            recording: false,
+            updates: 0,
+            shape,
+        }
+    }
+
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+}
+
+impl<L: Learner> Controller for ActorCriticAgent<L> {
+    fn start_episode(&mut self, seed: u64) -> Result<(), PluginError> {
+        self.model.reset_state();
+        self.rollout.clear();
+        self.next_inputs = None;
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        Ok(())
+    }
+
+    fn act(&mut self, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
+        if obs.n_agents() != self.model.layout.n_agents {
+            return Err(PluginError::incompatible(format!(
+                "observation has {} agents, the controller was built for {}",
+                obs.n_agents(),
+                self.model.layout.n_agents
+            )));
+        }
+        let x = self.model.inputs(obs);
+        self.recording = mode == ActMode::Train && !self.frozen;
+        if self.recording && self.rollout.is_empty() {
+            self.rollout.start_pi = Some(self.model.state_pi.detached());
+            self.rollout.start_v = Some(self.model.state_v.detached());
+        }
+        if self.recording && self.settings.record_states {
+            self.rollout.step_states.push((self.model.state_pi.detached(), self.model.state_v.detached()));
+        }
+        let out = self.model.act(&x);
+        let greedy = mode == ActMode::Eval && self.settings.eval_policy == EvalPolicy::Greedy;
+        let actions: Vec<u32> = out
+            .probs
+            .iter()
+            .map(|p| if greedy { sampling::argmax(p) } else { sampling::sample(p, &mut self.rng) })
+            .collect();
+        if self.recording {
+            let logp = actions.iter().zip(&out.probs).map(|(&a, p)| p[a as usize].clamp(1e-8, 1.0).ln()).collect();
+            self.rollout.inputs.push(x);
+            self.rollout.actions.push(actions.clone());
+            self.rollout.values.push(out.values);
+            self.rollout.logp.push(logp);
+        }
+        Ok(actions)
+    }
+
+    fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
+        if rewards.len() != self.model.layout.n_agents {
+            return Err(PluginError::incompatible(format!("{} rewards for {} agents", rewards.len(), self.model.layout.n_agents)));
+        }
+        // The next decision's inputs (fingerprints now carry this step's policies).
+        self.next_inputs = Some(self.model.inputs(next));
+        if self.recording && self.rollout.rewards.len() < self.rollout.actions.len() {
+            let shaped = self.settings.shaping.apply(rewards, &self.model);
+            let s = &self.settings;
+            self.rollout.rewards.push(shaped.iter().map(|r| scale_reward(*r, s.reward_norm, s.reward_clip)).collect());
+            self.rollout.dones.push(done);
+        }
+        Ok(())
+    }
+
+    fn end_window(&mut self) -> Result<UpdateReport, PluginError> {
+        let complete = self.rollout.rewards.len() == self.rollout.actions.len();
+        if self.frozen || self.rollout.is_empty() || !complete {
+            self.rollout.clear();
+            return Ok(UpdateReport::default());
+        }
+        let n = self.model.layout.n_agents;
+        let ended = self.rollout.dones.last().copied().unwrap_or(false);
+        let bootstrap = match (&self.next_inputs, ended) {
+            (Some(x), false) => self.model.peek_value(x),
+            _ => vec![0.0; n],
+        };
+        let rollout = std::mem::take(&mut self.rollout);
+        let mut report = self.learner.update(&mut self.model, &rollout, &bootstrap, &mut self.rng)?;
+        self.updates += 1;
+        let mean_reward = rollout.rewards.iter().flatten().sum::<f32>() / (rollout.len() * n).max(1) as f32;
+        report.stats.push(Stat { name: "train/scaled_reward".into(), value: f64::from(mean_reward) });
+        Ok(report)
+    }
+
+    fn save(&self) -> Result<Vec<u8>, PluginError> {
+        let meta = serde_json::json!({
+            "plugin": self.settings.plugin,
+            "version": 1,
+            "shape": self.shape,
+            "updates": self.updates,
+        });
+        let mut tensors = self.model.params.named();
+        tensors.extend(self.learner.state());
+        checkpoint::to_bytes(&meta, &tensors)
+    }
+
+    fn load(&mut self, bytes: &[u8]) -> Result<(), PluginError> {
+        let (meta, named) = checkpoint::from_bytes(bytes)?;
+        checkpoint::expect_meta(&meta, "plugin", &serde_json::json!(self.settings.plugin))?;
+        checkpoint::expect_meta(&meta, "shape", &self.shape)?;
+        self.model.params.load(&named).map_err(PluginError::checkpoint)?;
+        self.learner.load_state(&named)?;
+        self.updates = meta.get("updates").and_then(|u| u.as_u64()).unwrap_or(0);
+        Ok(())
+    }
+
+    fn set_frozen(&mut self, frozen: bool) {
+        self.frozen = frozen;
+        self.rollout.clear();
+    }
+}
+
+/// Exports an [`ActorCriticAgent`] as a plugin: defines the newtype `$name` (the orphan rule
+/// wants a local type), forwards the [`Controller`] calls to the agent, and exports it with
+/// `plugin_api::export_controller!`. `$manifest` is `fn() -> Manifest`, `$create` is
+/// `fn(&EnvSpec, &str, u64) -> Result<ActorCriticAgent<_>, PluginError>`.
+#[macro_export]
+macro_rules! export_actor_critic {
+    ($name:ident, $learner:ty, $manifest:path, $create:path) => {
+        pub struct $name(pub $crate::agent::ActorCriticAgent<$learner>);
+
+        impl plugin_api::Controller for $name {
+            fn start_episode(&mut self, seed: u64) -> Result<(), plugin_api::PluginError> {
+                self.0.start_episode(seed)
+            }
+            fn act(&mut self, obs: &plugin_api::Observation, mode: plugin_api::ActMode) -> Result<Vec<u32>, plugin_api::PluginError> {
+                self.0.act(obs, mode)
+            }
+            fn observe(&mut self, r: &[f32], next: &plugin_api::Observation, done: bool) -> Result<(), plugin_api::PluginError> {
+                self.0.observe(r, next, done)
+            }
+            fn end_window(&mut self) -> Result<plugin_api::UpdateReport, plugin_api::PluginError> {
+                self.0.end_window()
+            }
+            fn save(&self) -> Result<Vec<u8>, plugin_api::PluginError> {
+                self.0.save()
+            }
+            fn load(&mut self, bytes: &[u8]) -> Result<(), plugin_api::PluginError> {
+                self.0.load(bytes)
+            }
+            fn set_frozen(&mut self, frozen: bool) {
+                self.0.set_frozen(frozen)
+            }
+        }
+
+        impl plugin_api::ControllerPlugin for $name {
+            fn manifest() -> plugin_api::Manifest {
+                $manifest()
+            }
+            fn create(spec: &plugin_api::EnvSpec, config: &str, seed: u64) -> Result<Self, plugin_api::PluginError> {
+                $create(spec, config, seed).map($name)
+            }
+        }
+
+        plugin_api::export_controller!($name);
+    };
+}

@@ -1,0 +1,21 @@
+//! What the learning controllers share (design.md: "a small shared crate for plugin math").
+//! The algorithms themselves stay one file each in their plugins.
+//!
+//! - [`returns`]: n-step returns, GAE, normalisation, reward scaling (pure functions)
+//! - [`inputs`]: from an observation to each agent's input vector, in the authors' order
+//! - [`nn`]: per-agent layers stacked on an agent axis, the authors' LSTM, orthogonal init
+//! - [`actor_critic`]: the policy + value networks of IA2C, MA2C and PPO, and their rollout
+//! - [`agent`]: the controller protocol of those three, with the update left to a `Learner`
+//! - [`a2c`]: the advantage actor-critic update IA2C and MA2C share
+//! - [`optim`]: TF1-faithful RMSProp and Adam, per-agent gradient clipping
+//! - [`checkpoint`], [`sampling`], [`device`]
+pub mod a2c;
+pub mod actor_critic;
+pub mod agent;
+pub mod checkpoint;
+pub mod device;
+pub mod inputs;
+pub mod nn;
+pub mod optim;
+pub mod returns;
+pub mod sampling;

@@ -1,0 +1,486 @@
+//! Per-agent layers with every agent's parameters stacked along a leading agent axis, so one
+//! batched matmul serves all agents while each keeps its own weights (algorithms.md §2.1).
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use tch::{Device, Kind, Tensor};
+
+/// The trainable tensors of a model, in a fixed order, with names for checkpoints.
+#[derive(Debug, Default)]
+pub struct Params {
+    pub names: Vec<String>,
+    pub tensors: Vec<Tensor>,
+}
+
+impl Params {
+    /// Registers `value` as a trainable tensor and returns a handle sharing its storage.
+    pub fn add(&mut self, name: &str, value: Tensor) -> Tensor {
+        let t = value.set_requires_grad(true);
+        self.names.push(name.to_string());
+        self.tensors.push(t.shallow_clone());
+        t
+    }
+
+    pub fn zero_grad(&mut self) {
+        for t in &mut self.tensors {
+            t.zero_grad();
+        }
+    }
+
+    /// (name, tensor) pairs for a checkpoint.
+    pub fn named(&self) -> Vec<(String, Tensor)> {
+        self.names.iter().cloned().zip(self.tensors.iter().map(|t| t.shallow_clone())).collect()
+    }
+
+    /// Copies values from a checkpoint into the parameters, by name and shape.
+    pub fn load(&mut self, named: &[(String, Tensor)]) -> Result<(), String> {
+        for (name, t) in self.names.iter().zip(&self.tensors) {
+            let src = named.iter().find(|(n, _)| n == name).map(|(_, s)| s).ok_or_else(|| format!("checkpoint lacks {name}"))?;
+            if src.size() != t.size() {
+                return Err(format!("{name} has shape {:?} in the checkpoint, {:?} here", src.size(), t.size()));
+            }
+            tch::no_grad(|| {
+                let mut dst = t.shallow_clone();
+                dst.copy_(src);
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A `rows × cols` matrix with orthonormal rows or columns (whichever are fewer), times `scale`:
+/// Lasagne's orthogonal initialisation, computed here from a seeded Gaussian by Gram–Schmidt so
+/// it does not depend on libtorch's random stream.
+pub fn orthogonal(rows: usize, cols: usize, scale: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    let (long, short) = (rows.max(cols), rows.min(cols));
+    // `short` vectors of length `long`, orthonormalised.
+    let mut vs: Vec<Vec<f64>> = Vec::with_capacity(short);
+    while vs.len() < short {
+        let mut v: Vec<f64> = (0..long).map(|_| StandardNormal.sample(rng)).collect();
+        for u in &vs {
+            let d: f64 = v.iter().zip(u).map(|(a, b)| a * b).sum();
+            v.iter_mut().zip(u).for_each(|(a, b)| *a -= d * b);
+        }
+        let norm = v.iter().map(|a| a * a).sum::<f64>().sqrt();
+        if norm > 1e-8 {
+            v.iter_mut().for_each(|a| *a /= norm);
+            vs.push(v);
+        }
+    }
+    let mut m = vec![0.0f32; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            let x = if rows >= cols { vs[c][r] } else { vs[r][c] };
+            m[r * cols + c] = (x * scale) as f32;
+        }
+    }
+    m
+}
+
+/// The init scale of every weight (Lasagne orthogonal × √2).
+pub const INIT_SCALE: f64 = std::f64::consts::SQRT_2;
+
+/// Weights `[A, in_max, out]` where agent a's top `in_dims[a]` rows are an orthogonal
+/// `in_dims[a] × out` block and the padding rows are zero.
+pub fn agent_weights(in_dims: &[usize], in_max: usize, out: usize, rng: &mut ChaCha8Rng, device: Device) -> Tensor {
+    let mut w = vec![0.0f32; in_dims.len() * in_max * out];
+    for (a, &d) in in_dims.iter().enumerate() {
+        if d == 0 {
+            continue;
+        }
+        let block = orthogonal(d, out, INIT_SCALE, rng);
+        w[a * in_max * out..a * in_max * out + d * out].copy_from_slice(&block);
+    }
+    Tensor::from_slice(&w).reshape([in_dims.len() as i64, in_max as i64, out as i64]).to_device(device)
+}
+
+/// `y = x W_a + b_a` per agent a: x `[A, B, in]` → `[A, B, out]`.
+#[derive(Debug)]
+pub struct AgentLinear {
+    pub w: Tensor,
+    pub b: Tensor,
+}
+
+impl AgentLinear {
+    pub fn new(params: &mut Params, name: &str, in_dims: &[usize], in_max: usize, out: usize, rng: &mut ChaCha8Rng, device: Device) -> Self {
+        let w = params.add(&format!("{name}.w"), agent_weights(in_dims, in_max, out, rng, device));
+        let b = params.add(&format!("{name}.b"), Tensor::zeros([in_dims.len() as i64, out as i64], (Kind::Float, device)));
+        AgentLinear { w, b }
+    }
+
+    pub fn forward(&self, x: &Tensor) -> Tensor {
+        x.matmul(&self.w) + self.b.unsqueeze(1)
+    }
+}
+
+/// The authors' LSTM cell per agent, gates in the order i, f, o, u (not torch's i, f, g, o):
+/// z = x Wx + h Wh + b; c' = σ(f) c + σ(i) tanh(u); h' = σ(o) tanh(c'). No forget-gate bias.
+#[derive(Debug)]
+pub struct AgentLstm {
+    pub wx: Tensor,
+    pub wh: Tensor,
+    pub b: Tensor,
+    pub n: i64,
+}
+
+/// LSTM state (c, h), each `[A, n]`.
+#[derive(Debug)]
+pub struct LstmState {
+    pub c: Tensor,
+    pub h: Tensor,
+}
+
+impl LstmState {
+    pub fn zeros(agents: usize, n: i64, device: Device) -> Self {
+        LstmState { c: Tensor::zeros([agents as i64, n], (Kind::Float, device)), h: Tensor::zeros([agents as i64, n], (Kind::Float, device)) }
+    }
+    /// A copy that shares no autograd history.
+    pub fn detached(&self) -> Self {
+        LstmState { c: self.c.detach().copy(), h: self.h.detach().copy() }
+    }
+}
+
+impl AgentLstm {
+    pub fn new(params: &mut Params, name: &str, agents: usize, n_in: usize, n: usize, rng: &mut ChaCha8Rng, device: Device) -> Self {
+        let dims = vec![n_in; agents];
+        let wx = params.add(&format!("{name}.wx"), agent_weights(&dims, n_in, 4 * n, rng, device));
+        let dims = vec![n; agents];
+        let wh = params.add(&format!("{name}.wh"), agent_weights(&dims, n, 4 * n, rng, device));
+        let b = params.add(&format!("{name}.b"), Tensor::zeros([agents as i64, 4 * n as i64], (Kind::Float, device)));
+        AgentLstm { wx, wh, b, n: n as i64 }
+    }
+
+    /// One step from the input projection `xw = x Wx` (`[A, 4n]`).
+    fn cell(&self, xw: &Tensor, s: &LstmState) -> LstmState {
+        let z = xw + s.h.unsqueeze(1).bmm(&self.wh).squeeze_dim(1) + &self.b;
+        let g = z.chunk(4, 1);
+        let (i, f, o, u) = (g[0].sigmoid(), g[1].sigmoid(), g[2].sigmoid(), g[3].tanh());
+        let c = f * &s.c + i * u;
+        let h = o * c.tanh();
+        LstmState { c, h }
+    }
+
+    /// Runs the cell over `xs` (`[A, T, in]`) from `s0`; returns all h (`[A, T, n]`) and the
+    /// final state. The input projection is computed for all steps in one matmul.
+    pub fn unroll(&self, xs: &Tensor, s0: &LstmState) -> (Tensor, LstmState) {
+        // unbind, not select: select's backward would build a full-sequence zero tensor per step.
+        let xw = xs.matmul(&self.wx).unbind(1);
+        let mut s = LstmState { c: s0.c.shallow_clone(), h: s0.h.shallow_clone() };
+        let mut hs = Vec::with_capacity(xw.len());
+        for x in &xw {
+            s = self.cell(x, &s);
+            hs.push(s.h.shallow_clone());
+        }
+        (Tensor::stack(&hs, 1), s)
+    }
+
+    /// Like [`AgentLstm::unroll`], for learning: the recurrent weight enters each step detached
+    /// and the steps' pre-activations z_t are kept, so its gradient Σ_t h_{t−1}ᵀ dz_t can be
+    /// formed in one batched product ([`Tape::recurrent_grad`]) instead of autograd adding 120
+    /// per-step outer products into it (the dominant cost of BPTT here).
+    pub fn unroll_taped(&self, xs: &Tensor, s0: &LstmState) -> (Tensor, LstmState, Tape) {
+        let xw = (xs.matmul(&self.wx) + self.b.unsqueeze(1)).unbind(1);
+        let wh = self.wh.detach();
+        let steps = xw.len();
+        let mut s = LstmState { c: s0.c.shallow_clone(), h: s0.h.shallow_clone() };
+        let mut hs = Vec::with_capacity(steps);
+        let mut tape = Tape { z: Vec::with_capacity(steps), h_prev: Vec::with_capacity(steps) };
+        for x in &xw {
+            let z = x + s.h.unsqueeze(1).bmm(&wh).squeeze_dim(1);
+            tape.h_prev.push(s.h.detach());
+            let g = z.chunk(4, 1);
+            let (i, f, o, u) = (g[0].sigmoid(), g[1].sigmoid(), g[2].sigmoid(), g[3].tanh());
+            let c = f * &s.c + i * u;
+            let h = o * c.tanh();
+            tape.z.push(z);
+            s = LstmState { c, h };
+            hs.push(s.h.shallow_clone());
+        }
+        (Tensor::stack(&hs, 1), s, tape)
+    }
+}
+
+/// What [`AgentLstm::unroll_taped`] keeps per step: the pre-activations (whose gradients autograd
+/// returns) and the previous hidden state.
+#[derive(Debug)]
+pub struct Tape {
+    pub z: Vec<Tensor>,
+    pub h_prev: Vec<Tensor>,
+}
+
+impl Tape {
+    /// dL/dWh = Σ_t h_{t−1}ᵀ dz_t as one `[A, n, T] × [A, T, 4n]` product.
+    pub fn recurrent_grad(&self, dz: &[Tensor]) -> Tensor {
+        let h = Tensor::stack(&self.h_prev, 1); // [A, T, n]
+        let d = Tensor::stack(dz, 1); // [A, T, 4n]
+        h.transpose(1, 2).bmm(&d)
+    }
+}
+
+/// The per-agent network of IA2C, MA2C and PPO (one for the policy, one for the value):
+/// FC 128 on the wave part, FC 64 on neighbour fingerprints (MA2C), FC 32 on the wait part,
+/// each ReLU, concatenated into a 64-unit LSTM, then a linear head.
+#[derive(Debug)]
+pub struct LstmNet {
+    fc_wave: AgentLinear,
+    fc_fp: Option<AgentLinear>,
+    fc_wait: Option<AgentLinear>,
+    pub lstm: AgentLstm,
+    head: AgentLinear,
+}
+
+/// Layer sizes (the authors' num_fw, num_fp, num_ft, num_lstm).
+#[derive(Debug, Clone, Copy)]
+pub struct NetSizes {
+    pub fc_wave: usize,
+    pub fc_fp: usize,
+    pub fc_wait: usize,
+    pub lstm: usize,
+}
+
+/// One time slice of network inputs, each `[A, B, width]` (B = 1 when acting, T when learning).
+pub struct NetInput<'a> {
+    pub wave: &'a Tensor,
+    pub fp: Option<&'a Tensor>,
+    pub wait: Option<&'a Tensor>,
+}
+
+impl LstmNet {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        params: &mut Params,
+        name: &str,
+        layout: &crate::inputs::InputLayout,
+        sizes: NetSizes,
+        use_fp: bool,
+        out: &[usize],
+        out_max: usize,
+        rng: &mut ChaCha8Rng,
+        device: Device,
+    ) -> Self {
+        let a = layout.n_agents;
+        let fc_wave = AgentLinear::new(params, &format!("{name}.fc_wave"), &layout.wave_dims, layout.max_wave, sizes.fc_wave, rng, device);
+        let fc_fp = (use_fp && layout.max_fp > 0)
+            .then(|| AgentLinear::new(params, &format!("{name}.fc_fp"), &layout.fp_dims, layout.max_fp, sizes.fc_fp, rng, device));
+        let fc_wait = (layout.max_wait > 0)
+            .then(|| AgentLinear::new(params, &format!("{name}.fc_wait"), &layout.wait_dims, layout.max_wait, sizes.fc_wait, rng, device));
+        let n_in = sizes.fc_wave + fc_fp.as_ref().map_or(0, |_| sizes.fc_fp) + fc_wait.as_ref().map_or(0, |_| sizes.fc_wait);
+        let lstm = AgentLstm::new(params, &format!("{name}.lstm"), a, n_in, sizes.lstm, rng, device);
+        let dims = vec![sizes.lstm; a];
+        let head = {
+            let w = params.add(&format!("{name}.head.w"), head_weights(&dims, out, out_max, rng, device));
+            let b = params.add(&format!("{name}.head.b"), Tensor::zeros([a as i64, out_max as i64], (Kind::Float, device)));
+            AgentLinear { w, b }
+        };
+        LstmNet { fc_wave, fc_fp, fc_wait, lstm, head }
+    }
+
+    fn features(&self, x: &NetInput) -> Tensor {
+        let mut parts = vec![self.fc_wave.forward(x.wave).relu()];
+        if let (Some(fc), Some(fp)) = (&self.fc_fp, x.fp) {
+            parts.push(fc.forward(fp).relu());
+        }
+        if let (Some(fc), Some(w)) = (&self.fc_wait, x.wait) {
+            parts.push(fc.forward(w).relu());
+        }
+        Tensor::cat(&parts, 2)
+    }
+
+    /// Outputs `[A, T, out_max]` over a sequence, and the final LSTM state.
+    pub fn unroll(&self, x: &NetInput, s0: &LstmState) -> (Tensor, LstmState) {
+        let (hs, s) = self.lstm.unroll(&self.features(x), s0);
+        (self.head.forward(&hs), s)
+    }
+
+    /// [`LstmNet::unroll`] for learning, with the LSTM's tape (see [`AgentLstm::unroll_taped`]).
+    pub fn unroll_taped(&self, x: &NetInput, s0: &LstmState) -> (Tensor, Tape) {
+        let (hs, _, tape) = self.lstm.unroll_taped(&self.features(x), s0);
+        (self.head.forward(&hs), tape)
+    }
+}
+
+/// Head weights: orthogonal `lstm × out[a]` blocks in the first `out[a]` columns of each agent.
+fn head_weights(in_dims: &[usize], out: &[usize], out_max: usize, rng: &mut ChaCha8Rng, device: Device) -> Tensor {
+    let n_in = in_dims.first().copied().unwrap_or(0);
+    let mut w = vec![0.0f32; in_dims.len() * n_in * out_max];
+    for (a, &k) in out.iter().enumerate() {
+        let block = orthogonal(n_in, k, INIT_SCALE, rng);
+        for r in 0..n_in {
+            for c in 0..k {
+                w[a * n_in * out_max + r * out_max + c] = block[r * k + c];
+            }
+        }
+    }
+    Tensor::from_slice(&w).reshape([in_dims.len() as i64, n_in as i64, out_max as i64]).to_device(device)
+}
+
+/// An additive mask `[A, 1, max]`: 0 for an agent's real actions, −1e9 for padding.
+pub fn action_mask(n_actions: &[usize], max: usize, device: Device) -> Tensor {
+    let mut m = vec![0.0f32; n_actions.len() * max];
+    for (a, &k) in n_actions.iter().enumerate() {
+        for x in &mut m[a * max + k..(a + 1) * max] {
+            *x = -1e9;
+        }
+    }
+    Tensor::from_slice(&m).reshape([n_actions.len() as i64, 1, max as i64]).to_device(device)
+}
+
+/// A seeded initialisation stream.
+pub fn init_rng(seed: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed)
+}
+
+/// `[A, B, width]` tensor from a row-major buffer of `A × width` (B = 1).
+pub fn batch1(data: &[f32], agents: usize, width: usize, device: Device) -> Tensor {
+    Tensor::from_slice(data).reshape([agents as i64, 1, width as i64]).to_device(device)
+}
+
+/// Gradients of `loss` for every tensor of `params`, in order. Each `(name, tape)` says that the
+/// parameter `name` is an LSTM recurrent weight applied through `tape`; its gradient is formed
+/// from the tape, every other one comes from autograd. Parameters the loss does not reach get 0.
+pub fn gradients(params: &Params, loss: &Tensor, tapes: &[(&str, &Tape)]) -> Vec<Tensor> {
+    let taped = |name: &str| tapes.iter().position(|(n, _)| *n == name);
+    let mut inputs: Vec<Tensor> = Vec::new();
+    let mut slot: Vec<Option<usize>> = Vec::new();
+    for (name, t) in params.names.iter().zip(&params.tensors) {
+        if taped(name).is_some() {
+            slot.push(None);
+        } else {
+            slot.push(Some(inputs.len()));
+            inputs.push(t.shallow_clone());
+        }
+    }
+    let z_start = inputs.len();
+    for (_, tape) in tapes {
+        inputs.extend(tape.z.iter().map(|z| z.shallow_clone()));
+    }
+    let grads = Tensor::run_backward(&[loss], &inputs, false, false);
+    let mut offsets = Vec::new();
+    let mut at = z_start;
+    for (_, tape) in tapes {
+        offsets.push(at);
+        at += tape.z.len();
+    }
+    params
+        .names
+        .iter()
+        .zip(&params.tensors)
+        .zip(slot)
+        .map(|((name, t), slot)| match slot {
+            Some(i) if grads[i].defined() => grads[i].shallow_clone(),
+            Some(_) => t.zeros_like(),
+            None => {
+                let k = taped(name).unwrap_or(0);
+                let (_, tape) = tapes[k];
+                let dz: Vec<Tensor> = (0..tape.z.len())
+                    .map(|j| {
+                        let g = &grads[offsets[k] + j];
+                        if g.defined() { g.shallow_clone() } else { tape.z[j].zeros_like() }
+                    })
+                    .collect();
+                tape.recurrent_grad(&dz)
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn taped_gradients_equal_plain_autograd() {
+        // Two agents, T = 5: the gradients of every LSTM parameter through the tape must equal
+        // those of an ordinary backward pass.
+        let mut p = Params::default();
+        let lstm = AgentLstm::new(&mut p, "l", 2, 3, 4, &mut init_rng(4), Device::Cpu);
+        tch::manual_seed(0);
+        let xs = Tensor::randn([2, 5, 3], (Kind::Float, Device::Cpu));
+        let target = Tensor::randn([2, 5, 4], (Kind::Float, Device::Cpu));
+        let s0 = LstmState::zeros(2, 4, Device::Cpu);
+        let (hs, _) = lstm.unroll(&xs, &s0);
+        ((&hs - &target).square().sum(Kind::Float)).backward();
+        let plain: Vec<Tensor> = p.tensors.iter().map(|t| t.grad().copy()).collect();
+        p.zero_grad();
+        let (hs, _, tape) = lstm.unroll_taped(&xs, &s0);
+        let loss = (&hs - &target).square().sum(Kind::Float);
+        let taped = gradients(&p, &loss, &[("l.wh", &tape)]);
+        for ((name, a), b) in p.names.iter().zip(&plain).zip(&taped) {
+            let diff = (a - b).abs().max().double_value(&[]);
+            assert!(diff < 1e-5, "{name}: max difference {diff}");
+        }
+    }
+
+    #[test]
+    fn orthogonal_blocks_are_orthonormal_times_scale() {
+        let mut rng = init_rng(3);
+        for (r, c) in [(6, 4), (4, 6), (5, 5)] {
+            let m = orthogonal(r, c, 2.0, &mut rng);
+            let k = r.min(c);
+            // Gram matrix of the shorter side = 4 I.
+            for i in 0..k {
+                for j in 0..k {
+                    let dot: f32 = if r >= c {
+                        (0..r).map(|x| m[x * c + i] * m[x * c + j]).sum()
+                    } else {
+                        (0..c).map(|x| m[i * c + x] * m[j * c + x]).sum()
+                    };
+                    let want = if i == j { 4.0 } else { 0.0 };
+                    assert!((dot - want).abs() < 1e-4, "{r}x{c} ({i},{j}): {dot}");
+                }
+            }
+        }
+        assert_eq!(orthogonal(3, 2, 1.0, &mut init_rng(9)), orthogonal(3, 2, 1.0, &mut init_rng(9)));
+    }
+
+    #[test]
+    fn lstm_cell_matches_the_formula_by_hand() {
+        // One agent, one input, n = 1: z = x wx + h wh + b with the gates in order i, f, o, u.
+        let mut p = Params::default();
+        let mut rng = init_rng(1);
+        let lstm = AgentLstm::new(&mut p, "l", 1, 1, 1, &mut rng, Device::Cpu);
+        tch::no_grad(|| {
+            lstm.wx.shallow_clone().copy_(&Tensor::from_slice(&[0.5f32, -1.0, 2.0, 1.0]).reshape([1, 1, 4]));
+            lstm.wh.shallow_clone().copy_(&Tensor::from_slice(&[1.0f32, 0.5, 0.0, -1.0]).reshape([1, 1, 4]));
+        });
+        let s0 = LstmState { c: Tensor::from_slice(&[0.3f32]).reshape([1, 1]), h: Tensor::from_slice(&[0.2f32]).reshape([1, 1]) };
+        let x = Tensor::from_slice(&[1.0f32]).reshape([1, 1, 1]);
+        let (hs, s) = lstm.unroll(&x, &s0);
+        let sig = |v: f64| 1.0 / (1.0 + (-v).exp());
+        // z = [0.5 + 0.2, -1 + 0.1, 2 + 0, 1 - 0.2]
+        let (i, f, o, u) = (sig(0.7), sig(-0.9), sig(2.0), (0.8f64).tanh());
+        let c = f * 0.3 + i * u;
+        let h = o * c.tanh();
+        assert!((s.c.double_value(&[0, 0]) - c).abs() < 1e-6);
+        assert!((hs.double_value(&[0, 0, 0]) - h).abs() < 1e-6);
+    }
+
+    #[test]
+    fn agents_do_not_share_weights_and_padding_is_inert() {
+        // Two agents, input widths 1 and 2 padded to 2: agent 0's second input must not matter.
+        let mut p = Params::default();
+        let mut rng = init_rng(5);
+        let lin = AgentLinear::new(&mut p, "fc", &[1, 2], 2, 3, &mut rng, Device::Cpu);
+        let w0 = lin.w.get(0);
+        assert_eq!(w0.get(1).abs().sum(Kind::Float).double_value(&[]), 0.0, "padding row is zero");
+        assert_ne!(lin.w.get(0).get(0), lin.w.get(1).get(0));
+        let x = Tensor::from_slice(&[1.0f32, 0.0, 1.0, 0.0]).reshape([2, 1, 2]);
+        let y = lin.forward(&x).sum(Kind::Float);
+        y.backward();
+        assert_eq!(lin.w.grad().get(0).get(1).abs().sum(Kind::Float).double_value(&[]), 0.0);
+    }
+
+    #[test]
+    fn params_round_trip_by_name() {
+        let mut a = Params::default();
+        let mut b = Params::default();
+        AgentLinear::new(&mut a, "fc", &[2], 2, 2, &mut init_rng(1), Device::Cpu);
+        AgentLinear::new(&mut b, "fc", &[2], 2, 2, &mut init_rng(2), Device::Cpu);
+        assert_ne!(a.tensors[0], b.tensors[0]);
+        b.load(&a.named()).unwrap();
+        assert_eq!(a.tensors[0], b.tensors[0]);
+        let mut c = Params::default();
+        AgentLinear::new(&mut c, "fc", &[3], 3, 2, &mut init_rng(2), Device::Cpu);
+        assert!(c.load(&a.named()).unwrap_err().contains("shape"));
+    }
+}

@@ -47,6 +47,10 @@ pub struct BenchArgs {
     /// Folder for the route file and bench.json.
     #[arg(long, default_value = "out/bench")]
     pub out: PathBuf,
+    /// Instead: time one Phase I training episode (every training group once) for each of these
+    /// plugins against the same episode with fixed-time, e.g. `--train ia2c,ma2c,ppo,iql-lr`.
+    #[arg(long, value_delimiter = ',')]
+    pub train: Vec<String>,
 }
 
 #[derive(Debug, Serialize)]
@@ -170,7 +174,59 @@ fn libsumo_step_only(args: &[String], horizon: u32) -> Result<f64> {
     Ok(t.elapsed().as_secs_f64())
 }
 
+/// One plugin's Phase I episode timing.
+#[derive(Debug, Serialize)]
+pub struct TrainBenchRow {
+    pub plugin: String,
+    /// Wall seconds of the whole episode (median of `repeat`).
+    pub episode_s: f64,
+    /// Of which inside the plugin's calls.
+    pub controller_s: f64,
+    /// episode / fixed-time episode: includes SUMO's cost of the traffic this controller makes.
+    pub ratio: f64,
+    /// (fixed-time episode + this plugin's own time) / fixed-time episode: the plugin's cost.
+    pub compute_ratio: f64,
+    pub mean_queue: f64,
+}
+
+/// `host bench --train ...`: a Phase I episode per plugin against fixed-time, all in this process.
+fn run_train_bench(args: &BenchArgs) -> Result<()> {
+    let scenario = crate::scenario::load(&args.network, None)?;
+    let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
+    let groups: Vec<usize> = (0..env.scenario().training_groups.len()).collect();
+    let plan = crate::train::train_plan(args.seed, 0, &groups);
+    let mut names = vec!["fixed-time".to_string()];
+    names.extend(args.train.iter().filter(|n| n.as_str() != "fixed-time").cloned());
+    let mut rows: Vec<TrainBenchRow> = Vec::new();
+    let mut base = f64::NAN;
+    for name in &names {
+        let lib = PluginLibrary::find(name)?;
+        let mut controller = lib.controller(env.spec(), "", derive(args.seed, Stream::PluginInit, &[0]))?;
+        let (mut times, mut inside, mut queue) = (Vec::new(), Vec::new(), 0.0);
+        for _ in 0..args.repeat.max(1) {
+            let t = Instant::now();
+            let out = run_episode(&mut env, &mut controller, &plan, || {})?;
+            times.push(t.elapsed().as_secs_f64());
+            inside.push(out.controller_s);
+            queue = out.seconds.iter().map(|s| f64::from(s.queue)).sum::<f64>() / out.seconds.len().max(1) as f64;
+        }
+        let (e, c) = (median(&times), median(&inside));
+        if rows.is_empty() {
+            base = e - c;
+        }
+        rows.push(TrainBenchRow { plugin: name.clone(), episode_s: e, controller_s: c, ratio: e / base, compute_ratio: (base + c) / base, mean_queue: queue });
+    }
+    let json = serde_json::to_string_pretty(&rows)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    networks::write_atomic(&args.out.join("train-bench.json"), json.as_bytes())?;
+    println!("{json}");
+    Ok(())
+}
+
 pub fn run(args: &BenchArgs) -> Result<()> {
+    if !args.train.is_empty() {
+        return run_train_bench(args);
+    }
     let scenario = crate::scenario::load(&args.network, None)?;
     let net = scenario.net_file.clone();
     let tt = scenario.time_to_teleport;

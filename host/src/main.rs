@@ -35,29 +35,32 @@ enum Command {
 }
 
 #[derive(Args, Clone)]
-struct Common {
+pub struct Common {
     /// Network: a built-in name (see `host networks`).
     #[arg(long, default_value = "grid5x5")]
-    network: String,
+    pub network: String,
     /// smoke (1 rollout x 600 s), quick (2 x 3600 s) or paper (10 x 3600 s).
     #[arg(long, default_value = "quick")]
-    budget: String,
+    pub budget: String,
     /// Override the budget's rollouts per group.
     #[arg(long)]
-    rollouts: Option<u32>,
+    pub rollouts: Option<u32>,
     /// Override the budget's horizon in seconds (a multiple of 600).
     #[arg(long)]
-    horizon: Option<u32>,
+    pub horizon: Option<u32>,
     /// Master seed; every random stream derives from it.
     #[arg(long, default_value_t = 42)]
-    seed: u64,
+    pub seed: u64,
     /// Output folder (default: out/<command>-<network>-seed<seed>).
     #[arg(long)]
-    out: Option<PathBuf>,
+    pub out: Option<PathBuf>,
     /// Read demand groups from this folder: <group>.csv for each training group, every other
     /// CSV is an unseen group (for example ../shared/data/grid5x5/demand).
     #[arg(long)]
-    demand_dir: Option<PathBuf>,
+    pub demand_dir: Option<PathBuf>,
+    /// Environment overrides: TOML with [observation] and [reward] tables (docs/environment.md).
+    #[arg(long)]
+    pub env_config: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -90,7 +93,7 @@ struct TrainArgs {
     /// Decision steps to train, rounded up to whole episodes.
     #[arg(long, conflicts_with = "budget")]
     steps: Option<u64>,
-    /// smoke (2 episodes), quick (120), paper (10^6 decisions = 758 episodes on the grid).
+    /// smoke (2 episodes), quick (60), paper (10^6 decisions = 758 episodes on the grid).
     #[arg(long)]
     budget: Option<String>,
     #[arg(long, default_value_t = 42)]
@@ -106,6 +109,9 @@ struct TrainArgs {
     checkpoint_every: u64,
     #[arg(long)]
     demand_dir: Option<PathBuf>,
+    /// Environment overrides: TOML with [observation] and [reward] tables (docs/environment.md).
+    #[arg(long)]
+    env_config: Option<PathBuf>,
     /// The windows of an episode as group numbers, e.g. `3` or `3,3,4` (default: every training
     /// group once, in order: the paper's Phase I).
     #[arg(long, value_delimiter = ',')]
@@ -152,7 +158,7 @@ fn budget(c: &Common) -> Result<EvalBudget> {
 fn evaluate(command: &str, plugins: &[String], checkpoints: &[String], c: &Common) -> Result<()> {
     let budget = budget(c)?;
     let entries = commands::evaluate::entries(plugins, checkpoints)?;
-    let scenario = host::scenario::load(&c.network, c.demand_dir.as_deref())?;
+    let scenario = host::scenario::load_with(&c.network, c.demand_dir.as_deref(), c.env_config.as_deref())?;
     let mut env = host::env::TrafficEnv::new(scenario).map_err(anyhow::Error::from).map_err(|e| e.context("preparing the environment"))?;
     let out = c.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/{command}-{}-seed{}", env.scenario().name, c.seed)));
     let report = commands::evaluate::evaluate_entries(command, &mut env, &entries, c.seed, budget, &c.budget, &out)?;
@@ -170,7 +176,7 @@ fn run(cli: Cli) -> Result<()> {
                 let eval = budget(&a.common)?;
                 let c = &a.common;
                 let out = c.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}-seed{}", lib.name(), c.network, c.seed)));
-                return commands::train::run_learning(&a.plugin, &lib, &out, &c.network, c.demand_dir.as_deref(), c.seed, &c.budget, eval);
+                return commands::train::run_learning(&a.plugin, &lib, &out, c, eval);
             }
             let ck: Vec<String> = a.checkpoint.iter().map(|p| p.display().to_string()).collect();
             evaluate("run", std::slice::from_ref(&a.plugin), &ck, &a.common)
@@ -192,6 +198,7 @@ fn run(cli: Cli) -> Result<()> {
             resume: a.resume.clone(),
             checkpoint_every: a.checkpoint_every,
             demand_dir: a.demand_dir.as_deref(),
+            env_config: a.env_config.as_deref(),
             windows: a.windows.clone(),
         })
         .map(|_| ()),

@@ -40,6 +40,8 @@ pub struct EpisodeOutcome {
     pub mean_reward: f64,
     pub decisions: u64,
     pub updates: Vec<UpdateReport>,
+    /// Wall seconds spent inside the controller's calls (act, observe, end_window).
+    pub controller_s: f64,
 }
 
 /// Decisions per window.
@@ -56,6 +58,7 @@ pub fn run_episode(
 ) -> Result<EpisodeOutcome, RunError> {
     let mut obs = env.reset(plan.sumo_seed)?;
     controller.start_episode(plan.plugin_seed)?;
+    let mut in_controller = std::time::Duration::ZERO;
     let per_window = decisions_per_window();
     let (mut reward_sum, mut reward_n, mut decisions) = (0.0f64, 0u64, 0u64);
     let mut updates = Vec::new();
@@ -67,17 +70,23 @@ pub fn run_episode(
         };
         env.insert(&vehicles)?;
         for d in 0..per_window {
+            let t = std::time::Instant::now();
             let actions = controller.act(&obs, plan.mode)?;
+            in_controller += t.elapsed();
             let out = env.step(&actions)?;
             let done = w + 1 == plan.windows.len() && d + 1 == per_window;
+            let t = std::time::Instant::now();
             controller.observe(&out.rewards, &out.observation, done)?;
+            in_controller += t.elapsed();
             reward_sum += out.rewards.iter().map(|r| f64::from(*r)).sum::<f64>();
             reward_n += out.rewards.len() as u64;
             decisions += 1;
             obs = out.observation;
             on_decision();
         }
+        let t = std::time::Instant::now();
         updates.push(controller.end_window()?);
+        in_controller += t.elapsed();
     }
     let stats = env.finish()?;
     Ok(EpisodeOutcome {
@@ -86,5 +95,6 @@ pub fn run_episode(
         mean_reward: if reward_n > 0 { reward_sum / reward_n as f64 } else { 0.0 },
         decisions,
         updates,
+        controller_s: in_controller.as_secs_f64(),
     })
 }

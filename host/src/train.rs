@@ -28,12 +28,12 @@ use crate::seeds::{derive, sumo_seed, Stream};
 /// Tag separating training streams from evaluation streams.
 const TRAIN: u64 = 0x7A11;
 
-/// Phase I episodes of a named budget: `smoke` (CI), `quick` (tens of minutes on 2 cores),
+/// Phase I episodes of a named budget: `smoke` (CI, 2), `quick` (60: tens of minutes per plugin),
 /// `paper` (10^6 decision steps: ceil(10^6 / 1320) = 758 episodes on the grid).
 pub fn budget_episodes(name: &str, decisions_per_episode: u64) -> Option<u64> {
     match name {
         "smoke" => Some(2),
-        "quick" => Some(120),
+        "quick" => Some(60),
         "paper" => Some(1_000_000u64.div_ceil(decisions_per_episode.max(1))),
         _ => None,
     }
@@ -69,6 +69,9 @@ pub struct TrainSpec {
     /// order (the paper's Phase I).
     #[serde(default)]
     pub windows: Vec<usize>,
+    /// The `--env-config` text the run was trained with (empty: the network's defaults).
+    #[serde(default)]
+    pub env_config: String,
 }
 
 impl TrainSpec {
@@ -285,6 +288,7 @@ pub fn check_resume(saved: &TrainSpec, now: &TrainSpec) -> Result<()> {
         ("network", &saved.network, &now.network),
         ("phase", &saved.phase, &now.phase),
         ("config", &saved.config, &now.config),
+        ("environment config", &saved.env_config, &now.env_config),
     ];
     if saved.windows != now.windows {
         bail!("cannot resume: the run was started with windows {:?}, this command has {:?}", saved.windows, now.windows);

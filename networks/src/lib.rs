@@ -39,6 +39,9 @@ pub struct ObservationConfig {
     /// `cumulative` (accumulated waiting time of the lead vehicle, the paper's "cumulative
     /// delay") or `current` (seconds since it last moved).
     pub wait_kind: WaitMetric,
+    /// How far back (s) SUMO accumulates waiting time (`--waiting-time-memory`); SUMO's default
+    /// is 100 s, so a vehicle's cumulative wait counts its halts of the last 100 s.
+    pub wait_memory_s: f64,
     pub wave_norm: f64,
     pub wave_clip: f64,
     pub wait_norm: f64,
@@ -60,6 +63,7 @@ impl Default for ObservationConfig {
             zone_m: Some(50.0),
             wait: true,
             wait_kind: WaitMetric::Cumulative,
+            wait_memory_s: 100.0,
             wave_norm: 5.0,
             wave_clip: 2.0,
             wait_norm: 100.0,
@@ -135,7 +139,57 @@ pub struct Scenario {
     pub unseen_groups: Vec<DemandGroup>,
 }
 
+/// The environment settings a user may override with `--env-config` (TOML with the tables
+/// `[observation]` and `[reward]`; omitted fields keep the network's values).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvConfig {
+    pub observation: ObservationConfig,
+    pub reward: RewardConfig,
+}
+
 impl Scenario {
+    /// The scenario's current settings as an [`EnvConfig`].
+    pub fn env_config(&self) -> EnvConfig {
+        EnvConfig { observation: self.observation.clone(), reward: self.reward.clone() }
+    }
+
+    /// Applies TOML overrides to the observation and reward settings; fields not given keep
+    /// their values, unknown fields are errors.
+    pub fn apply_env_config(&mut self, text: &str) -> Result<(), String> {
+        fn merge(base: &mut toml::Value, over: toml::Value) {
+            match (base, over) {
+                (toml::Value::Table(b), toml::Value::Table(o)) => {
+                    for (k, v) in o {
+                        match b.get_mut(&k) {
+                            Some(slot) => merge(slot, v),
+                            None => {
+                                b.insert(k, v);
+                            }
+                        }
+                    }
+                }
+                (slot, v) => *slot = v,
+            }
+        }
+        let over: toml::Value = toml::from_str(text).map_err(|e| e.message().to_string())?;
+        let mut base = toml::Value::try_from(self.env_config()).map_err(|e| e.to_string())?;
+        merge(&mut base, over);
+        let cfg: EnvConfig = base.try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
+        let o = &cfg.observation;
+        let positive = [o.wave_norm, o.wave_clip, o.wait_norm, o.wait_clip, o.halt_speed, o.wait_memory_s];
+        let bad = |v: f64| !v.is_finite() || v <= 0.0;
+        if positive.iter().any(|v| bad(*v)) || o.zone_m.is_some_and(bad) {
+            return Err("norms, clips, halt_speed, wait_memory_s and zone_m must be positive".into());
+        }
+        if cfg.reward.wait_coef.is_nan() || cfg.reward.wait_coef < 0.0 || cfg.reward.queue_cap.is_some_and(bad) {
+            return Err("reward.wait_coef must be >= 0 and reward.queue_cap positive".into());
+        }
+        self.observation = cfg.observation;
+        self.reward = cfg.reward;
+        Ok(())
+    }
+
     /// Training groups followed by unseen groups: the evaluation set.
     pub fn evaluation_groups(&self) -> impl Iterator<Item = &DemandGroup> {
         self.training_groups.iter().chain(self.unseen_groups.iter())
@@ -219,4 +273,36 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         f.sync_all()?;
     }
     std::fs::rename(&tmp, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario() -> Scenario {
+        Scenario {
+            name: "t".into(),
+            net_file: PathBuf::new(),
+            layout: Layout::General,
+            signals: Vec::new(),
+            observation: ObservationConfig::default(),
+            reward: RewardConfig::default(),
+            vehicle_type: VehicleTypeSpec { id: "v".into(), length: 5.0, accel: 5.0, decel: 10.0, speed_dev: None },
+            time_to_teleport: 600.0,
+            training_groups: Vec::new(),
+            unseen_groups: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn env_config_overrides_only_what_it_names() {
+        let mut s = scenario();
+        s.apply_env_config("[reward]\nwait_coef = 0.0\n[observation]\nzone_m = 30.0\n").unwrap();
+        assert_eq!(s.reward.wait_coef, 0.0);
+        assert_eq!(s.observation.zone_m, Some(30.0));
+        assert_eq!(s.observation.wave_norm, 5.0, "untouched fields keep their values");
+        assert!(s.apply_env_config("[reward]\nwait_coefficient = 1.0\n").unwrap_err().contains("wait_coefficient"));
+        assert!(s.apply_env_config("[observation]\nwave_norm = -1.0\n").is_err());
+        assert!(s.apply_env_config("[observation]\nwait_kind = \"sometimes\"\n").is_err());
+    }
 }

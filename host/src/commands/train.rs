@@ -27,6 +27,7 @@ pub struct TrainRequest<'a> {
     pub resume: Option<PathBuf>,
     pub checkpoint_every: u64,
     pub demand_dir: Option<&'a Path>,
+    pub env_config: Option<&'a Path>,
     /// 1-based groups of an episode's windows; empty = Phase I's full cycle.
     pub windows: Vec<usize>,
 }
@@ -98,7 +99,14 @@ pub fn run(r: &TrainRequest) -> Result<PathBuf> {
         bail!("`{}` does not learn; there is nothing to train (evaluate it with `host run`)", lib.name());
     }
     let config = config.or_else(|| saved.as_ref().map(|s| s.config.clone())).unwrap_or_default();
-    let scenario = host::scenario::load(r.network, r.demand_dir)?;
+    let env_text = match r.env_config {
+        Some(p) => std::fs::read_to_string(p).with_context(|| format!("reading --env-config {}", p.display()))?,
+        None => saved.as_ref().map(|s| s.env_config.clone()).unwrap_or_default(),
+    };
+    let mut scenario = host::scenario::load(r.network, r.demand_dir)?;
+    if !env_text.is_empty() {
+        scenario.apply_env_config(&env_text).map_err(|e| anyhow::anyhow!("environment config: {e}"))?;
+    }
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
     let windows = if r.windows.is_empty() { saved.as_ref().map(|s| s.windows.clone()).unwrap_or_default() } else { r.windows.clone() };
     let n_windows = if windows.is_empty() { env.scenario().training_groups.len() } else { windows.len() };
@@ -114,6 +122,7 @@ pub fn run(r: &TrainRequest) -> Result<PathBuf> {
         seed: r.seed,
         episodes,
         windows,
+        env_config: env_text,
     };
     spec.schedule(env.scenario().training_groups.len())?;
     let dir = match (&r.resume, &r.out) {
@@ -169,7 +178,8 @@ pub fn run(r: &TrainRequest) -> Result<PathBuf> {
 
 /// `host run` for a learning plugin: Phase I on the budget, then the evaluation of the trained
 /// controller. (Phases II and III join here with the estimator.)
-pub fn run_learning(plugin: &str, lib: &PluginLibrary, common_out: &Path, network: &str, demand_dir: Option<&Path>, seed: u64, budget_name: &str, eval: EvalBudget) -> Result<()> {
+pub fn run_learning(plugin: &str, lib: &PluginLibrary, common_out: &Path, c: &crate::Common, eval: EvalBudget) -> Result<()> {
+    let (network, demand_dir, seed, budget_name) = (c.network.as_str(), c.demand_dir.as_deref(), c.seed, c.budget.as_str());
     let phase1 = common_out.join("phase1");
     let resume = phase1.join("train.json").exists().then(|| phase1.clone());
     let dir = run(&TrainRequest {
@@ -184,9 +194,10 @@ pub fn run_learning(plugin: &str, lib: &PluginLibrary, common_out: &Path, networ
         resume,
         checkpoint_every: 10,
         demand_dir,
+        env_config: c.env_config.as_deref(),
         windows: Vec::new(),
     })?;
-    let scenario = host::scenario::load(network, demand_dir)?;
+    let scenario = host::scenario::load_with(network, demand_dir, c.env_config.as_deref())?;
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
     let spec: TrainSpec = serde_json::from_str(&std::fs::read_to_string(dir.join("train.json"))?)?;
     let entry = Entry::new(format!("{} (Phase I)", lib.name()), lib.clone(), spec.config, Some(resolve_checkpoint(&dir)?));

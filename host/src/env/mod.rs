@@ -403,9 +403,8 @@ impl TrafficEnv {
             sumo_seed.to_string(),
             "--time-to-teleport".into(),
             self.scenario.time_to_teleport.to_string(),
-            // Accumulated waiting time then covers the whole episode ("cumulative").
             "--waiting-time-memory".into(),
-            "1000000".into(),
+            self.scenario.observation.wait_memory_s.to_string(),
             "--device.tripinfo.probability".into(),
             "1".into(),
         ]);

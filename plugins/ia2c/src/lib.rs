@@ -5,10 +5,11 @@
 //! FC 32 on its waits, a 64-unit LSTM, then the head) and learns from its own local reward, scaled
 //! by `reward_norm` and clipped. Once per 600 s window (120 decisions) it takes one A2C step on the
 //! window's n-step returns: [`rl_common::a2c`].
-use plugin_api::{config, parse_config, EnvSpec, Manifest, PluginError, PluginKind};
+use plugin_api::{parse_config, EnvSpec, Manifest, PluginError, PluginKind};
 use rl_common::a2c::{A2cLearner, A2cParams};
 use rl_common::actor_critic::ActorCritic;
 use rl_common::agent::{ActorCriticAgent, AgentSettings, EvalPolicy, RewardMode, Shaping};
+use rl_common::checks::{check_common, CommonSettings};
 use rl_common::device::{self, DeviceChoice};
 use rl_common::nn::NetSizes;
 use serde::Deserialize;
@@ -60,16 +61,29 @@ impl Default for Config {
 }
 
 impl Config {
+    fn a2c(&self) -> A2cParams {
+        A2cParams {
+            gamma: self.gamma,
+            lr: self.lr,
+            rmsp_alpha: self.rmsp_alpha,
+            rmsp_epsilon: self.rmsp_epsilon,
+            value_coef: self.value_coef,
+            entropy_coef: self.entropy_coef,
+            max_grad_norm: self.max_grad_norm,
+        }
+    }
+
     pub fn check(&self) -> Result<(), PluginError> {
-        config::check(self.gamma > 0.0 && self.gamma <= 1.0, || format!("gamma = {} must be in (0, 1]", self.gamma))?;
-        config::check(self.lr > 0.0 && self.lr.is_finite(), || format!("lr = {} must be positive", self.lr))?;
-        config::check(self.rmsp_alpha > 0.0 && self.rmsp_alpha < 1.0, || format!("rmsp_alpha = {} must be in (0, 1)", self.rmsp_alpha))?;
-        config::check(self.rmsp_epsilon > 0.0, || "rmsp_epsilon must be positive".into())?;
-        config::check(self.value_coef >= 0.0 && self.entropy_coef >= 0.0, || "value_coef and entropy_coef must be >= 0".into())?;
-        config::check(self.max_grad_norm > 0.0, || "max_grad_norm must be positive".into())?;
-        config::check(self.reward_norm > 0.0 && self.reward_clip > 0.0, || "reward_norm and reward_clip must be positive".into())?;
-        config::check(self.fc_wave > 0 && self.fc_wait > 0 && self.lstm > 0, || "layer sizes must be positive".into())?;
-        config::check(self.threads > 0, || "threads must be at least 1".into())
+        check_common(&CommonSettings {
+            gamma: self.gamma,
+            lr: self.lr,
+            max_grad_norm: self.max_grad_norm,
+            reward_norm: self.reward_norm,
+            reward_clip: self.reward_clip,
+            threads: self.threads,
+            layers: &[("fc_wave", self.fc_wave), ("fc_wait", self.fc_wait), ("lstm", self.lstm)],
+        })?;
+        self.a2c().check()
     }
 }
 
@@ -93,18 +107,7 @@ pub fn create(spec: &EnvSpec, text: &str, seed: u64) -> Result<Ia2c, PluginError
     let device = device::select(cfg.device, cfg.threads, "ia2c");
     let sizes = NetSizes { fc_wave: cfg.fc_wave, fc_fp: 0, fc_wait: cfg.fc_wait, lstm: cfg.lstm };
     let model = ActorCritic::new(spec, sizes, 1.0, false, seed, device)?;
-    let learner = A2cLearner::new(
-        A2cParams {
-            gamma: cfg.gamma,
-            lr: cfg.lr,
-            rmsp_alpha: cfg.rmsp_alpha,
-            rmsp_epsilon: cfg.rmsp_epsilon,
-            value_coef: cfg.value_coef,
-            entropy_coef: cfg.entropy_coef,
-            max_grad_norm: cfg.max_grad_norm,
-        },
-        &model,
-    );
+    let learner = A2cLearner::new(cfg.a2c(), &model);
     let settings = AgentSettings {
         plugin: "ia2c",
         shaping: match cfg.reward {

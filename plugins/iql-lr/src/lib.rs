@@ -21,6 +21,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rl_common::agent::RewardMode;
 use rl_common::checkpoint;
+use rl_common::checks::{check_common, CommonSettings};
 use rl_common::device::{self, DeviceChoice};
 use rl_common::inputs::InputLayout;
 use rl_common::nn::{action_mask, agent_weights, init_rng, Params};
@@ -78,17 +79,21 @@ impl Default for Config {
 
 impl Config {
     fn check(&self) -> Result<(), PluginError> {
-        config::check(self.gamma > 0.0 && self.gamma <= 1.0, || format!("gamma = {} must be in (0, 1]", self.gamma))?;
-        config::check(self.lr > 0.0 && self.lr.is_finite(), || format!("lr = {} must be positive", self.lr))?;
-        config::check(self.adam_epsilon > 0.0 && self.max_grad_norm > 0.0, || "adam_epsilon and max_grad_norm must be positive".into())?;
+        check_common(&CommonSettings {
+            gamma: self.gamma,
+            lr: self.lr,
+            max_grad_norm: self.max_grad_norm,
+            reward_norm: self.reward_norm,
+            reward_clip: self.reward_clip,
+            threads: self.threads,
+            layers: &[("update_every", self.update_every), ("updates_per_call", self.updates_per_call)],
+        })?;
+        config::check(self.adam_epsilon > 0.0, || "adam_epsilon must be positive".into())?;
         config::check(self.batch_size >= 1 && self.buffer_size >= self.batch_size, || {
             format!("need 1 <= batch_size ({}) <= buffer_size ({})", self.batch_size, self.buffer_size)
         })?;
-        config::check(self.update_every >= 1 && self.updates_per_call >= 1, || "update_every and updates_per_call must be at least 1".into())?;
         config::check((0.0..=1.0).contains(&self.epsilon_init) && (0.0..=1.0).contains(&self.epsilon_min), || "epsilons must be in [0, 1]".into())?;
-        config::check(self.epsilon_decay_steps >= 1, || "epsilon_decay_steps must be at least 1".into())?;
-        config::check(self.reward_norm > 0.0 && self.reward_clip > 0.0, || "reward_norm and reward_clip must be positive".into())?;
-        config::check(self.threads > 0, || "threads must be at least 1".into())
+        config::check(self.epsilon_decay_steps >= 1, || "epsilon_decay_steps must be at least 1".into())
     }
 
     /// ε after `steps` training decisions.
@@ -442,7 +447,7 @@ mod tests {
         let (spec, obs) = one_agent();
         let mut c = IqlLr::create(&spec, "gamma = 0.9\nbatch_size = 1\nbuffer_size = 1\nupdate_every = 1000", 0).unwrap();
         tch::no_grad(|| {
-            c.w.shallow_clone().zero_();
+            let _ = c.w.shallow_clone().zero_();
             c.b.shallow_clone().copy_(&Tensor::from_slice(&[1.0f32, 3.0]).reshape([1, 2]));
         });
         let s = c.state(&obs);
@@ -452,7 +457,7 @@ mod tests {
         // With done, the target is the reward alone: (1 - 0.5)^2 = 0.25.
         c.replay.push(&s, &[0], &[0.5], &s, true);
         tch::no_grad(|| {
-            c.w.shallow_clone().zero_();
+            let _ = c.w.shallow_clone().zero_();
             c.b.shallow_clone().copy_(&Tensor::from_slice(&[1.0f32, 3.0]).reshape([1, 2]));
         });
         c.sgd_step();

@@ -18,6 +18,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use rl_common::actor_critic::{agent_time, agent_time_actions, ActorCritic, Rollout};
 use rl_common::agent::{ActorCriticAgent, AgentSettings, EvalPolicy, Learner, RewardMode, Shaping};
+use rl_common::checks::{check_common, check_loss_weights, CommonSettings};
 use rl_common::device::{self, DeviceChoice};
 use rl_common::nn::NetSizes;
 use rl_common::optim::{clip_grad_norm_per_agent, AdamTf1};
@@ -81,20 +82,22 @@ impl Default for Config {
 
 impl Config {
     pub fn check(&self) -> Result<(), PluginError> {
-        config::check(self.gamma > 0.0 && self.gamma <= 1.0, || format!("gamma = {} must be in (0, 1]", self.gamma))?;
-        config::check(self.lr > 0.0 && self.lr.is_finite(), || format!("lr = {} must be positive", self.lr))?;
+        check_common(&CommonSettings {
+            gamma: self.gamma,
+            lr: self.lr,
+            max_grad_norm: self.max_grad_norm,
+            reward_norm: self.reward_norm,
+            reward_clip: self.reward_clip,
+            threads: self.threads,
+            layers: &[("fc_wave", self.fc_wave), ("fc_wait", self.fc_wait), ("lstm", self.lstm), ("epochs", self.epochs), ("minibatches", self.minibatches)],
+        })?;
+        check_loss_weights(self.value_coef, self.entropy_coef)?;
         config::check(self.adam_epsilon > 0.0, || "adam_epsilon must be positive".into())?;
         config::check(self.clip_ratio > 0.0 && self.clip_ratio < 1.0, || format!("clip_ratio = {} must be in (0, 1)", self.clip_ratio))?;
-        config::check(self.epochs >= 1, || "epochs must be at least 1".into())?;
-        config::check(self.minibatches >= 1, || "minibatches must be at least 1".into())?;
-        if let Some(l) = self.gae_lambda {
-            config::check((0.0..=1.0).contains(&l), || format!("gae_lambda = {l} must be in [0, 1]"))?;
+        match self.gae_lambda {
+            Some(l) => config::check((0.0..=1.0).contains(&l), || format!("gae_lambda = {l} must be in [0, 1]")),
+            None => Ok(()),
         }
-        config::check(self.value_coef >= 0.0 && self.entropy_coef >= 0.0, || "value_coef and entropy_coef must be >= 0".into())?;
-        config::check(self.max_grad_norm > 0.0, || "max_grad_norm must be positive".into())?;
-        config::check(self.reward_norm > 0.0 && self.reward_clip > 0.0, || "reward_norm and reward_clip must be positive".into())?;
-        config::check(self.fc_wave > 0 && self.fc_wait > 0 && self.lstm > 0, || "layer sizes must be positive".into())?;
-        config::check(self.threads > 0, || "threads must be at least 1".into())
     }
 }
 

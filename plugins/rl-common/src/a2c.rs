@@ -37,6 +37,15 @@ pub struct A2cLearner {
     opt: RmsPropTf1,
 }
 
+impl A2cParams {
+    /// Checks the RMSProp and loss settings (the rest goes through `checks::check_common`).
+    pub fn check(&self) -> Result<(), PluginError> {
+        plugin_api::config::check(self.rmsp_alpha > 0.0 && self.rmsp_alpha < 1.0, || format!("rmsp_alpha = {} must be in (0, 1)", self.rmsp_alpha))?;
+        plugin_api::config::check(self.rmsp_epsilon > 0.0, || format!("rmsp_epsilon = {} must be positive", self.rmsp_epsilon))?;
+        crate::checks::check_loss_weights(self.value_coef, self.entropy_coef)
+    }
+}
+
 impl A2cLearner {
     pub fn new(p: A2cParams, model: &ActorCritic) -> Self {
         let opt = RmsPropTf1::new(&model.params.tensors, p.lr, p.rmsp_alpha, p.rmsp_epsilon);
@@ -121,7 +130,7 @@ mod tests {
         let e = std::f64::consts::E;
         let (p1a, p1b) = (e / (e + 1.0), 1.0 / (e + 1.0));
         // policy = −mean(log 0.5 · 2, log p1b · (−1))
-        let want_pol = -((0.5f64).ln() * 2.0 + p1b.ln() * -1.0) / 2.0;
+        let want_pol = -((0.5f64).ln() * 2.0 - p1b.ln()) / 2.0;
         // value = 0.25 · mean((3−1)², (2−2)²) = 0.25 · 2 = 0.5
         let want_val = 0.5;
         let h0 = 2.0f64.ln();

@@ -13,6 +13,7 @@ pub mod a2c;
 pub mod actor_critic;
 pub mod agent;
 pub mod checkpoint;
+pub mod checks;
 pub mod device;
 pub mod inputs;
 pub mod nn;

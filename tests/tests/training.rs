@@ -1,0 +1,151 @@
+//! `host train` on the real grid: exact resume, checkpoints that evaluate, and bad input.
+use integration_tests::run_host;
+use serde_json::Value;
+use std::path::Path;
+
+fn curve(dir: &Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(dir.join("curve.csv")).unwrap();
+    // Every column but wall_s (the last).
+    text.lines().map(|l| l.split(',').take(5).map(String::from).collect()).collect()
+}
+
+fn train(args: &[&str]) {
+    let (code, _, stderr) = run_host(&[&["train"], args].concat());
+    assert_eq!(code, 0, "host train {args:?} failed:\n{stderr}");
+}
+
+fn eval_report(plugin: &str, checkpoint: &Path, out: &Path) -> Value {
+    let (ck, o) = (checkpoint.display().to_string(), out.display().to_string());
+    let (code, _, stderr) = run_host(&["eval", "--plugin", plugin, "--checkpoint", &ck, "--budget", "smoke", "--horizon", "600", "--out", &o]);
+    assert_eq!(code, 0, "{stderr}");
+    let mut r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    for c in r["controllers"].as_array_mut().unwrap() {
+        c.as_object_mut().unwrap().remove("wall_s");
+    }
+    r
+}
+
+#[test]
+fn a_resumed_run_continues_exactly() {
+    // One 600 s window per episode keeps this short; the state that must survive is the same.
+    for plugin in ["ppo", "iql-lr", "ma2c"] {
+        let dir = tempfile::tempdir().unwrap();
+        let (straight, split) = (dir.path().join("straight"), dir.path().join("split"));
+        let (s, p) = (straight.display().to_string(), split.display().to_string());
+        train(&["--plugin", plugin, "--windows", "3", "--episodes", "3", "--seed", "5", "--out", &s, "--checkpoint-every", "1"]);
+        train(&["--plugin", plugin, "--windows", "3", "--episodes", "2", "--seed", "5", "--out", &p, "--checkpoint-every", "1"]);
+        train(&["--resume", &p, "--episodes", "3", "--seed", "5"]);
+        assert_eq!(curve(&straight), curve(&split), "{plugin}: the resumed curve differs");
+        assert_eq!(curve(&straight).len(), 4);
+        let a = eval_report(plugin, &straight, &dir.path().join("eval-a"));
+        let b = eval_report(plugin, &split, &dir.path().join("eval-b"));
+        assert_eq!(a["controllers"][0]["groups"], b["controllers"][0]["groups"], "{plugin}: the resumed controller acts differently");
+    }
+}
+
+#[test]
+fn training_writes_checkpoints_curve_and_events() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = out.display().to_string();
+    train(&["--plugin", "ia2c", "--windows", "1,2", "--episodes", "2", "--out", &o, "--checkpoint-every", "1"]);
+    let latest = std::fs::read_to_string(out.join("checkpoints/latest")).unwrap();
+    assert_eq!(latest.trim(), "ep000002");
+    let state: Value = serde_json::from_str(&std::fs::read_to_string(out.join("checkpoints/ep000002/state.json")).unwrap()).unwrap();
+    assert_eq!(state["episode"], 2);
+    assert_eq!(state["steps"], 2 * 2 * 120);
+    assert_eq!(state["plugin"], "ia2c");
+    let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
+    assert_eq!(events.lines().count(), 2);
+    assert!(events.contains("loss/policy"), "{events}");
+    let spec: Value = serde_json::from_str(&std::fs::read_to_string(out.join("train.json")).unwrap()).unwrap();
+    assert_eq!(spec["windows"], serde_json::json!([1, 2]));
+    // A finished run asked to continue to the same target does nothing.
+    let (code, _, stderr) = run_host(&["train", "--resume", &o]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stderr.contains("already trained for 2 episodes"), "{stderr}");
+}
+
+#[test]
+fn a_learning_plugin_runs_phase_one_then_evaluation() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = dir.path().display().to_string();
+    let (code, stdout, stderr) = run_host(&["run", "--plugin", "ppo", "--budget", "smoke", "--out", &o]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("ppo (Phase I) queue"), "{stdout}");
+    assert_eq!(curve(&dir.path().join("phase1")).len(), 3, "smoke = 2 Phase I episodes");
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap()).unwrap();
+    assert_eq!(r["controllers"][0]["groups"].as_array().map(Vec::len), Some(12));
+}
+
+fn fails_with(args: &[&str], needles: &[&str]) {
+    let (code, _, stderr) = run_host(args);
+    assert_eq!(code, 1, "{args:?} should fail:\n{stderr}");
+    for n in needles {
+        assert!(stderr.contains(n), "{args:?}: expected {n:?} in:\n{stderr}");
+    }
+}
+
+#[test]
+fn bad_training_input_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let run = d.join("ppo-run");
+    let r = run.display().to_string();
+    fails_with(&["train", "--plugin", "fixed-time", "--episodes", "1"], &["does not learn"]);
+    fails_with(&["train", "--plugin", "ppo", "--phase", "robust", "--episodes", "1"], &["phase \"robust\" is not available"]);
+    fails_with(&["train", "--plugin", "ppo", "--windows", "13", "--episodes", "1", "--out", &r], &["group 13 is not a training group"]);
+    fails_with(&["train", "--resume", &d.join("nothing").display().to_string()], &["--resume", "train.json"]);
+    train(&["--plugin", "ppo", "--windows", "1", "--episodes", "1", "--out", &r]);
+    fails_with(&["train", "--plugin", "ppo", "--windows", "1", "--episodes", "2", "--out", &r], &["already holds a training run", "--resume"]);
+    let cfg = d.join("lr.toml");
+    std::fs::write(&cfg, "lr = 0.1\n").unwrap();
+    let other = format!("ppo@{}", cfg.display());
+    fails_with(&["train", "--resume", &r, "--plugin", &other, "--episodes", "2"], &["cannot resume", "config"]);
+    fails_with(&["train", "--resume", &r, "--seed", "9", "--episodes", "2"], &["cannot resume", "--seed 42"]);
+    fails_with(&["eval", "--plugin", "ppo", "--budget", "smoke"], &["learning controller", "--checkpoint"]);
+    fails_with(&["eval", "--plugin", "ia2c", "--checkpoint", &r, "--budget", "smoke"], &["of plugin `ppo`, not `ia2c`"]);
+    let small = d.join("small.toml");
+    std::fs::write(&small, "lstm = 16\n").unwrap();
+    let resized = format!("ppo@{}", small.display());
+    fails_with(&["eval", "--plugin", &resized, "--checkpoint", &r, "--budget", "smoke"], &["checkpoint", "shape"]);
+    fails_with(&["eval", "--plugin", "ppo", "--checkpoint", &d.display().to_string()], &["neither a checkpoint", "nor a training folder"]);
+}
+
+fn queue_column(dir: &Path) -> Vec<f64> {
+    std::fs::read_to_string(dir.join("curve.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(3).unwrap().parse().unwrap())
+        .collect()
+}
+
+/// The learning check on the real grid: a short Phase I on group 3 (W_to_E, two windows per
+/// episode) must cut PPO's network queue clearly, for more than one seed.
+///
+/// It uses the setting docs/results.md found to learn robustly in a dozen updates: the reward
+/// counts halting vehicles on whole lanes (so the agents' rewards sum to minus the network queue),
+/// returns of order one (`reward_norm = 100`), and GAE(0.95). With the paper's defaults (a 50 m
+/// zone, rewards / 3000, n-step returns to the window end) short runs drift up or down by seed:
+/// the rewards then carry little of the network queue, and the critic's random initial values
+/// outweigh the returns.
+#[test]
+fn ppo_learns_on_one_group_of_the_real_grid() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("ppo.toml");
+    std::fs::write(&cfg, "reward_norm = 100.0\ngae_lambda = 0.95\n").unwrap();
+    let env = dir.path().join("env.toml");
+    std::fs::write(&env, "[observation]\nzone_m = 1000.0\n[reward]\nwait_coef = 0.0\n").unwrap();
+    let plugin = format!("ppo@{}", cfg.display());
+    let env_s = env.display().to_string();
+    for seed in ["1", "2"] {
+        let out = dir.path().join(format!("seed{seed}"));
+        let o = out.display().to_string();
+        train(&["--plugin", &plugin, "--env-config", &env_s, "--windows", "3,3", "--episodes", "12", "--seed", seed, "--out", &o, "--checkpoint-every", "100"]);
+        let q = queue_column(&out);
+        let first = (q[0] + q[1]) / 2.0;
+        let last = (q[9] + q[10] + q[11]) / 3.0;
+        assert!(last < 0.75 * first, "seed {seed}: mean queue {first:.1} in episodes 1-2, {last:.1} in 10-12 (curve {q:?})");
+    }
+}

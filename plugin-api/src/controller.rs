@@ -8,7 +8,8 @@ use abi_stable::std_types::{RBox, RErr, ROk, RResult, RSlice, RString, RVec};
 use abi_stable::StableAbi;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use crate::{EnvSpec, ErrorKind, Manifest, Observation, PluginError};
+use crate::guard::{panic_error, Guarded};
+use crate::{EnvSpec, Manifest, Observation, PluginError};
 
 /// Whether an action is for learning (explore, record) or for evaluation.
 #[repr(u8)]
@@ -94,64 +95,6 @@ pub trait ControllerAbi: Send {
 
 /// A boxed controller trait object, as the host holds it.
 pub type ControllerBox = ControllerAbi_TO<'static, RBox<()>>;
-
-/// Turns a caught panic payload into an error.
-pub fn panic_error(plugin: &str, payload: Box<dyn std::any::Any + Send>) -> PluginError {
-    let text = payload
-        .downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| payload.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "non-string panic payload".into());
-    PluginError { plugin: plugin.into(), kind: ErrorKind::Panic, message: text.into() }
-}
-
-/// A controller behind a panic guard. After a panic it refuses every further call: its state
-/// may be half-updated.
-pub struct Guarded<C> {
-    inner: C,
-    name: String,
-    poisoned: bool,
-}
-
-impl<C: Controller> Guarded<C> {
-    pub fn new(inner: C, name: String) -> Self {
-        Guarded { inner, name, poisoned: false }
-    }
-
-    fn name_error(&self, mut e: PluginError) -> PluginError {
-        e.plugin = self.name.as_str().into();
-        e
-    }
-
-    fn poisoned_error(&self) -> PluginError {
-        self.name_error(PluginError::new(ErrorKind::Panic, "called again after an earlier panic"))
-    }
-
-    fn call_mut<R>(&mut self, f: impl FnOnce(&mut C) -> Result<R, PluginError>) -> RResult<R, PluginError> {
-        if self.poisoned {
-            return RErr(self.poisoned_error());
-        }
-        match catch_unwind(AssertUnwindSafe(|| f(&mut self.inner))) {
-            Ok(Ok(v)) => ROk(v),
-            Ok(Err(e)) => RErr(self.name_error(e)),
-            Err(payload) => {
-                self.poisoned = true;
-                RErr(panic_error(&self.name, payload))
-            }
-        }
-    }
-
-    fn call_ref<R>(&self, f: impl FnOnce(&C) -> Result<R, PluginError>) -> RResult<R, PluginError> {
-        if self.poisoned {
-            return RErr(self.poisoned_error());
-        }
-        match catch_unwind(AssertUnwindSafe(|| f(&self.inner))) {
-            Ok(Ok(v)) => ROk(v),
-            Ok(Err(e)) => RErr(self.name_error(e)),
-            Err(payload) => RErr(panic_error(&self.name, payload)),
-        }
-    }
-}
 
 impl<C: Controller> ControllerAbi for Guarded<C> {
     fn start_episode(&mut self, seed: u64) -> RResult<(), PluginError> {

@@ -26,8 +26,10 @@
 
 pub use abi_stable;
 
+pub mod backbone;
 pub mod config;
 pub mod controller;
+mod guard;
 pub mod hold;
 mod error;
 mod manifest;
@@ -36,11 +38,13 @@ mod observation;
 mod spec;
 pub mod testing;
 
+pub use backbone::{Backbone, BackboneAbi, BackboneAbi_TO, BackboneBox, BackbonePlugin, BackboneSpec};
 pub use config::parse_config;
+pub use guard::{panic_error, Guarded};
 pub use controller::{ActMode, Controller, ControllerAbi, ControllerAbi_TO, ControllerBox, ControllerPlugin, Stat, UpdateReport};
 pub use error::{ErrorKind, PluginError};
 pub use manifest::{Manifest, PluginKind};
-pub use module::{NewControllerFn, PluginModule, PluginModule_Ref};
+pub use module::{NewBackboneFn, NewControllerFn, PluginModule, PluginModule_Ref};
 pub use observation::Observation;
 pub use spec::{AgentSpec, EnvSpec, GraphEdge, GridPos, Layout, LinkSpec};
 
@@ -60,6 +64,19 @@ pub mod features {
     pub const QUEUE: &str = "queue";
     /// Halting vehicles on the whole lane, raw count.
     pub const LANE_QUEUE: &str = "lane_queue";
+}
+
+/// A manifest for an estimator backbone with the given config schema.
+pub fn backbone_manifest(name: &str, version: &str, description: &str, config_schema: &str) -> Manifest {
+    Manifest {
+        name: name.into(),
+        kind: PluginKind::EstimatorBackbone,
+        version: version.into(),
+        description: description.into(),
+        learns: true,
+        needs: Default::default(),
+        config_schema: config_schema.into(),
+    }
 }
 
 /// A manifest for a non-learning controller with an empty config.

@@ -4,13 +4,21 @@ use abi_stable::sabi_types::VersionStrings;
 use abi_stable::std_types::{ROption, RResult, RStr};
 use abi_stable::{declare_root_module_statics, package_version_strings, StableAbi};
 
-use crate::{ControllerBox, EnvSpec, Manifest, PluginError};
+use crate::{BackboneBox, BackboneSpec, ControllerBox, EnvSpec, Manifest, PluginError};
 
 /// Creates a controller for an environment from TOML config text and a seed. (A struct so that
 /// it can sit inside `ROption`: abi_stable derives layouts for function pointers in fields only.)
 #[repr(transparent)]
 #[derive(StableAbi, Clone, Copy)]
 pub struct NewControllerFn(pub extern "C" fn(&EnvSpec, RStr<'_>, u64) -> RResult<ControllerBox, PluginError>);
+
+/// Creates an estimator backbone for an environment and input shape from TOML config text and
+/// a seed.
+#[repr(transparent)]
+#[derive(StableAbi, Clone, Copy)]
+pub struct NewBackboneFn(
+    pub extern "C" fn(&EnvSpec, &BackboneSpec, RStr<'_>, u64) -> RResult<BackboneBox, PluginError>,
+);
 
 /// What a plugin library exports. Later versions append fields after `new_controller` (for
 /// example the estimator-backbone constructor); the host reads those as optional, so libraries
@@ -23,6 +31,8 @@ pub struct PluginModule {
     /// Present for controller plugins.
     #[sabi(last_prefix_field)]
     pub new_controller: ROption<NewControllerFn>,
+    /// Present for estimator-backbone plugins (appended in 0.1.1).
+    pub new_backbone: ROption<NewBackboneFn>,
 }
 
 impl RootModule for PluginModule_Ref {
@@ -46,6 +56,24 @@ macro_rules! export_controller {
             $crate::PluginModule {
                 manifest: $crate::controller::manifest_of::<$ty>,
                 new_controller: ::abi_stable::std_types::RSome($crate::NewControllerFn($crate::controller::new_controller::<$ty>)),
+                new_backbone: ::abi_stable::std_types::RNone,
+            }
+            .leak_into_prefix()
+        }
+    };
+}
+
+/// Exports a type implementing [`crate::BackbonePlugin`] as this library's plugin.
+#[macro_export]
+macro_rules! export_backbone {
+    ($ty:ty) => {
+        #[::abi_stable::export_root_module]
+        pub fn drmarl_plugin_root_module() -> $crate::PluginModule_Ref {
+            use ::abi_stable::prefix_type::PrefixTypeTrait;
+            $crate::PluginModule {
+                manifest: $crate::backbone::manifest_of::<$ty>,
+                new_controller: ::abi_stable::std_types::RNone,
+                new_backbone: ::abi_stable::std_types::RSome($crate::NewBackboneFn($crate::backbone::new_backbone::<$ty>)),
             }
             .leak_into_prefix()
         }

@@ -194,7 +194,7 @@ fn plugins_lists_and_inspects_the_libraries() {
     let (code, stdout, stderr) = run_host(&["plugins"]);
     assert_eq!(code, 0, "{stderr}");
     for name in ["fixed-time", "max-pressure", "greedy"] {
-        assert!(stdout.contains(&format!("{name} 0.1.0 (controller, plugin-api 0.1.0)")), "{stdout}");
+        assert!(stdout.contains(&format!("{name} 0.1.0 (controller, plugin-api {})", plugin_api::ABI_VERSION)), "{stdout}");
     }
     let (code, stdout, _) = run_host(&["plugins", "max-pressure"]);
     assert_eq!(code, 0);

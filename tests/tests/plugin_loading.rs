@@ -106,5 +106,5 @@ fn a_plugin_built_against_another_plugin_api_version_is_refused() {
         }
         other => panic!("expected a version error, got {other}"),
     }
-    assert!(err.to_string().contains("rebuild the plugin against plugin-api 0.1.0"), "{err}");
+    assert!(err.to_string().contains(&format!("rebuild the plugin against plugin-api {}", plugin_api::ABI_VERSION)), "{err}");
 }

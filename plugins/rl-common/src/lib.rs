@@ -8,9 +8,11 @@
 //! - [`agent`]: the controller protocol of those three, with the update left to a `Learner`
 //! - [`a2c`]: the advantage actor-critic update IA2C and MA2C share
 //! - [`optim`]: TF1-faithful RMSProp and Adam, per-agent gradient clipping
+//! - [`backbone`]: what the estimator backbones (cnn, gcn) share: init, optimiser step, checkpoints
 //! - [`checkpoint`], [`sampling`], [`device`]
 pub mod a2c;
 pub mod actor_critic;
+pub mod backbone;
 pub mod agent;
 pub mod checkpoint;
 pub mod checks;

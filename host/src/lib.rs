@@ -5,7 +5,9 @@
 pub mod bench;
 pub mod demand;
 pub mod env;
+pub mod estimator;
 pub mod eval;
+pub mod phases;
 pub mod plugin;
 pub mod records;
 pub mod report;

@@ -8,7 +8,7 @@
 use abi_stable::library::{lib_header_from_path, LibraryError, RootModuleError};
 use abi_stable::std_types::{RResult, RSlice};
 use plugin_api::{
-    ActMode, ControllerBox, EnvSpec, Manifest, Observation, PluginError, PluginKind, PluginModule_Ref, UpdateReport,
+    ActMode, BackboneBox, BackboneSpec, ControllerBox, EnvSpec, Manifest, Observation, PluginError, PluginKind, PluginModule_Ref, UpdateReport,
 };
 use std::path::{Path, PathBuf};
 
@@ -33,6 +33,8 @@ pub enum LoadError {
     Manifest { path: PathBuf, source: PluginError },
     #[error("{path}: `{name}` is a {kind} plugin, not a controller")]
     NotAController { path: PathBuf, name: String, kind: String },
+    #[error("{path}: `{name}` is a {kind} plugin, not an estimator backbone (try --estimator cnn or gcn)")]
+    NotABackbone { path: PathBuf, name: String, kind: String },
 }
 
 /// Where `--plugin NAME` is looked for when it is not a path: the host's own folder (cargo puts
@@ -176,6 +178,65 @@ impl PluginLibrary {
             RResult::ROk(inner) => Ok(Controller { inner, name: self.name().to_string() }),
             RResult::RErr(e) => Err(ControllerError::Plugin(e)),
         }
+    }
+}
+
+impl PluginLibrary {
+    /// Creates an estimator backbone, or explains why this library cannot.
+    pub fn backbone(&self, spec: &EnvSpec, input: &BackboneSpec, config: &str, seed: u64) -> Result<Backbone, ControllerError> {
+        let not_one = |kind: &str| {
+            ControllerError::Load(LoadError::NotABackbone { path: self.path.clone(), name: self.name().to_string(), kind: kind.into() })
+        };
+        if self.manifest.kind != PluginKind::EstimatorBackbone {
+            return Err(not_one(kind_name(self.manifest.kind)));
+        }
+        let Some(ctor) = self.module.new_backbone().and_then(|c| c.into_option()) else {
+            return Err(not_one("estimator backbone without a constructor"));
+        };
+        match (ctor.0)(spec, input, config.into(), seed) {
+            RResult::ROk(inner) => Ok(Backbone { inner, name: self.name().to_string(), outputs: input.outputs as usize }),
+            RResult::RErr(e) => Err(ControllerError::Plugin(e)),
+        }
+    }
+}
+
+/// A live estimator backbone. Checks the shapes the plugin returns.
+pub struct Backbone {
+    inner: BackboneBox,
+    name: String,
+    outputs: usize,
+}
+
+impl Backbone {
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// Logits `batch × K`; an output of another size is an error naming the plugin.
+    pub fn forward(&mut self, states: &[f32], batch: usize) -> Result<Vec<f32>, PluginError> {
+        let out = lift(self.inner.forward(RSlice::from_slice(states), batch as u32))?.into_vec();
+        if out.len() != batch * self.outputs {
+            return Err(PluginError {
+                plugin: self.name.as_str().into(),
+                kind: plugin_api::ErrorKind::Incompatible,
+                message: format!(
+                    "returned {} logits for a batch of {batch}; the estimator needs {batch} x K = {} (K = {} demand groups)",
+                    out.len(),
+                    batch * self.outputs,
+                    self.outputs
+                )
+                .into(),
+            });
+        }
+        Ok(out)
+    }
+    pub fn apply_gradient(&mut self, states: &[f32], batch: usize, grad: &[f32]) -> Result<UpdateReport, PluginError> {
+        lift(self.inner.apply_gradient(RSlice::from_slice(states), batch as u32, RSlice::from_slice(grad)))
+    }
+    pub fn save(&self) -> Result<Vec<u8>, PluginError> {
+        lift(self.inner.save()).map(|v| v.into_vec())
+    }
+    pub fn load(&mut self, bytes: &[u8]) -> Result<(), PluginError> {
+        lift(self.inner.load(RSlice::from_slice(bytes)))
     }
 }
 

@@ -1,8 +1,8 @@
 //! One episode: windows of demand, a decision every 5 s, the controller in the loop.
-use plugin_api::{ActMode, PluginError, UpdateReport};
+use plugin_api::{ActMode, Observation, PluginError, UpdateReport};
 
 use crate::demand::sample_window;
-use crate::env::{EnvError, EpisodeStats, SecondRecord, TrafficEnv, DECISION_S, WINDOW_S};
+use crate::env::{EnvError, EpisodeStats, SecondRecord, TrafficEnv, WindowSummary, DECISION_S, WINDOW_S};
 use crate::plugin::Controller;
 
 /// Where a window's demand comes from.
@@ -30,6 +30,18 @@ pub enum RunError {
     Env(#[from] EnvError),
     #[error(transparent)]
     Plugin(#[from] PluginError),
+    /// The window hook (the estimator) failed.
+    #[error("{0:#}")]
+    Hook(anyhow::Error),
+}
+
+/// Chooses the demand of each window from how the windows before it went: the CB-WCE's place in
+/// the episode loop.
+pub trait WindowHook {
+    /// Called before window `w`, and once more with `w` = number of windows after the last one.
+    /// `summary` covers window w − 1 (for w = 0: the empty network at t = 0) and `obs` is the
+    /// controllers' current observation. Returns window w's demand (`None`: the plan's).
+    fn window(&mut self, w: usize, summary: &WindowSummary, obs: &Observation) -> anyhow::Result<Option<WindowDemand>>;
 }
 
 #[derive(Debug, Clone)]
@@ -42,6 +54,8 @@ pub struct EpisodeOutcome {
     pub updates: Vec<UpdateReport>,
     /// Wall seconds spent inside the controller's calls (act, observe, end_window).
     pub controller_s: f64,
+    /// The statistics of each window.
+    pub windows: Vec<WindowSummary>,
 }
 
 /// Decisions per window.
@@ -54,9 +68,22 @@ pub fn run_episode(
     env: &mut TrafficEnv,
     controller: &mut Controller,
     plan: &EpisodePlan,
+    on_decision: impl FnMut(),
+) -> Result<EpisodeOutcome, RunError> {
+    run_episode_with(env, controller, plan, None, on_decision)
+}
+
+/// Runs one episode whose window demands `hook` may choose.
+pub fn run_episode_with(
+    env: &mut TrafficEnv,
+    controller: &mut Controller,
+    plan: &EpisodePlan,
+    mut hook: Option<&mut dyn WindowHook>,
     mut on_decision: impl FnMut(),
 ) -> Result<EpisodeOutcome, RunError> {
     let mut obs = env.reset(plan.sumo_seed)?;
+    let mut summary = env.take_window()?;
+    let mut summaries = Vec::with_capacity(plan.windows.len());
     controller.start_episode(plan.plugin_seed)?;
     let mut in_controller = std::time::Duration::ZERO;
     let per_window = decisions_per_window();
@@ -64,7 +91,11 @@ pub fn run_episode(
     let mut updates = Vec::new();
     for (w, (demand, seed)) in plan.windows.iter().enumerate() {
         let t0 = env.time()?;
-        let vehicles = match demand {
+        let chosen = match hook.as_deref_mut() {
+            Some(h) => h.window(w, &summary, &obs).map_err(RunError::Hook)?,
+            None => None,
+        };
+        let vehicles = match chosen.as_ref().unwrap_or(demand) {
             WindowDemand::Group(k) => sample_window(&env.demand().rates[*k], t0, WINDOW_S, *seed),
             WindowDemand::Rates(r) => sample_window(r, t0, WINDOW_S, *seed),
         };
@@ -87,6 +118,11 @@ pub fn run_episode(
         let t = std::time::Instant::now();
         updates.push(controller.end_window()?);
         in_controller += t.elapsed();
+        summary = env.take_window()?;
+        summaries.push(summary.clone());
+    }
+    if let Some(h) = hook {
+        h.window(plan.windows.len(), &summary, &obs).map_err(RunError::Hook)?;
     }
     let stats = env.finish()?;
     Ok(EpisodeOutcome {
@@ -96,5 +132,6 @@ pub fn run_episode(
         decisions,
         updates,
         controller_s: in_controller.as_secs_f64(),
+        windows: summaries,
     })
 }

@@ -144,7 +144,7 @@ pub fn mean_stats(updates: &[UpdateReport]) -> Vec<(String, f64)> {
     acc.into_iter().map(|(n, v, c)| (n, v / f64::from(c))).collect()
 }
 
-fn write_text(path: &Path, text: &str) -> Result<()> {
+pub fn write_text(path: &Path, text: &str) -> Result<()> {
     networks::write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }
 
@@ -167,20 +167,33 @@ pub fn read_curve(path: &Path) -> Result<Vec<CurveRow>> {
 
 /// Writes a checkpoint of `controller` after `state.episode` episodes into `dir/checkpoints`.
 pub fn save_checkpoint(dir: &Path, controller: &Controller, state: &CheckpointState, keep: usize) -> Result<PathBuf> {
+    save_checkpoint_with(dir, state, keep, |tmp| {
+        let bytes = controller.save().with_context(|| format!("saving the state of `{}`", controller.name()))?;
+        networks::write_atomic(&tmp.join("controller.bin"), &bytes).context("writing controller.bin")
+    })
+}
+
+/// Writes a checkpoint folder `dir/checkpoints/epNNNNNN`: `write` fills a temporary folder, then
+/// `state.json` is added, the folder renamed into place and `latest` pointed at it. Keeps the
+/// newest `keep`.
+pub fn save_checkpoint_with(
+    dir: &Path,
+    state: &CheckpointState,
+    keep: usize,
+    write: impl FnOnce(&Path) -> Result<()>,
+) -> Result<PathBuf> {
     let root = dir.join("checkpoints");
     std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
     let name = format!("ep{:06}", state.episode);
     let tmp = root.join(format!(".{name}.tmp{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    let bytes = controller.save().with_context(|| format!("saving the state of `{}`", controller.name()))?;
-    networks::write_atomic(&tmp.join("controller.bin"), &bytes)?;
+    write(&tmp)?;
     write_text(&tmp.join("state.json"), &serde_json::to_string_pretty(state)?)?;
     let final_dir = root.join(&name);
     let _ = std::fs::remove_dir_all(&final_dir);
     std::fs::rename(&tmp, &final_dir).with_context(|| format!("moving the checkpoint into {}", final_dir.display()))?;
     write_text(&root.join("latest"), &name)?;
-    // Keep the newest `keep` checkpoints.
     let mut all: Vec<PathBuf> = std::fs::read_dir(&root)?
         .flatten()
         .map(|e| e.path())
@@ -192,6 +205,13 @@ pub fn save_checkpoint(dir: &Path, controller: &Controller, state: &CheckpointSt
         let _ = std::fs::remove_dir_all(old);
     }
     Ok(final_dir)
+}
+
+/// The newest checkpoint folder of a phase output, if any (`checkpoints/latest`).
+pub fn latest_checkpoint(dir: &Path) -> Option<PathBuf> {
+    let name = std::fs::read_to_string(dir.join("checkpoints/latest")).ok()?;
+    let d = dir.join("checkpoints").join(name.trim());
+    d.join("state.json").exists().then_some(d)
 }
 
 /// Resolves a checkpoint folder: a training output (its `checkpoints/latest`) or one checkpoint.

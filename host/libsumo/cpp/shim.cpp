@@ -169,12 +169,20 @@ int drm_vehicle_scalar(const char* id, int what, double* out) {
 }
 
 // Mean speed over all vehicles in the network and their count.
-int drm_vehicles_mean_speed(double* mean, int* count) {
+// Mean speed over the vehicles in the network, their number, and how many are halted
+// (speed < 0.1 m/s, SUMO's halting threshold).
+int drm_vehicles_mean_speed(double* mean, int* count, int* halted) {
     return guarded([&] {
         const std::vector<std::string> ids = libsumo::Vehicle::getIDList();
         double sum = 0;
-        for (const std::string& v : ids) sum += libsumo::Vehicle::getSpeed(v);
+        int h = 0;
+        for (const std::string& v : ids) {
+            const double speed = libsumo::Vehicle::getSpeed(v);
+            sum += speed;
+            if (speed < 0.1) ++h;
+        }
         *count = static_cast<int>(ids.size());
+        *halted = h;
         *mean = ids.empty() ? 0.0 : sum / static_cast<double>(ids.size());
     });
 }
@@ -227,6 +235,18 @@ int drm_lane_set_halting(size_t handle, int* out) {
         const auto* lanes = lane_set(handle);
         for (size_t i = 0; i < lanes->size(); ++i)
             out[i] = libsumo::Lane::getLastStepHaltingNumber((*lanes)[i]);
+    });
+}
+
+// Per lane of a set, whole lane: vehicle count and mean speed (SUMO gives the lane's speed
+// limit when it is empty).
+int drm_lane_set_traffic(size_t handle, float* vehicles, float* speed) {
+    return guarded([&] {
+        const auto* lanes = lane_set(handle);
+        for (size_t i = 0; i < lanes->size(); ++i) {
+            vehicles[i] = static_cast<float>(libsumo::Lane::getLastStepVehicleNumber((*lanes)[i]));
+            speed[i] = static_cast<float>(libsumo::Lane::getLastStepMeanSpeed((*lanes)[i]));
+        }
     });
 }
 

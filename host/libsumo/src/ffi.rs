@@ -37,7 +37,7 @@ extern "C" {
     ) -> c_int;
     pub fn drm_vehicle_ids() -> c_int;
     pub fn drm_vehicle_scalar(id: *const c_char, what: c_int, out: *mut f64) -> c_int;
-    pub fn drm_vehicles_mean_speed(mean: *mut f64, count: *mut c_int) -> c_int;
+    pub fn drm_vehicles_mean_speed(mean: *mut f64, count: *mut c_int, halted: *mut c_int) -> c_int;
 
     pub fn drm_lane_ids() -> c_int;
     pub fn drm_lane_scalar(id: *const c_char, what: c_int, out: *mut f64) -> c_int;
@@ -45,6 +45,7 @@ extern "C" {
     pub fn drm_lane_vehicles(id: *const c_char) -> c_int;
     pub fn drm_lane_set_register(ids: *const *const c_char, n: usize, handle: *mut usize) -> c_int;
     pub fn drm_lane_set_halting(handle: usize, out: *mut c_int) -> c_int;
+    pub fn drm_lane_set_traffic(handle: usize, vehicles: *mut f32, speed: *mut f32) -> c_int;
     pub fn drm_lane_set_zone(
         handle: usize,
         zone: *const f64,

@@ -38,6 +38,14 @@ pub type Result<T> = std::result::Result<T, SumoError>;
 static LIVE: AtomicBool = AtomicBool::new(false);
 static GENERATION: AtomicU64 = AtomicU64::new(0);
 
+/// What [`Simulation::vehicle_speeds`] reads.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct VehicleSpeeds {
+    pub mean: f64,
+    pub count: usize,
+    pub halted: usize,
+}
+
 /// The SUMO installation the binding was built against (`SUMO_HOME` at build time), unless the
 /// `SUMO_HOME` variable says otherwise at run time. Holds `bin/` with `sumo` and `netconvert`.
 pub fn sumo_home() -> PathBuf {
@@ -379,10 +387,15 @@ impl Simulation {
 
     /// Mean speed of the vehicles in the network (0 when empty) and their number.
     pub fn mean_vehicle_speed(&self) -> Result<(f64, usize)> {
-        let (mut mean, mut n) = (0.0, 0 as c_int);
-        // SAFETY: writes one double and one int.
-        check(unsafe { ffi::drm_vehicles_mean_speed(&mut mean, &mut n) })?;
-        Ok((mean, n.max(0) as usize))
+        self.vehicle_speeds().map(|v| (v.mean, v.count))
+    }
+
+    /// Mean speed, number and halted count (speed < 0.1 m/s) of the vehicles in the network.
+    pub fn vehicle_speeds(&self) -> Result<VehicleSpeeds> {
+        let (mut mean, mut n, mut halted) = (0.0, 0 as c_int, 0 as c_int);
+        // SAFETY: writes one double and two ints.
+        check(unsafe { ffi::drm_vehicles_mean_speed(&mut mean, &mut n, &mut halted) })?;
+        Ok(VehicleSpeeds { mean, count: n.max(0) as usize, halted: halted.max(0) as usize })
     }
 
     /// Every lane of the network, internal lanes included.
@@ -458,6 +471,18 @@ impl Simulation {
         }
         // SAFETY: `out` has exactly `set.len` ints.
         check(unsafe { ffi::drm_lane_set_halting(set.handle, out.as_mut_ptr()) })
+    }
+
+    /// Per lane of the set, whole lane: vehicle count and mean speed (the speed limit when empty).
+    pub fn read_traffic(&self, set: &LaneSet, vehicles: &mut [f32], speed: &mut [f32]) -> Result<()> {
+        self.own(set)?;
+        for len in [vehicles.len(), speed.len()] {
+            if len != set.len {
+                return Err(SumoError::Length { expected: set.len, got: len });
+            }
+        }
+        // SAFETY: both buffers have exactly `set.len` floats.
+        check(unsafe { ffi::drm_lane_set_traffic(set.handle, vehicles.as_mut_ptr(), speed.as_mut_ptr()) })
     }
 
     /// Per lane of the set, over vehicles within `zone[i]` metres of the stop line: their number,

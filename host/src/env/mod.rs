@@ -61,12 +61,44 @@ pub struct SecondRecord {
     pub speed: f32,
     /// Vehicles in the network.
     pub vehicles: u32,
+    /// Vehicles in the network that are halted (speed < 0.1 m/s).
+    pub halted: u32,
     /// Vehicles due to depart that SUMO could not insert yet.
     pub waiting_to_enter: u32,
     /// Arrivals, departures and teleports since the episode began.
     pub arrived: u32,
     pub departed: u32,
     pub teleports: u32,
+}
+
+/// The CB-WCE's view of one demand window (paper §IV-B), accumulated since the last
+/// [`TrafficEnv::take_window`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct WindowSummary {
+    /// Per agent: mean over the window's decisions of the average speed on its incoming lanes
+    /// (lanes weighted equally, an empty lane at its speed limit), m/s.
+    pub speed: Vec<f32>,
+    /// Per agent: mean over the window's decisions of the average density of its incoming lanes,
+    /// vehicles per km per lane.
+    pub density: Vec<f32>,
+    /// Vehicle-seconds spent halted in the network or waiting to enter it.
+    pub waiting_vehicle_s: f64,
+    /// Sum over decisions and agents of minus the local reward (the authors' WCE signal before
+    /// scaling, algorithms.md §3.6).
+    pub local_cost: f64,
+    /// Observations (decisions, and the reset) and simulated seconds accumulated.
+    pub decisions: u32,
+    pub seconds: u32,
+}
+
+#[derive(Debug, Clone, Default)]
+struct WindowAccumulator {
+    speed: Vec<f64>,
+    density: Vec<f64>,
+    waiting: f64,
+    cost: f64,
+    samples: u32,
+    seconds: u32,
 }
 
 /// What one decision step returns.
@@ -108,8 +140,11 @@ struct Running {
     zone_read: ZoneReading,
     in_halting: Vec<i32>,
     out_halting: Vec<i32>,
+    lane_vehicles: Vec<f32>,
+    lane_speed: Vec<f32>,
     prev: Vec<u32>,
     vehicle_counter: u64,
+    window: WindowAccumulator,
 }
 
 /// A scenario turned into an environment. Create once; `reset` starts each episode.
@@ -120,6 +155,8 @@ pub struct TrafficEnv {
     in_lanes: Vec<String>,
     out_lanes: Vec<String>,
     zones: Vec<f64>,
+    /// Whole length of each flat incoming lane, km.
+    lane_km: Vec<f64>,
     /// Whether each flat incoming lane is its first occurrence (a lane shared by two agents
     /// counts once in the network queue).
     first_occurrence: Vec<bool>,
@@ -251,9 +288,11 @@ impl TrafficEnv {
             out_lanes.extend(outs);
         }
         let mut zones = Vec::with_capacity(in_lanes.len());
+        let mut lane_km = Vec::with_capacity(in_lanes.len());
         for lane in &in_lanes {
             let length = sim.lane_length(lane).doing(|| format!("reading the length of lane {lane}"))?;
             zones.push(scenario.observation.zone_m.map_or(length, |z| z.min(length)));
+            lane_km.push((length / 1000.0).max(1e-3));
         }
         let mut seen = BTreeSet::new();
         let first_occurrence = in_lanes.iter().map(|l| seen.insert(l.clone())).collect();
@@ -320,6 +359,7 @@ impl TrafficEnv {
             in_lanes,
             out_lanes,
             zones,
+            lane_km,
             first_occurrence,
             demand,
             routes,
@@ -424,8 +464,11 @@ impl TrafficEnv {
             zone_read: ZoneReading::with_len(self.in_lanes.len()),
             in_halting: vec![0; self.in_lanes.len()],
             out_halting: vec![0; self.out_lanes.len()],
+            lane_vehicles: vec![0.0; self.in_lanes.len()],
+            lane_speed: vec![0.0; self.in_lanes.len()],
             prev: vec![0; self.agents.len()],
             vehicle_counter: 0,
+            window: WindowAccumulator::default(),
         });
         self.seconds.clear();
         self.trace.clear();
@@ -507,15 +550,18 @@ impl TrafficEnv {
         run.sim.step().doing(|| "advancing the simulation".into())?;
         run.sim.read_halting(&run.in_set, &mut run.in_halting).doing(|| "reading lane queues".into())?;
         let queue: i32 = run.in_halting.iter().zip(&self.first_occurrence).filter(|(_, f)| **f).map(|(h, _)| *h).sum();
-        let (speed, vehicles) = run.sim.mean_vehicle_speed().doing(|| "reading vehicle speeds".into())?;
+        let v = run.sim.vehicle_speeds().doing(|| "reading vehicle speeds".into())?;
         let c = run.sim.step_counts().doing(|| "reading step counters".into())?;
+        run.window.waiting += (v.halted + c.pending as usize) as f64;
+        run.window.seconds += 1;
         let last = self.seconds.last().copied().unwrap_or_default();
         // Episodes start at 0 with 1 s steps, so the n-th record is at t = n.
         self.seconds.push(SecondRecord {
             t: self.seconds.len() as u32 + 1,
             queue: queue.max(0) as u32,
-            speed: speed as f32,
-            vehicles: vehicles as u32,
+            speed: v.mean as f32,
+            vehicles: v.count as u32,
+            halted: v.halted as u32,
             waiting_to_enter: c.pending,
             arrived: last.arrived + c.arrived,
             departed: last.departed + c.departed,
@@ -558,7 +604,7 @@ impl TrafficEnv {
             lanes.push(run.in_halting[l] as f32);
         }
         let r = &self.scenario.reward;
-        let rewards = self
+        let rewards: Vec<f32> = self
             .agents
             .iter()
             .map(|a| {
@@ -573,6 +619,21 @@ impl TrafficEnv {
                 -total as f32
             })
             .collect();
+        run.sim
+            .read_traffic(&run.in_set, &mut run.lane_vehicles, &mut run.lane_speed)
+            .doing(|| "reading lane speeds".into())?;
+        let win = &mut run.window;
+        if win.speed.len() != self.agents.len() {
+            win.speed = vec![0.0; self.agents.len()];
+            win.density = vec![0.0; self.agents.len()];
+        }
+        for (i, a) in self.agents.iter().enumerate() {
+            let n = a.lanes.len().max(1) as f64;
+            win.speed[i] += a.lanes.clone().map(|l| f64::from(run.lane_speed[l])).sum::<f64>() / n;
+            win.density[i] += a.lanes.clone().map(|l| f64::from(run.lane_vehicles[l]) / self.lane_km[l]).sum::<f64>() / n;
+        }
+        win.samples += 1;
+        win.cost -= rewards.iter().map(|r: &f32| f64::from(*r)).sum::<f64>();
         let mut lane_offsets = vec![0u32];
         let mut out_offsets = vec![0u32];
         for a in &self.agents {
@@ -589,6 +650,25 @@ impl TrafficEnv {
             last_action: RVec::from(run.prev.clone()),
         };
         Ok((obs, rewards))
+    }
+
+    /// The window statistics since the last call (or the episode start), and a fresh start.
+    /// Called right after `reset`, it describes the empty network at t = 0.
+    pub fn take_window(&mut self) -> Result<WindowSummary, EnvError> {
+        let run = self.running.as_mut().ok_or(EnvError::NotRunning)?;
+        let w = std::mem::take(&mut run.window);
+        let n = f64::from(w.samples.max(1));
+        let per_agent = |v: &[f64]| -> Vec<f32> {
+            if v.is_empty() { vec![0.0; self.agents.len()] } else { v.iter().map(|x| (x / n) as f32).collect() }
+        };
+        Ok(WindowSummary {
+            speed: per_agent(&w.speed),
+            density: per_agent(&w.density),
+            waiting_vehicle_s: w.waiting,
+            local_cost: w.cost,
+            decisions: w.samples,
+            seconds: w.seconds,
+        })
     }
 
     /// Ends the episode: reads SUMO's trip statistics and closes the simulation.

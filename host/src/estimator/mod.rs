@@ -1,0 +1,492 @@
+//! The contextual-bandit worst-case estimator (CB-WCE, paper §IV-B and Algorithm 1), host side.
+//!
+//! At each window start the estimator sees s_τ, its backbone plugin gives K logits, the policy
+//! ([`policy`]) samples the mixture w_τ; at the window end the reward r_τ (cumulative waiting
+//! time of the window by default) completes the tuple (s_τ, z_τ, r_τ, s_τ+1), which goes into a
+//! replay buffer. Once per episode a minibatch REINFORCE step maximises mean(r̂ · log μ(z|s)),
+//! with r̂ = (r − b_τ) / σ_τ from running statistics (the paper writes plain r; the baseline and
+//! scale only reduce the variance). The host computes the objective's gradient with respect to
+//! the logits (handed to the backbone) and to log σ (its own parameter, Adam).
+pub mod policy;
+
+use anyhow::{bail, Context, Result};
+use plugin_api::{features, BackboneSpec, EnvSpec, Observation};
+use rand::seq::index::sample as sample_indices;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+use crate::env::WindowSummary;
+use crate::plugin::Backbone;
+use policy::{PolicyKind, Sample};
+
+/// What the estimator observes at a window start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObservationKind {
+    /// Per intersection: average speed and density on its incoming lanes over the last window (paper).
+    SpeedDensity,
+    /// Per intersection: the controllers' normalised wave and wait per incoming lane at the
+    /// window end, zero-padded to the largest intersection (the authors' code, algorithms.md D1).
+    ControllerState,
+}
+
+/// The estimator's reward for a window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RewardKind {
+    /// Vehicle-seconds halted in the network or waiting to enter it (paper).
+    WaitingTime,
+    /// Σ over the window's decisions and agents of −(local reward), / 100 (the authors' code, D4).
+    Queue,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BaselineKind {
+    /// One running mean and std per window position τ (window 1 starts on an empty network,
+    /// later ones inherit congestion, so their rewards differ in scale).
+    PerWindow,
+    /// One running mean and std over all windows.
+    Global,
+}
+
+/// The host-side estimator settings (`--estimator-config FILE`, TOML). Defaults: the paper's
+/// version where it says, documented choices where it is silent (docs/estimator.md).
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    pub policy: PolicyKind,
+    pub init_log_std: f64,
+    pub min_log_std: f64,
+    pub max_log_std: f64,
+    pub log_std_lr: f64,
+    pub observation: ObservationKind,
+    pub reward: RewardKind,
+    pub speed_norm: f64,
+    pub density_norm: f64,
+    pub batch_size: usize,
+    pub buffer_capacity: usize,
+    pub updates_per_episode: usize,
+    pub baseline: BaselineKind,
+    pub baseline_decay: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            policy: PolicyKind::LogisticNormal,
+            init_log_std: -0.5,
+            min_log_std: -3.0,
+            max_log_std: 1.0,
+            log_std_lr: 1e-3,
+            observation: ObservationKind::SpeedDensity,
+            reward: RewardKind::WaitingTime,
+            speed_norm: 20.0,
+            density_norm: 100.0,
+            batch_size: 44,
+            buffer_capacity: 440,
+            updates_per_episode: 1,
+            baseline: BaselineKind::PerWindow,
+            baseline_decay: 0.95,
+        }
+    }
+}
+
+/// The commented defaults, for `host run --help` readers and docs.
+pub const CONFIG_SCHEMA: &str = include_str!("estimator.toml");
+
+impl EstimatorConfig {
+    pub fn parse(text: &str) -> Result<Self> {
+        let c: EstimatorConfig = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+        c.check()?;
+        Ok(c)
+    }
+
+    pub fn check(&self) -> Result<()> {
+        if !(self.min_log_std < self.max_log_std) {
+            bail!("min_log_std ({}) must be below max_log_std ({})", self.min_log_std, self.max_log_std);
+        }
+        if !(self.min_log_std..=self.max_log_std).contains(&self.init_log_std) {
+            bail!("init_log_std ({}) must lie in [min_log_std, max_log_std]", self.init_log_std);
+        }
+        if !(self.log_std_lr >= 0.0 && self.log_std_lr.is_finite()) {
+            bail!("log_std_lr must be >= 0, got {}", self.log_std_lr);
+        }
+        if !(self.speed_norm > 0.0 && self.density_norm > 0.0) {
+            bail!("speed_norm and density_norm must be positive");
+        }
+        if self.batch_size == 0 || self.buffer_capacity < self.batch_size {
+            bail!("batch_size ({}) must be at least 1 and at most buffer_capacity ({})", self.batch_size, self.buffer_capacity);
+        }
+        if self.updates_per_episode == 0 {
+            bail!("updates_per_episode must be at least 1");
+        }
+        if !(0.0..1.0).contains(&self.baseline_decay) {
+            bail!("baseline_decay must be in [0, 1), got {}", self.baseline_decay);
+        }
+        Ok(())
+    }
+
+    /// The backbone's input for this network.
+    pub fn backbone_input(&self, spec: &EnvSpec) -> Result<BackboneSpec> {
+        let outputs = spec.n_groups;
+        match self.observation {
+            ObservationKind::SpeedDensity => Ok(BackboneSpec {
+                features_per_node: 2,
+                feature_names: vec!["speed".into(), "density".into()].into(),
+                outputs,
+            }),
+            ObservationKind::ControllerState => {
+                if spec.feature(features::WAVE).is_none() {
+                    bail!("observation = \"controller-state\" needs the lane feature `wave`");
+                }
+                let lanes = spec.agents.iter().map(|a| a.in_lanes.len()).max().unwrap_or(0) as u32;
+                Ok(BackboneSpec {
+                    features_per_node: 2 * lanes,
+                    feature_names: vec!["wave per lane".into(), "wait per lane".into()].into(),
+                    outputs,
+                })
+            }
+        }
+    }
+
+    /// s_τ from the last window's statistics and the current observation, node-major.
+    pub fn state(&self, spec: &EnvSpec, summary: &WindowSummary, obs: &Observation) -> Vec<f32> {
+        match self.observation {
+            ObservationKind::SpeedDensity => summary
+                .speed
+                .iter()
+                .zip(&summary.density)
+                .flat_map(|(v, d)| [(f64::from(*v) / self.speed_norm) as f32, (f64::from(*d) / self.density_norm) as f32])
+                .collect(),
+            ObservationKind::ControllerState => {
+                let lanes = spec.agents.iter().map(|a| a.in_lanes.len()).max().unwrap_or(0);
+                let (wave, wait) = (spec.feature(features::WAVE), spec.feature(features::WAIT));
+                let mut out = vec![0.0f32; spec.agents.len() * 2 * lanes];
+                for a in 0..spec.agents.len() {
+                    let base = a * 2 * lanes;
+                    for l in 0..obs.n_lanes(a).min(lanes) {
+                        if let Some(f) = wave {
+                            out[base + l] = obs.lane(a, l, f);
+                        }
+                        if let Some(f) = wait {
+                            out[base + lanes + l] = obs.lane(a, l, f);
+                        }
+                    }
+                }
+                out
+            }
+        }
+    }
+
+    /// r_τ from a window's statistics.
+    pub fn reward(&self, summary: &WindowSummary) -> f64 {
+        match self.reward {
+            RewardKind::WaitingTime => summary.waiting_vehicle_s,
+            RewardKind::Queue => summary.local_cost / 100.0,
+        }
+    }
+}
+
+/// A running mean and variance: the exact average for the first 1/(1 − decay) samples, then an
+/// exponential moving average.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunningStat {
+    pub n: u64,
+    pub mean: f64,
+    pub var: f64,
+}
+
+impl RunningStat {
+    pub fn push(&mut self, x: f64, decay: f64) {
+        self.n += 1;
+        let a = (1.0 - decay).max(1.0 / self.n as f64);
+        let d = x - self.mean;
+        self.mean += a * d;
+        self.var = (1.0 - a) * (self.var + a * d * d);
+    }
+
+    /// (x − mean) / std; 0 until two samples were seen.
+    pub fn normalise(&self, x: f64) -> f64 {
+        if self.n < 2 {
+            return 0.0;
+        }
+        let std = self.var.sqrt().max(1e-6 * self.mean.abs().max(1.0));
+        (x - self.mean) / std
+    }
+}
+
+/// One window's experience.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Transition {
+    pub state: Vec<f32>,
+    pub sample: Sample,
+    pub reward: f64,
+    /// Window position τ (0-based) within its episode.
+    pub window: usize,
+    pub next_state: Vec<f32>,
+}
+
+/// Adam on a plain vector (the host's own parameter, log σ).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct VecAdam {
+    m: Vec<f64>,
+    v: Vec<f64>,
+    t: u64,
+}
+
+impl VecAdam {
+    fn new(n: usize) -> Self {
+        VecAdam { m: vec![0.0; n], v: vec![0.0; n], t: 0 }
+    }
+    fn step(&mut self, x: &mut [f64], g: &[f64], lr: f64) {
+        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
+        self.t += 1;
+        let lr_t = lr * (1.0 - b2.powi(self.t as i32)).sqrt() / (1.0 - b1.powi(self.t as i32));
+        for i in 0..x.len() {
+            self.m[i] = b1 * self.m[i] + (1.0 - b1) * g[i];
+            self.v[i] = b2 * self.v[i] + (1.0 - b2) * g[i] * g[i];
+            x[i] -= lr_t * self.m[i] / (self.v[i].sqrt() + eps);
+        }
+    }
+}
+
+/// Everything of the estimator except the backbone's own parameters; saved beside them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EstimatorState {
+    pub backbone: String,
+    pub network: String,
+    pub k: usize,
+    pub config: EstimatorConfig,
+    pub log_std: Vec<f64>,
+    adam: VecAdam,
+    pub baselines: Vec<RunningStat>,
+    pub buffer: Vec<Transition>,
+    /// Where the next transition goes once the buffer is full (FIFO).
+    pub next_slot: usize,
+    pub updates: u64,
+}
+
+/// What one update did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct EstimatorUpdate {
+    pub steps: usize,
+    pub batch: usize,
+    /// mean(r̂ · log μ) over the last step's batch, before the step.
+    pub objective: f64,
+    pub mean_log_std: f64,
+    pub grad_norm: f64,
+}
+
+/// The CB-WCE: a backbone plugin plus the host's policy, buffer and baselines.
+pub struct Estimator {
+    pub backbone: Backbone,
+    pub state: EstimatorState,
+    spec: EnvSpec,
+}
+
+impl Estimator {
+    pub fn new(backbone: Backbone, config: EstimatorConfig, spec: &EnvSpec) -> Estimator {
+        let k = spec.n_groups as usize;
+        let windows = match config.baseline {
+            BaselineKind::PerWindow => k.max(1),
+            BaselineKind::Global => 1,
+        };
+        let state = EstimatorState {
+            backbone: backbone.name().to_string(),
+            network: spec.network.to_string(),
+            k,
+            log_std: vec![config.init_log_std; k],
+            adam: VecAdam::new(k),
+            baselines: vec![RunningStat::default(); windows],
+            buffer: Vec::new(),
+            next_slot: 0,
+            updates: 0,
+            config,
+        };
+        Estimator { backbone, state, spec: spec.clone() }
+    }
+
+    pub fn config(&self) -> &EstimatorConfig {
+        &self.state.config
+    }
+
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn logits(&mut self, states: &[f32], batch: usize) -> Result<Vec<f64>> {
+        let out = self.backbone.forward(states, batch).context("estimator backbone forward")?;
+        if out.iter().any(|x| !x.is_finite()) {
+            bail!("estimator backbone `{}` returned non-finite logits", self.backbone.name());
+        }
+        Ok(out.into_iter().map(f64::from).collect())
+    }
+
+    /// Samples w for state `s`; also returns the noise-free weights of the mean action.
+    pub fn act(&mut self, s: &[f32], rng: &mut ChaCha8Rng) -> Result<(Sample, Vec<f64>)> {
+        let logits = self.logits(s, 1)?;
+        let kind = self.state.config.policy;
+        Ok((policy::sample(kind, &logits, &self.state.log_std, rng), policy::mean_weights(kind, &logits)))
+    }
+
+    /// The noise-free weights for a batch of states (reports).
+    pub fn mean_weights(&mut self, states: &[f32], batch: usize) -> Result<Vec<Vec<f64>>> {
+        let logits = self.logits(states, batch)?;
+        let k = self.state.k;
+        Ok(logits.chunks(k).map(|l| policy::mean_weights(self.state.config.policy, l)).collect())
+    }
+
+    fn baseline_slot(&self, window: usize) -> usize {
+        window.min(self.state.baselines.len() - 1)
+    }
+
+    /// Stores one window's tuple and updates the running reward statistics.
+    pub fn record(&mut self, t: Transition) {
+        let slot = self.baseline_slot(t.window);
+        let decay = self.state.config.baseline_decay;
+        self.state.baselines[slot].push(t.reward, decay);
+        let cap = self.state.config.buffer_capacity;
+        if self.state.buffer.len() < cap {
+            self.state.buffer.push(t);
+        } else {
+            let i = self.state.next_slot % cap;
+            self.state.buffer[i] = t;
+            self.state.next_slot = (i + 1) % cap;
+        }
+    }
+
+    /// The episode's update: `updates_per_episode` minibatch REINFORCE steps from the buffer.
+    pub fn update(&mut self, rng: &mut ChaCha8Rng) -> Result<EstimatorUpdate> {
+        let mut report = EstimatorUpdate::default();
+        let n = self.state.buffer.len();
+        if n == 0 {
+            return Ok(report);
+        }
+        let batch = self.state.config.batch_size.min(n);
+        let k = self.state.k;
+        for _ in 0..self.state.config.updates_per_episode {
+            let idx = sample_indices(rng, n, batch).into_vec();
+            let mut states = Vec::with_capacity(batch * self.state.buffer[0].state.len());
+            for &i in &idx {
+                states.extend_from_slice(&self.state.buffer[i].state);
+            }
+            let logits = self.logits(&states, batch)?;
+            let kind = self.state.config.policy;
+            let mut grad_logits = vec![0.0f32; batch * k];
+            let mut grad_ls = vec![0.0f64; k];
+            let mut objective = 0.0;
+            for (b, &i) in idx.iter().enumerate() {
+                let t = &self.state.buffer[i];
+                let adv = self.state.baselines[self.baseline_slot(t.window)].normalise(t.reward);
+                let l = &logits[b * k..(b + 1) * k];
+                objective += adv * policy::log_prob(kind, l, &self.state.log_std, &t.sample.action) / batch as f64;
+                let (g_mu, g_ls) = policy::grad_log_prob(kind, l, &self.state.log_std, &t.sample.action);
+                // Loss = −J: its gradient is −r̂ ∇ log μ / B.
+                for j in 0..k {
+                    grad_logits[b * k + j] = (-adv * g_mu[j] / batch as f64) as f32;
+                    grad_ls[j] -= adv * g_ls[j] / batch as f64;
+                }
+            }
+            let step = self.backbone.apply_gradient(&states, batch, &grad_logits).context("estimator backbone update")?;
+            if kind == PolicyKind::LogisticNormal && self.state.config.log_std_lr > 0.0 {
+                let lr = self.state.config.log_std_lr;
+                self.state.adam.step(&mut self.state.log_std, &grad_ls, lr);
+                let (lo, hi) = (self.state.config.min_log_std, self.state.config.max_log_std);
+                self.state.log_std.iter_mut().for_each(|x| *x = x.clamp(lo, hi));
+            }
+            self.state.updates += 1;
+            report.steps += 1;
+            report.batch = batch;
+            report.objective = objective;
+            report.grad_norm = step.stats.iter().find(|s| s.name.as_str() == "grad_norm").map_or(f64::NAN, |s| s.value);
+        }
+        report.mean_log_std = self.state.log_std.iter().sum::<f64>() / k.max(1) as f64;
+        Ok(report)
+    }
+
+    /// Writes `backbone.bin` and `estimator.json` into `dir`.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        let bytes = self.backbone.save().with_context(|| format!("saving estimator backbone `{}`", self.backbone.name()))?;
+        networks::write_atomic(&dir.join("backbone.bin"), &bytes)?;
+        networks::write_atomic(&dir.join("estimator.json"), serde_json::to_string(&self.state)?.as_bytes())?;
+        Ok(())
+    }
+
+    /// Loads a checkpoint written by [`Estimator::save`], after checking it fits.
+    pub fn load(&mut self, dir: &Path) -> Result<()> {
+        let p = dir.join("estimator.json");
+        let state: EstimatorState = serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?)
+            .with_context(|| format!("parsing {}", p.display()))?;
+        if state.backbone != self.backbone.name() {
+            bail!("estimator checkpoint {} is of backbone `{}`, not `{}`", dir.display(), state.backbone, self.backbone.name());
+        }
+        if state.network != self.state.network || state.k != self.state.k {
+            bail!(
+                "estimator checkpoint {} was trained on {} with {} groups, not {} with {}",
+                dir.display(),
+                state.network,
+                state.k,
+                self.state.network,
+                self.state.k
+            );
+        }
+        if state.config.observation != self.state.config.observation || state.config.policy != self.state.config.policy {
+            bail!("estimator checkpoint {} uses another observation or policy than this estimator config", dir.display());
+        }
+        let bytes = std::fs::read(dir.join("backbone.bin")).with_context(|| format!("reading {}/backbone.bin", dir.display()))?;
+        self.backbone.load(&bytes).with_context(|| format!("loading {} into `{}`", dir.display(), self.backbone.name()))?;
+        // The run's current settings win (a Phase III may use another batch size than Phase II).
+        let config = self.state.config.clone();
+        self.state = EstimatorState { config, ..state };
+        Ok(())
+    }
+}
+
+/// A seeded stream for the estimator.
+pub fn rng(seed: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn running_stat_matches_the_exact_mean_and_variance_early() {
+        let mut s = RunningStat::default();
+        for x in [2.0, 4.0, 9.0] {
+            s.push(x, 0.95);
+        }
+        // Mean 5, population variance (9 + 1 + 16) / 3.
+        assert!((s.mean - 5.0).abs() < 1e-12);
+        assert!((s.var - 26.0 / 3.0).abs() < 1e-12);
+        assert!((s.normalise(5.0 + (26.0f64 / 3.0).sqrt()) - 1.0).abs() < 1e-12);
+        assert_eq!(RunningStat::default().normalise(3.0), 0.0);
+    }
+
+    #[test]
+    fn config_rejects_bad_values_and_unknown_fields() {
+        assert!(EstimatorConfig::parse("").is_ok());
+        assert!(EstimatorConfig::parse("batch_size = 0").is_err());
+        assert!(EstimatorConfig::parse("batch_size = 500").unwrap_err().to_string().contains("buffer_capacity"));
+        assert!(EstimatorConfig::parse("baseline_decay = 1.0").is_err());
+        assert!(EstimatorConfig::parse("init_log_std = 2.0").is_err());
+        assert!(EstimatorConfig::parse("temperature = 2.0").unwrap_err().to_string().contains("temperature"));
+        assert!(EstimatorConfig::parse("policy = \"softmax\"").is_err());
+        let c = EstimatorConfig::parse("policy = \"dirichlet\"\nobservation = \"controller-state\"\nreward = \"queue\"").unwrap();
+        assert_eq!(c.policy, PolicyKind::Dirichlet);
+        // The shipped schema parses to the defaults.
+        assert_eq!(EstimatorConfig::parse(CONFIG_SCHEMA).unwrap(), EstimatorConfig::default());
+    }
+
+    #[test]
+    fn vec_adam_first_step_is_lr_times_sign() {
+        let mut a = VecAdam::new(2);
+        let mut x = vec![1.0, 1.0];
+        a.step(&mut x, &[0.5, -3.0], 0.1);
+        assert!((x[0] - 0.9).abs() < 1e-6 && (x[1] - 1.1).abs() < 1e-6, "{x:?}");
+    }
+}

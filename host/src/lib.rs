@@ -8,6 +8,7 @@ pub mod env;
 pub mod estimator;
 pub mod eval;
 pub mod phases;
+pub mod plots;
 pub mod plugin;
 pub mod records;
 pub mod report;

@@ -5,6 +5,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use crate::eval::{summarise, Average, EvalBudget, GroupResult, Worst};
+use crate::plots::Figure;
 
 pub const SCHEMA: &str = "drmarl.report.v1";
 
@@ -60,6 +61,33 @@ pub struct Report {
     /// Demand pairs SUMO could not route, skipped at insertion (origin, destination).
     pub unroutable_pairs: Vec<(String, String)>,
     pub controllers: Vec<ControllerReport>,
+    /// What the CB-WCE learnt (runs with Phases II and III).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<EstimatorSection>,
+    /// Figures written beside the report, or why there are none.
+    pub figures: Vec<Figure>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub figures_note: Option<String>,
+}
+
+/// The estimator's learned weights per group at the end of a phase.
+#[derive(Debug, Clone, Serialize)]
+pub struct LearnedWeights {
+    pub phase: String,
+    /// Episodes the phase ran and how many of the last ones the means cover.
+    pub episodes: u64,
+    pub last_episodes: u64,
+    /// Mean of the sampled weights, and of the noise-free (mean action) weights, per training group.
+    pub sampled: Vec<f64>,
+    pub mean_action: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EstimatorSection {
+    pub backbone: String,
+    /// Training groups, in weight order.
+    pub groups: Vec<String>,
+    pub phases: Vec<LearnedWeights>,
 }
 
 fn pct(new: f64, base: f64) -> String {
@@ -89,8 +117,8 @@ impl Report {
         let base = self.controllers.first();
         if self.controllers.len() > 1 {
             for c in &self.controllers[1..] {
-                let _ = write!(header, " {} Δqueue |", c.label);
-                rule.push_str("---:|");
+                let _ = write!(header, " {} Δqueue | {} Δspeed |", c.label, c.label);
+                rule.push_str("---:|---:|");
             }
         }
         let _ = writeln!(s, "{header}\n{rule}");
@@ -102,7 +130,7 @@ impl Report {
             }
             if let (Some(b), true) = (base, self.controllers.len() > 1) {
                 for c in &self.controllers[1..] {
-                    let _ = write!(s, " {} |", pct(c.groups[i].queue, b.groups[i].queue));
+                    let _ = write!(s, " {} | {} |", pct(c.groups[i].queue, b.groups[i].queue), pct(c.groups[i].speed, b.groups[i].speed));
                 }
             }
             s.push('\n');
@@ -113,7 +141,7 @@ impl Report {
         }
         if let (Some(b), true) = (base, self.controllers.len() > 1) {
             for c in &self.controllers[1..] {
-                let _ = write!(s, " {} |", pct(c.average.queue, b.average.queue));
+                let _ = write!(s, " {} | {} |", pct(c.average.queue, b.average.queue), pct(c.average.speed, b.average.speed));
             }
         }
         s.push('\n');
@@ -123,7 +151,7 @@ impl Report {
         }
         if let (Some(b), true) = (base, self.controllers.len() > 1) {
             for c in &self.controllers[1..] {
-                let _ = write!(s, " {} |", pct(c.worst.queue, b.worst.queue));
+                let _ = write!(s, " {} | {} |", pct(c.worst.queue, b.worst.queue), pct(c.worst.speed, b.worst.speed));
             }
         }
         s.push_str("\n\n");
@@ -146,6 +174,46 @@ impl Report {
                     c.label, g.index, g.name, g.arrived, g.mean_travel_time, g.mean_delay, g.teleports, g.waiting_to_enter_at_end
                 );
             }
+        }
+        if self.controllers.len() > 1 {
+            let b = &self.controllers[0];
+            for c in &self.controllers[1..] {
+                let _ = writeln!(
+                    s,
+                    "\n**{}** against **{}**: average queue {:.2} → {:.2} ({}), worst-case queue {:.2} ({}) → {:.2} ({}) ({}); average speed {:.2} → {:.2} ({}), worst-case speed {:.2} ({}) → {:.2} ({}) ({}).",
+                    c.label, b.label, b.average.queue, c.average.queue, pct(c.average.queue, b.average.queue),
+                    b.worst.queue, b.worst.queue_group, c.worst.queue, c.worst.queue_group, pct(c.worst.queue, b.worst.queue),
+                    b.average.speed, c.average.speed, pct(c.average.speed, b.average.speed),
+                    b.worst.speed, b.worst.speed_group, c.worst.speed, c.worst.speed_group, pct(c.worst.speed, b.worst.speed),
+                );
+            }
+        }
+        if let Some(e) = &self.estimator {
+            let _ = writeln!(s, "\n## What the estimator learnt ({})\n", e.backbone);
+            let _ = writeln!(s, "Mean mixture weight per training group over the last episodes of each phase: sampled (with the policy's noise) / mean action (softmax of the logits). Uniform is {:.3}.\n", 1.0 / e.groups.len().max(1) as f64);
+            let mut header = String::from("| group |");
+            let mut rule = String::from("|---|");
+            for p in &e.phases {
+                let _ = write!(header, " {} (last {} of {} episodes) |", p.phase, p.last_episodes, p.episodes);
+                rule.push_str("---:|");
+            }
+            let _ = writeln!(s, "{header}\n{rule}");
+            for (k, g) in e.groups.iter().enumerate() {
+                let _ = write!(s, "| {} {} |", k + 1, g);
+                for p in &e.phases {
+                    let _ = write!(s, " {:.3} / {:.3} |", p.sampled.get(k).copied().unwrap_or(f64::NAN), p.mean_action.get(k).copied().unwrap_or(f64::NAN));
+                }
+                s.push('\n');
+            }
+        }
+        if !self.figures.is_empty() {
+            let _ = writeln!(s, "\n## Figures\n");
+            for f in &self.figures {
+                let _ = writeln!(s, "![{}]({})\n\n({}; [PNG]({}))\n", f.title, f.svg, f.title, f.png);
+            }
+        }
+        if let Some(note) = &self.figures_note {
+            let _ = writeln!(s, "\nNo figures: {note}");
         }
         if !self.unroutable_pairs.is_empty() {
             let _ = writeln!(s, "\n{} demand pair(s) have no route in this network and were skipped:", self.unroutable_pairs.len());
@@ -210,10 +278,20 @@ impl Report {
         w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
     }
 
-    /// Writes report.json, report.md, groups.csv and timeseries.csv into `dir`.
-    pub fn write(&self, dir: &Path) -> anyhow::Result<()> {
+    /// Writes report.json, report.md, groups.csv, timeseries.csv and the figures into `dir`.
+    pub fn write(&mut self, dir: &Path) -> anyhow::Result<()> {
         use anyhow::Context;
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        match crate::plots::write_figures(self, dir) {
+            Ok(f) => {
+                self.figures = f;
+                self.figures_note = None;
+            }
+            Err(e) => {
+                self.figures = Vec::new();
+                self.figures_note = Some(format!("{e:#}"));
+            }
+        }
         let put = |name: &str, bytes: &[u8]| {
             let p = dir.join(name);
             networks::write_atomic(&p, bytes).with_context(|| format!("writing {}", p.display()))

@@ -155,7 +155,7 @@ pub fn evaluate_entries(
         controllers.push(ControllerReport::new(e.label.clone(), info, groups, started.elapsed().as_secs_f64()));
     }
     let n_train = env.scenario().training_groups.len();
-    let report = Report {
+    let mut report = Report {
         schema: SCHEMA,
         network,
         seed,
@@ -170,6 +170,9 @@ pub fn evaluate_entries(
             .collect(),
         unroutable_pairs: env.unroutable_pairs().into_iter().cloned().collect(),
         controllers,
+        estimator: None,
+        figures: Vec::new(),
+        figures_note: None,
     };
     report.write(out)?;
     Ok(report)

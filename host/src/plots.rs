@@ -1,0 +1,399 @@
+//! The report's figures, each as SVG and PNG: heatmaps of queue and speed (groups × controllers,
+//! unseen groups marked), box plots over groups, and the worst-case group's queue and speed over
+//! time (mean over rollouts with the min–max band).
+//!
+//! Text needs a TrueType font: DejaVu Sans from the usual system folders, or the file named by
+//! `DRMARL_FONT`. Without one the figures are skipped and the report says so.
+use anyhow::{anyhow, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::Path;
+use std::sync::OnceLock;
+
+use crate::report::Report;
+
+/// A written figure, paths relative to the report folder.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Figure {
+    pub title: String,
+    pub svg: String,
+    pub png: String,
+}
+
+const FONT_PATHS: [&str; 4] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/local/share/fonts/DejaVuSans.ttf",
+];
+
+/// Registers a font for plotters once; `Err` says why there is none.
+fn font() -> Result<(), String> {
+    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
+    FONT.get_or_init(|| {
+        let candidates: Vec<String> =
+            std::env::var("DRMARL_FONT").ok().into_iter().chain(FONT_PATHS.iter().map(|s| s.to_string())).collect();
+        for p in &candidates {
+            if let Ok(bytes) = std::fs::read(p) {
+                // plotters keeps a 'static reference; the font lives as long as the process.
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return Ok(());
+                }
+            }
+        }
+        Err(format!("no TrueType font found (looked at {}; set DRMARL_FONT to a .ttf file)", candidates.join(", ")))
+    })
+    .clone()
+}
+
+fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow!("drawing: {e:?}")
+}
+
+/// A colour between `lo` (t = 0) and `hi` (t = 1).
+fn blend(lo: RGBColor, hi: RGBColor, t: f64) -> RGBColor {
+    let t = t.clamp(0.0, 1.0);
+    let mix = |a: u8, b: u8| (f64::from(a) + (f64::from(b) - f64::from(a)) * t).round() as u8;
+    RGBColor(mix(lo.0, hi.0), mix(lo.1, hi.1), mix(lo.2, hi.2))
+}
+
+const PALETTE: [RGBColor; 6] =
+    [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(255, 127, 14), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
+
+#[derive(Clone, Copy)]
+enum Metric {
+    Queue,
+    Speed,
+}
+
+impl Metric {
+    fn name(self) -> &'static str {
+        match self {
+            Metric::Queue => "queue",
+            Metric::Speed => "speed",
+        }
+    }
+    fn unit(self) -> &'static str {
+        match self {
+            Metric::Queue => "queue (vehicles)",
+            Metric::Speed => "speed (m/s)",
+        }
+    }
+    fn value(self, g: &crate::eval::GroupResult) -> f64 {
+        match self {
+            Metric::Queue => g.queue,
+            Metric::Speed => g.speed,
+        }
+    }
+}
+
+fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, metric: Metric) -> Result<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let (nc, ng) = (report.controllers.len() as i32, report.groups.len() as i32);
+    let values: Vec<f64> = report.controllers.iter().flat_map(|c| c.groups.iter().map(|g| metric.value(g))).collect();
+    let (lo, hi) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
+    let mut chart = ChartBuilder::on(root)
+        .caption(format!("{} per group and controller ({})", metric.unit(), report.network), ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(190)
+        .build_cartesian_2d((0..nc).into_segmented(), (0..ng).into_segmented())
+        .map_err(err)?;
+    let groups = &report.groups;
+    let controllers = &report.controllers;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_labels(nc as usize)
+        .y_labels(ng as usize)
+        .x_label_formatter(&|v| match v {
+            SegmentValue::CenterOf(i) => controllers.get(*i as usize).map(|c| c.label.clone()).unwrap_or_default(),
+            _ => String::new(),
+        })
+        .y_label_formatter(&|v| match v {
+            // Group 1 at the top.
+            SegmentValue::CenterOf(i) => groups
+                .get((ng - 1 - *i) as usize)
+                .map(|g| format!("{} {}{}", g.index, g.name, if g.unseen { " (unseen)" } else { "" }))
+                .unwrap_or_default(),
+            _ => String::new(),
+        })
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    // Bad is dark: high queue, low speed.
+    let (light, dark) = (RGBColor(255, 247, 236), RGBColor(179, 0, 0));
+    for (ci, c) in controllers.iter().enumerate() {
+        for (gi, g) in c.groups.iter().enumerate() {
+            let v = metric.value(g);
+            let t = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
+            let t = match metric {
+                Metric::Queue => t,
+                Metric::Speed => 1.0 - t,
+            };
+            let (x, y) = (ci as i32, ng - 1 - gi as i32);
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(SegmentValue::Exact(x), SegmentValue::Exact(y)), (SegmentValue::Exact(x + 1), SegmentValue::Exact(y + 1))],
+                    blend(light, dark, t).filled(),
+                )))
+                .map_err(err)?;
+            let text_colour = if t > 0.55 { WHITE } else { BLACK };
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("{v:.1}{}", if g.unseen { " *" } else { "" }),
+                    (SegmentValue::CenterOf(x), SegmentValue::CenterOf(y)),
+                    ("sans-serif", 14).into_font().color(&text_colour).pos(plotters::style::text_anchor::Pos::new(
+                        plotters::style::text_anchor::HPos::Center,
+                        plotters::style::text_anchor::VPos::Center,
+                    )),
+                )))
+                .map_err(err)?;
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+fn boxplot<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, metric: Metric) -> Result<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let nc = report.controllers.len() as i32;
+    let all: Vec<f32> = report.controllers.iter().flat_map(|c| c.groups.iter().map(|g| metric.value(g) as f32)).collect();
+    let hi = all.iter().copied().fold(0.0f32, f32::max) * 1.1 + 1e-3;
+    let controllers = &report.controllers;
+    let mut chart = ChartBuilder::on(root)
+        .caption(format!("{} over the {} groups", metric.unit(), report.groups.len()), ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d((0..nc).into_segmented(), 0.0f32..hi)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_labels(nc as usize)
+        .x_label_formatter(&|v| match v {
+            SegmentValue::CenterOf(i) => controllers.get(*i as usize).map(|c| c.label.clone()).unwrap_or_default(),
+            _ => String::new(),
+        })
+        .y_desc(metric.unit())
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    for (i, c) in controllers.iter().enumerate() {
+        let v: Vec<f32> = c.groups.iter().map(|g| metric.value(g) as f32).collect();
+        let colour = PALETTE[i % PALETTE.len()];
+        chart
+            .draw_series(std::iter::once(
+                Boxplot::new_vertical(SegmentValue::CenterOf(i as i32), &Quartiles::new(&v)).style(colour).width(30),
+            ))
+            .map_err(err)?;
+        // Every group as a dot, so the 12 values stay visible.
+        chart
+            .draw_series(v.iter().map(|y| Circle::new((SegmentValue::CenterOf(i as i32), *y), 3, colour.mix(0.6).filled())))
+            .map_err(err)?;
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// The group whose queue is worst for the first controller (the baseline).
+fn worst_group(report: &Report) -> Option<usize> {
+    let c = report.controllers.first()?;
+    c.groups.iter().enumerate().max_by(|a, b| a.1.queue.total_cmp(&b.1.queue)).map(|(i, _)| i)
+}
+
+fn timeseries<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, metric: Metric, gi: usize) -> Result<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let g = &report.groups[gi];
+    let pick = |p: &crate::eval::SeriesPoint| match metric {
+        Metric::Queue => (p.queue_mean, p.queue_min, p.queue_max),
+        Metric::Speed => (p.speed_mean, p.speed_min, p.speed_max),
+    };
+    let t_max = report.controllers.iter().flat_map(|c| c.groups[gi].series.last().map(|p| f64::from(p.t))).fold(1.0, f64::max);
+    let y_max = report.controllers.iter().flat_map(|c| c.groups[gi].series.iter().map(|p| pick(p).2)).fold(0.0, f64::max) * 1.05 + 1e-3;
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            format!("{} over time, group {} {} (worst for {}), mean and min-max over rollouts", metric.name(), g.index, g.name, report.controllers[0].label),
+            ("sans-serif", 17),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t_max, 0.0..y_max)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("simulation time (s)")
+        .y_desc(metric.unit())
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    for (i, c) in report.controllers.iter().enumerate() {
+        let colour = PALETTE[i % PALETTE.len()];
+        // Every 10th second keeps the files small; the band still shows the spread.
+        let pts: Vec<&crate::eval::SeriesPoint> = c.groups[gi].series.iter().step_by(10).collect();
+        let mut band: Vec<(f64, f64)> = pts.iter().map(|p| (f64::from(p.t), pick(p).2)).collect();
+        band.extend(pts.iter().rev().map(|p| (f64::from(p.t), pick(p).1)));
+        chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.18).filled()))).map_err(err)?;
+        chart
+            .draw_series(LineSeries::new(pts.iter().map(|p| (f64::from(p.t), pick(p).0)), colour.stroke_width(2)))
+            .map_err(err)?
+            .label(c.label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// Draws one figure to `<dir>/plots/<name>.svg` and `.png`.
+fn figure(
+    dir: &Path,
+    name: &str,
+    title: String,
+    size: (u32, u32),
+    draw_svg: impl Fn(&DrawingArea<SVGBackend, Shift>) -> Result<()>,
+    draw_png: impl Fn(&DrawingArea<BitMapBackend, Shift>) -> Result<()>,
+) -> Result<Figure> {
+    let plots = dir.join("plots");
+    std::fs::create_dir_all(&plots)?;
+    let svg = format!("plots/{name}.svg");
+    let png = format!("plots/{name}.png");
+    // Drawn to temporary names and renamed, so a report folder never holds half a figure.
+    let tmp_svg = plots.join(format!(".{name}.svg.tmp"));
+    let tmp_png = plots.join(format!(".{name}.tmp.png"));
+    {
+        let root = SVGBackend::new(&tmp_svg, size).into_drawing_area();
+        draw_svg(&root)?;
+    }
+    {
+        let root = BitMapBackend::new(&tmp_png, size).into_drawing_area();
+        draw_png(&root)?;
+    }
+    std::fs::rename(&tmp_svg, dir.join(&svg))?;
+    std::fs::rename(&tmp_png, dir.join(&png))?;
+    Ok(Figure { title, svg, png })
+}
+
+/// Writes every figure of `report` under `dir/plots`; `Err` names why none could be drawn.
+pub fn write_figures(report: &Report, dir: &Path) -> Result<Vec<Figure>> {
+    font().map_err(|e| anyhow!("{e}"))?;
+    if report.controllers.is_empty() || report.groups.is_empty() {
+        return Ok(Vec::new());
+    }
+    let mut out = Vec::new();
+    let rows = report.groups.len() as u32;
+    let cols = report.controllers.len() as u32;
+    let hm = (260 + 150 * cols, 90 + 34 * rows);
+    for m in [Metric::Queue, Metric::Speed] {
+        out.push(figure(dir, &format!("heatmap_{}", m.name()), format!("{} heatmap", m.name()), hm, |r| heatmap(r, report, m), |r| heatmap(r, report, m))?);
+    }
+    for m in [Metric::Queue, Metric::Speed] {
+        let size = (200 + 160 * cols, 420);
+        out.push(figure(dir, &format!("box_{}", m.name()), format!("{} over groups", m.name()), size, |r| boxplot(r, report, m), |r| boxplot(r, report, m))?);
+    }
+    if let Some(gi) = worst_group(report) {
+        if report.controllers.iter().all(|c| !c.groups[gi].series.is_empty()) {
+            for m in [Metric::Queue, Metric::Speed] {
+                out.push(figure(
+                    dir,
+                    &format!("worst_{}", m.name()),
+                    format!("{} over time in the worst group ({})", m.name(), report.groups[gi].name),
+                    (900, 420),
+                    |r| timeseries(r, report, m, gi),
+                    |r| timeseries(r, report, m, gi),
+                )?);
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::{GroupResult, SeriesPoint};
+    use crate::report::{ControllerReport, GroupInfo, PluginInfo, Report, SCHEMA};
+
+    fn group(index: usize, queue: f64, unseen: bool) -> GroupResult {
+        let series = (1..=60)
+            .map(|t| SeriesPoint {
+                t,
+                queue_mean: queue,
+                queue_min: queue - 1.0,
+                queue_max: queue + 1.0,
+                speed_mean: 5.0,
+                speed_min: 4.0,
+                speed_max: 6.0,
+            })
+            .collect();
+        GroupResult {
+            index,
+            name: format!("G{index}"),
+            unseen,
+            queue,
+            speed: 10.0 / (1.0 + queue),
+            arrived: 0.0,
+            mean_travel_time: 0.0,
+            mean_delay: 0.0,
+            teleports: 0.0,
+            waiting_to_enter_at_end: 0.0,
+            unroutable_vehicles: 0.0,
+            series,
+        }
+    }
+
+    fn report() -> Report {
+        let info = PluginInfo { name: "x".into(), version: "0".into(), abi_version: "0".into(), path: "p".into(), config: String::new() };
+        let a = ControllerReport::new("base".into(), info.clone(), vec![group(1, 10.0, false), group(2, 40.0, false), group(3, 5.0, true)], 1.0);
+        let b = ControllerReport::new("dr".into(), info, vec![group(1, 8.0, false), group(2, 12.0, false), group(3, 6.0, true)], 1.0);
+        Report {
+            schema: SCHEMA,
+            network: "net".into(),
+            seed: 1,
+            budget_name: "smoke".into(),
+            budget: crate::eval::EvalBudget { rollouts: 1, horizon_s: 60 },
+            host_version: "0",
+            groups: (1..=3).map(|i| GroupInfo { index: i, name: format!("G{i}"), unseen: i == 3 }).collect(),
+            unroutable_pairs: Vec::new(),
+            controllers: vec![a, b],
+            estimator: None,
+            figures: Vec::new(),
+            figures_note: None,
+        }
+    }
+
+    #[test]
+    fn figures_are_written_and_embedded() {
+        if let Err(e) = font() {
+            eprintln!("skipping: {e}");
+            return;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = report();
+        r.write(dir.path()).unwrap();
+        assert_eq!(r.figures.len(), 6, "{:?}", r.figures_note);
+        for f in &r.figures {
+            let png = std::fs::read(dir.path().join(&f.png)).unwrap();
+            assert_eq!(&png[1..4], b"PNG");
+            let svg = std::fs::read_to_string(dir.path().join(&f.svg)).unwrap();
+            assert!(svg.starts_with("<svg") || svg.contains("<svg"));
+        }
+        let heat = std::fs::read_to_string(dir.path().join("plots/heatmap_queue.svg")).unwrap();
+        assert!(heat.contains("G3 (unseen)") && heat.contains("40.0"), "labels and values are drawn");
+        // The worst group of the baseline (G2) is the one plotted over time.
+        assert!(r.figures.iter().any(|f| f.title.contains("(G2)")));
+        let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+        assert!(md.contains("![queue heatmap](plots/heatmap_queue.svg)"));
+        // Worst-case queue 40 (G2) -> 12 (G2): -70 %.
+        assert!(md.contains("worst-case queue 40.00 (G2) → 12.00 (G2) (-70.0 %)"), "{md}");
+        assert!(!dir.path().join("plots/.heatmap_queue.svg.tmp").exists());
+    }
+}

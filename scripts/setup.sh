@@ -19,11 +19,14 @@ missing=()
 for lib in libGL.so.1 libX11.so.6 libXext.so.6 libXrender.so.1; do
   ldconfig -p | grep -q "$lib" || missing+=("$lib")
 done
-if ((${#missing[@]})); then
-  log "installing system libraries for SUMO (missing: ${missing[*]})"
+# The report's figures draw their text with DejaVu Sans (host/src/plots.rs).
+font=()
+[ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || font=(fonts-dejavu-core)
+if ((${#missing[@]} + ${#font[@]})); then
+  log "installing system packages (missing: ${missing[*]} ${font[*]})"
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   $SUDO apt-get update -qq >&2
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libgl1 libx11-6 libxext6 libxrender1 >&2
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libgl1 libx11-6 libxext6 libxrender1 "${font[@]}" >&2
 fi
 
 if [ ! -x "$VENV/bin/python" ]; then

@@ -51,6 +51,110 @@ pub struct BenchArgs {
     /// plugins against the same episode with fixed-time, e.g. `--train ia2c,ma2c,ppo,iql-lr`.
     #[arg(long, value_delimiter = ',')]
     pub train: Vec<String>,
+    /// Instead: time `repeat` episodes of Phase I, Phase II and Phase III for this learning
+    /// plugin in this process (the estimator backbone from `--estimator`), as ratios to Phase I.
+    #[arg(long)]
+    pub phases: Option<String>,
+    /// With --phases: start the controller from this Phase I folder or checkpoint.
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// With --phases: the estimator backbone plugin.
+    #[arg(long, default_value = "cnn")]
+    pub estimator: String,
+}
+
+/// One phase's episode timing (`host bench --phases`).
+#[derive(Debug, Serialize)]
+pub struct PhaseBenchRow {
+    pub phase: String,
+    /// Median wall seconds of an episode, and the ratio to Phase I's.
+    pub episode_s: f64,
+    pub ratio: f64,
+    pub mean_queue: f64,
+}
+
+struct Quiet;
+impl crate::train::TrainObserver for Quiet {}
+impl crate::phases::PhaseObserver for Quiet {}
+
+fn median_step(walls: &[f64]) -> f64 {
+    let steps: Vec<f64> = walls.iter().scan(0.0, |prev, w| {
+        let d = w - *prev;
+        *prev = *w;
+        Some(d)
+    }).collect();
+    median(&steps)
+}
+
+/// `host bench --phases PLUGIN`: Phase I, II and III episodes of one controller, in this process.
+fn run_phase_bench(args: &BenchArgs, plugin: &str) -> Result<()> {
+    use crate::phases::{run_phase, Phase, PhaseSpec};
+    let scenario = crate::scenario::load(&args.network, None)?;
+    let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
+    let lib = PluginLibrary::find(plugin)?;
+    let mut controller = crate::train::make_controller(&lib, &env, "", args.seed)?;
+    if let Some(ck) = &args.checkpoint {
+        let dir = crate::train::resolve_checkpoint(ck)?;
+        crate::train::load_into(&mut controller, &dir, &env.scenario().name.clone())?;
+    }
+    let tmp = tempfile::tempdir().context("creating a temporary folder")?;
+    let n = u64::from(args.repeat.max(1));
+    let spec1 = crate::train::TrainSpec {
+        phase: "baseline".into(),
+        plugin: lib.name().into(),
+        plugin_version: String::new(),
+        plugin_path: String::new(),
+        config: String::new(),
+        network: env.scenario().name.clone(),
+        seed: args.seed,
+        episodes: n,
+        windows: Vec::new(),
+        env_config: String::new(),
+    };
+    let rows1 = crate::train::train(&mut env, &mut controller, &spec1, &tmp.path().join("p1"), 0, n, &mut Quiet)?;
+    let base = median_step(&rows1.iter().map(|r| r.wall_s).collect::<Vec<_>>());
+    let mut out = vec![PhaseBenchRow {
+        phase: "I (baseline)".into(),
+        episode_s: base,
+        ratio: 1.0,
+        mean_queue: rows1.iter().map(|r| r.mean_queue).sum::<f64>() / rows1.len().max(1) as f64,
+    }];
+    let config = crate::estimator::EstimatorConfig::default();
+    let blib = PluginLibrary::find(&args.estimator)?;
+    let backbone = blib.backbone(env.spec(), &config.backbone_input(env.spec())?, "", derive(args.seed, Stream::PluginInit, &[1]))?;
+    let mut est = crate::estimator::Estimator::new(backbone, config, env.spec());
+    for phase in [Phase::Estimator, Phase::Robust] {
+        let spec = PhaseSpec {
+            phase,
+            plugin: lib.name().into(),
+            plugin_version: String::new(),
+            plugin_path: String::new(),
+            config: String::new(),
+            network: env.scenario().name.clone(),
+            seed: args.seed,
+            episodes: n,
+            env_config: String::new(),
+            backbone: blib.name().into(),
+            backbone_path: String::new(),
+            backbone_config: String::new(),
+            estimator_config: String::new(),
+            controller_from: String::new(),
+            estimator_from: String::new(),
+        };
+        let rows = run_phase(&mut env, &mut controller, Some(&mut est), &spec, &tmp.path().join(phase.name()), 0, n, &mut Quiet)?;
+        let e = median_step(&rows.iter().map(|r| r.wall_s).collect::<Vec<_>>());
+        out.push(PhaseBenchRow {
+            phase: if phase == Phase::Estimator { "II (estimator)".into() } else { "III (robust)".into() },
+            episode_s: e,
+            ratio: e / base,
+            mean_queue: rows.iter().map(|r| r.mean_queue).sum::<f64>() / rows.len().max(1) as f64,
+        });
+    }
+    let json = serde_json::to_string_pretty(&out)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    networks::write_atomic(&args.out.join("phase-bench.json"), json.as_bytes())?;
+    println!("{json}");
+    Ok(())
 }
 
 #[derive(Debug, Serialize)]
@@ -224,6 +328,9 @@ fn run_train_bench(args: &BenchArgs) -> Result<()> {
 }
 
 pub fn run(args: &BenchArgs) -> Result<()> {
+    if let Some(p) = &args.phases {
+        return run_phase_bench(args, p);
+    }
     if !args.train.is_empty() {
         return run_train_bench(args);
     }

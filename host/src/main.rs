@@ -22,7 +22,9 @@ enum Command {
     Run(RunArgs),
     /// Evaluate one controller on every demand group (a learning one from `--checkpoint`).
     Eval(RunArgs),
-    /// Train a learning controller (Phase I: the fixed schedule of demand groups).
+    /// Train one phase: Phase I (`baseline`, the fixed schedule of demand groups), Phase II
+    /// (`estimator`: the CB-WCE against the frozen controller), Phase III (`robust`: both learn),
+    /// or the `random-mixture` ablation.
     Train(TrainArgs),
     /// Evaluate several controllers on identical seeds and write one side-by-side report.
     Compare(CompareArgs),
@@ -74,7 +76,25 @@ struct RunArgs {
     #[arg(long)]
     checkpoint: Option<PathBuf>,
     #[command(flatten)]
+    estimator: EstimatorArgs,
+    /// Also run an ablation: `random-mixture` retrains for Phase III's episodes on uniformly
+    /// random mixtures instead of the estimator's, and is evaluated beside the others.
+    #[arg(long)]
+    ablation: Option<String>,
+    #[command(flatten)]
     common: Common,
+}
+
+#[derive(Args, Clone)]
+pub struct EstimatorArgs {
+    /// The estimator backbone plugin, NAME_OR_PATH[@CONFIG.toml]: cnn (grids) or gcn (any
+    /// network). Default: cnn on a grid, gcn elsewhere.
+    #[arg(long)]
+    pub estimator: Option<String>,
+    /// The host-side CB-WCE settings (policy, observation, reward, buffer, baseline): TOML,
+    /// fields as in docs/estimator.md.
+    #[arg(long)]
+    pub estimator_config: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -84,16 +104,27 @@ struct TrainArgs {
     plugin: Option<String>,
     #[arg(long, default_value = "grid5x5")]
     network: String,
-    /// The phase to train; `baseline` is Phase I (the fixed schedule of the 11 groups).
-    #[arg(long, default_value = "baseline")]
-    phase: String,
+    /// `baseline` (Phase I, the fixed schedule of the 11 groups), `estimator` (Phase II),
+    /// `robust` (Phase III) or `random-mixture` (the ablation of Phase III). Default: baseline,
+    /// or with --resume the phase of that run.
+    #[arg(long)]
+    phase: Option<String>,
+    /// Phases II, III and the ablation: the Phase I folder the controller starts from.
+    #[arg(long)]
+    controller_from: Option<PathBuf>,
+    /// Phase III: the Phase II folder the estimator starts from.
+    #[arg(long)]
+    estimator_from: Option<PathBuf>,
+    #[command(flatten)]
+    estimator: EstimatorArgs,
     /// Episodes to train (total, counting those of a resumed run).
     #[arg(long, conflicts_with_all = ["steps", "budget"])]
     episodes: Option<u64>,
     /// Decision steps to train, rounded up to whole episodes.
     #[arg(long, conflicts_with = "budget")]
     steps: Option<u64>,
-    /// smoke (2 episodes), quick (60), paper (10^6 decisions = 758 episodes on the grid).
+    /// smoke (2 episodes), quick (Phase I 60, II 40, III 60), paper (Phase I 10^6 decisions =
+    /// 758 episodes on the grid, II 500, III 1000).
     #[arg(long)]
     budget: Option<String>,
     #[arg(long, default_value_t = 42)]
@@ -167,6 +198,17 @@ fn evaluate(command: &str, plugins: &[String], checkpoints: &[String], c: &Commo
     Ok(())
 }
 
+/// The phase `host train` runs: `--phase`, else the phase of the `--resume` folder, else baseline.
+fn train_phase(a: &TrainArgs) -> Result<String> {
+    if let Some(p) = &a.phase {
+        return Ok(p.clone());
+    }
+    match &a.resume {
+        Some(d) if d.join("phase.json").exists() => Ok(host::phases::read_spec(d)?.phase.name().to_string()),
+        _ => Ok("baseline".into()),
+    }
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Run(a) => {
@@ -175,21 +217,64 @@ fn run(cli: Cli) -> Result<()> {
             if lib.manifest.learns && a.checkpoint.is_none() {
                 let eval = budget(&a.common)?;
                 let c = &a.common;
+                let ablation = match a.ablation.as_deref() {
+                    None => false,
+                    Some("random-mixture") => true,
+                    Some(other) => bail!("unknown --ablation {other:?}; `random-mixture` is available"),
+                };
                 let out = c.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}-seed{}", lib.name(), c.network, c.seed)));
-                return commands::train::run_learning(&a.plugin, &lib, &out, c, eval);
+                return commands::train::run_learning(&a.plugin, &lib, &out, c, &a.estimator, ablation, eval);
+            }
+            if a.ablation.is_some() {
+                bail!("--ablation needs a learning controller trained by `host run` (not --checkpoint or a fixed controller)");
             }
             let ck: Vec<String> = a.checkpoint.iter().map(|p| p.display().to_string()).collect();
             evaluate("run", std::slice::from_ref(&a.plugin), &ck, &a.common)
         }
         Command::Eval(a) => {
+            if a.ablation.is_some() || a.estimator.estimator.is_some() || a.estimator.estimator_config.is_some() {
+                bail!("--estimator, --estimator-config and --ablation belong to `host run` (training), not `host eval`");
+            }
             let ck: Vec<String> = a.checkpoint.iter().map(|p| p.display().to_string()).collect();
             evaluate("eval", std::slice::from_ref(&a.plugin), &ck, &a.common)
         }
         Command::Compare(a) => evaluate("compare", &a.plugins, &a.checkpoints, &a.common),
-        Command::Train(a) => commands::train::run(&commands::train::TrainRequest {
+        Command::Train(mut a) if train_phase(&a)? != "baseline" => {
+            let name = train_phase(&a)?;
+            a.phase = Some(name.clone());
+            let Some(phase) = host::phases::Phase::parse(&name) else {
+                bail!("unknown --phase {name:?}; use baseline, estimator, robust or random-mixture");
+            };
+            if !a.windows.is_empty() || a.steps.is_some() {
+                bail!("--windows and --steps are for Phase I (baseline); phase {name} mixes all groups by episode");
+            }
+            commands::phases::run(&commands::phases::PhaseRequest {
+                phase,
+                plugin: a.plugin.as_deref(),
+                controller_from: a.controller_from.as_deref(),
+                estimator_from: a.estimator_from.as_deref(),
+                backbone: a.estimator.estimator.as_deref(),
+                estimator_config: a.estimator.estimator_config.as_deref(),
+                episodes: a.episodes,
+                budget: a.budget.as_deref(),
+                seed: a.seed,
+                out: a.out.clone(),
+                resume: a.resume.clone(),
+                checkpoint_every: a.checkpoint_every,
+                network: &a.network,
+                demand_dir: a.demand_dir.as_deref(),
+                env_config: a.env_config.as_deref(),
+            })
+            .map(|_| ())
+        }
+        Command::Train(a) => {
+            if a.controller_from.is_some() || a.estimator_from.is_some() || a.estimator.estimator.is_some() || a.estimator.estimator_config.is_some() {
+                bail!("--controller-from, --estimator-from, --estimator and --estimator-config are for phases estimator, robust and random-mixture, not baseline");
+            }
+            commands::train::run(&commands::train::TrainRequest {
             plugin: a.plugin.as_deref(),
             network: &a.network,
-            phase: &a.phase,
+            phase: "baseline",
             episodes: a.episodes,
             steps: a.steps,
             budget: a.budget.as_deref(),
@@ -201,7 +286,8 @@ fn run(cli: Cli) -> Result<()> {
             env_config: a.env_config.as_deref(),
             windows: a.windows.clone(),
         })
-        .map(|_| ()),
+        .map(|_| ())
+        }
         Command::Plugins(a) => commands::plugins::run(&a.paths),
         Command::Networks => {
             for e in networks::builtin_networks() {

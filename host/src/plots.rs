@@ -97,8 +97,9 @@ fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, m
         .caption(format!("{} per group and controller ({})", metric.unit(), report.network), ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(40)
-        .y_label_area_size(190)
-        .build_cartesian_2d((0..nc).into_segmented(), (0..ng).into_segmented())
+        .y_label_area_size(250)
+        // A segmented range a..b has b − a + 1 segments.
+        .build_cartesian_2d((0..nc - 1).into_segmented(), (0..ng - 1).into_segmented())
         .map_err(err)?;
     let groups = &report.groups;
     let controllers = &report.controllers;
@@ -167,7 +168,7 @@ fn boxplot<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, m
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d((0..nc).into_segmented(), 0.0f32..hi)
+        .build_cartesian_2d((0..nc - 1).into_segmented(), 0.0f32..hi)
         .map_err(err)?;
     chart
         .configure_mesh()
@@ -291,7 +292,7 @@ pub fn write_figures(report: &Report, dir: &Path) -> Result<Vec<Figure>> {
     let mut out = Vec::new();
     let rows = report.groups.len() as u32;
     let cols = report.controllers.len() as u32;
-    let hm = (260 + 150 * cols, 90 + 34 * rows);
+    let hm = (320 + 150 * cols, 90 + 34 * rows);
     for m in [Metric::Queue, Metric::Speed] {
         out.push(figure(dir, &format!("heatmap_{}", m.name()), format!("{} heatmap", m.name()), hm, |r| heatmap(r, report, m), |r| heatmap(r, report, m))?);
     }

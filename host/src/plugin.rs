@@ -194,40 +194,26 @@ impl PluginLibrary {
             return Err(not_one("estimator backbone without a constructor"));
         };
         match (ctor.0)(spec, input, config.into(), seed) {
-            RResult::ROk(inner) => Ok(Backbone { inner, name: self.name().to_string(), outputs: input.outputs as usize }),
+            RResult::ROk(inner) => Ok(Backbone { inner, name: self.name().to_string() }),
             RResult::RErr(e) => Err(ControllerError::Plugin(e)),
         }
     }
 }
 
-/// A live estimator backbone. Checks the shapes the plugin returns.
+/// A live estimator backbone.
 pub struct Backbone {
     inner: BackboneBox,
     name: String,
-    outputs: usize,
 }
 
 impl Backbone {
     pub fn name(&self) -> &str {
         &self.name
     }
-    /// Logits `batch × K`; an output of another size is an error naming the plugin.
+    /// The logits of a batch of states, as the plugin returns them (the estimator checks their
+    /// number).
     pub fn forward(&mut self, states: &[f32], batch: usize) -> Result<Vec<f32>, PluginError> {
-        let out = lift(self.inner.forward(RSlice::from_slice(states), batch as u32))?.into_vec();
-        if out.len() != batch * self.outputs {
-            return Err(PluginError {
-                plugin: self.name.as_str().into(),
-                kind: plugin_api::ErrorKind::Incompatible,
-                message: format!(
-                    "returned {} logits for a batch of {batch}; the estimator needs {batch} x K = {} (K = {} demand groups)",
-                    out.len(),
-                    batch * self.outputs,
-                    self.outputs
-                )
-                .into(),
-            });
-        }
-        Ok(out)
+        lift(self.inner.forward(RSlice::from_slice(states), batch as u32)).map(|v| v.into_vec())
     }
     pub fn apply_gradient(&mut self, states: &[f32], batch: usize, grad: &[f32]) -> Result<UpdateReport, PluginError> {
         lift(self.inner.apply_gradient(RSlice::from_slice(states), batch as u32, RSlice::from_slice(grad)))

@@ -196,9 +196,15 @@ fn plugins_lists_and_inspects_the_libraries() {
     for name in ["fixed-time", "max-pressure", "greedy"] {
         assert!(stdout.contains(&format!("{name} 0.1.0 (controller, plugin-api {})", plugin_api::ABI_VERSION)), "{stdout}");
     }
+    for name in ["cnn", "gcn"] {
+        assert!(stdout.contains(&format!("{name} 0.1.0 (estimator backbone, plugin-api {}, learns)", plugin_api::ABI_VERSION)), "{stdout}");
+    }
     let (code, stdout, _) = run_host(&["plugins", "max-pressure"]);
     assert_eq!(code, 0);
     assert!(stdout.contains("min_green_s = 5.0"), "{stdout}");
+    let (code, stdout, _) = run_host(&["plugins", "gcn"]);
+    assert_eq!(code, 0);
+    assert!(stdout.contains("pooling = \"max\""), "{stdout}");
     let (code, _, stderr) = run_host(&["plugins", "nonexistent"]);
     assert_ne!(code, 0);
     assert!(stderr.contains("not found"), "{stderr}");

@@ -66,18 +66,6 @@ fn training_writes_checkpoints_curve_and_events() {
     assert!(stderr.contains("already trained for 2 episodes"), "{stderr}");
 }
 
-#[test]
-fn a_learning_plugin_runs_phase_one_then_evaluation() {
-    let dir = tempfile::tempdir().unwrap();
-    let o = dir.path().display().to_string();
-    let (code, stdout, stderr) = run_host(&["run", "--plugin", "ppo", "--budget", "smoke", "--out", &o]);
-    assert_eq!(code, 0, "{stderr}");
-    assert!(stdout.contains("ppo (Phase I) queue"), "{stdout}");
-    assert_eq!(curve(&dir.path().join("phase1")).len(), 3, "smoke = 2 Phase I episodes");
-    let r: Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap()).unwrap();
-    assert_eq!(r["controllers"][0]["groups"].as_array().map(Vec::len), Some(12));
-}
-
 fn fails_with(args: &[&str], needles: &[&str]) {
     let (code, _, stderr) = run_host(args);
     assert_eq!(code, 1, "{args:?} should fail:\n{stderr}");
@@ -93,7 +81,8 @@ fn bad_training_input_is_a_clear_error() {
     let run = d.join("ppo-run");
     let r = run.display().to_string();
     fails_with(&["train", "--plugin", "fixed-time", "--episodes", "1"], &["does not learn"]);
-    fails_with(&["train", "--plugin", "ppo", "--phase", "robust", "--episodes", "1"], &["phase \"robust\" is not available"]);
+    fails_with(&["train", "--plugin", "ppo", "--phase", "robust", "--episodes", "1"], &["starts from a trained controller", "--controller-from"]);
+    fails_with(&["train", "--plugin", "ppo", "--phase", "adversarial", "--episodes", "1"], &["unknown --phase"]);
     fails_with(&["train", "--plugin", "ppo", "--windows", "13", "--episodes", "1", "--out", &r], &["group 13 is not a training group"]);
     fails_with(&["train", "--resume", &d.join("nothing").display().to_string()], &["--resume", "train.json"]);
     train(&["--plugin", "ppo", "--windows", "1", "--episodes", "1", "--out", &r]);

@@ -8,7 +8,7 @@ use host::env::TrafficEnv;
 use host::eval::{evaluate, EvalBudget};
 use host::plugin::PluginLibrary;
 use host::records::{JsonlSink, Record, RecordSink};
-use host::report::{ControllerReport, GroupInfo, PluginInfo, Report, SCHEMA};
+use host::report::{ControllerReport, EstimatorSection, GroupInfo, PluginInfo, Report, SCHEMA};
 use host::rollout::decisions_per_window;
 use host::train::{load_into, make_controller, resolve_checkpoint, TrainSpec};
 
@@ -118,6 +118,21 @@ pub fn evaluate_entries(
     budget_name: &str,
     out: &Path,
 ) -> Result<Report> {
+    evaluate_entries_with(command, env, entries, seed, budget, budget_name, out, None)
+}
+
+/// [`evaluate_entries`] with the estimator's section of a DR run.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_entries_with(
+    command: &str,
+    env: &mut TrafficEnv,
+    entries: &[Entry],
+    seed: u64,
+    budget: EvalBudget,
+    budget_name: &str,
+    out: &Path,
+    estimator: Option<EstimatorSection>,
+) -> Result<Report> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut sink = JsonlSink::create(&out.join("events.jsonl")).with_context(|| format!("writing to {}", out.display()))?;
     sink.write(&RunStart { command, network: &env.scenario().name, seed, budget, controllers: entries.iter().map(|e| e.label.clone()).collect() })?;
@@ -170,7 +185,7 @@ pub fn evaluate_entries(
             .collect(),
         unroutable_pairs: env.unroutable_pairs().into_iter().cloned().collect(),
         controllers,
-        estimator: None,
+        estimator,
         figures: Vec::new(),
         figures_note: None,
     };

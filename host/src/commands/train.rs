@@ -11,7 +11,10 @@ use host::train::{
     budget_episodes, check_resume, load_into, make_controller, resolve_checkpoint, train, CurveRow, TrainObserver, TrainSpec,
 };
 
-use super::evaluate::{evaluate_entries, Entry};
+use host::phases::Phase;
+use host::report::{EstimatorSection, LearnedWeights};
+
+use super::evaluate::{evaluate_entries_with, Entry};
 use super::{parse_plugin_arg, progress};
 
 /// What `host train` was asked for.
@@ -176,13 +179,34 @@ pub fn run(r: &TrainRequest) -> Result<PathBuf> {
     Ok(dir)
 }
 
-/// `host run` for a learning plugin: Phase I on the budget, then the evaluation of the trained
-/// controller. (Phases II and III join here with the estimator.)
-pub fn run_learning(plugin: &str, lib: &PluginLibrary, common_out: &Path, c: &crate::Common, eval: EvalBudget) -> Result<()> {
+/// `host run` for a learning plugin: Phase I → Phase II → Phase III (→ the random-mixture
+/// ablation) on the budget, then the Phase I and the DR controllers evaluated on every group with
+/// identical seeds. Every phase resumes from its checkpoints and a finished phase is skipped, so
+/// rerunning the same command continues an interrupted run.
+pub fn run_learning(
+    plugin: &str,
+    lib: &PluginLibrary,
+    common_out: &Path,
+    c: &crate::Common,
+    est: &crate::EstimatorArgs,
+    ablation: bool,
+    eval: EvalBudget,
+) -> Result<()> {
     let (network, demand_dir, seed, budget_name) = (c.network.as_str(), c.demand_dir.as_deref(), c.seed, c.budget.as_str());
+    // Fail on a bad estimator config before hours of Phase I.
+    if let Some(p) = &est.estimator_config {
+        let text = std::fs::read_to_string(p).with_context(|| format!("reading --estimator-config {}", p.display()))?;
+        host::estimator::EstimatorConfig::parse(&text).with_context(|| format!("--estimator-config {}", p.display()))?;
+    }
+    if let Some(b) = &est.estimator {
+        let (blib, _) = parse_plugin_arg(b).open().with_context(|| format!("--estimator {b}"))?;
+        if blib.manifest.kind != plugin_api::PluginKind::EstimatorBackbone {
+            bail!("--estimator {b}: `{}` is a {} plugin, not an estimator backbone (use cnn or gcn)", blib.name(), host::plugin::kind_name(blib.manifest.kind));
+        }
+    }
     let phase1 = common_out.join("phase1");
     let resume = phase1.join("train.json").exists().then(|| phase1.clone());
-    let dir = run(&TrainRequest {
+    let dir1 = run(&TrainRequest {
         plugin: Some(plugin),
         network,
         phase: "baseline",
@@ -197,12 +221,60 @@ pub fn run_learning(plugin: &str, lib: &PluginLibrary, common_out: &Path, c: &cr
         env_config: c.env_config.as_deref(),
         windows: Vec::new(),
     })?;
+    let phase = |phase: Phase, out: PathBuf, estimator_from: Option<&Path>| -> Result<PathBuf> {
+        super::phases::run(&super::phases::PhaseRequest {
+            phase,
+            plugin: Some(plugin),
+            controller_from: Some(&dir1),
+            estimator_from,
+            backbone: est.estimator.as_deref(),
+            estimator_config: est.estimator_config.as_deref(),
+            episodes: None,
+            budget: Some(budget_name),
+            seed,
+            out: Some(out),
+            resume: None,
+            checkpoint_every: 10,
+            network,
+            demand_dir,
+            env_config: c.env_config.as_deref(),
+        })
+    };
+    let dir2 = phase(Phase::Estimator, common_out.join("phase2"), None)?;
+    let dir3 = phase(Phase::Robust, common_out.join("phase3"), Some(&dir2))?;
+    let dir_ab = if ablation { Some(phase(Phase::RandomMixture, common_out.join("ablation-random-mixture"), None)?) } else { None };
+
     let scenario = host::scenario::load_with(network, demand_dir, c.env_config.as_deref())?;
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
-    let spec: TrainSpec = serde_json::from_str(&std::fs::read_to_string(dir.join("train.json"))?)?;
-    let entry = Entry::new(format!("{} (Phase I)", lib.name()), lib.clone(), spec.config, Some(resolve_checkpoint(&dir)?));
-    let report = evaluate_entries("run", &mut env, &[entry], seed, eval, budget_name, common_out)?;
+    let spec: TrainSpec = serde_json::from_str(&std::fs::read_to_string(dir1.join("train.json"))?)?;
+    let mut entries = vec![
+        Entry::new(format!("{} (Phase I)", lib.name()), lib.clone(), spec.config.clone(), Some(resolve_checkpoint(&dir1)?)),
+        Entry::new(format!("{} (DR)", lib.name()), lib.clone(), spec.config.clone(), Some(resolve_checkpoint(&dir3)?)),
+    ];
+    if let Some(d) = &dir_ab {
+        entries.push(Entry::new(format!("{} (random mixture)", lib.name()), lib.clone(), spec.config.clone(), Some(resolve_checkpoint(d)?)));
+    }
+    let section = estimator_section(&env, &[("II (estimator)", &dir2), ("III (robust)", &dir3)])?;
+    let report = evaluate_entries_with("run", &mut env, &entries, seed, eval, budget_name, common_out, section)?;
     print!("{}", report.markdown());
     eprintln!("report written to {}", common_out.join("report.md").display());
     Ok(())
+}
+
+/// The estimator's learned weights at the end of each phase, from the phases' windows.csv.
+fn estimator_section(env: &TrafficEnv, phases: &[(&str, &Path)]) -> Result<Option<EstimatorSection>> {
+    let groups: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();
+    let mut out = Vec::new();
+    let mut backbone = String::new();
+    for (name, dir) in phases {
+        let spec = host::phases::read_spec(dir)?;
+        backbone = spec.backbone.clone();
+        let rows = host::phases::read_windows(&dir.join("windows.csv"), groups.len())?;
+        // The last tenth of the phase, at least one and at most 20 episodes.
+        let last = (spec.episodes / 10).clamp(1, 20);
+        if let Some((sampled, mean_action)) = host::phases::learned_weights(&rows, last) {
+            out.push(LearnedWeights { phase: name.to_string(), episodes: spec.episodes, last_episodes: last, sampled, mean_action });
+        }
+    }
+    Ok((!out.is_empty()).then_some(EstimatorSection { backbone, groups, phases: out }))
 }

@@ -319,6 +319,15 @@ impl Estimator {
 
     fn logits(&mut self, states: &[f32], batch: usize) -> Result<Vec<f64>> {
         let out = self.backbone.forward(states, batch).context("estimator backbone forward")?;
+        if out.len() != batch * self.state.k {
+            bail!(
+                "estimator backbone `{}` returned {} logits for a batch of {batch}; the estimator needs {batch} x K = {} (K = {} demand groups)",
+                self.backbone.name(),
+                out.len(),
+                batch * self.state.k,
+                self.state.k
+            );
+        }
         if out.iter().any(|x| !x.is_finite()) {
             bail!("estimator backbone `{}` returned non-finite logits", self.backbone.name());
         }

@@ -1,0 +1,135 @@
+//! The CB-WCE with real backbone plugins (cnn, gcn) on problems whose answer is known, no SUMO:
+//! a synthetic reward in which one demand group is hard must pull the estimator's weight onto
+//! that group; the backbones' shapes, errors and checkpoints through the plugin boundary.
+use host::env::WindowSummary;
+use host::estimator::{Estimator, EstimatorConfig, Transition};
+use host::plugin::PluginLibrary;
+use integration_tests::plugin_lib;
+use plugin_api::testing;
+
+fn grid() -> plugin_api::EnvSpec {
+    let mut s = testing::grid_spec(5, 5);
+    s.n_groups = 11;
+    s
+}
+
+fn estimator(backbone: &str, backbone_config: &str, config: &str, spec: &plugin_api::EnvSpec) -> Estimator {
+    let lib = PluginLibrary::open(&plugin_lib(backbone)).unwrap();
+    let cfg = EstimatorConfig::parse(config).unwrap();
+    let input = cfg.backbone_input(spec).unwrap();
+    let b = lib.backbone(spec, &input, backbone_config, 7).unwrap();
+    Estimator::new(b, cfg, spec)
+}
+
+/// A window summary that differs by window position, as in a real episode.
+fn summary(spec: &plugin_api::EnvSpec, w: usize) -> WindowSummary {
+    let n = spec.agents.len();
+    WindowSummary {
+        speed: (0..n).map(|i| 5.0 + ((i * 7 + w * 3) % 11) as f32).collect(),
+        density: (0..n).map(|i| ((i * 5 + w * 13) % 40) as f32).collect(),
+        ..Default::default()
+    }
+}
+
+/// Trains on a bandit where the reward is 1000 · w_hard + noise; returns the mean-action weight
+/// on `hard` over the window states, before and after.
+fn train_bandit(est: &mut Estimator, spec: &plugin_api::EnvSpec, hard: usize, episodes: u64) -> (f64, f64) {
+    let obs = testing::observation(spec);
+    let states: Vec<Vec<f32>> = (0..11).map(|w| est.config().state(spec, &summary(spec, w), &obs)).collect();
+    let mean_on_hard = |est: &mut Estimator| {
+        let flat: Vec<f32> = states.concat();
+        let w = est.mean_weights(&flat, states.len()).unwrap();
+        w.iter().map(|x| x[hard]).sum::<f64>() / w.len() as f64
+    };
+    let before = mean_on_hard(est);
+    for ep in 0..episodes {
+        let mut rng = host::estimator::rng(ep);
+        for w in 0..11 {
+            let (sample, _) = est.act(&states[w], &mut rng).unwrap();
+            let noise = ((ep * 31 + w as u64 * 17) % 7) as f64 - 3.0;
+            let reward = 1000.0 * sample.weights[hard] + 20.0 * noise;
+            est.record(Transition { state: states[w].clone(), sample, reward, window: w, next_state: states[(w + 1) % 11].clone() });
+        }
+        est.update(&mut host::estimator::rng(1000 + ep)).unwrap();
+    }
+    (before, mean_on_hard(est))
+}
+
+#[test]
+fn cnn_estimator_learns_which_group_is_hard_with_its_defaults() {
+    let spec = grid();
+    let mut est = estimator("cnn", "", "", &spec);
+    let (before, after) = train_bandit(&mut est, &spec, 6, 300);
+    eprintln!("cnn: {before:.3} -> {after:.3}");
+    assert!((before - 1.0 / 11.0).abs() < 0.05, "starts near uniform: {before}");
+    assert!(after > 2.5 * before, "weight on the hard group only went {before:.3} -> {after:.3}");
+}
+
+#[test]
+fn gcn_and_the_dirichlet_policy_learn_it_too() {
+    let spec = grid();
+    let mut est = estimator("gcn", "", "", &spec);
+    let (before, after) = train_bandit(&mut est, &spec, 2, 600);
+    eprintln!("gcn: {before:.3} -> {after:.3}");
+    assert!(after > 2.5 * before, "gcn: {before:.3} -> {after:.3}");
+    let mut est = estimator("cnn", "", "policy = \"dirichlet\"", &spec);
+    let (before, after) = train_bandit(&mut est, &spec, 9, 300);
+    eprintln!("dirichlet: {before:.3} -> {after:.3}");
+    assert!(after > 2.0 * before, "dirichlet: {before:.3} -> {after:.3}");
+}
+
+#[test]
+fn checkpoints_round_trip_and_are_checked() {
+    let spec = grid();
+    let mut a = estimator("cnn", "", "", &spec);
+    train_bandit(&mut a, &spec, 0, 3);
+    let dir = tempfile::tempdir().unwrap();
+    a.save(dir.path()).unwrap();
+    let mut b = estimator("cnn", "", "", &spec);
+    b.load(dir.path()).unwrap();
+    assert!(a.state == b.state, "the estimator state changed in a save/load round trip");
+    let s = vec![0.3f32; 50];
+    assert_eq!(a.mean_weights(&s, 1).unwrap(), b.mean_weights(&s, 1).unwrap());
+    // Resumed updates are identical.
+    let ua = a.update(&mut host::estimator::rng(5)).unwrap();
+    let ub = b.update(&mut host::estimator::rng(5)).unwrap();
+    assert_eq!(ua.objective, ub.objective);
+    assert_eq!(a.mean_weights(&s, 1).unwrap(), b.mean_weights(&s, 1).unwrap());
+    // Another backbone refuses the checkpoint, naming both.
+    let mut g = estimator("gcn", "", "", &spec);
+    let err = format!("{:#}", g.load(dir.path()).unwrap_err());
+    assert!(err.contains("`cnn`") && err.contains("`gcn`"), "{err}");
+}
+
+#[test]
+fn backbone_errors_are_clear() {
+    let spec = grid();
+    let cnn = PluginLibrary::open(&plugin_lib("cnn")).unwrap();
+    let cfg = EstimatorConfig::default();
+    let input = cfg.backbone_input(&spec).unwrap();
+    // Unknown and out-of-range fields.
+    let e = cnn.backbone(&spec, &input, "kernel = 5", 1).err().unwrap().to_string();
+    assert!(e.contains("cnn") && e.contains("kernel"), "{e}");
+    let e = cnn.backbone(&spec, &input, "lr = -1.0", 1).err().unwrap().to_string();
+    assert!(e.contains("lr"), "{e}");
+    // cnn needs a grid.
+    let mut general = spec.clone();
+    general.layout = plugin_api::Layout::General;
+    let e = cnn.backbone(&general, &input, "", 1).err().unwrap().to_string();
+    assert!(e.contains("not a grid") && e.contains("gcn"), "{e}");
+    // A controller library is not a backbone, and a backbone is not a controller.
+    let ft = PluginLibrary::open(&plugin_lib("fixed-time")).unwrap();
+    let e = ft.backbone(&spec, &input, "", 1).err().unwrap().to_string();
+    assert!(e.contains("not an estimator backbone"), "{e}");
+    let e = cnn.controller(&spec, "", 1).err().unwrap().to_string();
+    assert!(e.contains("not a controller"), "{e}");
+    // The host checks the output size K.
+    let mut wrong = input.clone();
+    wrong.outputs = 5;
+    let mut b = cnn.backbone(&spec, &wrong, "", 1).unwrap();
+    let out = b.forward(&[0.0; 50], 1).unwrap();
+    assert_eq!(out.len(), 5);
+    let mut est = Estimator::new(b, cfg, &spec);
+    let e = format!("{:#}", est.act(&[0.0; 50], &mut host::estimator::rng(1)).unwrap_err());
+    assert!(e.contains("5 logits") && e.contains("K = 11"), "{e}");
+}

@@ -1,0 +1,166 @@
+//! The paper's pipeline on the real grid: `host run` through Phases I → II → III (and the
+//! random-mixture ablation) to the report; Phase III resuming exactly; bad input to the phases.
+use integration_tests::run_host;
+use serde_json::Value;
+use std::path::Path;
+
+fn ok(args: &[&str]) -> String {
+    let (code, _, stderr) = run_host(args);
+    assert_eq!(code, 0, "host {args:?} failed:\n{stderr}");
+    stderr
+}
+
+fn fails_with(args: &[&str], needles: &[&str]) {
+    let (code, _, stderr) = run_host(args);
+    assert_eq!(code, 1, "{args:?} should fail:\n{stderr}");
+    for n in needles {
+        assert!(stderr.contains(n), "{args:?}: expected {n:?} in:\n{stderr}");
+    }
+}
+
+fn json(p: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))).unwrap()
+}
+
+/// Rows of a CSV without the given column.
+fn rows_without(p: &Path, drop: &str) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(p).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let skip = header.iter().position(|h| *h == drop);
+    text.lines().map(|l| l.split(',').enumerate().filter(|(i, _)| Some(*i) != skip).map(|(_, v)| v.to_string()).collect()).collect()
+}
+
+/// Each windows.csv row's sampled weights (columns w_*) sum to 1.
+fn check_windows(p: &Path, episodes: usize) {
+    let text = std::fs::read_to_string(p).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let w: Vec<usize> = header.iter().enumerate().filter(|(_, h)| h.starts_with("w_")).map(|(i, _)| i).collect();
+    assert_eq!(w.len(), 11, "{header:?}");
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 11 * episodes, "{}", p.display());
+    for r in rows {
+        let v: Vec<f64> = r.split(',').map(|x| x.parse().unwrap()).collect();
+        let sum: f64 = w.iter().map(|&i| v[i]).sum();
+        assert!((sum - 1.0).abs() < 1e-9, "weights sum to {sum} in {r}");
+        assert!(v[2] > 0.0, "a window of a loaded grid has some waiting: {r}");
+    }
+}
+
+#[test]
+fn host_run_smoke_goes_through_every_phase_to_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = out.display().to_string();
+    let args = ["run", "--plugin", "ppo", "--budget", "smoke", "--ablation", "random-mixture", "--out", &o];
+    let (code, stdout, stderr) = run_host(&args);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("ppo (DR) Δqueue"), "{stdout}");
+    assert!(stdout.contains("What the estimator learnt (cnn)"), "{stdout}");
+
+    // Phase folders and their checkpoints.
+    for (phase, files, absent) in [
+        ("phase2", vec!["backbone.bin", "estimator.json", "state.json"], Some("controller.bin")),
+        ("phase3", vec!["backbone.bin", "estimator.json", "controller.bin", "state.json"], None),
+        ("ablation-random-mixture", vec!["controller.bin", "state.json"], Some("estimator.json")),
+    ] {
+        let ck = out.join(phase).join("checkpoints/ep000002");
+        for f in files {
+            assert!(ck.join(f).exists(), "{} lacks {f}", ck.display());
+        }
+        if let Some(f) = absent {
+            assert!(!ck.join(f).exists(), "{} should not have {f}", ck.display());
+        }
+        check_windows(&out.join(phase).join("windows.csv"), 2);
+    }
+    let p3 = json(&out.join("phase3/phase.json"));
+    assert_eq!(p3["phase"], "robust");
+    assert_eq!(p3["backbone"], "cnn");
+    assert!(p3["estimator_from"].as_str().unwrap().ends_with("phase2"));
+
+    // The report: three controllers on 12 groups, the estimator's weights, the figures.
+    let r = json(&out.join("report.json"));
+    let labels: Vec<&str> = r["controllers"].as_array().unwrap().iter().map(|c| c["label"].as_str().unwrap()).collect();
+    assert_eq!(labels, ["ppo (Phase I)", "ppo (DR)", "ppo (random mixture)"]);
+    for c in r["controllers"].as_array().unwrap() {
+        assert_eq!(c["groups"].as_array().unwrap().len(), 12);
+    }
+    let phases = r["estimator"]["phases"].as_array().unwrap();
+    assert_eq!(phases.len(), 2);
+    for p in phases {
+        let w: Vec<f64> = p["sampled"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        assert_eq!(w.len(), 11);
+        assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    }
+    let figures = r["figures"].as_array().unwrap();
+    assert_eq!(figures.len(), 6, "{r}");
+    for f in figures {
+        for key in ["svg", "png"] {
+            let p = out.join(f[key].as_str().unwrap());
+            assert!(std::fs::metadata(&p).map(|m| m.len() > 1000).unwrap_or(false), "{}", p.display());
+        }
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("](plots/heatmap_queue.svg)") && md.contains("unseen_sparse_hotspots*"), "{md}");
+
+    // The same command again: every phase is finished, only the evaluation reruns, identically.
+    let again = ok(&args);
+    assert!(again.contains("already trained for 2 episodes"), "{again}");
+    assert_eq!(again.matches("already ran 2 episodes").count(), 3, "{again}");
+    let r2 = json(&out.join("report.json"));
+    for (a, b) in r["controllers"].as_array().unwrap().iter().zip(r2["controllers"].as_array().unwrap()) {
+        assert_eq!(a["groups"], b["groups"], "the same seeds give the same evaluation");
+    }
+}
+
+#[test]
+fn phase_three_resumes_exactly_and_bad_phase_input_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let s = |p: &Path| p.display().to_string();
+    let (p1, p2) = (d.join("p1"), d.join("p2"));
+    ok(&["train", "--plugin", "iql-lr", "--episodes", "1", "--out", &s(&p1)]);
+    ok(&["train", "--phase", "estimator", "--controller-from", &s(&p1), "--estimator", "gcn", "--episodes", "1", "--out", &s(&p2)]);
+    // The Phase II controller was frozen: it wrote no controller state of its own.
+    assert!(!p2.join("checkpoints/ep000001/controller.bin").exists());
+    let (straight, split) = (d.join("straight"), d.join("split"));
+    let robust = |out: &Path, episodes: &str| {
+        ok(&["train", "--phase", "robust", "--controller-from", &s(&p1), "--estimator-from", &s(&p2), "--episodes", episodes, "--checkpoint-every", "1", "--out", &s(out)]);
+    };
+    robust(&straight, "2");
+    robust(&split, "1");
+    ok(&["train", "--resume", &s(&split), "--episodes", "2"]);
+    assert_eq!(rows_without(&straight.join("curve.csv"), "wall_s"), rows_without(&split.join("curve.csv"), "wall_s"));
+    assert_eq!(std::fs::read(straight.join("windows.csv")).unwrap(), std::fs::read(split.join("windows.csv")).unwrap());
+    let ck = "checkpoints/ep000002";
+    for f in ["estimator.json", "backbone.bin", "controller.bin"] {
+        assert!(
+            std::fs::read(straight.join(ck).join(f)).unwrap() == std::fs::read(split.join(ck).join(f)).unwrap(),
+            "{f} differs after a resume"
+        );
+    }
+    // Phase III inherited the backbone from Phase II.
+    assert_eq!(json(&straight.join("phase.json"))["backbone"], "gcn");
+
+    // Bad input, each refused before an episode runs.
+    let missing = d.join("missing");
+    fails_with(&["train", "--phase", "robust", "--controller-from", &s(&missing), "--estimator-from", &s(&p2), "--out", &s(&d.join("x"))], &["Phase I checkpoint", "missing"]);
+    fails_with(&["train", "--phase", "robust", "--controller-from", &s(&p1), "--out", &s(&d.join("x"))], &["Phase II estimator", "--estimator-from"]);
+    fails_with(&["train", "--phase", "estimator", "--plugin", "ppo", "--controller-from", &s(&p1), "--out", &s(&d.join("x"))], &["of plugin `iql-lr`, not `ppo`"]);
+    fails_with(&["train", "--phase", "estimator", "--controller-from", &s(&p1), "--estimator", "fixed-time", "--out", &s(&d.join("x"))], &["not an estimator backbone"]);
+    fails_with(&["train", "--phase", "robust", "--controller-from", &s(&p1), "--estimator-from", &s(&p2), "--estimator", "cnn", "--out", &s(&d.join("x"))], &["of backbone `gcn`, not `cnn`"]);
+    let bad = d.join("bad.toml");
+    std::fs::write(&bad, "temperature = 3.0\n").unwrap();
+    fails_with(&["train", "--phase", "estimator", "--controller-from", &s(&p1), "--estimator-config", &s(&bad), "--out", &s(&d.join("x"))], &["estimator config", "temperature"]);
+    let range = d.join("range.toml");
+    std::fs::write(&range, "batch_size = 0\n").unwrap();
+    fails_with(&["run", "--plugin", "ppo", "--estimator-config", &s(&range), "--out", &s(&d.join("y"))], &["batch_size"]);
+    assert!(!d.join("y/phase1").exists(), "the bad estimator config was caught before Phase I");
+    let gcn_bad = d.join("gcn.toml");
+    std::fs::write(&gcn_bad, "pooling = \"sum\"\n").unwrap();
+    fails_with(&["train", "--phase", "estimator", "--controller-from", &s(&p1), "--estimator", &format!("gcn@{}", gcn_bad.display()), "--out", &s(&d.join("x"))], &["gcn", "pooling"]);
+    fails_with(&["train", "--resume", &s(&split), "--phase", "estimator", "--episodes", "3"], &["cannot resume", "robust"]);
+    fails_with(&["run", "--plugin", "fixed-time", "--ablation", "random-mixture"], &["--ablation"]);
+    fails_with(&["run", "--plugin", "ppo", "--ablation", "no-estimator", "--out", &s(&d.join("z"))], &["unknown --ablation"]);
+}

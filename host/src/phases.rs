@@ -223,7 +223,8 @@ fn parse_f(s: &str) -> Result<f64> {
     s.parse::<f64>().with_context(|| format!("not a number: {s:?}"))
 }
 
-pub fn read_curve(path: &Path) -> Result<Vec<PhaseRow>> {
+/// Every row of a numeric CSV (header skipped); no file, no rows.
+fn numeric_rows(path: &Path) -> Result<Vec<Vec<f64>>> {
     if !path.exists() {
         return Ok(Vec::new());
     }
@@ -231,24 +232,32 @@ pub fn read_curve(path: &Path) -> Result<Vec<PhaseRow>> {
     let mut rows = Vec::new();
     for rec in r.records() {
         let rec = rec.with_context(|| format!("parsing {}", path.display()))?;
-        let v: Vec<f64> = rec.iter().skip(1).map(parse_f).collect::<Result<_>>().with_context(|| format!("parsing {}", path.display()))?;
-        if v.len() < CURVE_COLUMNS.len() - 1 {
-            bail!("{}: a row has {} columns", path.display(), rec.len());
-        }
-        rows.push(PhaseRow {
-            episode: rec.get(0).unwrap_or("0").parse().with_context(|| format!("parsing {}", path.display()))?,
-            mean_queue: v[0],
-            mean_speed: v[1],
-            mean_reward: v[2],
-            estimator_reward: v[3],
-            objective: v[4],
-            mean_log_std: v[5],
-            grad_norm: v[6],
-            wall_s: v[7],
-            weights: v[8..].to_vec(),
-        });
+        rows.push(rec.iter().map(parse_f).collect::<Result<Vec<f64>>>().with_context(|| format!("parsing {}", path.display()))?);
     }
     Ok(rows)
+}
+
+pub fn read_curve(path: &Path) -> Result<Vec<PhaseRow>> {
+    numeric_rows(path)?
+        .into_iter()
+        .map(|v| {
+            if v.len() < CURVE_COLUMNS.len() {
+                bail!("{}: a row has {} columns", path.display(), v.len());
+            }
+            Ok(PhaseRow {
+                episode: v[0] as u64,
+                mean_queue: v[1],
+                mean_speed: v[2],
+                mean_reward: v[3],
+                estimator_reward: v[4],
+                objective: v[5],
+                mean_log_std: v[6],
+                grad_norm: v[7],
+                wall_s: v[8],
+                weights: v[9..].to_vec(),
+            })
+        })
+        .collect()
 }
 
 pub fn write_windows(path: &Path, rows: &[WindowRow], groups: &[&str]) -> Result<()> {
@@ -268,27 +277,22 @@ pub fn write_windows(path: &Path, rows: &[WindowRow], groups: &[&str]) -> Result
 }
 
 pub fn read_windows(path: &Path, k: usize) -> Result<Vec<WindowRow>> {
-    if !path.exists() {
-        return Ok(Vec::new());
-    }
-    let mut r = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut rows = Vec::new();
-    for rec in r.records() {
-        let rec = rec.with_context(|| format!("parsing {}", path.display()))?;
-        let v: Vec<f64> = rec.iter().map(parse_f).collect::<Result<_>>().with_context(|| format!("parsing {}", path.display()))?;
-        if v.len() != 4 + 2 * k {
-            bail!("{}: a row has {} columns, expected {}", path.display(), v.len(), 4 + 2 * k);
-        }
-        rows.push(WindowRow {
-            episode: v[0] as u64,
-            window: (v[1] as usize).saturating_sub(1),
-            reward: v[2],
-            waiting_vehicle_s: v[3],
-            weights: v[4..4 + k].to_vec(),
-            mean_weights: v[4 + k..].to_vec(),
-        });
-    }
-    Ok(rows)
+    numeric_rows(path)?
+        .into_iter()
+        .map(|v| {
+            if v.len() != 4 + 2 * k {
+                bail!("{}: a row has {} columns, expected {}", path.display(), v.len(), 4 + 2 * k);
+            }
+            Ok(WindowRow {
+                episode: v[0] as u64,
+                window: (v[1] as usize).saturating_sub(1),
+                reward: v[2],
+                waiting_vehicle_s: v[3],
+                weights: v[4..4 + k].to_vec(),
+                mean_weights: v[4 + k..].to_vec(),
+            })
+        })
+        .collect()
 }
 
 /// Mean over the windows of the last `last` episodes of the sampled and of the mean-action
@@ -308,6 +312,15 @@ pub fn learned_weights(rows: &[WindowRow], last: u64) -> Option<(Vec<f64>, Vec<f
     Some((w, m))
 }
 
+/// One finished window, as the hook saw it.
+struct WindowLog {
+    window: usize,
+    reward: f64,
+    waiting: f64,
+    weights: Vec<f64>,
+    mean_weights: Vec<f64>,
+}
+
 /// The window hook of Phases II and III (the estimator chooses) and of the ablation (uniform).
 struct MixHook<'a> {
     estimator: Option<&'a mut Estimator>,
@@ -317,7 +330,7 @@ struct MixHook<'a> {
     k: usize,
     rng: ChaCha8Rng,
     pending: Option<(Vec<f32>, Sample, Vec<f64>)>,
-    log: Vec<(usize, f64, f64, Vec<f64>, Vec<f64>)>,
+    log: Vec<WindowLog>,
 }
 
 impl WindowHook for MixHook<'_> {
@@ -325,7 +338,7 @@ impl WindowHook for MixHook<'_> {
         let s = self.config.state(&self.spec, summary, obs);
         if let Some((prev, sample, mean_w)) = self.pending.take() {
             let reward = self.config.reward(summary);
-            self.log.push((w - 1, reward, summary.waiting_vehicle_s, sample.weights.clone(), mean_w));
+            self.log.push(WindowLog { window: w - 1, reward, waiting: summary.waiting_vehicle_s, weights: sample.weights.clone(), mean_weights: mean_w });
             if let Some(est) = self.estimator.as_deref_mut() {
                 est.record(Transition { state: prev, sample, reward, window: w - 1, next_state: s.clone() });
             }
@@ -356,6 +369,7 @@ pub trait PhaseObserver {
 
 /// Runs `spec.phase` from `start` completed episodes to `spec.episodes`, checkpointing every
 /// `every` episodes and at the end. `estimator` is required unless the phase is the ablation.
+#[allow(clippy::too_many_arguments)]
 pub fn run_phase(
     env: &mut TrafficEnv,
     controller: &mut Controller,
@@ -413,9 +427,9 @@ pub fn run_phase(
         };
         let n = out.seconds.len().max(1) as f64;
         let mut weights = vec![0.0; k];
-        for (_, _, _, w, _) in &log {
+        for l in &log {
             for j in 0..k {
-                weights[j] += w[j] / log.len().max(1) as f64;
+                weights[j] += l.weights[j] / log.len().max(1) as f64;
             }
         }
         let row = PhaseRow {
@@ -423,15 +437,22 @@ pub fn run_phase(
             mean_queue: out.seconds.iter().map(|s| f64::from(s.queue)).sum::<f64>() / n,
             mean_speed: out.seconds.iter().map(|s| f64::from(s.speed)).sum::<f64>() / n,
             mean_reward: out.mean_reward,
-            estimator_reward: log.iter().map(|l| l.1).sum::<f64>() / log.len().max(1) as f64,
+            estimator_reward: log.iter().map(|l| l.reward).sum::<f64>() / log.len().max(1) as f64,
             objective: update.as_ref().map_or(f64::NAN, |u| u.objective),
             mean_log_std: update.as_ref().map_or(f64::NAN, |u| u.mean_log_std),
             grad_norm: update.as_ref().map_or(f64::NAN, |u| u.grad_norm),
             wall_s: wall0 + started.elapsed().as_secs_f64(),
             weights,
         };
-        for (w, reward, waiting, weights, mean_weights) in log {
-            wrows.push(WindowRow { episode: ep + 1, window: w, reward, waiting_vehicle_s: waiting, weights, mean_weights });
+        for l in log {
+            wrows.push(WindowRow {
+                episode: ep + 1,
+                window: l.window,
+                reward: l.reward,
+                waiting_vehicle_s: l.waiting,
+                weights: l.weights,
+                mean_weights: l.mean_weights,
+            });
         }
         observer.episode(&row)?;
         rows.push(row);

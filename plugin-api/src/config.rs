@@ -13,7 +13,9 @@ fn span_note(text: &str, span: Option<std::ops::Range<usize>>) -> String {
     match span {
         Some(r) if r.start < text.len() => {
             let line = text[..r.start].matches('\n').count() + 1;
-            format!(" (config line {line})")
+            // The line itself names the field, which serde's message may not (unknown variants).
+            let content = text.lines().nth(line - 1).unwrap_or("").trim();
+            format!(" (config line {line}: {content})")
         }
         _ => String::new(),
     }
@@ -25,5 +27,28 @@ pub fn check(ok: bool, message: impl FnOnce() -> String) -> Result<(), PluginErr
         Ok(())
     } else {
         Err(PluginError::config(message()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(serde::Deserialize, Debug)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct C {
+        mode: Mode,
+    }
+    #[derive(serde::Deserialize, Debug)]
+    #[serde(rename_all = "lowercase")]
+    enum Mode {
+        Max,
+    }
+
+    #[test]
+    fn errors_quote_the_offending_line() {
+        let e = parse_config::<C>("\nmode = \"sum\"\n").unwrap_err();
+        assert!(e.message.contains("config line 2: mode = \"sum\""), "{e}");
     }
 }

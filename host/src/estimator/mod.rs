@@ -105,7 +105,8 @@ impl EstimatorConfig {
     }
 
     pub fn check(&self) -> Result<()> {
-        if !(self.min_log_std < self.max_log_std) {
+        let ordered = self.min_log_std < self.max_log_std;
+        if !ordered {
             bail!("min_log_std ({}) must be below max_log_std ({})", self.min_log_std, self.max_log_std);
         }
         if !(self.min_log_std..=self.max_log_std).contains(&self.init_log_std) {

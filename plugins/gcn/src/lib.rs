@@ -158,7 +158,6 @@ export_backbone!(TrainedBackbone<GcnNet>);
 mod tests {
     use super::*;
     use plugin_api::testing::{agent, grid_spec, spec};
-    use plugin_api::Backbone;
 
     fn input(k: u32) -> BackboneSpec {
         BackboneSpec { features_per_node: 2, feature_names: vec!["speed".into(), "density".into()].into(), outputs: k }

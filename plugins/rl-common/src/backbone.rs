@@ -72,13 +72,14 @@ impl OptimSettings {
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return bad(&format!("lr must be positive, got {}", self.lr));
         }
-        if !(self.epsilon > 0.0) {
+        let (eps_ok, clip_ok) = (self.epsilon > 0.0, self.max_grad_norm > 0.0);
+        if !eps_ok {
             return bad(&format!("epsilon must be positive, got {}", self.epsilon));
         }
         if !(0.0..1.0).contains(&self.rmsp_alpha) {
             return bad(&format!("rmsp_alpha must be in [0, 1), got {}", self.rmsp_alpha));
         }
-        if !(self.max_grad_norm > 0.0) {
+        if !clip_ok {
             return bad(&format!("max_grad_norm must be positive, got {}", self.max_grad_norm));
         }
         Ok(())

@@ -70,6 +70,9 @@ pub struct PhaseBenchRow {
     /// Median wall seconds of an episode, and the ratio to Phase I's.
     pub episode_s: f64,
     pub ratio: f64,
+    /// Median seconds per episode inside the controller and inside the estimator.
+    pub controller_s: f64,
+    pub estimator_s: f64,
     pub mean_queue: f64,
 }
 
@@ -113,10 +116,15 @@ fn run_phase_bench(args: &BenchArgs, plugin: &str) -> Result<()> {
     };
     let rows1 = crate::train::train(&mut env, &mut controller, &spec1, &tmp.path().join("p1"), 0, n, &mut Quiet)?;
     let base = median_step(&rows1.iter().map(|r| r.wall_s).collect::<Vec<_>>());
+    // Phase I's curve has no controller time; an extra episode measures it.
+    let plan = crate::train::train_plan(args.seed, n, &(0..env.scenario().training_groups.len()).collect::<Vec<_>>());
+    let extra = run_episode(&mut env, &mut controller, &plan, || {})?;
     let mut out = vec![PhaseBenchRow {
         phase: "I (baseline)".into(),
         episode_s: base,
         ratio: 1.0,
+        controller_s: extra.controller_s,
+        estimator_s: 0.0,
         mean_queue: rows1.iter().map(|r| r.mean_queue).sum::<f64>() / rows1.len().max(1) as f64,
     }];
     let config = crate::estimator::EstimatorConfig::default();
@@ -147,6 +155,8 @@ fn run_phase_bench(args: &BenchArgs, plugin: &str) -> Result<()> {
             phase: if phase == Phase::Estimator { "II (estimator)".into() } else { "III (robust)".into() },
             episode_s: e,
             ratio: e / base,
+            controller_s: median(&rows.iter().map(|r| r.controller_s).collect::<Vec<_>>()),
+            estimator_s: median(&rows.iter().map(|r| r.estimator_s).collect::<Vec<_>>()),
             mean_queue: rows.iter().map(|r| r.mean_queue).sum::<f64>() / rows.len().max(1) as f64,
         });
     }

@@ -167,6 +167,10 @@ pub struct PhaseRow {
     pub mean_log_std: f64,
     pub grad_norm: f64,
     pub wall_s: f64,
+    /// Wall seconds of this episode inside the controller's calls, and inside the estimator
+    /// (backbone forward passes, sampling, the update).
+    pub controller_s: f64,
+    pub estimator_s: f64,
     /// Mean over the episode's windows of the sampled weights, one per group.
     pub weights: Vec<f64>,
 }
@@ -199,8 +203,19 @@ fn f(x: f64) -> String {
     }
 }
 
-const CURVE_COLUMNS: [&str; 9] =
-    ["episode", "mean_queue", "mean_speed", "mean_reward", "estimator_reward", "objective", "mean_log_std", "grad_norm", "wall_s"];
+const CURVE_COLUMNS: [&str; 11] = [
+    "episode",
+    "mean_queue",
+    "mean_speed",
+    "mean_reward",
+    "estimator_reward",
+    "objective",
+    "mean_log_std",
+    "grad_norm",
+    "wall_s",
+    "controller_s",
+    "estimator_s",
+];
 
 pub fn write_curve(path: &Path, rows: &[PhaseRow], groups: &[&str]) -> Result<()> {
     let k = groups.len();
@@ -208,7 +223,10 @@ pub fn write_curve(path: &Path, rows: &[PhaseRow], groups: &[&str]) -> Result<()
     w.write_record(header(&CURVE_COLUMNS, k, groups))?;
     for r in rows {
         let mut rec = vec![r.episode.to_string()];
-        rec.extend([r.mean_queue, r.mean_speed, r.mean_reward, r.estimator_reward, r.objective, r.mean_log_std, r.grad_norm, r.wall_s].map(f));
+        rec.extend(
+            [r.mean_queue, r.mean_speed, r.mean_reward, r.estimator_reward, r.objective, r.mean_log_std, r.grad_norm, r.wall_s, r.controller_s, r.estimator_s]
+                .map(f),
+        );
         rec.extend(r.weights.iter().map(|x| f(*x)));
         w.write_record(rec)?;
     }
@@ -254,7 +272,9 @@ pub fn read_curve(path: &Path) -> Result<Vec<PhaseRow>> {
                 mean_log_std: v[6],
                 grad_norm: v[7],
                 wall_s: v[8],
-                weights: v[9..].to_vec(),
+                controller_s: v[9],
+                estimator_s: v[10],
+                weights: v[11..].to_vec(),
             })
         })
         .collect()
@@ -331,10 +351,21 @@ struct MixHook<'a> {
     rng: ChaCha8Rng,
     pending: Option<(Vec<f32>, Sample, Vec<f64>)>,
     log: Vec<WindowLog>,
+    /// Time spent in the estimator's calls.
+    busy: std::time::Duration,
 }
 
 impl WindowHook for MixHook<'_> {
     fn window(&mut self, w: usize, summary: &WindowSummary, obs: &Observation) -> Result<Option<WindowDemand>> {
+        let started = std::time::Instant::now();
+        let out = self.choose(w, summary, obs);
+        self.busy += started.elapsed();
+        out
+    }
+}
+
+impl MixHook<'_> {
+    fn choose(&mut self, w: usize, summary: &WindowSummary, obs: &Observation) -> Result<Option<WindowDemand>> {
         let s = self.config.state(&self.spec, summary, obs);
         if let Some((prev, sample, mean_w)) = self.pending.take() {
             let reward = self.config.reward(summary);
@@ -414,17 +445,21 @@ pub fn run_phase(
             rng: estimator::rng(derive(spec.seed, Stream::Estimator, &[phase.tag(), ep, 0])),
             pending: None,
             log: Vec::new(),
+            busy: std::time::Duration::ZERO,
         };
         let out = run_episode_with(env, controller, &plan, Some(&mut hook), || observer.decision())
             .with_context(|| format!("phase {} of `{}`, episode {}", phase.name(), controller.name(), ep + 1))?;
         let log = std::mem::take(&mut hook.log);
+        let mut estimator_s = hook.busy.as_secs_f64();
         drop(hook);
+        let t_update = std::time::Instant::now();
         let update = match estimator.as_deref_mut() {
             Some(e) if phase.uses_estimator() => {
                 Some(e.update(&mut estimator::rng(derive(spec.seed, Stream::Estimator, &[phase.tag(), ep, 1])))?)
             }
             _ => None,
         };
+        estimator_s += t_update.elapsed().as_secs_f64();
         let n = out.seconds.len().max(1) as f64;
         let mut weights = vec![0.0; k];
         for l in &log {
@@ -442,6 +477,8 @@ pub fn run_phase(
             mean_log_std: update.as_ref().map_or(f64::NAN, |u| u.mean_log_std),
             grad_norm: update.as_ref().map_or(f64::NAN, |u| u.grad_norm),
             wall_s: wall0 + started.elapsed().as_secs_f64(),
+            controller_s: out.controller_s,
+            estimator_s,
             weights,
         };
         for l in log {
@@ -533,11 +570,14 @@ mod tests {
             mean_log_std: -0.5,
             grad_norm: 2.0,
             wall_s: 1.5,
+            controller_s: 0.5,
+            estimator_s: 0.25,
             weights: vec![0.25, 0.75],
         }];
         write_curve(&dir.path().join("c.csv"), &rows, &groups).unwrap();
         let back = read_curve(&dir.path().join("c.csv")).unwrap();
         assert_eq!(back[0].weights, rows[0].weights);
+        assert_eq!(back[0].estimator_s, 0.25);
         assert!(back[0].objective.is_nan());
         let w = |episode, weights: [f64; 2]| WindowRow {
             episode,

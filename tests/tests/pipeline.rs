@@ -22,13 +22,13 @@ fn json(p: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))).unwrap()
 }
 
-/// Rows of a CSV without the given column.
-fn rows_without(p: &Path, drop: &str) -> Vec<Vec<String>> {
+/// Rows of a CSV without the given columns.
+fn rows_without(p: &Path, drop: &[&str]) -> Vec<Vec<String>> {
     let text = std::fs::read_to_string(p).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let skip = header.iter().position(|h| *h == drop);
-    text.lines().map(|l| l.split(',').enumerate().filter(|(i, _)| Some(*i) != skip).map(|(_, v)| v.to_string()).collect()).collect()
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let skip: Vec<usize> = header.iter().enumerate().filter(|(_, h)| drop.contains(h)).map(|(i, _)| i).collect();
+    assert_eq!(skip.len(), drop.len(), "{header:?}");
+    text.lines().map(|l| l.split(',').enumerate().filter(|(i, _)| !skip.contains(i)).map(|(_, v)| v.to_string()).collect()).collect()
 }
 
 /// Each windows.csv row's sampled weights (columns w_*) sum to 1.
@@ -131,7 +131,9 @@ fn phase_three_resumes_exactly_and_bad_phase_input_is_refused() {
     robust(&straight, "2");
     robust(&split, "1");
     ok(&["train", "--resume", &s(&split), "--episodes", "2"]);
-    assert_eq!(rows_without(&straight.join("curve.csv"), "wall_s"), rows_without(&split.join("curve.csv"), "wall_s"));
+    // Everything but the timings.
+    let timings = ["wall_s", "controller_s", "estimator_s"];
+    assert_eq!(rows_without(&straight.join("curve.csv"), &timings), rows_without(&split.join("curve.csv"), &timings));
     assert_eq!(std::fs::read(straight.join("windows.csv")).unwrap(), std::fs::read(split.join("windows.csv")).unwrap());
     let ck = "checkpoints/ep000002";
     for f in ["estimator.json", "backbone.bin", "controller.bin"] {

@@ -157,42 +157,65 @@ fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, m
     Ok(())
 }
 
+/// The p-th percentile (0..=100) of sorted values, linearly interpolated.
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let r = p / 100.0 * (sorted.len() - 1) as f64;
+    let (lo, hi) = (r.floor() as usize, r.ceil() as usize);
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (r - lo as f64)
+}
+
+/// Box (quartiles), median line and whiskers to the smallest and largest group, every group as
+/// a dot: with 12 values there are no outliers worth hiding behind Tukey fences.
 fn boxplot<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, metric: Metric) -> Result<()> {
     root.fill(&WHITE).map_err(err)?;
-    let nc = report.controllers.len() as i32;
-    let all: Vec<f32> = report.controllers.iter().flat_map(|c| c.groups.iter().map(|g| metric.value(g) as f32)).collect();
-    let hi = all.iter().copied().fold(0.0f32, f32::max) * 1.1 + 1e-3;
+    let nc = report.controllers.len();
+    let hi = report.controllers.iter().flat_map(|c| c.groups.iter().map(|g| metric.value(g))).fold(0.0, f64::max) * 1.1 + 1e-3;
     let controllers = &report.controllers;
     let mut chart = ChartBuilder::on(root)
         .caption(format!("{} over the {} groups", metric.unit(), report.groups.len()), ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d((0..nc - 1).into_segmented(), 0.0f32..hi)
+        .build_cartesian_2d(-0.5..nc as f64 - 0.5, 0.0..hi)
         .map_err(err)?;
     chart
         .configure_mesh()
-        .x_labels(nc as usize)
-        .x_label_formatter(&|v| match v {
-            SegmentValue::CenterOf(i) => controllers.get(*i as usize).map(|c| c.label.clone()).unwrap_or_default(),
-            _ => String::new(),
+        .disable_x_mesh()
+        .x_labels(nc)
+        .x_label_formatter(&|x| {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && i >= 0.0 {
+                controllers.get(i as usize).map(|c| c.label.clone()).unwrap_or_default()
+            } else {
+                String::new()
+            }
         })
         .y_desc(metric.unit())
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(err)?;
     for (i, c) in controllers.iter().enumerate() {
-        let v: Vec<f32> = c.groups.iter().map(|g| metric.value(g) as f32).collect();
+        let mut v: Vec<f64> = c.groups.iter().map(|g| metric.value(g)).collect();
+        v.sort_by(f64::total_cmp);
+        let (Some(&min), Some(&max)) = (v.first(), v.last()) else { continue };
+        let (q1, med, q3) = (percentile(&v, 25.0), percentile(&v, 50.0), percentile(&v, 75.0));
+        let x = i as f64;
         let colour = PALETTE[i % PALETTE.len()];
+        let line = |a: (f64, f64), b: (f64, f64)| PathElement::new(vec![a, b], colour.stroke_width(2));
         chart
-            .draw_series(std::iter::once(
-                Boxplot::new_vertical(SegmentValue::CenterOf(i as i32), &Quartiles::new(&v)).style(colour).width(30),
-            ))
+            .draw_series([
+                line((x, min), (x, q1)),
+                line((x, q3), (x, max)),
+                line((x - 0.1, min), (x + 0.1, min)),
+                line((x - 0.1, max), (x + 0.1, max)),
+                line((x - 0.2, med), (x + 0.2, med)),
+            ])
             .map_err(err)?;
-        // Every group as a dot, so the 12 values stay visible.
-        chart
-            .draw_series(v.iter().map(|y| Circle::new((SegmentValue::CenterOf(i as i32), *y), 3, colour.mix(0.6).filled())))
-            .map_err(err)?;
+        chart.draw_series(std::iter::once(Rectangle::new([(x - 0.2, q1), (x + 0.2, q3)], colour.stroke_width(2)))).map_err(err)?;
+        chart.draw_series(v.iter().map(|y| Circle::new((x + 0.28, *y), 3, colour.mix(0.6).filled()))).map_err(err)?;
     }
     root.present().map_err(err)?;
     Ok(())
@@ -369,6 +392,15 @@ mod tests {
             figures: Vec::new(),
             figures_note: None,
         }
+    }
+
+    #[test]
+    fn percentiles_by_hand() {
+        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(percentile(&v, 50.0), 3.0);
+        assert_eq!(percentile(&v, 25.0), 2.0);
+        assert_eq!(percentile(&[1.0, 2.0], 75.0), 1.75);
+        assert!(percentile(&[], 50.0).is_nan());
     }
 
     #[test]

@@ -463,8 +463,8 @@ pub fn run_phase(
         let n = out.seconds.len().max(1) as f64;
         let mut weights = vec![0.0; k];
         for l in &log {
-            for j in 0..k {
-                weights[j] += l.weights[j] / log.len().max(1) as f64;
+            for (acc, w) in weights.iter_mut().zip(&l.weights) {
+                *acc += w / log.len().max(1) as f64;
             }
         }
         let row = PhaseRow {

@@ -18,7 +18,10 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// The main job: a non-learning controller is evaluated on the network's 12 demand groups; a
-    /// learning one is trained (Phase I, on the budget) and then evaluated. Writes the report.
+    /// learning one goes through Phase I (fixed schedule), Phase II (the CB-WCE against the
+    /// frozen controller) and Phase III (robust retraining) on the budget, then the Phase I and
+    /// the DR controllers are evaluated on identical seeds. Writes the report and figures;
+    /// rerunning the same command resumes.
     Run(RunArgs),
     /// Evaluate one controller on every demand group (a learning one from `--checkpoint`).
     Eval(RunArgs),

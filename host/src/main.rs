@@ -44,7 +44,9 @@ pub struct Common {
     /// Network: a built-in name (see `host networks`).
     #[arg(long, default_value = "grid5x5")]
     pub network: String,
-    /// smoke (1 rollout x 600 s), quick (2 x 3600 s) or paper (10 x 3600 s).
+    /// Evaluation per group: smoke (1 rollout x 600 s), quick (2 x 3600 s) or paper (10 x 3600 s).
+    /// For a learning controller under `host run` also the episodes of Phases I/II/III: smoke
+    /// 2/2/2, quick 60/40/60, paper 758/500/1000.
     #[arg(long, default_value = "quick")]
     pub budget: String,
     /// Override the budget's rollouts per group.

@@ -81,11 +81,14 @@ impl crate::train::TrainObserver for Quiet {}
 impl crate::phases::PhaseObserver for Quiet {}
 
 fn median_step(walls: &[f64]) -> f64 {
-    let steps: Vec<f64> = walls.iter().scan(0.0, |prev, w| {
-        let d = w - *prev;
-        *prev = *w;
-        Some(d)
-    }).collect();
+    let steps: Vec<f64> = walls
+        .iter()
+        .scan(0.0, |prev, w| {
+            let d = w - *prev;
+            *prev = *w;
+            Some(d)
+        })
+        .collect();
     median(&steps)
 }
 
@@ -129,7 +132,12 @@ fn run_phase_bench(args: &BenchArgs, plugin: &str) -> Result<()> {
     }];
     let config = crate::estimator::EstimatorConfig::default();
     let blib = PluginLibrary::find(&args.estimator)?;
-    let backbone = blib.backbone(env.spec(), &config.backbone_input(env.spec())?, "", derive(args.seed, Stream::PluginInit, &[1]))?;
+    let backbone = blib.backbone(
+        env.spec(),
+        &config.backbone_input(env.spec())?,
+        "",
+        derive(args.seed, Stream::PluginInit, &[1]),
+    )?;
     let mut est = crate::estimator::Estimator::new(backbone, config, env.spec());
     for phase in [Phase::Estimator, Phase::Robust] {
         let spec = PhaseSpec {
@@ -149,7 +157,16 @@ fn run_phase_bench(args: &BenchArgs, plugin: &str) -> Result<()> {
             controller_from: String::new(),
             estimator_from: String::new(),
         };
-        let rows = run_phase(&mut env, &mut controller, Some(&mut est), &spec, &tmp.path().join(phase.name()), 0, n, &mut Quiet)?;
+        let rows = run_phase(
+            &mut env,
+            &mut controller,
+            Some(&mut est),
+            &spec,
+            &tmp.path().join(phase.name()),
+            0,
+            n,
+            &mut Quiet,
+        )?;
         let e = median_step(&rows.iter().map(|r| r.wall_s).collect::<Vec<_>>());
         out.push(PhaseBenchRow {
             phase: if phase == Phase::Estimator { "II (estimator)".into() } else { "III (robust)".into() },
@@ -328,7 +345,14 @@ fn run_train_bench(args: &BenchArgs) -> Result<()> {
         if rows.is_empty() {
             base = e - c;
         }
-        rows.push(TrainBenchRow { plugin: name.clone(), episode_s: e, controller_s: c, ratio: e / base, compute_ratio: (base + c) / base, mean_queue: queue });
+        rows.push(TrainBenchRow {
+            plugin: name.clone(),
+            episode_s: e,
+            controller_s: c,
+            ratio: e / base,
+            compute_ratio: (base + c) / base,
+            mean_queue: queue,
+        });
     }
     let json = serde_json::to_string_pretty(&rows)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;

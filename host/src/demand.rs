@@ -124,7 +124,10 @@ mod tests {
     fn group(name: &str, rows: &[(&str, &str, f64)]) -> DemandGroup {
         DemandGroup {
             name: name.into(),
-            pairs: rows.iter().map(|(o, d, r)| OdRate { origin: (*o).into(), dest: (*d).into(), veh_per_hour: *r }).collect(),
+            pairs: rows
+                .iter()
+                .map(|(o, d, r)| OdRate { origin: (*o).into(), dest: (*d).into(), veh_per_hour: *r })
+                .collect(),
         }
     }
 
@@ -147,8 +150,7 @@ mod tests {
     fn poisson_counts_have_the_right_mean_and_variance() {
         // 360 veh/h over 600 s: mean 60 per window. Over 400 windows the sample mean has std
         // sqrt(60/400) = 0.39, the variance estimate about 60 * sqrt(2/400) = 4.2.
-        let counts: Vec<f64> =
-            (0..400).map(|s| sample_window(&[360.0], 0.0, 600.0, s).len() as f64).collect();
+        let counts: Vec<f64> = (0..400).map(|s| sample_window(&[360.0], 0.0, 600.0, s).len() as f64).collect();
         let mean = counts.iter().sum::<f64>() / counts.len() as f64;
         let var = counts.iter().map(|c| (c - mean).powi(2)).sum::<f64>() / (counts.len() - 1) as f64;
         assert!((mean - 60.0).abs() < 2.0, "mean {mean}");
@@ -171,7 +173,10 @@ mod tests {
 
     #[test]
     fn same_seed_same_vehicles_and_zero_rates_give_none() {
-        assert_eq!(sample_window(&[100.0, 0.0, 50.0], 0.0, 600.0, 9), sample_window(&[100.0, 0.0, 50.0], 0.0, 600.0, 9));
+        assert_eq!(
+            sample_window(&[100.0, 0.0, 50.0], 0.0, 600.0, 9),
+            sample_window(&[100.0, 0.0, 50.0], 0.0, 600.0, 9)
+        );
         assert_ne!(sample_window(&[100.0], 0.0, 600.0, 9), sample_window(&[100.0], 0.0, 600.0, 10));
         assert!(sample_window(&[0.0, 0.0], 0.0, 600.0, 1).is_empty());
         assert!(sample_window(&[100.0, 0.0], 0.0, 600.0, 1).iter().all(|v| v.pair == 0));

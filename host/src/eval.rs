@@ -116,17 +116,36 @@ pub fn summarise(groups: &[GroupResult]) -> (Average, Worst) {
 }
 
 /// Aggregates the rollouts of one group.
-pub fn aggregate(index: usize, name: &str, unseen: bool, rollouts: &[(Vec<SecondRecord>, crate::env::EpisodeStats)]) -> GroupResult {
+pub fn aggregate(
+    index: usize,
+    name: &str,
+    unseen: bool,
+    rollouts: &[(Vec<SecondRecord>, crate::env::EpisodeStats)],
+) -> GroupResult {
     let n = rollouts.len().max(1) as f64;
     let len = rollouts.iter().map(|r| r.0.len()).min().unwrap_or(0);
     let mut series = Vec::with_capacity(len);
     for i in 0..len {
         let q: Vec<f64> = rollouts.iter().map(|r| f64::from(r.0[i].queue)).collect();
         let s: Vec<f64> = rollouts.iter().map(|r| f64::from(r.0[i].speed)).collect();
-        let mm = |v: &[f64]| (v.iter().sum::<f64>() / v.len() as f64, v.iter().copied().fold(f64::INFINITY, f64::min), v.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+        let mm = |v: &[f64]| {
+            (
+                v.iter().sum::<f64>() / v.len() as f64,
+                v.iter().copied().fold(f64::INFINITY, f64::min),
+                v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            )
+        };
         let (qm, qmin, qmax) = mm(&q);
         let (sm, smin, smax) = mm(&s);
-        series.push(SeriesPoint { t: rollouts[0].0[i].t, queue_mean: qm, queue_min: qmin, queue_max: qmax, speed_mean: sm, speed_min: smin, speed_max: smax });
+        series.push(SeriesPoint {
+            t: rollouts[0].0[i].t,
+            queue_mean: qm,
+            queue_min: qmin,
+            queue_max: qmax,
+            speed_mean: sm,
+            speed_min: smin,
+            speed_max: smax,
+        });
     }
     let total: f64 = rollouts.iter().map(|r| r.0.len() as f64).sum::<f64>().max(1.0);
     let mean_stat = |f: &dyn Fn(&crate::env::EpisodeStats) -> f64| rollouts.iter().map(|r| f(&r.1)).sum::<f64>() / n;

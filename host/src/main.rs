@@ -9,7 +9,11 @@ use host::eval::EvalBudget;
 mod commands;
 
 #[derive(Parser)]
-#[command(name = "host", version, about = "drmarl: multi-agent traffic-signal control on SUMO, evaluated on identical seeds")]
+#[command(
+    name = "host",
+    version,
+    about = "drmarl: multi-agent traffic-signal control on SUMO, evaluated on identical seeds"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -195,8 +199,11 @@ fn evaluate(command: &str, plugins: &[String], checkpoints: &[String], c: &Commo
     let budget = budget(c)?;
     let entries = commands::evaluate::entries(plugins, checkpoints)?;
     let scenario = host::scenario::load_with(&c.network, c.demand_dir.as_deref(), c.env_config.as_deref())?;
-    let mut env = host::env::TrafficEnv::new(scenario).map_err(anyhow::Error::from).map_err(|e| e.context("preparing the environment"))?;
-    let out = c.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/{command}-{}-seed{}", env.scenario().name, c.seed)));
+    let mut env = host::env::TrafficEnv::new(scenario)
+        .map_err(anyhow::Error::from)
+        .map_err(|e| e.context("preparing the environment"))?;
+    let out =
+        c.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/{command}-{}-seed{}", env.scenario().name, c.seed)));
     let report = commands::evaluate::evaluate_entries(command, &mut env, &entries, c.seed, budget, &c.budget, &out)?;
     print!("{}", report.markdown());
     eprintln!("report written to {}", out.join("report.md").display());
@@ -227,7 +234,10 @@ fn run(cli: Cli) -> Result<()> {
                     Some("random-mixture") => true,
                     Some(other) => bail!("unknown --ablation {other:?}; `random-mixture` is available"),
                 };
-                let out = c.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}-seed{}", lib.name(), c.network, c.seed)));
+                let out = c
+                    .out
+                    .clone()
+                    .unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{}-seed{}", lib.name(), c.network, c.seed)));
                 return commands::train::run_learning(&a.plugin, &lib, &out, c, &a.estimator, ablation, eval);
             }
             if a.ablation.is_some() {
@@ -238,7 +248,9 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Eval(a) => {
             if a.ablation.is_some() || a.estimator.estimator.is_some() || a.estimator.estimator_config.is_some() {
-                bail!("--estimator, --estimator-config and --ablation belong to `host run` (training), not `host eval`");
+                bail!(
+                    "--estimator, --estimator-config and --ablation belong to `host run` (training), not `host eval`"
+                );
             }
             let ck: Vec<String> = a.checkpoint.iter().map(|p| p.display().to_string()).collect();
             evaluate("eval", std::slice::from_ref(&a.plugin), &ck, &a.common)
@@ -273,25 +285,29 @@ fn run(cli: Cli) -> Result<()> {
             .map(|_| ())
         }
         Command::Train(a) => {
-            if a.controller_from.is_some() || a.estimator_from.is_some() || a.estimator.estimator.is_some() || a.estimator.estimator_config.is_some() {
+            if a.controller_from.is_some()
+                || a.estimator_from.is_some()
+                || a.estimator.estimator.is_some()
+                || a.estimator.estimator_config.is_some()
+            {
                 bail!("--controller-from, --estimator-from, --estimator and --estimator-config are for phases estimator, robust and random-mixture, not baseline");
             }
             commands::train::run(&commands::train::TrainRequest {
-            plugin: a.plugin.as_deref(),
-            network: &a.network,
-            phase: "baseline",
-            episodes: a.episodes,
-            steps: a.steps,
-            budget: a.budget.as_deref(),
-            seed: a.seed,
-            out: a.out.clone(),
-            resume: a.resume.clone(),
-            checkpoint_every: a.checkpoint_every,
-            demand_dir: a.demand_dir.as_deref(),
-            env_config: a.env_config.as_deref(),
-            windows: a.windows.clone(),
-        })
-        .map(|_| ())
+                plugin: a.plugin.as_deref(),
+                network: &a.network,
+                phase: "baseline",
+                episodes: a.episodes,
+                steps: a.steps,
+                budget: a.budget.as_deref(),
+                seed: a.seed,
+                out: a.out.clone(),
+                resume: a.resume.clone(),
+                checkpoint_every: a.checkpoint_every,
+                demand_dir: a.demand_dir.as_deref(),
+                env_config: a.env_config.as_deref(),
+                windows: a.windows.clone(),
+            })
+            .map(|_| ())
         }
         Command::Plugins(a) => commands::plugins::run(&a.paths),
         Command::Networks => {

@@ -138,7 +138,11 @@ impl PhaseSpec {
             ("estimator config", &self.estimator_config, &now.estimator_config),
         ];
         if self.phase != now.phase {
-            bail!("cannot resume: the run in this folder is phase {}, this command is phase {}", self.phase.name(), now.phase.name());
+            bail!(
+                "cannot resume: the run in this folder is phase {}, this command is phase {}",
+                self.phase.name(),
+                now.phase.name()
+            );
         }
         for (what, a, b) in fields {
             if a != b {
@@ -224,8 +228,19 @@ pub fn write_curve(path: &Path, rows: &[PhaseRow], groups: &[&str]) -> Result<()
     for r in rows {
         let mut rec = vec![r.episode.to_string()];
         rec.extend(
-            [r.mean_queue, r.mean_speed, r.mean_reward, r.estimator_reward, r.objective, r.mean_log_std, r.grad_norm, r.wall_s, r.controller_s, r.estimator_s]
-                .map(f),
+            [
+                r.mean_queue,
+                r.mean_speed,
+                r.mean_reward,
+                r.estimator_reward,
+                r.objective,
+                r.mean_log_std,
+                r.grad_norm,
+                r.wall_s,
+                r.controller_s,
+                r.estimator_s,
+            ]
+            .map(f),
         );
         rec.extend(r.weights.iter().map(|x| f(*x)));
         w.write_record(rec)?;
@@ -250,7 +265,12 @@ fn numeric_rows(path: &Path) -> Result<Vec<Vec<f64>>> {
     let mut rows = Vec::new();
     for rec in r.records() {
         let rec = rec.with_context(|| format!("parsing {}", path.display()))?;
-        rows.push(rec.iter().map(parse_f).collect::<Result<Vec<f64>>>().with_context(|| format!("parsing {}", path.display()))?);
+        rows.push(
+            rec.iter()
+                .map(parse_f)
+                .collect::<Result<Vec<f64>>>()
+                .with_context(|| format!("parsing {}", path.display()))?,
+        );
     }
     Ok(rows)
 }
@@ -369,7 +389,13 @@ impl MixHook<'_> {
         let s = self.config.state(&self.spec, summary, obs);
         if let Some((prev, sample, mean_w)) = self.pending.take() {
             let reward = self.config.reward(summary);
-            self.log.push(WindowLog { window: w - 1, reward, waiting: summary.waiting_vehicle_s, weights: sample.weights.clone(), mean_weights: mean_w });
+            self.log.push(WindowLog {
+                window: w - 1,
+                reward,
+                waiting: summary.waiting_vehicle_s,
+                weights: sample.weights.clone(),
+                mean_weights: mean_w,
+            });
             if let Some(est) = self.estimator.as_deref_mut() {
                 est.record(Transition { state: prev, sample, reward, window: w - 1, next_state: s.clone() });
             }
@@ -429,7 +455,8 @@ pub fn run_phase(
     let curve_path = dir.join("curve.csv");
     let windows_path = dir.join("windows.csv");
     let mut rows: Vec<PhaseRow> = read_curve(&curve_path)?.into_iter().filter(|r| r.episode <= start).collect();
-    let mut wrows: Vec<WindowRow> = read_windows(&windows_path, k)?.into_iter().filter(|r| r.episode <= start).collect();
+    let mut wrows: Vec<WindowRow> =
+        read_windows(&windows_path, k)?.into_iter().filter(|r| r.episode <= start).collect();
     let wall0 = rows.last().map_or(0.0, |r| r.wall_s);
     let started = std::time::Instant::now();
     controller.set_frozen(!phase.controller_learns()).context("freezing the controller")?;
@@ -507,7 +534,8 @@ pub fn run_phase(
             let est = estimator.as_deref();
             save_checkpoint_with(dir, &state, 3, |tmp| {
                 if phase.controller_learns() {
-                    let bytes = controller.save().with_context(|| format!("saving the state of `{}`", controller.name()))?;
+                    let bytes =
+                        controller.save().with_context(|| format!("saving the state of `{}`", controller.name()))?;
                     networks::write_atomic(&tmp.join("controller.bin"), &bytes).context("writing controller.bin")?;
                 }
                 if let Some(e) = est {

@@ -58,8 +58,14 @@ fn blend(lo: RGBColor, hi: RGBColor, t: f64) -> RGBColor {
     RGBColor(mix(lo.0, hi.0), mix(lo.1, hi.1), mix(lo.2, hi.2))
 }
 
-const PALETTE: [RGBColor; 6] =
-    [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(255, 127, 14), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
 
 #[derive(Clone, Copy)]
 enum Metric {
@@ -136,7 +142,10 @@ fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, m
             let (x, y) = (ci as i32, ng - 1 - gi as i32);
             chart
                 .draw_series(std::iter::once(Rectangle::new(
-                    [(SegmentValue::Exact(x), SegmentValue::Exact(y)), (SegmentValue::Exact(x + 1), SegmentValue::Exact(y + 1))],
+                    [
+                        (SegmentValue::Exact(x), SegmentValue::Exact(y)),
+                        (SegmentValue::Exact(x + 1), SegmentValue::Exact(y + 1)),
+                    ],
                     blend(light, dark, t).filled(),
                 )))
                 .map_err(err)?;
@@ -172,7 +181,8 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 fn boxplot<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, metric: Metric) -> Result<()> {
     root.fill(&WHITE).map_err(err)?;
     let nc = report.controllers.len();
-    let hi = report.controllers.iter().flat_map(|c| c.groups.iter().map(|g| metric.value(g))).fold(0.0, f64::max) * 1.1 + 1e-3;
+    let hi = report.controllers.iter().flat_map(|c| c.groups.iter().map(|g| metric.value(g))).fold(0.0, f64::max) * 1.1
+        + 1e-3;
     let controllers = &report.controllers;
     let mut chart = ChartBuilder::on(root)
         .caption(format!("{} over the {} groups", metric.unit(), report.groups.len()), ("sans-serif", 20))
@@ -214,7 +224,9 @@ fn boxplot<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, m
                 line((x - 0.2, med), (x + 0.2, med)),
             ])
             .map_err(err)?;
-        chart.draw_series(std::iter::once(Rectangle::new([(x - 0.2, q1), (x + 0.2, q3)], colour.stroke_width(2)))).map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Rectangle::new([(x - 0.2, q1), (x + 0.2, q3)], colour.stroke_width(2))))
+            .map_err(err)?;
         chart.draw_series(v.iter().map(|y| Circle::new((x + 0.28, *y), 3, colour.mix(0.6).filled()))).map_err(err)?;
     }
     root.present().map_err(err)?;
@@ -227,18 +239,33 @@ fn worst_group(report: &Report) -> Option<usize> {
     c.groups.iter().enumerate().max_by(|a, b| a.1.queue.total_cmp(&b.1.queue)).map(|(i, _)| i)
 }
 
-fn timeseries<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, metric: Metric, gi: usize) -> Result<()> {
+fn timeseries<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    report: &Report,
+    metric: Metric,
+    gi: usize,
+) -> Result<()> {
     root.fill(&WHITE).map_err(err)?;
     let g = &report.groups[gi];
     let pick = |p: &crate::eval::SeriesPoint| match metric {
         Metric::Queue => (p.queue_mean, p.queue_min, p.queue_max),
         Metric::Speed => (p.speed_mean, p.speed_min, p.speed_max),
     };
-    let t_max = report.controllers.iter().flat_map(|c| c.groups[gi].series.last().map(|p| f64::from(p.t))).fold(1.0, f64::max);
-    let y_max = report.controllers.iter().flat_map(|c| c.groups[gi].series.iter().map(|p| pick(p).2)).fold(0.0, f64::max) * 1.05 + 1e-3;
+    let t_max =
+        report.controllers.iter().flat_map(|c| c.groups[gi].series.last().map(|p| f64::from(p.t))).fold(1.0, f64::max);
+    let y_max =
+        report.controllers.iter().flat_map(|c| c.groups[gi].series.iter().map(|p| pick(p).2)).fold(0.0, f64::max)
+            * 1.05
+            + 1e-3;
     let mut chart = ChartBuilder::on(root)
         .caption(
-            format!("{} over time, group {} {} (worst for {}), mean and min-max over rollouts", metric.name(), g.index, g.name, report.controllers[0].label),
+            format!(
+                "{} over time, group {} {} (worst for {}), mean and min-max over rollouts",
+                metric.name(),
+                g.index,
+                g.name,
+                report.controllers[0].label
+            ),
             ("sans-serif", 17),
         )
         .margin(12)
@@ -317,11 +344,25 @@ pub fn write_figures(report: &Report, dir: &Path) -> Result<Vec<Figure>> {
     let cols = report.controllers.len() as u32;
     let hm = (320 + 150 * cols, 90 + 34 * rows);
     for m in [Metric::Queue, Metric::Speed] {
-        out.push(figure(dir, &format!("heatmap_{}", m.name()), format!("{} heatmap", m.name()), hm, |r| heatmap(r, report, m), |r| heatmap(r, report, m))?);
+        out.push(figure(
+            dir,
+            &format!("heatmap_{}", m.name()),
+            format!("{} heatmap", m.name()),
+            hm,
+            |r| heatmap(r, report, m),
+            |r| heatmap(r, report, m),
+        )?);
     }
     for m in [Metric::Queue, Metric::Speed] {
         let size = (200 + 160 * cols, 420);
-        out.push(figure(dir, &format!("box_{}", m.name()), format!("{} over groups", m.name()), size, |r| boxplot(r, report, m), |r| boxplot(r, report, m))?);
+        out.push(figure(
+            dir,
+            &format!("box_{}", m.name()),
+            format!("{} over groups", m.name()),
+            size,
+            |r| boxplot(r, report, m),
+            |r| boxplot(r, report, m),
+        )?);
     }
     if let Some(gi) = worst_group(report) {
         if report.controllers.iter().all(|c| !c.groups[gi].series.is_empty()) {
@@ -375,9 +416,25 @@ mod tests {
     }
 
     fn report() -> Report {
-        let info = PluginInfo { name: "x".into(), version: "0".into(), abi_version: "0".into(), path: "p".into(), config: String::new() };
-        let a = ControllerReport::new("base".into(), info.clone(), vec![group(1, 10.0, false), group(2, 40.0, false), group(3, 5.0, true)], 1.0);
-        let b = ControllerReport::new("dr".into(), info, vec![group(1, 8.0, false), group(2, 12.0, false), group(3, 6.0, true)], 1.0);
+        let info = PluginInfo {
+            name: "x".into(),
+            version: "0".into(),
+            abi_version: "0".into(),
+            path: "p".into(),
+            config: String::new(),
+        };
+        let a = ControllerReport::new(
+            "base".into(),
+            info.clone(),
+            vec![group(1, 10.0, false), group(2, 40.0, false), group(3, 5.0, true)],
+            1.0,
+        );
+        let b = ControllerReport::new(
+            "dr".into(),
+            info,
+            vec![group(1, 8.0, false), group(2, 12.0, false), group(3, 6.0, true)],
+            1.0,
+        );
         Report {
             schema: SCHEMA,
             network: "net".into(),

@@ -8,7 +8,8 @@
 use abi_stable::library::{lib_header_from_path, LibraryError, RootModuleError};
 use abi_stable::std_types::{RResult, RSlice};
 use plugin_api::{
-    ActMode, BackboneBox, BackboneSpec, ControllerBox, EnvSpec, Manifest, Observation, PluginError, PluginKind, PluginModule_Ref, UpdateReport,
+    ActMode, BackboneBox, BackboneSpec, ControllerBox, EnvSpec, Manifest, Observation, PluginError, PluginKind,
+    PluginModule_Ref, UpdateReport,
 };
 use std::path::{Path, PathBuf};
 
@@ -64,7 +65,8 @@ pub fn library_file_name(name: &str) -> String {
 /// Resolves `--plugin` to a file: an existing path as given, else a plugin name.
 pub fn resolve(name_or_path: &str) -> Result<PathBuf, LoadError> {
     let p = Path::new(name_or_path);
-    let looks_like_path = name_or_path.contains(std::path::MAIN_SEPARATOR) || name_or_path.ends_with(std::env::consts::DLL_SUFFIX);
+    let looks_like_path =
+        name_or_path.contains(std::path::MAIN_SEPARATOR) || name_or_path.ends_with(std::env::consts::DLL_SUFFIX);
     if p.exists() || looks_like_path {
         if p.exists() {
             return Ok(p.to_path_buf());
@@ -73,11 +75,7 @@ pub fn resolve(name_or_path: &str) -> Result<PathBuf, LoadError> {
     }
     let file = library_file_name(name_or_path);
     let tried: Vec<PathBuf> = search_dirs().into_iter().map(|d| d.join(&file)).collect();
-    tried
-        .iter()
-        .find(|p| p.exists())
-        .cloned()
-        .ok_or_else(|| LoadError::NotFound { name: name_or_path.into(), tried })
+    tried.iter().find(|p| p.exists()).cloned().ok_or_else(|| LoadError::NotFound { name: name_or_path.into(), tried })
 }
 
 /// Whether a plugin built against plugin-api `plugin` may load into a host speaking `host`:
@@ -183,9 +181,19 @@ impl PluginLibrary {
 
 impl PluginLibrary {
     /// Creates an estimator backbone, or explains why this library cannot.
-    pub fn backbone(&self, spec: &EnvSpec, input: &BackboneSpec, config: &str, seed: u64) -> Result<Backbone, ControllerError> {
+    pub fn backbone(
+        &self,
+        spec: &EnvSpec,
+        input: &BackboneSpec,
+        config: &str,
+        seed: u64,
+    ) -> Result<Backbone, ControllerError> {
         let not_one = |kind: &str| {
-            ControllerError::Load(LoadError::NotABackbone { path: self.path.clone(), name: self.name().to_string(), kind: kind.into() })
+            ControllerError::Load(LoadError::NotABackbone {
+                path: self.path.clone(),
+                name: self.name().to_string(),
+                kind: kind.into(),
+            })
         };
         if self.manifest.kind != PluginKind::EstimatorBackbone {
             return Err(not_one(kind_name(self.manifest.kind)));

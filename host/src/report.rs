@@ -130,7 +130,12 @@ impl Report {
             }
             if let (Some(b), true) = (base, self.controllers.len() > 1) {
                 for c in &self.controllers[1..] {
-                    let _ = write!(s, " {} | {} |", pct(c.groups[i].queue, b.groups[i].queue), pct(c.groups[i].speed, b.groups[i].speed));
+                    let _ = write!(
+                        s,
+                        " {} | {} |",
+                        pct(c.groups[i].queue, b.groups[i].queue),
+                        pct(c.groups[i].speed, b.groups[i].speed)
+                    );
                 }
             }
             s.push('\n');
@@ -141,13 +146,22 @@ impl Report {
         }
         if let (Some(b), true) = (base, self.controllers.len() > 1) {
             for c in &self.controllers[1..] {
-                let _ = write!(s, " {} | {} |", pct(c.average.queue, b.average.queue), pct(c.average.speed, b.average.speed));
+                let _ = write!(
+                    s,
+                    " {} | {} |",
+                    pct(c.average.queue, b.average.queue),
+                    pct(c.average.speed, b.average.speed)
+                );
             }
         }
         s.push('\n');
         let _ = write!(s, "| **worst** |");
         for c in &self.controllers {
-            let _ = write!(s, " **{:.2}** ({}) | **{:.2}** ({}) |", c.worst.queue, c.worst.queue_group, c.worst.speed, c.worst.speed_group);
+            let _ = write!(
+                s,
+                " **{:.2}** ({}) | **{:.2}** ({}) |",
+                c.worst.queue, c.worst.queue_group, c.worst.speed, c.worst.speed_group
+            );
         }
         if let (Some(b), true) = (base, self.controllers.len() > 1) {
             for c in &self.controllers[1..] {
@@ -161,7 +175,13 @@ impl Report {
             let _ = writeln!(
                 s,
                 "| {} | {:.2} | {:.2} | {:.2} ({}) | {:.2} ({}) |",
-                c.label, c.average_training.queue, c.average_training.speed, c.worst_training.queue, c.worst_training.queue_group, c.worst_training.speed, c.worst_training.speed_group
+                c.label,
+                c.average_training.queue,
+                c.average_training.speed,
+                c.worst_training.queue,
+                c.worst_training.queue_group,
+                c.worst_training.speed,
+                c.worst_training.speed_group
             );
         }
         let _ = writeln!(s, "\nPer group, mean over rollouts: arrived vehicles, mean travel time and delay (s) of arrived vehicles, teleports, vehicles still waiting to enter at the end.\n");
@@ -171,7 +191,14 @@ impl Report {
                 let _ = writeln!(
                     s,
                     "| {} | {} {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.0} |",
-                    c.label, g.index, g.name, g.arrived, g.mean_travel_time, g.mean_delay, g.teleports, g.waiting_to_enter_at_end
+                    c.label,
+                    g.index,
+                    g.name,
+                    g.arrived,
+                    g.mean_travel_time,
+                    g.mean_delay,
+                    g.teleports,
+                    g.waiting_to_enter_at_end
                 );
             }
         }
@@ -201,7 +228,12 @@ impl Report {
             for (k, g) in e.groups.iter().enumerate() {
                 let _ = write!(s, "| {} {} |", k + 1, g);
                 for p in &e.phases {
-                    let _ = write!(s, " {:.3} / {:.3} |", p.sampled.get(k).copied().unwrap_or(f64::NAN), p.mean_action.get(k).copied().unwrap_or(f64::NAN));
+                    let _ = write!(
+                        s,
+                        " {:.3} / {:.3} |",
+                        p.sampled.get(k).copied().unwrap_or(f64::NAN),
+                        p.mean_action.get(k).copied().unwrap_or(f64::NAN)
+                    );
                 }
                 s.push('\n');
             }
@@ -216,14 +248,22 @@ impl Report {
             let _ = writeln!(s, "\nNo figures: {note}");
         }
         if !self.unroutable_pairs.is_empty() {
-            let _ = writeln!(s, "\n{} demand pair(s) have no route in this network and were skipped:", self.unroutable_pairs.len());
+            let _ = writeln!(
+                s,
+                "\n{} demand pair(s) have no route in this network and were skipped:",
+                self.unroutable_pairs.len()
+            );
             for (o, d) in self.unroutable_pairs.iter().take(20) {
                 let _ = writeln!(s, "- {o} → {d}");
             }
         }
         let _ = writeln!(s, "\nPlugins:\n");
         for c in &self.controllers {
-            let _ = writeln!(s, "- **{}**: `{}` {} (plugin-api {}), {}, evaluated in {:.1} s", c.label, c.plugin.name, c.plugin.version, c.plugin.abi_version, c.plugin.path, c.wall_s);
+            let _ = writeln!(
+                s,
+                "- **{}**: `{}` {} (plugin-api {}), {}, evaluated in {:.1} s",
+                c.label, c.plugin.name, c.plugin.version, c.plugin.abi_version, c.plugin.path, c.wall_s
+            );
         }
         s
     }
@@ -231,8 +271,18 @@ impl Report {
     fn groups_csv(&self) -> Result<Vec<u8>, csv::Error> {
         let mut w = csv::Writer::from_writer(Vec::new());
         w.write_record([
-            "controller", "group_index", "group_name", "unseen", "queue", "speed", "arrived", "mean_travel_time", "mean_delay",
-            "teleports", "waiting_to_enter_at_end", "unroutable_vehicles",
+            "controller",
+            "group_index",
+            "group_name",
+            "unseen",
+            "queue",
+            "speed",
+            "arrived",
+            "mean_travel_time",
+            "mean_delay",
+            "teleports",
+            "waiting_to_enter_at_end",
+            "unroutable_vehicles",
         ])?;
         for c in &self.controllers {
             for g in &c.groups {
@@ -257,7 +307,17 @@ impl Report {
 
     fn timeseries_csv(&self) -> Result<Vec<u8>, csv::Error> {
         let mut w = csv::Writer::from_writer(Vec::new());
-        w.write_record(["controller", "group_index", "t", "queue_mean", "queue_min", "queue_max", "speed_mean", "speed_min", "speed_max"])?;
+        w.write_record([
+            "controller",
+            "group_index",
+            "t",
+            "queue_mean",
+            "queue_min",
+            "queue_max",
+            "speed_mean",
+            "speed_min",
+            "speed_max",
+        ])?;
         for c in &self.controllers {
             for g in &c.groups {
                 for p in &g.series {

@@ -35,8 +35,10 @@ pub fn load_with(network: &str, demand_dir: Option<&Path>, env_config: Option<&P
 fn load_plain(network: &str, demand_dir: Option<&Path>) -> Result<Scenario> {
     let ctx = build_context();
     if networks::builtin_networks().iter().all(|e| e.name != network) && network.ends_with(".xml") {
-        bail!("{network}: importing SUMO network files is not supported yet; built-in networks: {}",
-            networks::builtin_networks().iter().map(|e| e.name).collect::<Vec<_>>().join(", "));
+        bail!(
+            "{network}: importing SUMO network files is not supported yet; built-in networks: {}",
+            networks::builtin_networks().iter().map(|e| e.name).collect::<Vec<_>>().join(", ")
+        );
     }
     let mut scenario = networks::build_builtin(network, &ctx).with_context(|| format!("building network {network}"))?;
     if let Some(dir) = demand_dir {

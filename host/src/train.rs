@@ -82,7 +82,13 @@ impl TrainSpec {
         }
         self.windows
             .iter()
-            .map(|&g| if (1..=n_groups).contains(&g) { Ok(g - 1) } else { bail!("group {g} is not a training group (1..={n_groups})") })
+            .map(|&g| {
+                if (1..=n_groups).contains(&g) {
+                    Ok(g - 1)
+                } else {
+                    bail!("group {g} is not a training group (1..={n_groups})")
+                }
+            })
             .collect()
     }
 }
@@ -220,8 +226,12 @@ pub fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
         return Ok(path.to_path_buf());
     }
     let latest = path.join("checkpoints/latest");
-    let name = std::fs::read_to_string(&latest)
-        .with_context(|| format!("{} is neither a checkpoint (no controller.bin) nor a training folder (no checkpoints/latest)", path.display()))?;
+    let name = std::fs::read_to_string(&latest).with_context(|| {
+        format!(
+            "{} is neither a checkpoint (no controller.bin) nor a training folder (no checkpoints/latest)",
+            path.display()
+        )
+    })?;
     let dir = path.join("checkpoints").join(name.trim());
     if !dir.join("controller.bin").exists() {
         bail!("{} names {}, which has no controller.bin", latest.display(), dir.display());
@@ -232,10 +242,12 @@ pub fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
 /// Reads a checkpoint: its bookkeeping and the plugin's bytes.
 pub fn read_checkpoint(dir: &Path) -> Result<(CheckpointState, Vec<u8>)> {
     let state: CheckpointState = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("state.json")).with_context(|| format!("reading {}/state.json", dir.display()))?,
+        &std::fs::read_to_string(dir.join("state.json"))
+            .with_context(|| format!("reading {}/state.json", dir.display()))?,
     )
     .with_context(|| format!("parsing {}/state.json", dir.display()))?;
-    let bytes = std::fs::read(dir.join("controller.bin")).with_context(|| format!("reading {}/controller.bin", dir.display()))?;
+    let bytes = std::fs::read(dir.join("controller.bin"))
+        .with_context(|| format!("reading {}/controller.bin", dir.display()))?;
     Ok((state, bytes))
 }
 
@@ -311,7 +323,11 @@ pub fn check_resume(saved: &TrainSpec, now: &TrainSpec) -> Result<()> {
         ("environment config", &saved.env_config, &now.env_config),
     ];
     if saved.windows != now.windows {
-        bail!("cannot resume: the run was started with windows {:?}, this command has {:?}", saved.windows, now.windows);
+        bail!(
+            "cannot resume: the run was started with windows {:?}, this command has {:?}",
+            saved.windows,
+            now.windows
+        );
     }
     for (what, a, b) in fields {
         if a != b {

@@ -31,14 +31,15 @@ impl DemandGroup {
     /// Reads a group from a CSV file; the group is named after the file stem.
     pub fn read_csv(path: &Path) -> Result<DemandGroup, NetworkError> {
         let bad = |line: u64, msg: String| NetworkError::Demand { path: path.to_path_buf(), line, msg };
-        let mut reader = csv::ReaderBuilder::new()
-            .trim(csv::Trim::All)
-            .from_path(path)
-            .map_err(|e| bad(0, e.to_string()))?;
+        let mut reader =
+            csv::ReaderBuilder::new().trim(csv::Trim::All).from_path(path).map_err(|e| bad(0, e.to_string()))?;
         let headers = reader.headers().map_err(|e| bad(1, e.to_string()))?.clone();
         let expected = ["origin_edge", "dest_edge", "veh_per_hour"];
         if headers.iter().collect::<Vec<_>>() != expected {
-            return Err(bad(1, format!("header is {:?}, expected {}", headers.iter().collect::<Vec<_>>(), expected.join(","))));
+            return Err(bad(
+                1,
+                format!("header is {:?}, expected {}", headers.iter().collect::<Vec<_>>(), expected.join(",")),
+            ));
         }
         let mut pairs = Vec::new();
         for record in reader.deserialize::<OdRate>() {

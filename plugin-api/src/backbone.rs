@@ -56,7 +56,12 @@ pub trait BackbonePlugin: Backbone + Sized {
 #[sabi_trait]
 pub trait BackboneAbi: Send {
     fn forward(&mut self, states: RSlice<'_, f32>, batch: u32) -> RResult<RVec<f32>, PluginError>;
-    fn apply_gradient(&mut self, states: RSlice<'_, f32>, batch: u32, grad: RSlice<'_, f32>) -> RResult<UpdateReport, PluginError>;
+    fn apply_gradient(
+        &mut self,
+        states: RSlice<'_, f32>,
+        batch: u32,
+        grad: RSlice<'_, f32>,
+    ) -> RResult<UpdateReport, PluginError>;
     fn save(&self) -> RResult<RVec<u8>, PluginError>;
     #[sabi(last_prefix_field)]
     fn load(&mut self, bytes: RSlice<'_, u8>) -> RResult<(), PluginError>;
@@ -69,7 +74,12 @@ impl<B: Backbone> BackboneAbi for Guarded<B> {
     fn forward(&mut self, states: RSlice<'_, f32>, batch: u32) -> RResult<RVec<f32>, PluginError> {
         self.call_mut(|b| b.forward(states.as_slice(), batch as usize).map(RVec::from))
     }
-    fn apply_gradient(&mut self, states: RSlice<'_, f32>, batch: u32, grad: RSlice<'_, f32>) -> RResult<UpdateReport, PluginError> {
+    fn apply_gradient(
+        &mut self,
+        states: RSlice<'_, f32>,
+        batch: u32,
+        grad: RSlice<'_, f32>,
+    ) -> RResult<UpdateReport, PluginError> {
         self.call_mut(|b| b.apply_gradient(states.as_slice(), batch as usize, grad.as_slice()))
     }
     fn save(&self) -> RResult<RVec<u8>, PluginError> {

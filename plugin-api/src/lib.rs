@@ -29,9 +29,9 @@ pub use abi_stable;
 pub mod backbone;
 pub mod config;
 pub mod controller;
+mod error;
 mod guard;
 pub mod hold;
-mod error;
 mod manifest;
 mod module;
 mod observation;
@@ -40,9 +40,11 @@ pub mod testing;
 
 pub use backbone::{Backbone, BackboneAbi, BackboneAbi_TO, BackboneBox, BackbonePlugin, BackboneSpec};
 pub use config::parse_config;
-pub use guard::{panic_error, Guarded};
-pub use controller::{ActMode, Controller, ControllerAbi, ControllerAbi_TO, ControllerBox, ControllerPlugin, Stat, UpdateReport};
+pub use controller::{
+    ActMode, Controller, ControllerAbi, ControllerAbi_TO, ControllerBox, ControllerPlugin, Stat, UpdateReport,
+};
 pub use error::{ErrorKind, PluginError};
+pub use guard::{panic_error, Guarded};
 pub use manifest::{Manifest, PluginKind};
 pub use module::{NewBackboneFn, NewControllerFn, PluginModule, PluginModule_Ref};
 pub use observation::Observation;

@@ -55,7 +55,9 @@ macro_rules! export_controller {
             use ::abi_stable::prefix_type::PrefixTypeTrait;
             $crate::PluginModule {
                 manifest: $crate::controller::manifest_of::<$ty>,
-                new_controller: ::abi_stable::std_types::RSome($crate::NewControllerFn($crate::controller::new_controller::<$ty>)),
+                new_controller: ::abi_stable::std_types::RSome($crate::NewControllerFn(
+                    $crate::controller::new_controller::<$ty>,
+                )),
                 new_backbone: ::abi_stable::std_types::RNone,
             }
             .leak_into_prefix()
@@ -73,7 +75,9 @@ macro_rules! export_backbone {
             $crate::PluginModule {
                 manifest: $crate::backbone::manifest_of::<$ty>,
                 new_controller: ::abi_stable::std_types::RNone,
-                new_backbone: ::abi_stable::std_types::RSome($crate::NewBackboneFn($crate::backbone::new_backbone::<$ty>)),
+                new_backbone: ::abi_stable::std_types::RSome($crate::NewBackboneFn(
+                    $crate::backbone::new_backbone::<$ty>,
+                )),
             }
             .leak_into_prefix()
         }

@@ -29,10 +29,7 @@ impl AgentSpec {
 
     /// Whether link `link` is green (`G` or `g`) in action `action`.
     pub fn link_is_green(&self, action: usize, link: usize) -> bool {
-        self.phases
-            .get(action)
-            .and_then(|s| s.as_bytes().get(link))
-            .is_some_and(|c| *c == b'G' || *c == b'g')
+        self.phases.get(action).and_then(|s| s.as_bytes().get(link)).is_some_and(|c| *c == b'G' || *c == b'g')
     }
 
     /// Incoming lanes (indices into `in_lanes`) every link of which is green in `action`: the

@@ -74,7 +74,8 @@ pub fn set_out(obs: &mut Observation, a: usize, o: usize, value: f32) {
 /// N, E, S, W; every lane feature of the host (`wave`, `wait`, `vehicles`, `queue`, `lane_queue`).
 pub fn grid_spec(rows: u32, cols: u32) -> EnvSpec {
     const PHASES: [&str; 5] = ["GGgrrrGGgrrr", "rrrGrGrrrGrG", "rrrGGrrrrGGr", "rrrGGGrrrrrr", "rrrrrrrrrGGG"];
-    const LINKS: [(u32, u32); 12] = [(0, 0), (0, 1), (0, 2), (1, 3), (1, 0), (2, 1), (3, 2), (3, 3), (3, 0), (4, 1), (4, 2), (5, 3)];
+    const LINKS: [(u32, u32); 12] =
+        [(0, 0), (0, 1), (0, 2), (1, 3), (1, 0), (2, 1), (3, 2), (3, 3), (3, 0), (4, 1), (4, 2), (5, 3)];
     let mut agents = Vec::new();
     for r in 0..rows as i64 {
         for c in 0..cols as i64 {
@@ -91,7 +92,16 @@ pub fn grid_spec(rows: u32, cols: u32) -> EnvSpec {
             agents.push(a);
         }
     }
-    let mut s = spec(agents, &[crate::features::WAVE, crate::features::WAIT, crate::features::VEHICLES, crate::features::QUEUE, crate::features::LANE_QUEUE]);
+    let mut s = spec(
+        agents,
+        &[
+            crate::features::WAVE,
+            crate::features::WAIT,
+            crate::features::VEHICLES,
+            crate::features::QUEUE,
+            crate::features::LANE_QUEUE,
+        ],
+    );
     s.layout = crate::Layout::Grid { rows, cols };
     s
 }

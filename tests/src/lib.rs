@@ -104,7 +104,12 @@ pub fn test_outside_crate(src: &Path, work: &Path) {
         .env("CARGO_TARGET_DIR", workspace_root().join("target/outside"))
         .output()
         .expect("cargo runs");
-    assert!(out.status.success(), "cargo test in {name} failed:\n{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "cargo test in {name} failed:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 /// Runs the host binary with `args`; returns (exit code, stdout, stderr).

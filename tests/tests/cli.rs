@@ -90,8 +90,17 @@ fn compare_evaluates_every_controller_on_identical_seeds() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().display().to_string();
     let (code, stdout, stderr) = run_host(&[
-        "compare", "--plugin", "fixed-time", "--plugin", "fixed-time", "--plugin", "mp=max-pressure", "--budget", "smoke",
-        "--out", &out,
+        "compare",
+        "--plugin",
+        "fixed-time",
+        "--plugin",
+        "fixed-time",
+        "--plugin",
+        "mp=max-pressure",
+        "--budget",
+        "smoke",
+        "--out",
+        &out,
     ]);
     assert_eq!(code, 0, "{stderr}");
     let r = read_json(&dir.path().join("report.json"));
@@ -134,7 +143,10 @@ fn bad_input_ends_in_a_clear_message_and_a_nonzero_exit() {
     fails_with(&["run", "--plugin", "/tmp/definitely/missing.so"], &["not found", "missing.so"]);
     fails_with(&["run", "--plugin", "fixed-time", "--budget", "huge"], &["unknown budget \"huge\""]);
     fails_with(&["run", "--plugin", "fixed-time", "--horizon", "700"], &["multiple of the 600 s"]);
-    fails_with(&["run", "--plugin", "fixed-time", "--network", "atlantis"], &["unknown network \"atlantis\"", "grid5x5"]);
+    fails_with(
+        &["run", "--plugin", "fixed-time", "--network", "atlantis"],
+        &["unknown network \"atlantis\"", "grid5x5"],
+    );
     let cfg = d.join("bad.toml");
     std::fs::write(&cfg, "green_seconds = 3\n").unwrap();
     let spec = format!("fixed-time@{}", cfg.display());
@@ -145,7 +157,8 @@ fn bad_input_ends_in_a_clear_message_and_a_nonzero_exit() {
     let demand = d.join("demand");
     std::fs::create_dir_all(&demand).unwrap();
     for g in networks::grid5x5::demand::GROUP_NAMES {
-        std::fs::write(demand.join(format!("{g}.csv")), "origin_edge,dest_edge,veh_per_hour\nnp1_nt1,nt5_np6,10\n").unwrap();
+        std::fs::write(demand.join(format!("{g}.csv")), "origin_edge,dest_edge,veh_per_hour\nnp1_nt1,nt5_np6,10\n")
+            .unwrap();
     }
     std::fs::write(demand.join("Uniform.csv"), "origin_edge,dest_edge,veh_per_hour\nnp1_nt1,nt5_np6,ten\n").unwrap();
     let dd = demand.display().to_string();
@@ -154,7 +167,10 @@ fn bad_input_ends_in_a_clear_message_and_a_nonzero_exit() {
     fails_with(&["run", "--plugin", "fixed-time", "--demand-dir", &dd], &["missing Uniform.csv"]);
     // An edge the network lacks is a typo, not an unroutable pair: fatal, with the group named.
     std::fs::write(demand.join("Uniform.csv"), "origin_edge,dest_edge,veh_per_hour\nnp1_nt1,nt5_np66,10\n").unwrap();
-    fails_with(&["run", "--plugin", "fixed-time", "--demand-dir", &dd], &["nt5_np66", "groups Uniform", "edges the network does not have"]);
+    fails_with(
+        &["run", "--plugin", "fixed-time", "--demand-dir", &dd],
+        &["nt5_np66", "groups Uniform", "edges the network does not have"],
+    );
     // A library that is not a plugin.
     let sumo_lib = libsumo::sumo_home().join("lib64/libsumocpp.so").display().to_string();
     fails_with(&["run", "--plugin", &sumo_lib], &["not a drmarl plugin"]);
@@ -194,10 +210,19 @@ fn plugins_lists_and_inspects_the_libraries() {
     let (code, stdout, stderr) = run_host(&["plugins"]);
     assert_eq!(code, 0, "{stderr}");
     for name in ["fixed-time", "max-pressure", "greedy"] {
-        assert!(stdout.contains(&format!("{name} 0.1.0 (controller, plugin-api {})", plugin_api::ABI_VERSION)), "{stdout}");
+        assert!(
+            stdout.contains(&format!("{name} 0.1.0 (controller, plugin-api {})", plugin_api::ABI_VERSION)),
+            "{stdout}"
+        );
     }
     for name in ["cnn", "gcn"] {
-        assert!(stdout.contains(&format!("{name} 0.1.0 (estimator backbone, plugin-api {}, learns)", plugin_api::ABI_VERSION)), "{stdout}");
+        assert!(
+            stdout.contains(&format!(
+                "{name} 0.1.0 (estimator backbone, plugin-api {}, learns)",
+                plugin_api::ABI_VERSION
+            )),
+            "{stdout}"
+        );
     }
     let (code, stdout, _) = run_host(&["plugins", "max-pressure"]);
     assert_eq!(code, 0);

@@ -43,7 +43,8 @@ fn every_controller_accepts_its_documented_defaults_and_acts_in_range() {
         assert_eq!(lib.name(), name);
         let schema = lib.manifest.config_schema.to_string();
         assert!(!schema.is_empty(), "{name} documents no config");
-        let mut c = lib.controller(&spec, &schema, 1).unwrap_or_else(|e| panic!("{name} rejects its own defaults: {e}"));
+        let mut c =
+            lib.controller(&spec, &schema, 1).unwrap_or_else(|e| panic!("{name} rejects its own defaults: {e}"));
         for mode in [ActMode::Train, ActMode::Eval] {
             for actions in drive(&mut c, &spec, 130, mode, 3) {
                 assert_eq!(actions.len(), spec.agents.len(), "{name}");
@@ -58,7 +59,10 @@ fn every_controller_accepts_its_documented_defaults_and_acts_in_range() {
 #[test]
 fn unknown_config_fields_are_rejected_naming_plugin_and_field() {
     for name in CONTROLLERS {
-        let err = open(name).controller(&spec(), "no_such_field = 1\n", 1).err().unwrap_or_else(|| panic!("{name} accepted it"));
+        let err = open(name)
+            .controller(&spec(), "no_such_field = 1\n", 1)
+            .err()
+            .unwrap_or_else(|| panic!("{name} accepted it"));
         let text = err.to_string();
         assert!(text.contains(name) && text.contains("no_such_field"), "{name}: {text}");
     }

@@ -34,7 +34,10 @@ fn spec_lists_25_agents_with_the_papers_lanes_phases_and_neighbours() {
     // A 5x5 lattice has 2 * 5 * 4 = 40 undirected edges.
     assert_eq!(spec.graph.len(), 40);
     assert_eq!(spec.n_groups, 11);
-    assert_eq!(spec.lane_features.iter().map(|f| f.as_str()).collect::<Vec<_>>(), ["wave", "wait", "vehicles", "queue", "lane_queue"]);
+    assert_eq!(
+        spec.lane_features.iter().map(|f| f.as_str()).collect::<Vec<_>>(),
+        ["wave", "wait", "vehicles", "queue", "lane_queue"]
+    );
     assert!(env.unroutable_pairs().is_empty());
 }
 
@@ -111,7 +114,10 @@ fn observations_and_rewards_match_raw_sumo_reads() {
                 network_queue += whole;
                 expected_reward -= f64::from(h) + 0.2 * w;
             }
-            assert!((f64::from(out.rewards[a]) - expected_reward).abs() < 1e-3 * expected_reward.abs().max(1.0), "reward of agent {a}");
+            assert!(
+                (f64::from(out.rewards[a]) - expected_reward).abs() < 1e-3 * expected_reward.abs().max(1.0),
+                "reward of agent {a}"
+            );
             for (o, lane) in spec.agents[a].out_lanes.iter().enumerate() {
                 assert_eq!(obs.out_queue(a)[o], sim.lane_halting_count(lane).unwrap() as f32);
             }

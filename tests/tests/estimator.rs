@@ -48,7 +48,13 @@ fn train_bandit(est: &mut Estimator, spec: &plugin_api::EnvSpec, hard: usize, ep
             let (sample, _) = est.act(&states[w], &mut rng).unwrap();
             let noise = ((ep * 31 + w as u64 * 17) % 7) as f64 - 3.0;
             let reward = 1000.0 * sample.weights[hard] + 20.0 * noise;
-            est.record(Transition { state: states[w].clone(), sample, reward, window: w, next_state: states[(w + 1) % 11].clone() });
+            est.record(Transition {
+                state: states[w].clone(),
+                sample,
+                reward,
+                window: w,
+                next_state: states[(w + 1) % 11].clone(),
+            });
         }
         est.update(&mut host::estimator::rng(1000 + ep)).unwrap();
     }

@@ -16,10 +16,7 @@ struct Net {
 }
 
 fn attr(e: &quick_xml::events::BytesStart, name: &[u8]) -> Option<String> {
-    e.attributes()
-        .flatten()
-        .find(|a| a.key.as_ref() == name)
-        .map(|a| String::from_utf8_lossy(&a.value).into_owned())
+    e.attributes().flatten().find(|a| a.key.as_ref() == name).map(|a| String::from_utf8_lossy(&a.value).into_owned())
 }
 
 fn parse(path: &Path) -> Net {
@@ -52,7 +49,11 @@ fn parse(path: &Path) -> Net {
                 }
                 b"connection" => {
                     if let (Some(tl), Some(idx)) = (attr(&e, b"tl"), attr(&e, b"linkIndex")) {
-                        let lane = format!("{}_{}", attr(&e, b"from").unwrap_or_default(), attr(&e, b"fromLane").unwrap_or_default());
+                        let lane = format!(
+                            "{}_{}",
+                            attr(&e, b"from").unwrap_or_default(),
+                            attr(&e, b"fromLane").unwrap_or_default()
+                        );
                         links.entry(tl).or_default().push((idx.parse().unwrap_or(usize::MAX), lane));
                     }
                 }

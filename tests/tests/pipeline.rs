@@ -28,7 +28,9 @@ fn rows_without(p: &Path, drop: &[&str]) -> Vec<Vec<String>> {
     let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     let skip: Vec<usize> = header.iter().enumerate().filter(|(_, h)| drop.contains(h)).map(|(i, _)| i).collect();
     assert_eq!(skip.len(), drop.len(), "{header:?}");
-    text.lines().map(|l| l.split(',').enumerate().filter(|(i, _)| !skip.contains(i)).map(|(_, v)| v.to_string()).collect()).collect()
+    text.lines()
+        .map(|l| l.split(',').enumerate().filter(|(i, _)| !skip.contains(i)).map(|(_, v)| v.to_string()).collect())
+        .collect()
 }
 
 /// Each windows.csv row's sampled weights (columns w_*) sum to 1.
@@ -121,12 +123,38 @@ fn phase_three_resumes_exactly_and_bad_phase_input_is_refused() {
     let s = |p: &Path| p.display().to_string();
     let (p1, p2) = (d.join("p1"), d.join("p2"));
     ok(&["train", "--plugin", "iql-lr", "--episodes", "1", "--out", &s(&p1)]);
-    ok(&["train", "--phase", "estimator", "--controller-from", &s(&p1), "--estimator", "gcn", "--episodes", "1", "--out", &s(&p2)]);
+    ok(&[
+        "train",
+        "--phase",
+        "estimator",
+        "--controller-from",
+        &s(&p1),
+        "--estimator",
+        "gcn",
+        "--episodes",
+        "1",
+        "--out",
+        &s(&p2),
+    ]);
     // The Phase II controller was frozen: it wrote no controller state of its own.
     assert!(!p2.join("checkpoints/ep000001/controller.bin").exists());
     let (straight, split) = (d.join("straight"), d.join("split"));
     let robust = |out: &Path, episodes: &str| {
-        ok(&["train", "--phase", "robust", "--controller-from", &s(&p1), "--estimator-from", &s(&p2), "--episodes", episodes, "--checkpoint-every", "1", "--out", &s(out)]);
+        ok(&[
+            "train",
+            "--phase",
+            "robust",
+            "--controller-from",
+            &s(&p1),
+            "--estimator-from",
+            &s(&p2),
+            "--episodes",
+            episodes,
+            "--checkpoint-every",
+            "1",
+            "--out",
+            &s(out),
+        ]);
     };
     robust(&straight, "2");
     robust(&split, "1");
@@ -147,22 +175,104 @@ fn phase_three_resumes_exactly_and_bad_phase_input_is_refused() {
 
     // Bad input, each refused before an episode runs.
     let missing = d.join("missing");
-    fails_with(&["train", "--phase", "robust", "--controller-from", &s(&missing), "--estimator-from", &s(&p2), "--out", &s(&d.join("x"))], &["Phase I checkpoint", "missing"]);
-    fails_with(&["train", "--phase", "robust", "--controller-from", &s(&p1), "--out", &s(&d.join("x"))], &["Phase II estimator", "--estimator-from"]);
-    fails_with(&["train", "--phase", "estimator", "--plugin", "ppo", "--controller-from", &s(&p1), "--out", &s(&d.join("x"))], &["of plugin `iql-lr`, not `ppo`"]);
-    fails_with(&["train", "--phase", "estimator", "--controller-from", &s(&p1), "--estimator", "fixed-time", "--out", &s(&d.join("x"))], &["not an estimator backbone"]);
-    fails_with(&["train", "--phase", "robust", "--controller-from", &s(&p1), "--estimator-from", &s(&p2), "--estimator", "cnn", "--out", &s(&d.join("x"))], &["of backbone `gcn`, not `cnn`"]);
+    fails_with(
+        &[
+            "train",
+            "--phase",
+            "robust",
+            "--controller-from",
+            &s(&missing),
+            "--estimator-from",
+            &s(&p2),
+            "--out",
+            &s(&d.join("x")),
+        ],
+        &["Phase I checkpoint", "missing"],
+    );
+    fails_with(
+        &["train", "--phase", "robust", "--controller-from", &s(&p1), "--out", &s(&d.join("x"))],
+        &["Phase II estimator", "--estimator-from"],
+    );
+    fails_with(
+        &["train", "--phase", "estimator", "--plugin", "ppo", "--controller-from", &s(&p1), "--out", &s(&d.join("x"))],
+        &["of plugin `iql-lr`, not `ppo`"],
+    );
+    fails_with(
+        &[
+            "train",
+            "--phase",
+            "estimator",
+            "--controller-from",
+            &s(&p1),
+            "--estimator",
+            "fixed-time",
+            "--out",
+            &s(&d.join("x")),
+        ],
+        &["not an estimator backbone"],
+    );
+    fails_with(
+        &[
+            "train",
+            "--phase",
+            "robust",
+            "--controller-from",
+            &s(&p1),
+            "--estimator-from",
+            &s(&p2),
+            "--estimator",
+            "cnn",
+            "--out",
+            &s(&d.join("x")),
+        ],
+        &["of backbone `gcn`, not `cnn`"],
+    );
     let bad = d.join("bad.toml");
     std::fs::write(&bad, "temperature = 3.0\n").unwrap();
-    fails_with(&["train", "--phase", "estimator", "--controller-from", &s(&p1), "--estimator-config", &s(&bad), "--out", &s(&d.join("x"))], &["estimator config", "temperature"]);
+    fails_with(
+        &[
+            "train",
+            "--phase",
+            "estimator",
+            "--controller-from",
+            &s(&p1),
+            "--estimator-config",
+            &s(&bad),
+            "--out",
+            &s(&d.join("x")),
+        ],
+        &["estimator config", "temperature"],
+    );
     let range = d.join("range.toml");
     std::fs::write(&range, "batch_size = 0\n").unwrap();
-    fails_with(&["run", "--plugin", "ppo", "--estimator-config", &s(&range), "--out", &s(&d.join("y"))], &["batch_size"]);
+    fails_with(
+        &["run", "--plugin", "ppo", "--estimator-config", &s(&range), "--out", &s(&d.join("y"))],
+        &["batch_size"],
+    );
     assert!(!d.join("y/phase1").exists(), "the bad estimator config was caught before Phase I");
     let gcn_bad = d.join("gcn.toml");
     std::fs::write(&gcn_bad, "pooling = \"sum\"\n").unwrap();
-    fails_with(&["train", "--phase", "estimator", "--controller-from", &s(&p1), "--estimator", &format!("gcn@{}", gcn_bad.display()), "--out", &s(&d.join("x"))], &["gcn", "pooling"]);
-    fails_with(&["train", "--resume", &s(&split), "--phase", "estimator", "--episodes", "3"], &["cannot resume", "robust"]);
+    fails_with(
+        &[
+            "train",
+            "--phase",
+            "estimator",
+            "--controller-from",
+            &s(&p1),
+            "--estimator",
+            &format!("gcn@{}", gcn_bad.display()),
+            "--out",
+            &s(&d.join("x")),
+        ],
+        &["gcn", "pooling"],
+    );
+    fails_with(
+        &["train", "--resume", &s(&split), "--phase", "estimator", "--episodes", "3"],
+        &["cannot resume", "robust"],
+    );
     fails_with(&["run", "--plugin", "fixed-time", "--ablation", "random-mixture"], &["--ablation"]);
-    fails_with(&["run", "--plugin", "ppo", "--ablation", "no-estimator", "--out", &s(&d.join("z"))], &["unknown --ablation"]);
+    fails_with(
+        &["run", "--plugin", "ppo", "--ablation", "no-estimator", "--out", &s(&d.join("z"))],
+        &["unknown --ablation"],
+    );
 }

@@ -6,7 +6,15 @@ use plugin_api::{testing, ActMode, ErrorKind, PluginKind};
 fn grid_spec() -> plugin_api::EnvSpec {
     // The real spec needs SUMO; the fixture only needs agent counts.
     let a = testing::agent("j", &["GG", "rr"], &[(0, 0), (1, 0)]);
-    testing::spec(vec![a.clone(), a], &[plugin_api::features::WAVE, plugin_api::features::VEHICLES, plugin_api::features::QUEUE, plugin_api::features::LANE_QUEUE])
+    testing::spec(
+        vec![a.clone(), a],
+        &[
+            plugin_api::features::WAVE,
+            plugin_api::features::VEHICLES,
+            plugin_api::features::QUEUE,
+            plugin_api::features::LANE_QUEUE,
+        ],
+    )
 }
 
 #[test]
@@ -106,5 +114,8 @@ fn a_plugin_built_against_another_plugin_api_version_is_refused() {
         }
         other => panic!("expected a version error, got {other}"),
     }
-    assert!(err.to_string().contains(&format!("rebuild the plugin against plugin-api {}", plugin_api::ABI_VERSION)), "{err}");
+    assert!(
+        err.to_string().contains(&format!("rebuild the plugin against plugin-api {}", plugin_api::ABI_VERSION)),
+        "{err}"
+    );
 }

@@ -16,7 +16,19 @@ fn train(args: &[&str]) {
 
 fn eval_report(plugin: &str, checkpoint: &Path, out: &Path) -> Value {
     let (ck, o) = (checkpoint.display().to_string(), out.display().to_string());
-    let (code, _, stderr) = run_host(&["eval", "--plugin", plugin, "--checkpoint", &ck, "--budget", "smoke", "--horizon", "600", "--out", &o]);
+    let (code, _, stderr) = run_host(&[
+        "eval",
+        "--plugin",
+        plugin,
+        "--checkpoint",
+        &ck,
+        "--budget",
+        "smoke",
+        "--horizon",
+        "600",
+        "--out",
+        &o,
+    ]);
     assert_eq!(code, 0, "{stderr}");
     let mut r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     for c in r["controllers"].as_array_mut().unwrap() {
@@ -32,14 +44,43 @@ fn a_resumed_run_continues_exactly() {
         let dir = tempfile::tempdir().unwrap();
         let (straight, split) = (dir.path().join("straight"), dir.path().join("split"));
         let (s, p) = (straight.display().to_string(), split.display().to_string());
-        train(&["--plugin", plugin, "--windows", "3", "--episodes", "3", "--seed", "5", "--out", &s, "--checkpoint-every", "1"]);
-        train(&["--plugin", plugin, "--windows", "3", "--episodes", "2", "--seed", "5", "--out", &p, "--checkpoint-every", "1"]);
+        train(&[
+            "--plugin",
+            plugin,
+            "--windows",
+            "3",
+            "--episodes",
+            "3",
+            "--seed",
+            "5",
+            "--out",
+            &s,
+            "--checkpoint-every",
+            "1",
+        ]);
+        train(&[
+            "--plugin",
+            plugin,
+            "--windows",
+            "3",
+            "--episodes",
+            "2",
+            "--seed",
+            "5",
+            "--out",
+            &p,
+            "--checkpoint-every",
+            "1",
+        ]);
         train(&["--resume", &p, "--episodes", "3", "--seed", "5"]);
         assert_eq!(curve(&straight), curve(&split), "{plugin}: the resumed curve differs");
         assert_eq!(curve(&straight).len(), 4);
         let a = eval_report(plugin, &straight, &dir.path().join("eval-a"));
         let b = eval_report(plugin, &split, &dir.path().join("eval-b"));
-        assert_eq!(a["controllers"][0]["groups"], b["controllers"][0]["groups"], "{plugin}: the resumed controller acts differently");
+        assert_eq!(
+            a["controllers"][0]["groups"], b["controllers"][0]["groups"],
+            "{plugin}: the resumed controller acts differently"
+        );
     }
 }
 
@@ -51,7 +92,8 @@ fn training_writes_checkpoints_curve_and_events() {
     train(&["--plugin", "ia2c", "--windows", "1,2", "--episodes", "2", "--out", &o, "--checkpoint-every", "1"]);
     let latest = std::fs::read_to_string(out.join("checkpoints/latest")).unwrap();
     assert_eq!(latest.trim(), "ep000002");
-    let state: Value = serde_json::from_str(&std::fs::read_to_string(out.join("checkpoints/ep000002/state.json")).unwrap()).unwrap();
+    let state: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("checkpoints/ep000002/state.json")).unwrap()).unwrap();
     assert_eq!(state["episode"], 2);
     assert_eq!(state["steps"], 2 * 2 * 120);
     assert_eq!(state["plugin"], "ia2c");
@@ -81,24 +123,39 @@ fn bad_training_input_is_a_clear_error() {
     let run = d.join("ppo-run");
     let r = run.display().to_string();
     fails_with(&["train", "--plugin", "fixed-time", "--episodes", "1"], &["does not learn"]);
-    fails_with(&["train", "--plugin", "ppo", "--phase", "robust", "--episodes", "1"], &["starts from a trained controller", "--controller-from"]);
+    fails_with(
+        &["train", "--plugin", "ppo", "--phase", "robust", "--episodes", "1"],
+        &["starts from a trained controller", "--controller-from"],
+    );
     fails_with(&["train", "--plugin", "ppo", "--phase", "adversarial", "--episodes", "1"], &["unknown --phase"]);
-    fails_with(&["train", "--plugin", "ppo", "--windows", "13", "--episodes", "1", "--out", &r], &["group 13 is not a training group"]);
+    fails_with(
+        &["train", "--plugin", "ppo", "--windows", "13", "--episodes", "1", "--out", &r],
+        &["group 13 is not a training group"],
+    );
     fails_with(&["train", "--resume", &d.join("nothing").display().to_string()], &["--resume", "train.json"]);
     train(&["--plugin", "ppo", "--windows", "1", "--episodes", "1", "--out", &r]);
-    fails_with(&["train", "--plugin", "ppo", "--windows", "1", "--episodes", "2", "--out", &r], &["already holds a training run", "--resume"]);
+    fails_with(
+        &["train", "--plugin", "ppo", "--windows", "1", "--episodes", "2", "--out", &r],
+        &["already holds a training run", "--resume"],
+    );
     let cfg = d.join("lr.toml");
     std::fs::write(&cfg, "lr = 0.1\n").unwrap();
     let other = format!("ppo@{}", cfg.display());
     fails_with(&["train", "--resume", &r, "--plugin", &other, "--episodes", "2"], &["cannot resume", "config"]);
     fails_with(&["train", "--resume", &r, "--seed", "9", "--episodes", "2"], &["cannot resume", "--seed 42"]);
     fails_with(&["eval", "--plugin", "ppo", "--budget", "smoke"], &["learning controller", "--checkpoint"]);
-    fails_with(&["eval", "--plugin", "ia2c", "--checkpoint", &r, "--budget", "smoke"], &["of plugin `ppo`, not `ia2c`"]);
+    fails_with(
+        &["eval", "--plugin", "ia2c", "--checkpoint", &r, "--budget", "smoke"],
+        &["of plugin `ppo`, not `ia2c`"],
+    );
     let small = d.join("small.toml");
     std::fs::write(&small, "lstm = 16\n").unwrap();
     let resized = format!("ppo@{}", small.display());
     fails_with(&["eval", "--plugin", &resized, "--checkpoint", &r, "--budget", "smoke"], &["checkpoint", "shape"]);
-    fails_with(&["eval", "--plugin", "ppo", "--checkpoint", &d.display().to_string()], &["neither a checkpoint", "nor a training folder"]);
+    fails_with(
+        &["eval", "--plugin", "ppo", "--checkpoint", &d.display().to_string()],
+        &["neither a checkpoint", "nor a training folder"],
+    );
 }
 
 fn queue_column(dir: &Path) -> Vec<f64> {
@@ -131,10 +188,28 @@ fn ppo_learns_on_one_group_of_the_real_grid() {
     for seed in ["1", "2"] {
         let out = dir.path().join(format!("seed{seed}"));
         let o = out.display().to_string();
-        train(&["--plugin", &plugin, "--env-config", &env_s, "--windows", "3,3", "--episodes", "12", "--seed", seed, "--out", &o, "--checkpoint-every", "100"]);
+        train(&[
+            "--plugin",
+            &plugin,
+            "--env-config",
+            &env_s,
+            "--windows",
+            "3,3",
+            "--episodes",
+            "12",
+            "--seed",
+            seed,
+            "--out",
+            &o,
+            "--checkpoint-every",
+            "100",
+        ]);
         let q = queue_column(&out);
         let first = (q[0] + q[1]) / 2.0;
         let last = (q[9] + q[10] + q[11]) / 3.0;
-        assert!(last < 0.75 * first, "seed {seed}: mean queue {first:.1} in episodes 1-2, {last:.1} in 10-12 (curve {q:?})");
+        assert!(
+            last < 0.75 * first,
+            "seed {seed}: mean queue {first:.1} in episodes 1-2, {last:.1} in 10-12 (curve {q:?})"
+        );
     }
 }

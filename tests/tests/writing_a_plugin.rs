@@ -19,11 +19,15 @@ fn the_documented_example_plugin_builds_loads_and_runs() {
     let lib_s = lib.display().to_string();
     let (code, stdout, stderr) = run_host(&["plugins", &lib_s]);
     assert_eq!(code, 0, "{stderr}");
-    assert!(stdout.contains(&format!("longest-queue 0.1.0 (controller, plugin-api {})", plugin_api::ABI_VERSION)), "{stdout}");
+    assert!(
+        stdout.contains(&format!("longest-queue 0.1.0 (controller, plugin-api {})", plugin_api::ABI_VERSION)),
+        "{stdout}"
+    );
     let out = work.path().join("out").display().to_string();
     let (code, stdout, stderr) = run_host(&["run", "--plugin", &lib_s, "--budget", "smoke", "--out", &out]);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("longest-queue queue"), "{stdout}");
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(work.path().join("out/report.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(work.path().join("out/report.json")).unwrap()).unwrap();
     assert_eq!(report["controllers"][0]["groups"].as_array().map(Vec::len), Some(12));
 }

@@ -7,7 +7,8 @@
 use libsumo::{Simulation, SumoError, WaitKind, ZoneReading};
 use std::time::Instant;
 
-const VARIANTS: [&str; 5] = ["step only", "+ lane halting", "+ mean vehicle speed", "+ step counters", "+ zone read every 5 s"];
+const VARIANTS: [&str; 5] =
+    ["step only", "+ lane halting", "+ mean vehicle speed", "+ step counters", "+ zone read every 5 s"];
 
 fn run(args: &[String], level: usize) -> Result<f64, SumoError> {
     let t = Instant::now();
@@ -56,7 +57,10 @@ fn main() {
     if let Some(a) = argv.get(2) {
         args.extend(["-a".into(), a.clone()]);
     }
-    args.extend(["--no-step-log", "true", "--no-warnings", "true", "--seed", "7", "--time-to-teleport", "600"].map(String::from));
+    args.extend(
+        ["--no-step-log", "true", "--no-warnings", "true", "--seed", "7", "--time-to-teleport", "600"]
+            .map(String::from),
+    );
     for (level, name) in VARIANTS.iter().enumerate() {
         let mut best = f64::INFINITY;
         for _ in 0..3 {

@@ -49,9 +49,7 @@ pub struct VehicleSpeeds {
 /// The SUMO installation the binding was built against (`SUMO_HOME` at build time), unless the
 /// `SUMO_HOME` variable says otherwise at run time. Holds `bin/` with `sumo` and `netconvert`.
 pub fn sumo_home() -> PathBuf {
-    std::env::var_os("SUMO_HOME")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("DRMARL_BUILD_SUMO_HOME")))
+    std::env::var_os("SUMO_HOME").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(env!("DRMARL_BUILD_SUMO_HOME")))
 }
 
 /// Path of a SUMO tool (`sumo`, `netconvert`, `netgenerate`, ...).
@@ -532,9 +530,7 @@ impl Simulation {
         // SAFETY: string alive for the call.
         check(unsafe { ffi::drm_tls_links(id.as_ptr()) })?;
         let s = take_strings();
-        Ok(s.chunks_exact(3)
-            .map(|c| Link { from: c[0].clone(), via: c[1].clone(), to: c[2].clone() })
-            .collect())
+        Ok(s.chunks_exact(3).map(|c| Link { from: c[0].clone(), via: c[1].clone(), to: c[2].clone() }).collect())
     }
 
     /// Phases of the program the light is running now.

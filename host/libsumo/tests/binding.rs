@@ -11,7 +11,14 @@ static SERIAL: Mutex<()> = Mutex::new(());
 fn small_net(dir: &tempfile::TempDir) -> PathBuf {
     let net = dir.path().join("grid.net.xml");
     let status = Command::new(libsumo::sumo_binary("netgenerate"))
-        .args(["--grid", "--grid.number=3", "--grid.length=200", "--grid.attach-length=100", "--default.lanenumber=2", "--tls.guess"])
+        .args([
+            "--grid",
+            "--grid.number=3",
+            "--grid.length=200",
+            "--grid.attach-length=100",
+            "--default.lanenumber=2",
+            "--tls.guess",
+        ])
         .arg("-o")
         .arg(&net)
         .status()
@@ -77,8 +84,14 @@ fn vehicles_routes_and_lane_reads() {
     let dir = tempfile::tempdir().unwrap();
     let net = small_net(&dir);
     let mut sim = Simulation::load(&args(&net)).unwrap();
-    sim.define_vehicle_type(&VehicleType { id: "t1".into(), length: 5.0, accel: 5.0, decel: 10.0, speed_dev: Some(0.0) })
-        .unwrap();
+    sim.define_vehicle_type(&VehicleType {
+        id: "t1".into(),
+        length: 5.0,
+        accel: 5.0,
+        decel: 10.0,
+        speed_dev: Some(0.0),
+    })
+    .unwrap();
     // netgenerate names fringe edges like "left0A0"; find one that leaves and one that enters.
     let lanes = sim.lane_ids().unwrap();
     let edges: Vec<String> = lanes.iter().filter(|l| !l.starts_with(':')).map(|l| sim.lane_edge(l).unwrap()).collect();

@@ -54,7 +54,10 @@ pub fn entries(plugins: &[String], checkpoints: &[String]) -> Result<Vec<Entry>>
             _ => (None, c.as_str()),
         };
         let target = match label {
-            Some(l) => out.iter_mut().find(|e| e.label == l).with_context(|| format!("--checkpoint {c}: no --plugin labelled {l}"))?,
+            Some(l) => out
+                .iter_mut()
+                .find(|e| e.label == l)
+                .with_context(|| format!("--checkpoint {c}: no --plugin labelled {l}"))?,
             None if out.len() == 1 => &mut out[0],
             None => bail!("--checkpoint {c}: with several plugins, write --checkpoint LABEL=DIR"),
         };
@@ -134,8 +137,15 @@ pub fn evaluate_entries_with(
     estimator: Option<EstimatorSection>,
 ) -> Result<Report> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let mut sink = JsonlSink::create(&out.join("events.jsonl")).with_context(|| format!("writing to {}", out.display()))?;
-    sink.write(&RunStart { command, network: &env.scenario().name, seed, budget, controllers: entries.iter().map(|e| e.label.clone()).collect() })?;
+    let mut sink =
+        JsonlSink::create(&out.join("events.jsonl")).with_context(|| format!("writing to {}", out.display()))?;
+    sink.write(&RunStart {
+        command,
+        network: &env.scenario().name,
+        seed,
+        budget,
+        controllers: entries.iter().map(|e| e.label.clone()).collect(),
+    })?;
     let n_groups = env.scenario().evaluation_groups().count() as u64;
     let per_episode = decisions_per_window() * budget.windows() as u64;
     let network = env.scenario().name.clone();
@@ -148,13 +158,20 @@ pub fn evaluate_entries_with(
         let bar = progress(n_groups * u64::from(budget.rollouts) * per_episode, &e.label);
         let started = Instant::now();
         let mut log_error = None;
-        let groups = evaluate(env, &mut controller, seed, budget, || bar.inc(1), |g| {
-            bar.set_message(format!("group {} {}", g.index, g.name));
-            let rec = GroupDone { controller: &e.label, group: g, rss_mb: host::memory_mb().map(|m| m.0) };
-            if let Err(err) = sink.write(&rec) {
-                log_error.get_or_insert(err);
-            }
-        })
+        let groups = evaluate(
+            env,
+            &mut controller,
+            seed,
+            budget,
+            || bar.inc(1),
+            |g| {
+                bar.set_message(format!("group {} {}", g.index, g.name));
+                let rec = GroupDone { controller: &e.label, group: g, rss_mb: host::memory_mb().map(|m| m.0) };
+                if let Err(err) = sink.write(&rec) {
+                    log_error.get_or_insert(err);
+                }
+            },
+        )
         .with_context(|| format!("evaluating `{}`", e.label))?;
         bar.finish_and_clear();
         if let Some(err) = log_error {

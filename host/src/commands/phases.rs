@@ -57,7 +57,12 @@ impl PhaseObserver for Progress {
         self.bar.inc(1);
     }
     fn episode(&mut self, row: &PhaseRow) -> Result<()> {
-        let top = row.weights.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(k, w)| format!("w{}={:.2}", k + 1, w));
+        let top = row
+            .weights
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(k, w)| format!("w{}={:.2}", k + 1, w));
         self.bar.set_message(format!(
             "episode {} queue {:.1} r_cb {:.3e} {}",
             row.episode,
@@ -89,30 +94,48 @@ pub fn run(r: &PhaseRequest) -> Result<PathBuf> {
     };
     if let Some(s) = &saved {
         if s.phase != r.phase {
-            bail!("cannot resume: that folder holds phase {}, this command is phase {}", s.phase.name(), r.phase.name());
+            bail!(
+                "cannot resume: that folder holds phase {}, this command is phase {}",
+                s.phase.name(),
+                r.phase.name()
+            );
         }
     }
     // The controller: the plugin and the checkpoint it starts from.
     let controller_from = match (r.controller_from, &saved) {
-        (Some(p), _) => resolve_checkpoint(p).with_context(|| format!("phase {} needs a Phase I checkpoint", r.phase.name()))?,
+        (Some(p), _) => {
+            resolve_checkpoint(p).with_context(|| format!("phase {} needs a Phase I checkpoint", r.phase.name()))?
+        }
         (None, Some(s)) => PathBuf::from(&s.controller_from),
-        (None, None) => bail!("phase {} starts from a trained controller: give --controller-from DIR (a Phase I `host train` folder)", r.phase.name()),
+        (None, None) => bail!(
+            "phase {} starts from a trained controller: give --controller-from DIR (a Phase I `host train` folder)",
+            r.phase.name()
+        ),
     };
     let phase1 = read_train_spec(&controller_from);
     let plugin_arg = match (r.plugin, &saved, &phase1) {
         (Some(p), _, _) => p.to_string(),
         (None, Some(s), _) => s.plugin_path.clone(),
         (None, None, Some(t)) => t.plugin_path.clone(),
-        (None, None, None) => bail!("--plugin is required ({} has no train.json to take it from)", controller_from.display()),
+        (None, None, None) => {
+            bail!("--plugin is required ({} has no train.json to take it from)", controller_from.display())
+        }
     };
     let (lib, config) = parse_plugin_arg(&plugin_arg).open()?;
     if !lib.manifest.learns {
         bail!("`{}` does not learn; Phases II and III are for learning controllers", lib.name());
     }
-    let config = config.or_else(|| saved.as_ref().map(|s| s.config.clone())).or_else(|| phase1.as_ref().map(|t| t.config.clone())).unwrap_or_default();
+    let config = config
+        .or_else(|| saved.as_ref().map(|s| s.config.clone()))
+        .or_else(|| phase1.as_ref().map(|t| t.config.clone()))
+        .unwrap_or_default();
     let env_text = match read_text(r.env_config, "--env-config")? {
         Some(t) => t,
-        None => saved.as_ref().map(|s| s.env_config.clone()).or_else(|| phase1.as_ref().map(|t| t.env_config.clone())).unwrap_or_default(),
+        None => saved
+            .as_ref()
+            .map(|s| s.env_config.clone())
+            .or_else(|| phase1.as_ref().map(|t| t.env_config.clone()))
+            .unwrap_or_default(),
     };
     let mut scenario = host::scenario::load(r.network, r.demand_dir)?;
     if !env_text.is_empty() {
@@ -141,8 +164,18 @@ pub fn run(r: &PhaseRequest) -> Result<PathBuf> {
         (Some(b), _) => b.to_string(),
         (None, Some(s)) if !s.backbone_path.is_empty() => s.backbone_path.clone(),
         _ => {
-            let from_ii = estimator_from.as_ref().and_then(|d| read_spec(d).ok()).map(|s| s.backbone_path).filter(|p| !p.is_empty());
-            from_ii.unwrap_or_else(|| if matches!(env.spec().layout, plugin_api::Layout::Grid { .. }) { "cnn".into() } else { "gcn".into() })
+            let from_ii = estimator_from
+                .as_ref()
+                .and_then(|d| read_spec(d).ok())
+                .map(|s| s.backbone_path)
+                .filter(|p| !p.is_empty());
+            from_ii.unwrap_or_else(|| {
+                if matches!(env.spec().layout, plugin_api::Layout::Grid { .. }) {
+                    "cnn".into()
+                } else {
+                    "gcn".into()
+                }
+            })
         }
     };
     let mut backbone_lib: Option<(PluginLibrary, String)> = None;
@@ -154,7 +187,8 @@ pub fn run(r: &PhaseRequest) -> Result<PathBuf> {
     }
     let episodes = match (r.episodes, r.budget, &saved) {
         (Some(e), _, _) => e,
-        (None, Some(b), _) => phases::budget_episodes(r.phase, b).with_context(|| format!("unknown budget {b:?}; use smoke, quick or paper"))?,
+        (None, Some(b), _) => phases::budget_episodes(r.phase, b)
+            .with_context(|| format!("unknown budget {b:?}; use smoke, quick or paper"))?,
         (None, None, Some(s)) => s.episodes,
         (None, None, None) => phases::budget_episodes(r.phase, "quick").unwrap_or(40),
     };
@@ -189,9 +223,10 @@ pub fn run(r: &PhaseRequest) -> Result<PathBuf> {
     let mut estimator = match &backbone_lib {
         Some((blib, bconfig)) => {
             let input = est_config.backbone_input(env.spec())?;
-            let backbone = blib
-                .backbone(env.spec(), &input, bconfig, derive(r.seed, Stream::PluginInit, &[1]))
-                .with_context(|| format!("creating estimator backbone `{}` from {}", blib.name(), blib.path.display()))?;
+            let backbone =
+                blib.backbone(env.spec(), &input, bconfig, derive(r.seed, Stream::PluginInit, &[1])).with_context(
+                    || format!("creating estimator backbone `{}` from {}", blib.name(), blib.path.display()),
+                )?;
             Some(Estimator::new(backbone, est_config.clone(), env.spec()))
         }
         None => None,
@@ -237,7 +272,8 @@ pub fn run(r: &PhaseRequest) -> Result<PathBuf> {
     let k = env.scenario().training_groups.len() as u64;
     let bar = progress((episodes - start) * decisions_per_window() * k, &format!("{} {}", spec.plugin, r.phase.name()));
     let mut obs = Progress { bar, sink };
-    let rows = run_phase(&mut env, &mut controller, estimator.as_mut(), &spec, &dir, start, r.checkpoint_every, &mut obs)?;
+    let rows =
+        run_phase(&mut env, &mut controller, estimator.as_mut(), &spec, &dir, start, r.checkpoint_every, &mut obs)?;
     obs.bar.finish_and_clear();
     if let (Some(first), Some(last)) = (rows.iter().find(|x| x.episode == start + 1), rows.last()) {
         eprintln!(

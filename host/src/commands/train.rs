@@ -8,7 +8,8 @@ use host::plugin::PluginLibrary;
 use host::records::{JsonlSink, Record, RecordSink};
 use host::rollout::decisions_per_window;
 use host::train::{
-    budget_episodes, check_resume, load_into, make_controller, resolve_checkpoint, train, CurveRow, TrainObserver, TrainSpec,
+    budget_episodes, check_resume, load_into, make_controller, resolve_checkpoint, train, CurveRow, TrainObserver,
+    TrainSpec,
 };
 
 use host::phases::Phase;
@@ -58,7 +59,8 @@ impl TrainObserver for Progress {
         self.bar.inc(1);
     }
     fn episode(&mut self, row: &CurveRow, stats: &[(String, f64)]) -> Result<()> {
-        self.bar.set_message(format!("episode {} queue {:.1} speed {:.2}", row.episode, row.mean_queue, row.mean_speed));
+        self.bar
+            .set_message(format!("episode {} queue {:.1} speed {:.2}", row.episode, row.mean_queue, row.mean_speed));
         self.first.get_or_insert_with(|| row.clone());
         self.sink.write(&EpisodeDone { row, stats, rss_mb: host::memory_mb().map(|m| m.0) })?;
         Ok(())
@@ -73,7 +75,9 @@ fn target_episodes(r: &TrainRequest, per_episode: u64, saved: Option<u64>) -> Re
         return Ok(s.div_ceil(per_episode));
     }
     match (r.budget, saved) {
-        (Some(b), _) => budget_episodes(b, per_episode).with_context(|| format!("unknown budget {b:?}; use smoke, quick or paper")),
+        (Some(b), _) => {
+            budget_episodes(b, per_episode).with_context(|| format!("unknown budget {b:?}; use smoke, quick or paper"))
+        }
         (None, Some(e)) => Ok(e),
         (None, None) => Ok(budget_episodes("quick", per_episode).unwrap_or(120)),
     }
@@ -87,7 +91,8 @@ pub fn run(r: &TrainRequest) -> Result<PathBuf> {
     let saved: Option<TrainSpec> = match &r.resume {
         Some(dir) => {
             let p = dir.join("train.json");
-            let text = std::fs::read_to_string(&p).with_context(|| format!("--resume {}: reading {}", dir.display(), p.display()))?;
+            let text = std::fs::read_to_string(&p)
+                .with_context(|| format!("--resume {}: reading {}", dir.display(), p.display()))?;
             Some(serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?)
         }
         None => None,
@@ -111,7 +116,11 @@ pub fn run(r: &TrainRequest) -> Result<PathBuf> {
         scenario.apply_env_config(&env_text).map_err(|e| anyhow::anyhow!("environment config: {e}"))?;
     }
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
-    let windows = if r.windows.is_empty() { saved.as_ref().map(|s| s.windows.clone()).unwrap_or_default() } else { r.windows.clone() };
+    let windows = if r.windows.is_empty() {
+        saved.as_ref().map(|s| s.windows.clone()).unwrap_or_default()
+    } else {
+        r.windows.clone()
+    };
     let n_windows = if windows.is_empty() { env.scenario().training_groups.len() } else { windows.len() };
     let per_episode = decisions_per_window() * n_windows as u64;
     let episodes = target_episodes(r, per_episode, saved.as_ref().map(|s| s.episodes))?;
@@ -145,7 +154,11 @@ pub fn run(r: &TrainRequest) -> Result<PathBuf> {
         }
         None => {
             if dir.join("train.json").exists() {
-                bail!("{} already holds a training run; continue it with --resume {} or choose another --out", dir.display(), dir.display());
+                bail!(
+                    "{} already holds a training run; continue it with --resume {} or choose another --out",
+                    dir.display(),
+                    dir.display()
+                );
             }
             0
         }
@@ -192,16 +205,22 @@ pub fn run_learning(
     ablation: bool,
     eval: EvalBudget,
 ) -> Result<()> {
-    let (network, demand_dir, seed, budget_name) = (c.network.as_str(), c.demand_dir.as_deref(), c.seed, c.budget.as_str());
+    let (network, demand_dir, seed, budget_name) =
+        (c.network.as_str(), c.demand_dir.as_deref(), c.seed, c.budget.as_str());
     // Fail on a bad estimator config before hours of Phase I.
     if let Some(p) = &est.estimator_config {
         let text = std::fs::read_to_string(p).with_context(|| format!("reading --estimator-config {}", p.display()))?;
-        host::estimator::EstimatorConfig::parse(&text).with_context(|| format!("--estimator-config {}", p.display()))?;
+        host::estimator::EstimatorConfig::parse(&text)
+            .with_context(|| format!("--estimator-config {}", p.display()))?;
     }
     if let Some(b) = &est.estimator {
         let (blib, _) = parse_plugin_arg(b).open().with_context(|| format!("--estimator {b}"))?;
         if blib.manifest.kind != plugin_api::PluginKind::EstimatorBackbone {
-            bail!("--estimator {b}: `{}` is a {} plugin, not an estimator backbone (use cnn or gcn)", blib.name(), host::plugin::kind_name(blib.manifest.kind));
+            bail!(
+                "--estimator {b}: `{}` is a {} plugin, not an estimator backbone (use cnn or gcn)",
+                blib.name(),
+                host::plugin::kind_name(blib.manifest.kind)
+            );
         }
     }
     let phase1 = common_out.join("phase1");
@@ -242,17 +261,31 @@ pub fn run_learning(
     };
     let dir2 = phase(Phase::Estimator, common_out.join("phase2"), None)?;
     let dir3 = phase(Phase::Robust, common_out.join("phase3"), Some(&dir2))?;
-    let dir_ab = if ablation { Some(phase(Phase::RandomMixture, common_out.join("ablation-random-mixture"), None)?) } else { None };
+    let dir_ab = if ablation {
+        Some(phase(Phase::RandomMixture, common_out.join("ablation-random-mixture"), None)?)
+    } else {
+        None
+    };
 
     let scenario = host::scenario::load_with(network, demand_dir, c.env_config.as_deref())?;
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
     let spec: TrainSpec = serde_json::from_str(&std::fs::read_to_string(dir1.join("train.json"))?)?;
     let mut entries = vec![
-        Entry::new(format!("{} (Phase I)", lib.name()), lib.clone(), spec.config.clone(), Some(resolve_checkpoint(&dir1)?)),
+        Entry::new(
+            format!("{} (Phase I)", lib.name()),
+            lib.clone(),
+            spec.config.clone(),
+            Some(resolve_checkpoint(&dir1)?),
+        ),
         Entry::new(format!("{} (DR)", lib.name()), lib.clone(), spec.config.clone(), Some(resolve_checkpoint(&dir3)?)),
     ];
     if let Some(d) = &dir_ab {
-        entries.push(Entry::new(format!("{} (random mixture)", lib.name()), lib.clone(), spec.config.clone(), Some(resolve_checkpoint(d)?)));
+        entries.push(Entry::new(
+            format!("{} (random mixture)", lib.name()),
+            lib.clone(),
+            spec.config.clone(),
+            Some(resolve_checkpoint(d)?),
+        ));
     }
     let section = estimator_section(&env, &[("II (estimator)", &dir2), ("III (robust)", &dir3)])?;
     let report = evaluate_entries_with("run", &mut env, &entries, seed, eval, budget_name, common_out, section)?;
@@ -273,7 +306,13 @@ fn estimator_section(env: &TrafficEnv, phases: &[(&str, &Path)]) -> Result<Optio
         // The last tenth of the phase, at least one and at most 20 episodes.
         let last = (spec.episodes / 10).clamp(1, 20);
         if let Some((sampled, mean_action)) = host::phases::learned_weights(&rows, last) {
-            out.push(LearnedWeights { phase: name.to_string(), episodes: spec.episodes, last_episodes: last, sampled, mean_action });
+            out.push(LearnedWeights {
+                phase: name.to_string(),
+                episodes: spec.episodes,
+                last_episodes: last,
+                sampled,
+                mean_action,
+            });
         }
     }
     Ok((!out.is_empty()).then_some(EstimatorSection { backbone, groups, phases: out }))

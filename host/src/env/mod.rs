@@ -324,7 +324,10 @@ impl TrafficEnv {
         if !unknown.is_empty() {
             let n = unknown.len();
             unknown.truncate(5);
-            return Err(net_err(format!("{n} demand pair(s) name edges the network does not have: {}", unknown.join("; "))));
+            return Err(net_err(format!(
+                "{n} demand pair(s) name edges the network does not have: {}",
+                unknown.join("; ")
+            )));
         }
         sim.close().doing(|| "closing the inspection run".into())?;
 
@@ -630,7 +633,8 @@ impl TrafficEnv {
         for (i, a) in self.agents.iter().enumerate() {
             let n = a.lanes.len().max(1) as f64;
             win.speed[i] += a.lanes.clone().map(|l| f64::from(run.lane_speed[l])).sum::<f64>() / n;
-            win.density[i] += a.lanes.clone().map(|l| f64::from(run.lane_vehicles[l]) / self.lane_km[l]).sum::<f64>() / n;
+            win.density[i] +=
+                a.lanes.clone().map(|l| f64::from(run.lane_vehicles[l]) / self.lane_km[l]).sum::<f64>() / n;
         }
         win.samples += 1;
         win.cost -= rewards.iter().map(|r: &f32| f64::from(*r)).sum::<f64>();
@@ -659,7 +663,11 @@ impl TrafficEnv {
         let w = std::mem::take(&mut run.window);
         let n = f64::from(w.samples.max(1));
         let per_agent = |v: &[f64]| -> Vec<f32> {
-            if v.is_empty() { vec![0.0; self.agents.len()] } else { v.iter().map(|x| (x / n) as f32).collect() }
+            if v.is_empty() {
+                vec![0.0; self.agents.len()]
+            } else {
+                v.iter().map(|x| (x / n) as f32).collect()
+            }
         };
         Ok(WindowSummary {
             speed: per_agent(&w.speed),

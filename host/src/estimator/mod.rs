@@ -119,7 +119,11 @@ impl EstimatorConfig {
             bail!("speed_norm and density_norm must be positive");
         }
         if self.batch_size == 0 || self.buffer_capacity < self.batch_size {
-            bail!("batch_size ({}) must be at least 1 and at most buffer_capacity ({})", self.batch_size, self.buffer_capacity);
+            bail!(
+                "batch_size ({}) must be at least 1 and at most buffer_capacity ({})",
+                self.batch_size,
+                self.buffer_capacity
+            );
         }
         if self.updates_per_episode == 0 {
             bail!("updates_per_episode must be at least 1");
@@ -160,7 +164,9 @@ impl EstimatorConfig {
                 .speed
                 .iter()
                 .zip(&summary.density)
-                .flat_map(|(v, d)| [(f64::from(*v) / self.speed_norm) as f32, (f64::from(*d) / self.density_norm) as f32])
+                .flat_map(|(v, d)| {
+                    [(f64::from(*v) / self.speed_norm) as f32, (f64::from(*d) / self.density_norm) as f32]
+                })
                 .collect(),
             ObservationKind::ControllerState => {
                 let lanes = spec.agents.iter().map(|a| a.in_lanes.len()).max().unwrap_or(0);
@@ -400,7 +406,8 @@ impl Estimator {
                     grad_ls[j] -= adv * g_ls[j] / batch as f64;
                 }
             }
-            let step = self.backbone.apply_gradient(&states, batch, &grad_logits).context("estimator backbone update")?;
+            let step =
+                self.backbone.apply_gradient(&states, batch, &grad_logits).context("estimator backbone update")?;
             if kind == PolicyKind::LogisticNormal && self.state.config.log_std_lr > 0.0 {
                 let lr = self.state.config.log_std_lr;
                 self.state.adam.step(&mut self.state.log_std, &grad_ls, lr);
@@ -419,7 +426,8 @@ impl Estimator {
 
     /// Writes `backbone.bin` and `estimator.json` into `dir`.
     pub fn save(&self, dir: &Path) -> Result<()> {
-        let bytes = self.backbone.save().with_context(|| format!("saving estimator backbone `{}`", self.backbone.name()))?;
+        let bytes =
+            self.backbone.save().with_context(|| format!("saving estimator backbone `{}`", self.backbone.name()))?;
         networks::write_atomic(&dir.join("backbone.bin"), &bytes)?;
         networks::write_atomic(&dir.join("estimator.json"), serde_json::to_string(&self.state)?.as_bytes())?;
         Ok(())
@@ -428,10 +436,16 @@ impl Estimator {
     /// Loads a checkpoint written by [`Estimator::save`], after checking it fits.
     pub fn load(&mut self, dir: &Path) -> Result<()> {
         let p = dir.join("estimator.json");
-        let state: EstimatorState = serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?)
-            .with_context(|| format!("parsing {}", p.display()))?;
+        let state: EstimatorState =
+            serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?)
+                .with_context(|| format!("parsing {}", p.display()))?;
         if state.backbone != self.backbone.name() {
-            bail!("estimator checkpoint {} is of backbone `{}`, not `{}`", dir.display(), state.backbone, self.backbone.name());
+            bail!(
+                "estimator checkpoint {} is of backbone `{}`, not `{}`",
+                dir.display(),
+                state.backbone,
+                self.backbone.name()
+            );
         }
         if state.network != self.state.network || state.k != self.state.k {
             bail!(
@@ -443,11 +457,18 @@ impl Estimator {
                 self.state.k
             );
         }
-        if state.config.observation != self.state.config.observation || state.config.policy != self.state.config.policy {
-            bail!("estimator checkpoint {} uses another observation or policy than this estimator config", dir.display());
+        if state.config.observation != self.state.config.observation || state.config.policy != self.state.config.policy
+        {
+            bail!(
+                "estimator checkpoint {} uses another observation or policy than this estimator config",
+                dir.display()
+            );
         }
-        let bytes = std::fs::read(dir.join("backbone.bin")).with_context(|| format!("reading {}/backbone.bin", dir.display()))?;
-        self.backbone.load(&bytes).with_context(|| format!("loading {} into `{}`", dir.display(), self.backbone.name()))?;
+        let bytes = std::fs::read(dir.join("backbone.bin"))
+            .with_context(|| format!("reading {}/backbone.bin", dir.display()))?;
+        self.backbone
+            .load(&bytes)
+            .with_context(|| format!("loading {} into `{}`", dir.display(), self.backbone.name()))?;
         // The run's current settings win (a Phase III may use another batch size than Phase II).
         let config = self.state.config.clone();
         self.state = EstimatorState { config, ..state };
@@ -486,7 +507,9 @@ mod tests {
         assert!(EstimatorConfig::parse("init_log_std = 2.0").is_err());
         assert!(EstimatorConfig::parse("temperature = 2.0").unwrap_err().to_string().contains("temperature"));
         assert!(EstimatorConfig::parse("policy = \"softmax\"").is_err());
-        let c = EstimatorConfig::parse("policy = \"dirichlet\"\nobservation = \"controller-state\"\nreward = \"queue\"").unwrap();
+        let c =
+            EstimatorConfig::parse("policy = \"dirichlet\"\nobservation = \"controller-state\"\nreward = \"queue\"")
+                .unwrap();
         assert_eq!(c.policy, PolicyKind::Dirichlet);
         // The shipped schema parses to the defaults.
         assert_eq!(EstimatorConfig::parse(CONFIG_SCHEMA).unwrap(), EstimatorConfig::default());

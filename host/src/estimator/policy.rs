@@ -116,7 +116,11 @@ pub fn sample(kind: PolicyKind, logits: &[f64], log_std: &[f64], rng: &mut ChaCh
                 .map(|&a| Gamma::new(a, 1.0).map(|d| d.sample(rng)).unwrap_or(0.0).max(1e-300))
                 .collect();
             let s: f64 = g.iter().sum();
-            let w: Vec<f64> = if s > 0.0 && s.is_finite() { g.iter().map(|x| x / s).collect() } else { vec![1.0 / g.len() as f64; g.len()] };
+            let w: Vec<f64> = if s > 0.0 && s.is_finite() {
+                g.iter().map(|x| x / s).collect()
+            } else {
+                vec![1.0 / g.len() as f64; g.len()]
+            };
             Sample { action: w.clone(), weights: w }
         }
     }

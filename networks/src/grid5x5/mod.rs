@@ -94,7 +94,8 @@ fn nodes_xml() -> String {
     for r in 0..N {
         for c in 0..N {
             let (x, y) = (SPACING * c as f64, SPACING * r as f64);
-            let _ = writeln!(s, "  <node id=\"{}\" x=\"{x:.2}\" y=\"{y:.2}\" type=\"traffic_light\"/>", signal_id(r, c));
+            let _ =
+                writeln!(s, "  <node id=\"{}\" x=\"{x:.2}\" y=\"{y:.2}\" type=\"traffic_light\"/>", signal_id(r, c));
         }
     }
     for (id, x, y) in boundary_nodes() {
@@ -120,9 +121,14 @@ fn edges_xml() -> String {
                 let other = neighbour_node(r, c, d);
                 let ty = if matches!(d, Dir::East | Dir::West) { "a" } else { "b" };
                 // Each signal writes its outgoing edges, and the incoming ones from boundary nodes.
-                let _ = writeln!(s, "  <edge id=\"{}\" from=\"{me}\" to=\"{other}\" type=\"{ty}\"/>", edge(&me, &other));
+                let _ =
+                    writeln!(s, "  <edge id=\"{}\" from=\"{me}\" to=\"{other}\" type=\"{ty}\"/>", edge(&me, &other));
                 if other.starts_with("np") {
-                    let _ = writeln!(s, "  <edge id=\"{}\" from=\"{other}\" to=\"{me}\" type=\"{ty}\"/>", edge(&other, &me));
+                    let _ = writeln!(
+                        s,
+                        "  <edge id=\"{}\" from=\"{other}\" to=\"{me}\" type=\"{ty}\"/>",
+                        edge(&other, &me)
+                    );
                 }
             }
         }
@@ -215,15 +221,15 @@ pub fn generate_into(dir: &Path, netconvert: &Path) -> Result<PathBuf, NetworkEr
         write_atomic(&path, text.as_bytes()).map_err(|e| NetworkError::Io { path, source: e })?;
     }
     let config = dir.join("grid5x5.netccfg");
-    let out = Command::new(netconvert)
-        .arg("-c")
-        .arg("grid5x5.netccfg")
-        .current_dir(dir)
-        .output()
-        .map_err(|e| NetworkError::Netconvert { config: config.clone(), message: format!("{}: {e}", netconvert.display()) })?;
+    let out = Command::new(netconvert).arg("-c").arg("grid5x5.netccfg").current_dir(dir).output().map_err(|e| {
+        NetworkError::Netconvert { config: config.clone(), message: format!("{}: {e}", netconvert.display()) }
+    })?;
     let net = dir.join("grid5x5.net.xml");
     if !out.status.success() || !net.exists() {
-        return Err(NetworkError::Netconvert { config, message: String::from_utf8_lossy(&out.stderr).trim().to_string() });
+        return Err(NetworkError::Netconvert {
+            config,
+            message: String::from_utf8_lossy(&out.stderr).trim().to_string(),
+        });
     }
     Ok(net)
 }
@@ -262,11 +268,8 @@ pub fn signals() -> Vec<SignalSpec> {
     let mut v = Vec::new();
     for r in 0..N {
         for c in 0..N {
-            let neighbours = Dir::ALL
-                .iter()
-                .map(|d| neighbour_node(r, c, *d))
-                .filter(|n| n.starts_with("nt"))
-                .collect();
+            let neighbours =
+                Dir::ALL.iter().map(|d| neighbour_node(r, c, *d)).filter(|n| n.starts_with("nt")).collect();
             v.push(SignalSpec {
                 id: signal_id(r, c),
                 phases: PHASES.iter().map(|s| s.to_string()).collect(),

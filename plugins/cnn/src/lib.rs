@@ -3,7 +3,9 @@
 //! conv 32 (3×3, same) → conv 64 (3×3, valid) → FC 128 → K logits, ReLU between, Glorot-uniform
 //! weights and zero biases (the authors' GaussianCNNACPolicy trunk and mean head). See README.md.
 use plugin_api::{export_backbone, parse_config, BackboneSpec, EnvSpec, Manifest, PluginError};
-use rl_common::backbone::{glorot, grid_cells, Network, NetworkPlugin, OptimSettings, OptimizerChoice, TrainedBackbone};
+use rl_common::backbone::{
+    glorot, grid_cells, Network, NetworkPlugin, OptimSettings, OptimizerChoice, TrainedBackbone,
+};
 use rl_common::device::{self, DeviceChoice};
 use rl_common::nn::{init_rng, Params};
 use serde::Deserialize;
@@ -93,7 +95,12 @@ impl NetworkPlugin for CnnNet {
         )
     }
 
-    fn build(spec: &EnvSpec, input: &BackboneSpec, config: &str, seed: u64) -> Result<TrainedBackbone<Self>, PluginError> {
+    fn build(
+        spec: &EnvSpec,
+        input: &BackboneSpec,
+        config: &str,
+        seed: u64,
+    ) -> Result<TrainedBackbone<Self>, PluginError> {
         let cfg: Config = parse_config(config)?;
         cfg.optim().check()?;
         for (name, v) in [("conv1", cfg.conv1), ("conv2", cfg.conv2), ("fc", cfg.fc), ("threads", cfg.threads)] {
@@ -103,7 +110,9 @@ impl NetworkPlugin for CnnNet {
         }
         let (rows, cols, cells) = grid_cells(spec)?;
         if rows < 3 || cols < 3 {
-            return Err(PluginError::incompatible(format!("a {rows}x{cols} grid is too small for the valid 3x3 convolution (needs 3x3)")));
+            return Err(PluginError::incompatible(format!(
+                "a {rows}x{cols} grid is too small for the valid 3x3 convolution (needs 3x3)"
+            )));
         }
         if input.features_per_node == 0 || input.outputs == 0 {
             return Err(PluginError::incompatible("needs at least one feature per node and one output"));

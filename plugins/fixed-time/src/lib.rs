@@ -115,7 +115,10 @@ impl ControllerPlugin for FixedTime {
             let n = agent.n_actions() as u32;
             let cycle: Vec<u32> = if cfg.cycle.is_empty() { (0..n).collect() } else { cfg.cycle.clone() };
             if let Some(bad) = cycle.iter().find(|&&a| a >= n) {
-                return Err(PluginError::config(format!("cycle action {bad} does not exist at {} ({n} actions)", agent.id)));
+                return Err(PluginError::config(format!(
+                    "cycle action {bad} does not exist at {} ({n} actions)",
+                    agent.id
+                )));
             }
             if cfg.green_s.len() != 1 && cfg.green_s.len() != cycle.len() {
                 return Err(PluginError::config(format!(

@@ -111,7 +111,12 @@ impl NetworkPlugin for GcnNet {
         )
     }
 
-    fn build(spec: &EnvSpec, input: &BackboneSpec, config: &str, seed: u64) -> Result<TrainedBackbone<Self>, PluginError> {
+    fn build(
+        spec: &EnvSpec,
+        input: &BackboneSpec,
+        config: &str,
+        seed: u64,
+    ) -> Result<TrainedBackbone<Self>, PluginError> {
         let cfg: Config = parse_config(config)?;
         let optim = OptimSettings {
             optimizer: cfg.optimizer,
@@ -135,7 +140,9 @@ impl NetworkPlugin for GcnNet {
         let f = i64::from(input.features_per_node);
         let k = i64::from(input.outputs);
         let (g1, g2, fc) = (cfg.gcn1 as i64, cfg.gcn2 as i64, cfg.fc as i64);
-        let adj = Tensor::from_slice(&normalized_adjacency(n, &spec_edges(spec))).reshape([n as i64, n as i64]).to_device(device);
+        let adj = Tensor::from_slice(&normalized_adjacency(n, &spec_edges(spec)))
+            .reshape([n as i64, n as i64])
+            .to_device(device);
         let mut params = Params::default();
         let zeros = |m: i64| Tensor::zeros([m], (Kind::Float, device));
         let net = GcnNet {

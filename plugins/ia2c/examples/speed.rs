@@ -21,7 +21,10 @@ fn main() {
             agents.push(a);
         }
     }
-    let spec = testing::spec(agents, &[features::WAVE, features::WAIT, features::VEHICLES, features::QUEUE, features::LANE_QUEUE]);
+    let spec = testing::spec(
+        agents,
+        &[features::WAVE, features::WAIT, features::VEHICLES, features::QUEUE, features::LANE_QUEUE],
+    );
     let mut obs = testing::observation(&spec);
     for (i, x) in obs.lanes.iter_mut().enumerate() {
         *x = (i % 7) as f32 * 0.1;
@@ -42,5 +45,10 @@ fn main() {
         c.end_window().expect("update");
         upd += t.elapsed().as_secs_f64();
     }
-    println!("per decision: {:.0} us; per window update: {:.1} ms; per 6600 s episode: {:.2} s", act / 360.0 * 1e6, upd / 3.0 * 1e3, (act / 3.0 + upd / 3.0) * 11.0);
+    println!(
+        "per decision: {:.0} us; per window update: {:.1} ms; per 6600 s episode: {:.2} s",
+        act / 360.0 * 1e6,
+        upd / 3.0 * 1e3,
+        (act / 3.0 + upd / 3.0) * 11.0
+    );
 }

@@ -13,8 +13,8 @@
 //! evaluation is greedy. The replay buffer and ε's position are part of the checkpoint, so a
 //! resumed run continues exactly.
 use plugin_api::{
-    config, parse_config, ActMode, Controller, ControllerPlugin, EnvSpec, Manifest, Observation, PluginError, PluginKind, Stat,
-    UpdateReport,
+    config, parse_config, ActMode, Controller, ControllerPlugin, EnvSpec, Manifest, Observation, PluginError,
+    PluginKind, Stat, UpdateReport,
 };
 use rand::seq::index::sample;
 use rand::{Rng, SeedableRng};
@@ -92,7 +92,9 @@ impl Config {
         config::check(self.batch_size >= 1 && self.buffer_size >= self.batch_size, || {
             format!("need 1 <= batch_size ({}) <= buffer_size ({})", self.batch_size, self.buffer_size)
         })?;
-        config::check((0.0..=1.0).contains(&self.epsilon_init) && (0.0..=1.0).contains(&self.epsilon_min), || "epsilons must be in [0, 1]".into())?;
+        config::check((0.0..=1.0).contains(&self.epsilon_init) && (0.0..=1.0).contains(&self.epsilon_min), || {
+            "epsilons must be in [0, 1]".into()
+        })?;
         config::check(self.epsilon_decay_steps >= 1, || "epsilon_decay_steps must be at least 1".into())
     }
 
@@ -149,8 +151,13 @@ impl Replay {
     /// A minibatch with indices drawn per agent: (s, a, r, s', done), each `[A, B, ·]`.
     fn minibatch(&self, batch: usize, rng: &mut ChaCha8Rng, device: Device) -> [Tensor; 5] {
         let (n, d) = (self.agents, self.dim);
-        let (mut s, mut a, mut r, mut s2, mut done) =
-            (Vec::with_capacity(n * batch * d), Vec::with_capacity(n * batch), Vec::with_capacity(n * batch), Vec::with_capacity(n * batch * d), Vec::with_capacity(n * batch));
+        let (mut s, mut a, mut r, mut s2, mut done) = (
+            Vec::with_capacity(n * batch * d),
+            Vec::with_capacity(n * batch),
+            Vec::with_capacity(n * batch),
+            Vec::with_capacity(n * batch * d),
+            Vec::with_capacity(n * batch),
+        );
         for k in 0..n {
             for i in sample(rng, self.len, batch).into_iter() {
                 let row = (i * n + k) * d;
@@ -244,11 +251,16 @@ impl Controller for IqlLr {
 
     fn act(&mut self, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
         if obs.n_agents() != self.layout.n_agents {
-            return Err(PluginError::incompatible(format!("observation has {} agents, the controller {}", obs.n_agents(), self.layout.n_agents)));
+            return Err(PluginError::incompatible(format!(
+                "observation has {} agents, the controller {}",
+                obs.n_agents(),
+                self.layout.n_agents
+            )));
         }
         let s = self.state(obs);
         let (n, d) = (self.layout.n_agents, self.dim());
-        let q = tch::no_grad(|| self.q(&Tensor::from_slice(&s).reshape([n as i64, 1, d as i64]).to_device(self.device)));
+        let q =
+            tch::no_grad(|| self.q(&Tensor::from_slice(&s).reshape([n as i64, 1, d as i64]).to_device(self.device)));
         let q: Vec<f32> = Vec::try_from(q.to_device(Device::Cpu).flatten(0, -1)).unwrap_or_default();
         let k = self.layout.max_actions;
         let training = mode == ActMode::Train && !self.frozen;
@@ -335,10 +347,13 @@ impl Controller for IqlLr {
         let get_f = |k: &str| -> Result<Vec<f32>, PluginError> {
             Vec::<f32>::try_from(checkpoint::tensor(&named, k)?).map_err(|e| PluginError::checkpoint(e.to_string()))
         };
-        let num = |k: &str| meta.get(k).and_then(|v| v.as_u64()).ok_or_else(|| PluginError::checkpoint(format!("checkpoint lacks {k}")));
+        let num = |k: &str| {
+            meta.get(k).and_then(|v| v.as_u64()).ok_or_else(|| PluginError::checkpoint(format!("checkpoint lacks {k}")))
+        };
         let r = &mut self.replay;
         let (s, s2, rr, done) = (get_f("replay.s")?, get_f("replay.s2")?, get_f("replay.r")?, get_f("replay.done")?);
-        let a = Vec::<i64>::try_from(checkpoint::tensor(&named, "replay.a")?).map_err(|e| PluginError::checkpoint(e.to_string()))?;
+        let a = Vec::<i64>::try_from(checkpoint::tensor(&named, "replay.a")?)
+            .map_err(|e| PluginError::checkpoint(e.to_string()))?;
         if s.len() != r.s.len() || a.len() != r.a.len() || done.len() != r.done.len() {
             return Err(PluginError::checkpoint("replay buffer of another size (buffer_size differs)"));
         }
@@ -387,7 +402,8 @@ impl ControllerPlugin for IqlLr {
             wave
         };
         let w = params.add("q.w", w0);
-        let b = params.add("q.b", Tensor::zeros([layout.n_agents as i64, layout.max_actions as i64], (Kind::Float, device)));
+        let b = params
+            .add("q.b", Tensor::zeros([layout.n_agents as i64, layout.max_actions as i64], (Kind::Float, device)));
         let mask = action_mask(&layout.n_actions, layout.max_actions, device);
         let opt = AdamTf1::new(&params.tensors, cfg.lr, cfg.adam_epsilon);
         let replay = Replay::new(cfg.buffer_size, layout.n_agents, d);
@@ -445,7 +461,8 @@ mod tests {
         // every s. Transition r = 0.5, not done: target = 0.5 + 0.9 * max(1, 3) = 3.2; taking
         // action 0, Q = 1, so the loss is (1 - 3.2)^2 = 4.84.
         let (spec, obs) = one_agent();
-        let mut c = IqlLr::create(&spec, "gamma = 0.9\nbatch_size = 1\nbuffer_size = 1\nupdate_every = 1000", 0).unwrap();
+        let mut c =
+            IqlLr::create(&spec, "gamma = 0.9\nbatch_size = 1\nbuffer_size = 1\nupdate_every = 1000", 0).unwrap();
         tch::no_grad(|| {
             let _ = c.w.shallow_clone().zero_();
             c.b.shallow_clone().copy_(&Tensor::from_slice(&[1.0f32, 3.0]).reshape([1, 2]));

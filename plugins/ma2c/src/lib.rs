@@ -88,7 +88,9 @@ impl Config {
             threads: self.threads,
             layers: &[("fc_wave", self.fc_wave), ("fc_fp", self.fc_fp), ("fc_wait", self.fc_wait), ("lstm", self.lstm)],
         })?;
-        config::check((0.0..=1.0).contains(&self.coop_gamma), || format!("coop_gamma = {} must be in [0, 1]", self.coop_gamma))?;
+        config::check((0.0..=1.0).contains(&self.coop_gamma), || {
+            format!("coop_gamma = {} must be in [0, 1]", self.coop_gamma)
+        })?;
         self.a2c().check()
     }
 }
@@ -100,7 +102,8 @@ pub fn manifest() -> Manifest {
         version: env!("CARGO_PKG_VERSION").into(),
         description: "multi-agent A2C: neighbour policy fingerprints and spatially discounted waves and rewards".into(),
         learns: true,
-        needs: vec!["lane feature: wave".into(), "neighbour lists".into(), "lane feature: wait (optional)".into()].into(),
+        needs: vec!["lane feature: wave".into(), "neighbour lists".into(), "lane feature: wait (optional)".into()]
+            .into(),
         config_schema: CONFIG_SCHEMA.into(),
     }
 }

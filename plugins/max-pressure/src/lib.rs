@@ -72,7 +72,12 @@ pub fn lane_pressures(agent: &AgentSpec, in_queue: &[f32], out_queue: &[f32]) ->
                 .served_in_lanes(action)
                 .into_iter()
                 .map(|lane| {
-                    let outs: Vec<f32> = agent.links.iter().filter(|l| l.in_lane as usize == lane).map(|l| out_queue[l.out_lane as usize]).collect();
+                    let outs: Vec<f32> = agent
+                        .links
+                        .iter()
+                        .filter(|l| l.in_lane as usize == lane)
+                        .map(|l| out_queue[l.out_lane as usize])
+                        .collect();
                     in_queue[lane] - outs.iter().sum::<f32>() / outs.len().max(1) as f32
                 })
                 .sum()

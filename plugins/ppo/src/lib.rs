@@ -89,11 +89,19 @@ impl Config {
             reward_norm: self.reward_norm,
             reward_clip: self.reward_clip,
             threads: self.threads,
-            layers: &[("fc_wave", self.fc_wave), ("fc_wait", self.fc_wait), ("lstm", self.lstm), ("epochs", self.epochs), ("minibatches", self.minibatches)],
+            layers: &[
+                ("fc_wave", self.fc_wave),
+                ("fc_wait", self.fc_wait),
+                ("lstm", self.lstm),
+                ("epochs", self.epochs),
+                ("minibatches", self.minibatches),
+            ],
         })?;
         check_loss_weights(self.value_coef, self.entropy_coef)?;
         config::check(self.adam_epsilon > 0.0, || "adam_epsilon must be positive".into())?;
-        config::check(self.clip_ratio > 0.0 && self.clip_ratio < 1.0, || format!("clip_ratio = {} must be in (0, 1)", self.clip_ratio))?;
+        config::check(self.clip_ratio > 0.0 && self.clip_ratio < 1.0, || {
+            format!("clip_ratio = {} must be in (0, 1)", self.clip_ratio)
+        })?;
         match self.gae_lambda {
             Some(l) => config::check((0.0..=1.0).contains(&l), || format!("gae_lambda = {l} must be in [0, 1]")),
             None => Ok(()),
@@ -107,7 +115,12 @@ pub struct PpoLearner {
 }
 
 /// Returns and advantages `[A][T]` of a rollout: n-step (A = R − V) or GAE(λ).
-pub fn targets(rollout: &Rollout, bootstrap: &[f32], gamma: f32, lambda: Option<f32>) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
+pub fn targets(
+    rollout: &Rollout,
+    bootstrap: &[f32],
+    gamma: f32,
+    lambda: Option<f32>,
+) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
     let (mut rets, mut advs) = (Vec::new(), Vec::new());
     for (a, &boot) in bootstrap.iter().enumerate() {
         let (r, v) = (rollout.agent_rewards(a), rollout.agent_values(a));
@@ -157,7 +170,13 @@ pub fn ppo_terms(
 }
 
 impl Learner for PpoLearner {
-    fn update(&mut self, model: &mut ActorCritic, rollout: &Rollout, bootstrap: &[f32], rng: &mut ChaCha8Rng) -> Result<UpdateReport, PluginError> {
+    fn update(
+        &mut self,
+        model: &mut ActorCritic,
+        rollout: &Rollout,
+        bootstrap: &[f32],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<UpdateReport, PluginError> {
         let (Some(s_pi), Some(s_v)) = (&rollout.start_pi, &rollout.start_v) else {
             return Err(PluginError::other("rollout without its starting LSTM state"));
         };
@@ -189,23 +208,52 @@ impl Learner for PpoLearner {
             }
             for &k in &order {
                 let (a, b) = chunks[k];
-                let (sp, sv) = if a == 0 { (s_pi, s_v) } else { (&rollout.step_states[a].0, &rollout.step_states[a].1) };
+                let (sp, sv) =
+                    if a == 0 { (s_pi, s_v) } else { (&rollout.step_states[a].0, &rollout.step_states[a].1) };
                 let xs: Vec<_> = rollout.inputs[a..b].iter().collect();
                 let (logits, values, tape_pi, tape_v) = model.unroll_taped(&xs, sp, sv);
                 let sl = |x: &Tensor| x.narrow(1, a as i64, (b - a) as i64);
-                let (policy, value, bonus, kl, cf) =
-                    ppo_terms(&logits, &values, &sl(&actions), &sl(&old_logp), &sl(&returns), &sl(&adv), c.clip_ratio, c.value_coef, c.entropy_coef);
+                let (policy, value, bonus, kl, cf) = ppo_terms(
+                    &logits,
+                    &values,
+                    &sl(&actions),
+                    &sl(&old_logp),
+                    &sl(&returns),
+                    &sl(&adv),
+                    c.clip_ratio,
+                    c.value_coef,
+                    c.entropy_coef,
+                );
                 let loss = (&policy + &value + &bonus).sum(Kind::Float);
                 let mut grads = model.gradients(&loss, &tape_pi, &tape_v);
                 let norms = clip_grad_norm_per_agent(&mut grads, c.max_grad_norm);
                 self.opt.step(&model.params.tensors, &grads);
-                last = vec![policy.mean(Kind::Float), value.mean(Kind::Float), bonus.mean(Kind::Float), kl, cf, norms.mean(Kind::Float)];
+                last = vec![
+                    policy.mean(Kind::Float),
+                    value.mean(Kind::Float),
+                    bonus.mean(Kind::Float),
+                    kl,
+                    cf,
+                    norms.mean(Kind::Float),
+                ];
             }
         }
-        let names = ["loss/policy", "loss/value", "loss/entropy_bonus", "train/approx_kl", "train/clip_frac", "train/grad_norm"];
+        let names = [
+            "loss/policy",
+            "loss/value",
+            "loss/entropy_bonus",
+            "train/approx_kl",
+            "train/clip_frac",
+            "train/grad_norm",
+        ];
         Ok(UpdateReport {
             updated: true,
-            stats: names.iter().zip(&last).map(|(n, v)| Stat { name: (*n).into(), value: v.double_value(&[]) }).collect::<Vec<_>>().into(),
+            stats: names
+                .iter()
+                .zip(&last)
+                .map(|(n, v)| Stat { name: (*n).into(), value: v.double_value(&[]) })
+                .collect::<Vec<_>>()
+                .into(),
         })
     }
 
@@ -268,7 +316,8 @@ mod tests {
         let old = Tensor::from_slice(&[0.25f32.ln(), 0.8f32.ln()]).reshape([1, 2]);
         let ret = Tensor::from_slice(&[1.0f32, -1.0]).reshape([1, 2]);
         let adv = Tensor::from_slice(&[1.0f32, -1.0]).reshape([1, 2]);
-        let (policy, value, bonus, _kl, clip_frac) = ppo_terms(&logits, &values, &actions, &old, &ret, &adv, 0.2, 0.5, 0.01);
+        let (policy, value, bonus, _kl, clip_frac) =
+            ppo_terms(&logits, &values, &actions, &old, &ret, &adv, 0.2, 0.5, 0.01);
         assert!((policy.double_value(&[0]) - -0.2).abs() < 1e-6);
         // value = 0.25 · mean(1, 1) = 0.25; entropy of uniform over 2 = ln 2.
         assert!((value.double_value(&[0]) - 0.25).abs() < 1e-6);

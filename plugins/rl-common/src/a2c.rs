@@ -40,8 +40,12 @@ pub struct A2cLearner {
 impl A2cParams {
     /// Checks the RMSProp and loss settings (the rest goes through `checks::check_common`).
     pub fn check(&self) -> Result<(), PluginError> {
-        plugin_api::config::check(self.rmsp_alpha > 0.0 && self.rmsp_alpha < 1.0, || format!("rmsp_alpha = {} must be in (0, 1)", self.rmsp_alpha))?;
-        plugin_api::config::check(self.rmsp_epsilon > 0.0, || format!("rmsp_epsilon = {} must be positive", self.rmsp_epsilon))?;
+        plugin_api::config::check(self.rmsp_alpha > 0.0 && self.rmsp_alpha < 1.0, || {
+            format!("rmsp_alpha = {} must be in (0, 1)", self.rmsp_alpha)
+        })?;
+        plugin_api::config::check(self.rmsp_epsilon > 0.0, || {
+            format!("rmsp_epsilon = {} must be positive", self.rmsp_epsilon)
+        })?;
         crate::checks::check_loss_weights(self.value_coef, self.entropy_coef)
     }
 }
@@ -55,8 +59,9 @@ impl A2cLearner {
 
 /// n-step returns of every agent, `[A, T]`.
 pub fn returns_tensor(rollout: &Rollout, bootstrap: &[f32], gamma: f32, device: tch::Device) -> Tensor {
-    let rows: Vec<Vec<f32>> =
-        (0..bootstrap.len()).map(|a| n_step_returns(&rollout.agent_rewards(a), &rollout.dones, bootstrap[a], gamma)).collect();
+    let rows: Vec<Vec<f32>> = (0..bootstrap.len())
+        .map(|a| n_step_returns(&rollout.agent_rewards(a), &rollout.dones, bootstrap[a], gamma))
+        .collect();
     let t = rollout.len() as i64;
     let flat: Vec<f32> = rows.into_iter().flatten().collect();
     Tensor::from_slice(&flat).reshape([bootstrap.len() as i64, t]).to_device(device)
@@ -64,7 +69,14 @@ pub fn returns_tensor(rollout: &Rollout, bootstrap: &[f32], gamma: f32, device: 
 
 /// Per-agent A2C loss terms, each `[A]`: (policy, value, entropy bonus), from masked logits
 /// `[A, T, K]`, values `[A, T]`, actions `[A, T]`, returns and advantages `[A, T]`.
-pub fn a2c_terms(logits: &Tensor, values: &Tensor, actions: &Tensor, returns: &Tensor, adv: &Tensor, p: &A2cParams) -> (Tensor, Tensor, Tensor) {
+pub fn a2c_terms(
+    logits: &Tensor,
+    values: &Tensor,
+    actions: &Tensor,
+    returns: &Tensor,
+    adv: &Tensor,
+    p: &A2cParams,
+) -> (Tensor, Tensor, Tensor) {
     let probs = logits.softmax(2, Kind::Float);
     let log_pi = probs.clamp(1e-10, 1.0).log();
     let lp_a = log_pi.gather(2, &actions.unsqueeze(2), false).squeeze_dim(2);
@@ -76,7 +88,13 @@ pub fn a2c_terms(logits: &Tensor, values: &Tensor, actions: &Tensor, returns: &T
 }
 
 impl Learner for A2cLearner {
-    fn update(&mut self, model: &mut ActorCritic, rollout: &Rollout, bootstrap: &[f32], _rng: &mut ChaCha8Rng) -> Result<UpdateReport, PluginError> {
+    fn update(
+        &mut self,
+        model: &mut ActorCritic,
+        rollout: &Rollout,
+        bootstrap: &[f32],
+        _rng: &mut ChaCha8Rng,
+    ) -> Result<UpdateReport, PluginError> {
         let (Some(s_pi), Some(s_v)) = (&rollout.start_pi, &rollout.start_v) else {
             return Err(PluginError::other("rollout without its starting LSTM state"));
         };
@@ -125,7 +143,15 @@ mod tests {
         let actions = Tensor::from_slice(&[0i64, 1]).reshape([1, 2]);
         let returns = Tensor::from_slice(&[3.0f32, 2.0]).reshape([1, 2]);
         let adv = Tensor::from_slice(&[2.0f32, -1.0]).reshape([1, 2]);
-        let p = A2cParams { gamma: 0.99, lr: 0.0, rmsp_alpha: 0.99, rmsp_epsilon: 1e-5, value_coef: 0.5, entropy_coef: 0.01, max_grad_norm: 40.0 };
+        let p = A2cParams {
+            gamma: 0.99,
+            lr: 0.0,
+            rmsp_alpha: 0.99,
+            rmsp_epsilon: 1e-5,
+            value_coef: 0.5,
+            entropy_coef: 0.01,
+            max_grad_norm: 40.0,
+        };
         let (pol, val, bonus) = a2c_terms(&logits, &values, &actions, &returns, &adv, &p);
         let e = std::f64::consts::E;
         let (p1a, p1b) = (e / (e + 1.0), 1.0 / (e + 1.0));

@@ -76,11 +76,28 @@ pub struct ActorCritic {
 }
 
 impl ActorCritic {
-    pub fn new(spec: &EnvSpec, sizes: NetSizes, neighbour_scale: f32, use_fp: bool, seed: u64, device: Device) -> Result<Self, PluginError> {
+    pub fn new(
+        spec: &EnvSpec,
+        sizes: NetSizes,
+        neighbour_scale: f32,
+        use_fp: bool,
+        seed: u64,
+        device: Device,
+    ) -> Result<Self, PluginError> {
         let layout = InputLayout::new(spec, neighbour_scale)?;
         let mut rng = init_rng(seed);
         let mut params = Params::default();
-        let pi = LstmNet::new(&mut params, "pi", &layout, sizes, use_fp, &layout.n_actions, layout.max_actions, &mut rng, device);
+        let pi = LstmNet::new(
+            &mut params,
+            "pi",
+            &layout,
+            sizes,
+            use_fp,
+            &layout.n_actions,
+            layout.max_actions,
+            &mut rng,
+            device,
+        );
         let ones = vec![1; layout.n_agents];
         let v = LstmNet::new(&mut params, "v", &layout, sizes, use_fp, &ones, 1, &mut rng, device);
         let mask = action_mask(&layout.n_actions, layout.max_actions, device);
@@ -130,7 +147,12 @@ impl ActorCritic {
 
     /// Policy logits (masked) `[A, T, max_actions]` and values `[A, T]` over a sequence from the
     /// given states, with autograd (for updates).
-    pub fn unroll(&self, xs: &[&StepInputs], s_pi: &LstmState, s_v: &LstmState) -> (Tensor, Tensor, LstmState, LstmState) {
+    pub fn unroll(
+        &self,
+        xs: &[&StepInputs],
+        s_pi: &LstmState,
+        s_v: &LstmState,
+    ) -> (Tensor, Tensor, LstmState, LstmState) {
         let (wave, fp, wait) = self.tensors(xs);
         let x = NetInput { wave: &wave, fp: fp.as_ref(), wait: wait.as_ref() };
         let (logits, s_pi) = self.pi.unroll(&x, s_pi);

@@ -60,7 +60,13 @@ pub enum EvalPolicy {
 /// An algorithm's update step.
 pub trait Learner: Send + 'static {
     /// One update from a full rollout; `bootstrap[a]` is V(s_T), or 0 when the episode ended.
-    fn update(&mut self, model: &mut ActorCritic, rollout: &Rollout, bootstrap: &[f32], rng: &mut ChaCha8Rng) -> Result<UpdateReport, PluginError>;
+    fn update(
+        &mut self,
+        model: &mut ActorCritic,
+        rollout: &Rollout,
+        bootstrap: &[f32],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<UpdateReport, PluginError>;
     /// Optimiser state for checkpoints.
     fn state(&self) -> Vec<(String, Tensor)>;
     fn load_state(&mut self, named: &[(String, Tensor)]) -> Result<(), PluginError>;
@@ -166,7 +172,11 @@ impl<L: Learner> Controller for ActorCriticAgent<L> {
 
     fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
         if rewards.len() != self.model.layout.n_agents {
-            return Err(PluginError::incompatible(format!("{} rewards for {} agents", rewards.len(), self.model.layout.n_agents)));
+            return Err(PluginError::incompatible(format!(
+                "{} rewards for {} agents",
+                rewards.len(),
+                self.model.layout.n_agents
+            )));
         }
         // The next decision's inputs (fingerprints now carry this step's policies).
         self.next_inputs = Some(self.model.inputs(next));
@@ -240,10 +250,19 @@ macro_rules! export_actor_critic {
             fn start_episode(&mut self, seed: u64) -> Result<(), plugin_api::PluginError> {
                 self.0.start_episode(seed)
             }
-            fn act(&mut self, obs: &plugin_api::Observation, mode: plugin_api::ActMode) -> Result<Vec<u32>, plugin_api::PluginError> {
+            fn act(
+                &mut self,
+                obs: &plugin_api::Observation,
+                mode: plugin_api::ActMode,
+            ) -> Result<Vec<u32>, plugin_api::PluginError> {
                 self.0.act(obs, mode)
             }
-            fn observe(&mut self, r: &[f32], next: &plugin_api::Observation, done: bool) -> Result<(), plugin_api::PluginError> {
+            fn observe(
+                &mut self,
+                r: &[f32],
+                next: &plugin_api::Observation,
+                done: bool,
+            ) -> Result<(), plugin_api::PluginError> {
                 self.0.observe(r, next, done)
             }
             fn end_window(&mut self) -> Result<plugin_api::UpdateReport, plugin_api::PluginError> {

@@ -20,7 +20,12 @@ pub trait Network: Send + 'static {
 /// `TrainedBackbone<N>` then exports it.
 pub trait NetworkPlugin: Network + Sized {
     fn manifest() -> Manifest;
-    fn build(spec: &EnvSpec, input: &BackboneSpec, config: &str, seed: u64) -> Result<TrainedBackbone<Self>, PluginError>;
+    fn build(
+        spec: &EnvSpec,
+        input: &BackboneSpec,
+        config: &str,
+        seed: u64,
+    ) -> Result<TrainedBackbone<Self>, PluginError>;
 }
 
 impl<N: NetworkPlugin> Backbone for TrainedBackbone<N> {
@@ -226,7 +231,8 @@ impl<N: Network> TrainedBackbone<N> {
 /// Scales all gradients so their joint L2 norm is at most `max_norm`; returns the norm before.
 pub fn clip_global_norm(grads: &mut [Tensor], max_norm: f64) -> f64 {
     tch::no_grad(|| {
-        let sq: f64 = grads.iter().filter(|g| g.defined()).map(|g| g.square().sum(Kind::Double).double_value(&[])).sum();
+        let sq: f64 =
+            grads.iter().filter(|g| g.defined()).map(|g| g.square().sum(Kind::Double).double_value(&[])).sum();
         let norm = sq.sqrt();
         if norm > max_norm {
             for g in grads.iter_mut().filter(|g| g.defined()) {
@@ -248,7 +254,10 @@ pub fn grid_cells(spec: &EnvSpec) -> Result<(i64, i64, Vec<i64>), PluginError> {
     let mut cells = Vec::with_capacity(spec.agents.len());
     let mut seen = vec![false; (rows * cols) as usize];
     for a in spec.agents.iter() {
-        let pos = a.grid_pos.into_option().ok_or_else(|| PluginError::incompatible(format!("agent {} has no grid position", a.id)))?;
+        let pos = a
+            .grid_pos
+            .into_option()
+            .ok_or_else(|| PluginError::incompatible(format!("agent {} has no grid position", a.id)))?;
         if pos.row >= rows || pos.col >= cols {
             return Err(PluginError::incompatible(format!("agent {} lies outside the {rows}x{cols} grid", a.id)));
         }

@@ -14,7 +14,8 @@ pub fn to_bytes(meta: &serde_json::Value, tensors: &[(String, Tensor)]) -> Resul
     out.extend_from_slice(&(meta.len() as u64).to_le_bytes());
     out.extend_from_slice(&meta);
     let named: Vec<(&str, Tensor)> = tensors.iter().map(|(n, t)| (n.as_str(), t.to_device(tch::Device::Cpu))).collect();
-    Tensor::save_multi_to_stream(&named, &mut out).map_err(|e| PluginError::checkpoint(format!("writing tensors: {e}")))?;
+    Tensor::save_multi_to_stream(&named, &mut out)
+        .map_err(|e| PluginError::checkpoint(format!("writing tensors: {e}")))?;
     Ok(out)
 }
 
@@ -25,8 +26,12 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(serde_json::Value, Vec<(String, Tenso
     let mut len = [0u8; 8];
     len.copy_from_slice(&bytes[8..16]);
     let len = u64::from_le_bytes(len) as usize;
-    let meta_end = 16usize.checked_add(len).filter(|&e| e <= bytes.len()).ok_or_else(|| PluginError::checkpoint("truncated checkpoint"))?;
-    let meta = serde_json::from_slice(&bytes[16..meta_end]).map_err(|e| PluginError::checkpoint(format!("metadata: {e}")))?;
+    let meta_end = 16usize
+        .checked_add(len)
+        .filter(|&e| e <= bytes.len())
+        .ok_or_else(|| PluginError::checkpoint("truncated checkpoint"))?;
+    let meta =
+        serde_json::from_slice(&bytes[16..meta_end]).map_err(|e| PluginError::checkpoint(format!("metadata: {e}")))?;
     let tensors = Tensor::load_multi_from_stream(Cursor::new(&bytes[meta_end..]))
         .map_err(|e| PluginError::checkpoint(format!("reading tensors: {e}")))?;
     Ok((meta, tensors))
@@ -43,7 +48,11 @@ pub fn expect_meta(meta: &serde_json::Value, key: &str, expected: &serde_json::V
 
 /// A named tensor from a checkpoint.
 pub fn tensor<'a>(named: &'a [(String, Tensor)], key: &str) -> Result<&'a Tensor, PluginError> {
-    named.iter().find(|(n, _)| n == key).map(|(_, t)| t).ok_or_else(|| PluginError::checkpoint(format!("checkpoint lacks {key}")))
+    named
+        .iter()
+        .find(|(n, _)| n == key)
+        .map(|(_, t)| t)
+        .ok_or_else(|| PluginError::checkpoint(format!("checkpoint lacks {key}")))
 }
 
 #[cfg(test)]
@@ -53,7 +62,8 @@ mod tests {
     #[test]
     fn round_trip_and_corruption() {
         let t = Tensor::from_slice(&[1.0f32, 2.0, 3.0]);
-        let bytes = to_bytes(&serde_json::json!({"plugin": "x", "agents": 3}), &[("w".into(), t.shallow_clone())]).unwrap();
+        let bytes =
+            to_bytes(&serde_json::json!({"plugin": "x", "agents": 3}), &[("w".into(), t.shallow_clone())]).unwrap();
         let (meta, named) = from_bytes(&bytes).unwrap();
         assert_eq!(meta["agents"], 3);
         assert_eq!(tensor(&named, "w").unwrap(), &t);

@@ -38,7 +38,15 @@ mod tests {
 
     #[test]
     fn each_rule_names_its_field() {
-        let ok = CommonSettings { gamma: 0.99, lr: 1e-3, max_grad_norm: 40.0, reward_norm: 1.0, reward_clip: 2.0, threads: 1, layers: &[("lstm", 64)] };
+        let ok = CommonSettings {
+            gamma: 0.99,
+            lr: 1e-3,
+            max_grad_norm: 40.0,
+            reward_norm: 1.0,
+            reward_clip: 2.0,
+            threads: 1,
+            layers: &[("lstm", 64)],
+        };
         assert!(check_common(&ok).is_ok());
         let e = check_common(&CommonSettings { gamma: 1.5, ..ok }).unwrap_err();
         assert!(e.message.contains("gamma"));

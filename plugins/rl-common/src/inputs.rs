@@ -128,7 +128,9 @@ impl InputLayout {
 
     /// The local reward plus `alpha` times the neighbours' (MA2C's spatial discount, 1 hop).
     pub fn spatial_rewards(&self, rewards: &[f32], alpha: f32) -> Vec<f32> {
-        (0..self.n_agents).map(|i| rewards[i] + alpha * self.neighbours[i].iter().map(|&j| rewards[j]).sum::<f32>()).collect()
+        (0..self.n_agents)
+            .map(|i| rewards[i] + alpha * self.neighbours[i].iter().map(|&j| rewards[j]).sum::<f32>())
+            .collect()
     }
 }
 

@@ -12,8 +12,8 @@
 //! - [`checkpoint`], [`sampling`], [`device`]
 pub mod a2c;
 pub mod actor_critic;
-pub mod backbone;
 pub mod agent;
+pub mod backbone;
 pub mod checkpoint;
 pub mod checks;
 pub mod device;

@@ -35,7 +35,11 @@ impl Params {
     /// Copies values from a checkpoint into the parameters, by name and shape.
     pub fn load(&mut self, named: &[(String, Tensor)]) -> Result<(), String> {
         for (name, t) in self.names.iter().zip(&self.tensors) {
-            let src = named.iter().find(|(n, _)| n == name).map(|(_, s)| s).ok_or_else(|| format!("checkpoint lacks {name}"))?;
+            let src = named
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, s)| s)
+                .ok_or_else(|| format!("checkpoint lacks {name}"))?;
             if src.size() != t.size() {
                 return Err(format!("{name} has shape {:?} in the checkpoint, {:?} here", src.size(), t.size()));
             }
@@ -102,9 +106,18 @@ pub struct AgentLinear {
 }
 
 impl AgentLinear {
-    pub fn new(params: &mut Params, name: &str, in_dims: &[usize], in_max: usize, out: usize, rng: &mut ChaCha8Rng, device: Device) -> Self {
+    pub fn new(
+        params: &mut Params,
+        name: &str,
+        in_dims: &[usize],
+        in_max: usize,
+        out: usize,
+        rng: &mut ChaCha8Rng,
+        device: Device,
+    ) -> Self {
         let w = params.add(&format!("{name}.w"), agent_weights(in_dims, in_max, out, rng, device));
-        let b = params.add(&format!("{name}.b"), Tensor::zeros([in_dims.len() as i64, out as i64], (Kind::Float, device)));
+        let b =
+            params.add(&format!("{name}.b"), Tensor::zeros([in_dims.len() as i64, out as i64], (Kind::Float, device)));
         AgentLinear { w, b }
     }
 
@@ -132,7 +145,10 @@ pub struct LstmState {
 
 impl LstmState {
     pub fn zeros(agents: usize, n: i64, device: Device) -> Self {
-        LstmState { c: Tensor::zeros([agents as i64, n], (Kind::Float, device)), h: Tensor::zeros([agents as i64, n], (Kind::Float, device)) }
+        LstmState {
+            c: Tensor::zeros([agents as i64, n], (Kind::Float, device)),
+            h: Tensor::zeros([agents as i64, n], (Kind::Float, device)),
+        }
     }
     /// A copy that shares no autograd history.
     pub fn detached(&self) -> Self {
@@ -141,7 +157,15 @@ impl LstmState {
 }
 
 impl AgentLstm {
-    pub fn new(params: &mut Params, name: &str, agents: usize, n_in: usize, n: usize, rng: &mut ChaCha8Rng, device: Device) -> Self {
+    pub fn new(
+        params: &mut Params,
+        name: &str,
+        agents: usize,
+        n_in: usize,
+        n: usize,
+        rng: &mut ChaCha8Rng,
+        device: Device,
+    ) -> Self {
         let dims = vec![n_in; agents];
         let wx = params.add(&format!("{name}.wx"), agent_weights(&dims, n_in, 4 * n, rng, device));
         let dims = vec![n; agents];
@@ -259,17 +283,37 @@ impl LstmNet {
         device: Device,
     ) -> Self {
         let a = layout.n_agents;
-        let fc_wave = AgentLinear::new(params, &format!("{name}.fc_wave"), &layout.wave_dims, layout.max_wave, sizes.fc_wave, rng, device);
-        let fc_fp = (use_fp && layout.max_fp > 0)
-            .then(|| AgentLinear::new(params, &format!("{name}.fc_fp"), &layout.fp_dims, layout.max_fp, sizes.fc_fp, rng, device));
-        let fc_wait = (layout.max_wait > 0)
-            .then(|| AgentLinear::new(params, &format!("{name}.fc_wait"), &layout.wait_dims, layout.max_wait, sizes.fc_wait, rng, device));
-        let n_in = sizes.fc_wave + fc_fp.as_ref().map_or(0, |_| sizes.fc_fp) + fc_wait.as_ref().map_or(0, |_| sizes.fc_wait);
+        let fc_wave = AgentLinear::new(
+            params,
+            &format!("{name}.fc_wave"),
+            &layout.wave_dims,
+            layout.max_wave,
+            sizes.fc_wave,
+            rng,
+            device,
+        );
+        let fc_fp = (use_fp && layout.max_fp > 0).then(|| {
+            AgentLinear::new(params, &format!("{name}.fc_fp"), &layout.fp_dims, layout.max_fp, sizes.fc_fp, rng, device)
+        });
+        let fc_wait = (layout.max_wait > 0).then(|| {
+            AgentLinear::new(
+                params,
+                &format!("{name}.fc_wait"),
+                &layout.wait_dims,
+                layout.max_wait,
+                sizes.fc_wait,
+                rng,
+                device,
+            )
+        });
+        let n_in =
+            sizes.fc_wave + fc_fp.as_ref().map_or(0, |_| sizes.fc_fp) + fc_wait.as_ref().map_or(0, |_| sizes.fc_wait);
         let lstm = AgentLstm::new(params, &format!("{name}.lstm"), a, n_in, sizes.lstm, rng, device);
         let dims = vec![sizes.lstm; a];
         let head = {
             let w = params.add(&format!("{name}.head.w"), head_weights(&dims, out, out_max, rng, device));
-            let b = params.add(&format!("{name}.head.b"), Tensor::zeros([a as i64, out_max as i64], (Kind::Float, device)));
+            let b =
+                params.add(&format!("{name}.head.b"), Tensor::zeros([a as i64, out_max as i64], (Kind::Float, device)));
             AgentLinear { w, b }
         };
         LstmNet { fc_wave, fc_fp, fc_wait, lstm, head }
@@ -375,7 +419,11 @@ pub fn gradients(params: &Params, loss: &Tensor, tapes: &[(&str, &Tape)]) -> Vec
                 let dz: Vec<Tensor> = (0..tape.z.len())
                     .map(|j| {
                         let g = &grads[offsets[k] + j];
-                        if g.defined() { g.shallow_clone() } else { tape.z[j].zeros_like() }
+                        if g.defined() {
+                            g.shallow_clone()
+                        } else {
+                            tape.z[j].zeros_like()
+                        }
                     })
                     .collect();
                 tape.recurrent_grad(&dz)
@@ -443,7 +491,10 @@ mod tests {
             lstm.wx.shallow_clone().copy_(&Tensor::from_slice(&[0.5f32, -1.0, 2.0, 1.0]).reshape([1, 1, 4]));
             lstm.wh.shallow_clone().copy_(&Tensor::from_slice(&[1.0f32, 0.5, 0.0, -1.0]).reshape([1, 1, 4]));
         });
-        let s0 = LstmState { c: Tensor::from_slice(&[0.3f32]).reshape([1, 1]), h: Tensor::from_slice(&[0.2f32]).reshape([1, 1]) };
+        let s0 = LstmState {
+            c: Tensor::from_slice(&[0.3f32]).reshape([1, 1]),
+            h: Tensor::from_slice(&[0.2f32]).reshape([1, 1]),
+        };
         let x = Tensor::from_slice(&[1.0f32]).reshape([1, 1, 1]);
         let (hs, s) = lstm.unroll(&x, &s0);
         let sig = |v: f64| 1.0 / (1.0 + (-v).exp());

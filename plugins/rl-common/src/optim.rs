@@ -14,7 +14,11 @@ pub fn clip_grad_norm_per_agent(grads: &mut [Tensor], max_norm: f64) -> Tensor {
                 continue;
             }
             let dims: Vec<i64> = (1..g.dim() as i64).collect();
-            let s = if dims.is_empty() { g.square() } else { g.square().sum_dim_intlist(dims.as_slice(), false, Kind::Float) };
+            let s = if dims.is_empty() {
+                g.square()
+            } else {
+                g.square().sum_dim_intlist(dims.as_slice(), false, Kind::Float)
+            };
             sq = Some(match sq {
                 None => s,
                 Some(acc) => acc + s,
@@ -126,7 +130,9 @@ impl AdamTf1 {
     }
 
     pub fn load_state(&mut self, prefix: &str, named: &[(String, Tensor)]) -> Result<(), String> {
-        let get = |key: String| named.iter().find(|(n, _)| *n == key).map(|(_, t)| t).ok_or(format!("checkpoint lacks {key}"));
+        let get = |key: String| {
+            named.iter().find(|(n, _)| *n == key).map(|(_, t)| t).ok_or(format!("checkpoint lacks {key}"))
+        };
         self.t = get(format!("{prefix}.t"))?.int64_value(&[0]);
         for (i, m) in self.m.iter_mut().enumerate() {
             let src = get(format!("{prefix}.m{i}"))?;

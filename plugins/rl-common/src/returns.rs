@@ -15,7 +15,14 @@ pub fn n_step_returns(rewards: &[f32], dones: &[bool], bootstrap: f32, gamma: f3
 
 /// Generalised advantage estimation: δ_t = r_t + γ V_{t+1} (1 − done_t) − V_t,
 /// A_t = δ_t + γ λ (1 − done_t) A_{t+1}; returns (advantages, A + V).
-pub fn gae(rewards: &[f32], values: &[f32], dones: &[bool], bootstrap: f32, gamma: f32, lambda: f32) -> (Vec<f32>, Vec<f32>) {
+pub fn gae(
+    rewards: &[f32],
+    values: &[f32],
+    dones: &[bool],
+    bootstrap: f32,
+    gamma: f32,
+    lambda: f32,
+) -> (Vec<f32>, Vec<f32>) {
     let n = rewards.len();
     let mut adv = vec![0.0; n];
     let mut next_value = bootstrap;

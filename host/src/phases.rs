@@ -23,7 +23,7 @@ use anyhow::{bail, Context, Result};
 use plugin_api::{ActMode, EnvSpec, Observation};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::demand::DemandTable;
 use crate::env::{TrafficEnv, WindowSummary};
@@ -144,15 +144,7 @@ impl PhaseSpec {
                 now.phase.name()
             );
         }
-        for (what, a, b) in fields {
-            if a != b {
-                bail!("cannot resume: the run was started with {what} {a:?}, this command has {b:?}");
-            }
-        }
-        if self.seed != now.seed {
-            bail!("cannot resume: the run was started with --seed {}, this command has {}", self.seed, now.seed);
-        }
-        Ok(())
+        crate::train::same_run(&fields, self.seed, now.seed)
     }
 }
 
@@ -364,9 +356,9 @@ struct WindowLog {
 /// The window hook of Phases II and III (the estimator chooses) and of the ablation (uniform).
 struct MixHook<'a> {
     estimator: Option<&'a mut Estimator>,
-    config: EstimatorConfig,
-    spec: EnvSpec,
-    table: DemandTable,
+    config: &'a EstimatorConfig,
+    spec: &'a EnvSpec,
+    table: &'a DemandTable,
     k: usize,
     rng: ChaCha8Rng,
     pending: Option<(Vec<f32>, Sample, Vec<f64>)>,
@@ -386,7 +378,7 @@ impl WindowHook for MixHook<'_> {
 
 impl MixHook<'_> {
     fn choose(&mut self, w: usize, summary: &WindowSummary, obs: &Observation) -> Result<Option<WindowDemand>> {
-        let s = self.config.state(&self.spec, summary, obs);
+        let s = self.config.state(self.spec, summary, obs);
         if let Some((prev, sample, mean_w)) = self.pending.take() {
             let reward = self.config.reward(summary);
             self.log.push(WindowLog {
@@ -465,9 +457,9 @@ pub fn run_phase(
         let plan = phase_plan(spec.seed, phase, ep, k);
         let mut hook = MixHook {
             estimator: estimator.as_deref_mut(),
-            config: config.clone(),
-            spec: env_spec.clone(),
-            table: table.clone(),
+            config: &config,
+            spec: &env_spec,
+            table: &table,
             k,
             rng: estimator::rng(derive(spec.seed, Stream::Estimator, &[phase.tag(), ep, 0])),
             pending: None,
@@ -558,13 +550,6 @@ pub fn read_spec(dir: &Path) -> Result<PhaseSpec> {
 pub fn write_spec(dir: &Path, spec: &PhaseSpec) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     write_text(&dir.join("phase.json"), &serde_json::to_string_pretty(spec)?)
-}
-
-/// A finished phase's final checkpoint: the latest one, when it has all `episodes`.
-pub fn finished_checkpoint(dir: &Path, episodes: u64) -> Option<PathBuf> {
-    let ck = crate::train::latest_checkpoint(dir)?;
-    let state: CheckpointState = serde_json::from_str(&std::fs::read_to_string(ck.join("state.json")).ok()?).ok()?;
-    (state.episode >= episodes).then_some(ck)
 }
 
 #[cfg(test)]

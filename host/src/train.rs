@@ -329,13 +329,18 @@ pub fn check_resume(saved: &TrainSpec, now: &TrainSpec) -> Result<()> {
             now.windows
         );
     }
+    same_run(&fields, saved.seed, now.seed)
+}
+
+/// Fails naming the first of `fields` (what, saved, now) that differs, or the seed.
+pub fn same_run(fields: &[(&str, &String, &String)], saved_seed: u64, now_seed: u64) -> Result<()> {
     for (what, a, b) in fields {
         if a != b {
             bail!("cannot resume: the run was started with {what} {a:?}, this command has {b:?}");
         }
     }
-    if saved.seed != now.seed {
-        bail!("cannot resume: the run was started with --seed {}, this command has {}", saved.seed, now.seed);
+    if saved_seed != now_seed {
+        bail!("cannot resume: the run was started with --seed {saved_seed}, this command has {now_seed}");
     }
     Ok(())
 }

@@ -9,8 +9,9 @@ use host::plugin::PluginLibrary;
 use host::records::{JsonlSink, Record, RecordSink};
 use host::rollout::decisions_per_window;
 use host::seeds::{derive, Stream};
-use host::train::{latest_checkpoint, load_into, make_controller, resolve_checkpoint, TrainSpec};
+use host::train::{latest_checkpoint, load_into, make_controller, resolve_checkpoint};
 
+use super::evaluate::checkpoint_spec;
 use super::{parse_plugin_arg, progress};
 
 /// What a phase run was asked for.
@@ -75,13 +76,6 @@ impl PhaseObserver for Progress {
     }
 }
 
-fn read_train_spec(dir: &Path) -> Option<TrainSpec> {
-    [dir.join("train.json"), dir.join("../../train.json")]
-        .iter()
-        .find_map(|p| std::fs::read_to_string(p).ok())
-        .and_then(|t| serde_json::from_str(&t).ok())
-}
-
 fn read_text(p: Option<&Path>, what: &str) -> Result<Option<String>> {
     p.map(|p| std::fs::read_to_string(p).with_context(|| format!("reading {what} {}", p.display()))).transpose()
 }
@@ -112,7 +106,7 @@ pub fn run(r: &PhaseRequest) -> Result<PathBuf> {
             r.phase.name()
         ),
     };
-    let phase1 = read_train_spec(&controller_from);
+    let phase1 = checkpoint_spec(&controller_from);
     let plugin_arg = match (r.plugin, &saved, &phase1) {
         (Some(p), _, _) => p.to_string(),
         (None, Some(s), _) => s.plugin_path.clone(),

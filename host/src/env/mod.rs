@@ -101,6 +101,12 @@ struct WindowAccumulator {
     seconds: u32,
 }
 
+impl WindowAccumulator {
+    fn new(agents: usize) -> Self {
+        WindowAccumulator { speed: vec![0.0; agents], density: vec![0.0; agents], ..Default::default() }
+    }
+}
+
 /// What one decision step returns.
 #[derive(Debug, Clone)]
 pub struct StepOutcome {
@@ -471,7 +477,7 @@ impl TrafficEnv {
             lane_speed: vec![0.0; self.in_lanes.len()],
             prev: vec![0; self.agents.len()],
             vehicle_counter: 0,
-            window: WindowAccumulator::default(),
+            window: WindowAccumulator::new(self.agents.len()),
         });
         self.seconds.clear();
         self.trace.clear();
@@ -626,10 +632,6 @@ impl TrafficEnv {
             .read_traffic(&run.in_set, &mut run.lane_vehicles, &mut run.lane_speed)
             .doing(|| "reading lane speeds".into())?;
         let win = &mut run.window;
-        if win.speed.len() != self.agents.len() {
-            win.speed = vec![0.0; self.agents.len()];
-            win.density = vec![0.0; self.agents.len()];
-        }
         for (i, a) in self.agents.iter().enumerate() {
             let n = a.lanes.len().max(1) as f64;
             win.speed[i] += a.lanes.clone().map(|l| f64::from(run.lane_speed[l])).sum::<f64>() / n;
@@ -660,15 +662,9 @@ impl TrafficEnv {
     /// Called right after `reset`, it describes the empty network at t = 0.
     pub fn take_window(&mut self) -> Result<WindowSummary, EnvError> {
         let run = self.running.as_mut().ok_or(EnvError::NotRunning)?;
-        let w = std::mem::take(&mut run.window);
+        let w = std::mem::replace(&mut run.window, WindowAccumulator::new(self.agents.len()));
         let n = f64::from(w.samples.max(1));
-        let per_agent = |v: &[f64]| -> Vec<f32> {
-            if v.is_empty() {
-                vec![0.0; self.agents.len()]
-            } else {
-                v.iter().map(|x| (x / n) as f32).collect()
-            }
-        };
+        let per_agent = |v: &[f64]| -> Vec<f32> { v.iter().map(|x| (x / n) as f32).collect() };
         Ok(WindowSummary {
             speed: per_agent(&w.speed),
             density: per_agent(&w.density),

@@ -291,7 +291,6 @@ pub struct EstimatorUpdate {
 pub struct Estimator {
     pub backbone: Backbone,
     pub state: EstimatorState,
-    spec: EnvSpec,
 }
 
 impl Estimator {
@@ -313,15 +312,11 @@ impl Estimator {
             updates: 0,
             config,
         };
-        Estimator { backbone, state, spec: spec.clone() }
+        Estimator { backbone, state }
     }
 
     pub fn config(&self) -> &EstimatorConfig {
         &self.state.config
-    }
-
-    pub fn spec(&self) -> &EnvSpec {
-        &self.spec
     }
 
     fn logits(&mut self, states: &[f32], batch: usize) -> Result<Vec<f64>> {

@@ -45,7 +45,8 @@ enum Command {
 
 #[derive(Args, Clone)]
 pub struct Common {
-    /// Network: a built-in name (see `host networks`).
+    /// Network: a built-in name (`grid5x5`, `monaco`; see `host networks`) or the path of a SUMO
+    /// .net.xml file, imported with its traffic lights as agents and generated demand groups.
     #[arg(long, default_value = "grid5x5")]
     pub network: String,
     /// Evaluation per group: smoke (1 rollout x 600 s), quick (2 x 3600 s) or paper (10 x 3600 s).
@@ -69,7 +70,8 @@ pub struct Common {
     /// CSV is an unseen group (for example ../shared/data/grid5x5/demand).
     #[arg(long)]
     pub demand_dir: Option<PathBuf>,
-    /// Environment overrides: TOML with [observation] and [reward] tables (docs/environment.md).
+    /// Environment overrides: TOML with [observation] and [reward] tables, and [import] for an
+    /// imported .net.xml (docs/environment.md).
     #[arg(long)]
     pub env_config: Option<PathBuf>,
 }
@@ -149,7 +151,8 @@ struct TrainArgs {
     checkpoint_every: u64,
     #[arg(long)]
     demand_dir: Option<PathBuf>,
-    /// Environment overrides: TOML with [observation] and [reward] tables (docs/environment.md).
+    /// Environment overrides: TOML with [observation] and [reward] tables, and [import] for an
+    /// imported .net.xml (docs/environment.md).
     #[arg(long)]
     env_config: Option<PathBuf>,
     /// The windows of an episode as group numbers, e.g. `3` or `3,3,4` (default: every training

@@ -1,46 +1,83 @@
-//! Turning `--network` into a scenario.
+//! Turning `--network` into a scenario: a built-in name (`grid5x5`, `monaco`) or the path of any
+//! SUMO `.net.xml` file, which is imported (networks::import).
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 
+use networks::import::ImportConfig;
 use networks::{BuildContext, Scenario};
+
+fn drmarl_home() -> PathBuf {
+    std::env::var_os("DRMARL_CACHE")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".cache/drmarl")))
+        .unwrap_or_else(|| std::env::temp_dir().join("drmarl"))
+}
 
 /// Cache of generated networks: `$DRMARL_CACHE/networks`, default `~/.cache/drmarl/networks`.
 pub fn cache_dir() -> PathBuf {
-    let base = std::env::var_os("DRMARL_CACHE")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".cache/drmarl")))
-        .unwrap_or_else(|| std::env::temp_dir().join("drmarl"));
-    base.join("networks")
+    drmarl_home().join("networks")
+}
+
+/// Downloaded data (Monaco in `monaco/`): `$DRMARL_DATA_DIR`, default `~/.cache/drmarl/data`.
+pub fn data_dir() -> PathBuf {
+    std::env::var_os("DRMARL_DATA_DIR").map(PathBuf::from).unwrap_or_else(|| drmarl_home().join("data"))
 }
 
 pub fn build_context() -> BuildContext {
-    BuildContext { cache_dir: cache_dir(), netconvert: libsumo::sumo_binary("netconvert") }
+    BuildContext { cache_dir: cache_dir(), netconvert: libsumo::sumo_binary("netconvert"), data_dir: data_dir() }
 }
 
-/// A built-in network by name, with its demand groups optionally replaced from `demand_dir`.
+/// A network by name or file, with its demand groups optionally replaced from `demand_dir`.
 pub fn load(network: &str, demand_dir: Option<&Path>) -> Result<Scenario> {
     load_with(network, demand_dir, None)
 }
 
-/// [`load`], then the environment overrides of an `--env-config` file.
+/// Whether `--network` names a file to import rather than a built-in network.
+pub fn is_file(network: &str) -> bool {
+    network.ends_with(".xml") || network.contains('/')
+}
+
+/// [`load`], then the overrides of an `--env-config` file: `[observation]` and `[reward]` for
+/// every network, `[import]` (neighbour rule, demand generation) for imported files.
 pub fn load_with(network: &str, demand_dir: Option<&Path>, env_config: Option<&Path>) -> Result<Scenario> {
-    let mut s = load_plain(network, demand_dir)?;
+    let mut env_text = None;
+    let mut import = ImportConfig::default();
     if let Some(p) = env_config {
         let text = std::fs::read_to_string(p).with_context(|| format!("reading --env-config {}", p.display()))?;
+        let mut table: toml::Table =
+            toml::from_str(&text).map_err(|e| anyhow::anyhow!("--env-config {}: {e}", p.display()))?;
+        let had_import = table.contains_key("import");
+        if let Some(v) = table.remove("import") {
+            if !is_file(network) {
+                bail!(
+                    "--env-config {}: [import] applies to imported .net.xml files, not to the built-in {network}",
+                    p.display()
+                );
+            }
+            import = v.try_into().map_err(|e: toml::de::Error| {
+                anyhow::anyhow!("--env-config {} [import]: {}", p.display(), e.message())
+            })?;
+        }
+        // Without [import] the text goes on as written, so errors quote the user's own lines.
+        env_text = Some((p, if had_import { toml::to_string(&table)? } else { text }));
+    }
+    let mut s = load_plain(network, demand_dir, &import)?;
+    if let Some((p, text)) = env_text {
         s.apply_env_config(&text).map_err(|e| anyhow::anyhow!("--env-config {}: {e}", p.display()))?;
     }
     Ok(s)
 }
 
-fn load_plain(network: &str, demand_dir: Option<&Path>) -> Result<Scenario> {
-    let ctx = build_context();
-    if networks::builtin_networks().iter().all(|e| e.name != network) && network.ends_with(".xml") {
-        bail!(
-            "{network}: importing SUMO network files is not supported yet; built-in networks: {}",
-            networks::builtin_networks().iter().map(|e| e.name).collect::<Vec<_>>().join(", ")
-        );
-    }
-    let mut scenario = networks::build_builtin(network, &ctx).with_context(|| format!("building network {network}"))?;
+fn load_plain(network: &str, demand_dir: Option<&Path>, import: &ImportConfig) -> Result<Scenario> {
+    let mut scenario = if networks::builtin_networks().iter().any(|e| e.name == network) || !is_file(network) {
+        networks::build_builtin(network, &build_context()).with_context(|| format!("building network {network}"))?
+    } else {
+        let path = Path::new(network);
+        if !path.exists() {
+            bail!("network file {network} does not exist");
+        }
+        networks::import::scenario(path, import).with_context(|| format!("importing {network}"))?
+    };
     if let Some(dir) = demand_dir {
         scenario.load_demand_dir(dir)?;
     }

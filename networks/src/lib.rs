@@ -8,7 +8,11 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 pub mod demand;
+pub mod directional;
 pub mod grid5x5;
+pub mod import;
+pub mod monaco;
+pub mod net_file;
 
 pub use demand::{DemandGroup, OdRate};
 
@@ -25,6 +29,10 @@ pub enum NetworkError {
     DemandDir { dir: PathBuf, msg: String },
     #[error("unknown network {name:?}; built-in networks: {known}")]
     Unknown { name: String, known: String },
+    #[error(transparent)]
+    Import(#[from] import::ImportError),
+    #[error("{0}")]
+    Data(String),
 }
 
 /// How per-lane observations are measured and normalised.
@@ -231,6 +239,8 @@ pub struct BuildContext {
     pub cache_dir: PathBuf,
     /// The `netconvert` binary.
     pub netconvert: PathBuf,
+    /// Where downloaded data lives (Monaco in `<data_dir>/monaco`).
+    pub data_dir: PathBuf,
 }
 
 /// A built-in network, registered with `inventory::submit!`.

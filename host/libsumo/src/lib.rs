@@ -201,6 +201,15 @@ impl Simulation {
         if std::env::var_os("SUMO_HOME").is_none() {
             std::env::set_var("SUMO_HOME", sumo_home());
         }
+        // Networks with a geo-projection (Monaco) make PROJ look for proj.db; SUMO ships one.
+        // The PROJ in the wheel reads PROJ_LIB (older name of PROJ_DATA).
+        let proj = sumo_home().join("data/proj");
+        if std::env::var_os("PROJ_LIB").is_none()
+            && std::env::var_os("PROJ_DATA").is_none()
+            && proj.join("proj.db").exists()
+        {
+            std::env::set_var("PROJ_LIB", &proj);
+        }
         let loaded = cstrs(args).and_then(|c| {
             let p = ptrs(&c);
             // SAFETY: `p` points into `c`, alive for the call.

@@ -263,7 +263,7 @@ pub fn network_file(ctx: &BuildContext) -> Result<PathBuf, NetworkError> {
 }
 
 /// Agents in natural order nt1..nt25 (row-major from the south-west), with the phase set of
-/// §1.5 and the neighbour lists of §1.9 (the existing ones of north, east, south, west).
+/// §1.5 and the authors' neighbour lists of §1.9 (the existing ones of north, east, south, west).
 pub fn signals() -> Vec<SignalSpec> {
     let mut v = Vec::new();
     for r in 0..N {
@@ -281,13 +281,36 @@ pub fn signals() -> Vec<SignalSpec> {
     v
 }
 
-/// The grid scenario with the project's generated demand groups.
+/// The grid scenario with the project's generated demand groups. The network goes through the
+/// same import as any `.net.xml`; the grid then orders the agents nt1..nt25, gives them the
+/// paper's five actions instead of the static program's greens, and its grid positions. The
+/// import's road-topology neighbours must equal the authors' map of §1.9.
 pub fn build(ctx: &BuildContext) -> Result<Scenario, NetworkError> {
+    let net_file = network_file(ctx)?;
+    let imp = crate::import::import(&net_file, &crate::import::ImportConfig::default())?;
+    let mut agents = signals();
+    let mismatch = |msg: String| NetworkError::Data(format!("{}: {msg}", net_file.display()));
+    if imp.signals.len() != agents.len() {
+        return Err(mismatch(format!("the import found {} signals, the grid has {}", imp.signals.len(), agents.len())));
+    }
+    for a in &mut agents {
+        let found = imp.signals.iter().find(|s| s.id == a.id).ok_or_else(|| mismatch(format!("no signal {}", a.id)))?;
+        if found.neighbours != a.neighbours || found.links != PHASES[0].len() {
+            return Err(mismatch(format!(
+                "signal {} has neighbours {:?} and {} links; the grid expects {:?} and {}",
+                a.id,
+                found.neighbours,
+                found.links,
+                a.neighbours,
+                PHASES[0].len()
+            )));
+        }
+    }
     Ok(Scenario {
         name: "grid5x5".into(),
-        net_file: network_file(ctx)?,
+        net_file,
         layout: Layout::Grid { rows: N, cols: N },
-        signals: signals(),
+        signals: agents,
         observation: ObservationConfig::default(),
         reward: RewardConfig::default(),
         vehicle_type: VehicleTypeSpec { id: "type1".into(), length: 5.0, accel: 5.0, decel: 10.0, speed_dev: None },

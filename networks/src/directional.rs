@@ -1,0 +1,280 @@
+//! The paper's eleven demand families for any imported network, by directional rules.
+//!
+//! - Centroid: the mean position of the agents (the controlled area).
+//! - Fringe: junctions that belong to no agent and either are dead ends or touch a single other
+//!   junction. Fringe origins are the road edges leaving a fringe junction, fringe destinations the
+//!   road edges entering one (passenger cars allowed on some lane).
+//! - Directions: a fringe junction belongs to direction N, NE, E, …, NW when its bearing from
+//!   the centroid is within 45° (inclusive) of that direction's bearing, so each side overlaps the
+//!   neighbouring diagonals, as the grid's boundary sets of environment.md §3.2 do.
+//! - Centre: the junctions of agents within `centre_fraction` of the largest agent distance from
+//!   the centroid; centre in/out edges are the road edges entering / leaving them (edges between
+//!   two junctions of one joined program excepted).
+//! - Groups: X_to_Y pairs X's fringe origins with Y's fringe destinations; Periphery_to_Center
+//!   all fringe origins with centre in-edges; Center_to_Periphery centre out-edges with all fringe
+//!   destinations; Uniform all fringe origins with all fringe destinations.
+//! - Key set (shared by the eleven groups): (fringe origins ∪ centre out) × (fringe destinations
+//!   ∪ centre in), without pairs that end at the junction they start from and without pairs the
+//!   lane connections cannot join (a centre edge may be origin and destination of one pair, as in
+//!   the authors' grid key set).
+//! - Rates: `main_share` of `total_veh_per_hour` split evenly over a group's own pairs, the
+//!   rest evenly over every other pair of the key set (the Monaco files' rule, §3.3).
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeSet, HashMap, HashSet, VecDeque};
+
+use crate::import::{bearing, junction_graph, ImportError, Imported};
+use crate::{DemandGroup, OdRate};
+
+/// The paper's group names in its numbering (group 1..11).
+pub const GROUP_NAMES: [&str; 11] = [
+    "N_to_S",
+    "S_to_N",
+    "W_to_E",
+    "E_to_W",
+    "NW_to_SE",
+    "SE_to_NW",
+    "SW_to_NE",
+    "NE_to_SW",
+    "Periphery_to_Center",
+    "Center_to_Periphery",
+    "Uniform",
+];
+
+/// Compass directions with their bearings.
+pub const DIRECTIONS: [(&str, f64); 8] =
+    [("N", 0.0), ("NE", 45.0), ("E", 90.0), ("SE", 135.0), ("S", 180.0), ("SW", 225.0), ("W", 270.0), ("NW", 315.0)];
+
+/// Knobs of the generator (the `[import.demand]` table of an `--env-config` file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DirectionalRules {
+    /// Total rate of each group, veh/h.
+    pub total_veh_per_hour: f64,
+    /// Share of it on the group's own pairs; the rest is background on all other pairs.
+    pub main_share: f64,
+    /// Agents within this fraction of the largest agent distance from the centroid are the centre.
+    pub centre_fraction: f64,
+}
+
+impl Default for DirectionalRules {
+    fn default() -> Self {
+        DirectionalRules { total_veh_per_hour: 2400.0, main_share: 0.9, centre_fraction: 0.5 }
+    }
+}
+
+impl DirectionalRules {
+    pub fn check(&self) -> Result<(), String> {
+        if !(self.total_veh_per_hour.is_finite() && self.total_veh_per_hour > 0.0) {
+            return Err("import.demand.total_veh_per_hour must be positive".into());
+        }
+        if !(0.0..=1.0).contains(&self.main_share) {
+            return Err("import.demand.main_share must lie in [0, 1]".into());
+        }
+        if !(self.centre_fraction > 0.0 && self.centre_fraction <= 1.0) {
+            return Err("import.demand.centre_fraction must lie in (0, 1]".into());
+        }
+        Ok(())
+    }
+}
+
+/// Origin and destination edge sets of each group, before the key-set filter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroupSets {
+    pub name: &'static str,
+    pub origins: BTreeSet<String>,
+    pub dests: BTreeSet<String>,
+}
+
+/// The edge sets the rules produce.
+#[derive(Debug, Clone)]
+pub struct Sets {
+    pub groups: Vec<GroupSets>,
+    /// Fringe origin / destination edges per direction, in [`DIRECTIONS`] order.
+    pub fringe_in: Vec<BTreeSet<String>>,
+    pub fringe_out: Vec<BTreeSet<String>>,
+    pub centre_in: BTreeSet<String>,
+    pub centre_out: BTreeSet<String>,
+    /// Agents forming the centre.
+    pub centre_signals: Vec<String>,
+}
+
+fn in_sector(b: f64, centre: f64) -> bool {
+    let d = (b - centre).rem_euclid(360.0);
+    d.min(360.0 - d) <= 45.0 + 1e-9
+}
+
+/// The directional sets of an imported network.
+pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
+    let net = &imp.net;
+    let n = imp.signals.len() as f64;
+    let (cx, cy) = imp.signals.iter().fold((0.0, 0.0), |(a, b), s| (a + s.x / n, b + s.y / n));
+    let owned: HashSet<&str> = imp.signals.iter().flat_map(|s| s.junctions.iter().map(String::as_str)).collect();
+    let adj = junction_graph(net);
+    let fringe: HashMap<&str, f64> = net
+        .junctions
+        .iter()
+        .filter(|j| !owned.contains(j.id.as_str()))
+        .filter(|j| j.kind == "dead_end" || adj.get(j.id.as_str()).is_some_and(|a| a.len() == 1))
+        .map(|j| (j.id.as_str(), bearing(j.x - cx, j.y - cy)))
+        .collect();
+    let roads: Vec<_> = net.edges.iter().filter(|e| e.passenger()).collect();
+    let mut fringe_in = vec![BTreeSet::new(); DIRECTIONS.len()];
+    let mut fringe_out = vec![BTreeSet::new(); DIRECTIONS.len()];
+    for e in &roads {
+        for (k, (_, dir)) in DIRECTIONS.iter().enumerate() {
+            if fringe.get(e.from.as_str()).is_some_and(|b| in_sector(*b, *dir)) {
+                fringe_in[k].insert(e.id.clone());
+            }
+            if fringe.get(e.to.as_str()).is_some_and(|b| in_sector(*b, *dir)) {
+                fringe_out[k].insert(e.id.clone());
+            }
+        }
+    }
+    let dist = |s: &crate::import::ImportedSignal| ((s.x - cx).powi(2) + (s.y - cy).powi(2)).sqrt();
+    let far = imp.signals.iter().map(dist).fold(0.0, f64::max);
+    let centre: Vec<_> = imp.signals.iter().filter(|s| dist(s) <= rules.centre_fraction * far + 1e-6).collect();
+    let junction_of: HashMap<&str, usize> =
+        centre.iter().enumerate().flat_map(|(i, s)| s.junctions.iter().map(move |j| (j.as_str(), i))).collect();
+    let (mut centre_in, mut centre_out) = (BTreeSet::new(), BTreeSet::new());
+    for e in &roads {
+        let (f, t) = (junction_of.get(e.from.as_str()), junction_of.get(e.to.as_str()));
+        if let Some(t) = t {
+            if f != Some(t) {
+                centre_in.insert(e.id.clone());
+            }
+        }
+        if let Some(f) = f {
+            if t != Some(f) {
+                centre_out.insert(e.id.clone());
+            }
+        }
+    }
+    let all = |v: &[BTreeSet<String>]| v.iter().flatten().cloned().collect::<BTreeSet<_>>();
+    let dir = |name: &str| DIRECTIONS.iter().position(|(d, _)| *d == name).unwrap_or(0);
+    let groups = GROUP_NAMES
+        .iter()
+        .map(|&name| {
+            let (origins, dests) = match name {
+                "Periphery_to_Center" => (all(&fringe_in), centre_in.clone()),
+                "Center_to_Periphery" => (centre_out.clone(), all(&fringe_out)),
+                "Uniform" => (all(&fringe_in), all(&fringe_out)),
+                _ => {
+                    let (a, b) = name.split_once("_to_").unwrap_or((name, name));
+                    (fringe_in[dir(a)].clone(), fringe_out[dir(b)].clone())
+                }
+            };
+            GroupSets { name, origins, dests }
+        })
+        .collect();
+    Sets {
+        groups,
+        fringe_in,
+        fringe_out,
+        centre_in,
+        centre_out,
+        centre_signals: centre.iter().map(|s| s.id.clone()).collect(),
+    }
+}
+
+/// Road edges each edge can continue onto over passenger lanes.
+fn successors(imp: &Imported) -> HashMap<&str, Vec<&str>> {
+    let lanes: HashMap<&str, &Vec<crate::net_file::Lane>> =
+        imp.net.edges.iter().map(|e| (e.id.as_str(), &e.lanes)).collect();
+    let ok = |edge: &str, i: usize| lanes.get(edge).and_then(|l| l.get(i)).is_some_and(|l| l.passenger);
+    let mut next: HashMap<&str, Vec<&str>> = HashMap::new();
+    for c in &imp.net.connections {
+        if ok(&c.from, c.from_lane) && ok(&c.to, c.to_lane) {
+            let v = next.entry(c.from.as_str()).or_default();
+            if !v.contains(&c.to.as_str()) {
+                v.push(c.to.as_str());
+            }
+        }
+    }
+    next
+}
+
+/// The eleven groups of an imported network.
+pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Vec<DemandGroup>, ImportError> {
+    let bad = |msg: String| ImportError::Demand { path: imp.net.path.clone(), msg };
+    rules.check().map_err(bad)?;
+    let sets = sets(imp, rules);
+    if sets.fringe_in.iter().all(BTreeSet::is_empty) || sets.fringe_out.iter().all(BTreeSet::is_empty) {
+        return Err(bad("no fringe edges (dead ends) where vehicles could enter and leave".into()));
+    }
+    let ends: HashMap<&str, (&str, &str)> =
+        imp.net.edges.iter().map(|e| (e.id.as_str(), (e.from.as_str(), e.to.as_str()))).collect();
+    let next = successors(imp);
+    let origins: BTreeSet<&String> = sets.fringe_in.iter().flatten().chain(&sets.centre_out).collect();
+    let dests: BTreeSet<&String> = sets.fringe_out.iter().flatten().chain(&sets.centre_in).collect();
+    let mut keys = Vec::new();
+    for o in &origins {
+        // Breadth-first over edges from o.
+        let mut reach: HashSet<&str> = HashSet::from([o.as_str()]);
+        let mut queue = VecDeque::from([o.as_str()]);
+        while let Some(e) = queue.pop_front() {
+            for &n in next.get(e).into_iter().flatten() {
+                if reach.insert(n) {
+                    queue.push_back(n);
+                }
+            }
+        }
+        for d in &dests {
+            let u_turn = ends.get(o.as_str()).map(|x| x.0) == ends.get(d.as_str()).map(|x| x.1);
+            if !u_turn && reach.contains(d.as_str()) {
+                keys.push(((*o).clone(), (*d).clone()));
+            }
+        }
+    }
+    let mut out = Vec::new();
+    for g in &sets.groups {
+        let main: HashSet<usize> = keys
+            .iter()
+            .enumerate()
+            .filter(|(_, (o, d))| g.origins.contains(o) && g.dests.contains(d))
+            .map(|(i, _)| i)
+            .collect();
+        if main.is_empty() {
+            return Err(bad(format!(
+                "demand group {} has no routable pair ({} origin and {} destination edges, none joined by the lane connections)",
+                g.name,
+                g.origins.len(),
+                g.dests.len()
+            )));
+        }
+        let main_rate = rules.total_veh_per_hour * rules.main_share / main.len() as f64;
+        let rest = keys.len() - main.len();
+        let background =
+            if rest == 0 { 0.0 } else { rules.total_veh_per_hour * (1.0 - rules.main_share) / rest as f64 };
+        let pairs = keys
+            .iter()
+            .enumerate()
+            .map(|(i, (o, d))| OdRate {
+                origin: o.clone(),
+                dest: d.clone(),
+                veh_per_hour: if main.contains(&i) { main_rate } else { background },
+            })
+            .collect();
+        out.push(DemandGroup { name: g.name.to_string(), pairs });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sectors_are_ninety_degrees_wide_and_inclusive() {
+        assert!(in_sector(45.0, 0.0) && in_sector(45.0, 90.0));
+        assert!(in_sector(350.0, 0.0) && in_sector(320.0, 0.0) && !in_sector(310.0, 0.0));
+        assert!(in_sector(180.0, 135.0) && !in_sector(181.0, 135.0));
+    }
+
+    #[test]
+    fn rules_are_checked() {
+        assert!(DirectionalRules { main_share: 1.5, ..Default::default() }.check().is_err());
+        assert!(DirectionalRules { total_veh_per_hour: 0.0, ..Default::default() }.check().is_err());
+        assert!(DirectionalRules { centre_fraction: 0.0, ..Default::default() }.check().is_err());
+        assert!(DirectionalRules::default().check().is_ok());
+    }
+}

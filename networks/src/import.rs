@@ -1,0 +1,382 @@
+//! Any SUMO network as a scenario: its traffic-light programs become agents.
+//!
+//! - Agents: one per `tlLogic` (the first program of an id), in lexicographic order of ids.
+//! - Actions: the program's green phases (a state with a `G`/`g` and no `y`/`Y`), duplicates
+//!   removed, in program order. Yellow and all-red phases are dropped: the environment applies its
+//!   own 2 s clearance between greens. A program with fewer than two distinct greens has nothing
+//!   to choose; it keeps running its own program and is listed in [`Imported::left_alone`].
+//! - Incoming lanes: the environment reads them from SUMO in controlled-link order.
+//! - Neighbours: signals one road segment apart, i.e. reachable from one of the signal's junctions
+//!   over at most `neighbour_hops` road edges (either direction) without crossing another
+//!   signal's junction; ordered clockwise by bearing from north, as the grid's N, E, S, W.
+//! - Position: the centroid of the signal's junctions (a joined program controls several).
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
+use std::path::{Path, PathBuf};
+
+use crate::directional::DirectionalRules;
+use crate::net_file::{NetFile, NetFileError};
+use crate::{Layout, ObservationConfig, RewardConfig, Scenario, SignalSpec, VehicleTypeSpec};
+
+/// Settings of the import, the `[import]` table of an `--env-config` file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImportConfig {
+    /// Longest chain of road edges between two signals that still makes them neighbours.
+    pub neighbour_hops: usize,
+    /// How the eleven demand groups are generated.
+    pub demand: DirectionalRules,
+}
+
+impl Default for ImportConfig {
+    fn default() -> Self {
+        ImportConfig { neighbour_hops: 3, demand: DirectionalRules::default() }
+    }
+}
+
+/// Why a network cannot become an environment.
+#[derive(Debug, thiserror::Error)]
+pub enum ImportError {
+    #[error(transparent)]
+    File(#[from] NetFileError),
+    #[error("{path}: the network has no traffic lights, so there is nothing to control")]
+    NoSignals { path: PathBuf },
+    #[error(
+        "{path}: phase {phase} of traffic light {tls} is {state:?} ({len} states) but the light controls {links} links"
+    )]
+    PhaseLength { path: PathBuf, tls: String, phase: usize, state: String, len: usize, links: usize },
+    #[error("{path}: traffic light {tls} controls no lane (no connection names it)")]
+    NoLinks { path: PathBuf, tls: String },
+    #[error("{path}: no traffic light has two green phases to choose between ({details})")]
+    NothingToChoose { path: PathBuf, details: String },
+    #[error("{path}: {msg}")]
+    Demand { path: PathBuf, msg: String },
+}
+
+/// A signal that becomes an agent.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportedSignal {
+    pub id: String,
+    pub junctions: Vec<String>,
+    pub x: f64,
+    pub y: f64,
+    pub links: usize,
+    pub phases: Vec<String>,
+    pub neighbours: Vec<String>,
+}
+
+/// The result of importing a network file.
+#[derive(Debug, Clone)]
+pub struct Imported {
+    pub net: NetFile,
+    pub signals: Vec<ImportedSignal>,
+    /// Programs that are not agents, with the reason.
+    pub left_alone: Vec<(String, String)>,
+}
+
+/// A state string that gives some movement right of way and is not a yellow transition.
+pub fn is_green_phase(state: &str) -> bool {
+    state.contains(['G', 'g']) && !state.contains(['y', 'Y'])
+}
+
+/// Bearing of (dx, dy) in degrees clockwise from north, in [0, 360).
+pub fn bearing(dx: f64, dy: f64) -> f64 {
+    dx.atan2(dy).to_degrees().rem_euclid(360.0)
+}
+
+/// Junction adjacency over road edges passenger cars may use, both directions.
+pub(crate) fn junction_graph(net: &NetFile) -> HashMap<&str, BTreeSet<&str>> {
+    let mut adj: HashMap<&str, BTreeSet<&str>> = HashMap::new();
+    for e in net.edges.iter().filter(|e| e.passenger() && e.from != e.to) {
+        adj.entry(&e.from).or_default().insert(&e.to);
+        adj.entry(&e.to).or_default().insert(&e.from);
+    }
+    adj
+}
+
+/// Reads and imports `path`.
+pub fn import(path: &Path, config: &ImportConfig) -> Result<Imported, ImportError> {
+    let net = NetFile::read(path)?;
+    import_net(net, config)
+}
+
+/// Imports an already parsed network.
+pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, ImportError> {
+    let path = net.path.clone();
+    if net.tl_logics.is_empty() {
+        return Err(ImportError::NoSignals { path });
+    }
+    // Junctions and link counts of each signal, from the connections it controls.
+    let mut junctions: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
+    let mut links: BTreeMap<&str, usize> = BTreeMap::new();
+    let edge_to: HashMap<&str, &str> = net.edges.iter().map(|e| (e.id.as_str(), e.to.as_str())).collect();
+    for c in &net.connections {
+        if let Some((tl, i)) = &c.tl {
+            let n = links.entry(tl).or_default();
+            *n = (*n).max(i + 1);
+            if let Some(j) = edge_to.get(c.from.as_str()) {
+                junctions.entry(tl).or_default().insert(j);
+            }
+        }
+    }
+    let mut seen = BTreeSet::new();
+    let mut candidates = Vec::new();
+    let mut left_alone = Vec::new();
+    let mut logics: Vec<_> = net.tl_logics.iter().filter(|l| seen.insert(l.id.clone())).collect();
+    logics.sort_by(|a, b| a.id.cmp(&b.id));
+    for logic in logics {
+        let n_links = *links
+            .get(logic.id.as_str())
+            .ok_or_else(|| ImportError::NoLinks { path: path.clone(), tls: logic.id.clone() })?;
+        for (k, state) in logic.phases.iter().enumerate() {
+            if state.len() != n_links {
+                return Err(ImportError::PhaseLength {
+                    path: path.clone(),
+                    tls: logic.id.clone(),
+                    phase: k,
+                    state: state.clone(),
+                    len: state.len(),
+                    links: n_links,
+                });
+            }
+        }
+        let mut greens: Vec<String> = Vec::new();
+        for s in logic.phases.iter().filter(|s| is_green_phase(s)) {
+            if !greens.contains(s) {
+                greens.push(s.clone());
+            }
+        }
+        if greens.len() < 2 {
+            left_alone.push((logic.id.clone(), format!("{} distinct green phase(s)", greens.len())));
+            continue;
+        }
+        let js: Vec<String> = junctions.get(logic.id.as_str()).into_iter().flatten().map(|s| s.to_string()).collect();
+        let pts: Vec<(f64, f64)> = js.iter().filter_map(|j| net.junction(j)).map(|j| (j.x, j.y)).collect();
+        let n = pts.len().max(1) as f64;
+        let (x, y) = pts.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+        candidates.push(ImportedSignal {
+            id: logic.id.clone(),
+            junctions: js,
+            x,
+            y,
+            links: n_links,
+            phases: greens,
+            neighbours: vec![],
+        });
+    }
+    if candidates.is_empty() {
+        let details = left_alone.iter().map(|(id, why)| format!("{id}: {why}")).collect::<Vec<_>>().join("; ");
+        return Err(ImportError::NothingToChoose { path, details });
+    }
+    let neighbours = topology_neighbours(&net, &candidates, config.neighbour_hops);
+    for (s, n) in candidates.iter_mut().zip(neighbours) {
+        s.neighbours = n;
+    }
+    Ok(Imported { net, signals: candidates, left_alone })
+}
+
+/// Neighbours of each signal by the rule in the module comment.
+fn topology_neighbours(net: &NetFile, signals: &[ImportedSignal], hops: usize) -> Vec<Vec<String>> {
+    let adj = junction_graph(net);
+    let owner: HashMap<&str, usize> =
+        signals.iter().enumerate().flat_map(|(i, s)| s.junctions.iter().map(move |j| (j.as_str(), i))).collect();
+    signals
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let mut depth: HashMap<&str, usize> = s.junctions.iter().map(|j| (j.as_str(), 0)).collect();
+            let mut queue: VecDeque<&str> = s.junctions.iter().map(String::as_str).collect();
+            let mut found = BTreeSet::new();
+            while let Some(j) = queue.pop_front() {
+                let d = depth[j];
+                if d >= hops {
+                    continue;
+                }
+                for &k in adj.get(j).into_iter().flatten() {
+                    if depth.contains_key(k) {
+                        continue;
+                    }
+                    depth.insert(k, d + 1);
+                    match owner.get(k) {
+                        Some(&o) if o != i => {
+                            found.insert(o);
+                        }
+                        _ => queue.push_back(k),
+                    }
+                }
+            }
+            let mut v: Vec<usize> = found.into_iter().collect();
+            v.sort_by(|&a, &b| {
+                let ba = bearing(signals[a].x - s.x, signals[a].y - s.y);
+                let bb = bearing(signals[b].x - s.x, signals[b].y - s.y);
+                ba.total_cmp(&bb).then(a.cmp(&b))
+            });
+            v.into_iter().map(|o| signals[o].id.clone()).collect()
+        })
+        .collect()
+}
+
+/// The settings imported networks get, the paper's Monaco ones (a real city network): wave over
+/// the whole incoming lane, no wait feature, local reward −Σ min(queue, 10), vehicles of type
+/// `type1` with speed deviation 0.1, teleport after 300 s.
+pub fn real_network_settings() -> (ObservationConfig, RewardConfig, VehicleTypeSpec, f64) {
+    (
+        ObservationConfig { zone_m: None, wait: false, ..ObservationConfig::default() },
+        RewardConfig { wait_coef: 0.0, queue_cap: Some(10.0) },
+        VehicleTypeSpec { id: "type1".into(), length: 5.0, accel: 5.0, decel: 10.0, speed_dev: Some(0.1) },
+        300.0,
+    )
+}
+
+impl Imported {
+    /// The agents as scenario signals, with the imported phases and neighbours.
+    pub fn signal_specs(&self) -> Vec<SignalSpec> {
+        self.signals
+            .iter()
+            .map(|s| SignalSpec {
+                id: s.id.clone(),
+                phases: s.phases.clone(),
+                neighbours: s.neighbours.clone(),
+                grid_pos: None,
+            })
+            .collect()
+    }
+}
+
+/// `path` as a scenario named after the file: imported agents, [`real_network_settings`] and
+/// the eleven directional demand groups (no unseen group; supply one with `--demand-dir`).
+pub fn scenario(path: &Path, config: &ImportConfig) -> Result<Scenario, ImportError> {
+    let imp = import(path, config)?;
+    let training_groups = crate::directional::groups(&imp, &config.demand)?;
+    let (observation, reward, vehicle_type, time_to_teleport) = real_network_settings();
+    let name =
+        path.file_name().map(|n| n.to_string_lossy().trim_end_matches(".xml").trim_end_matches(".net").to_string());
+    Ok(Scenario {
+        name: name.unwrap_or_else(|| "imported".into()),
+        net_file: path.to_path_buf(),
+        layout: Layout::General,
+        signals: imp.signal_specs(),
+        observation,
+        reward,
+        vehicle_type,
+        time_to_teleport,
+        training_groups,
+        unseen_groups: Vec::new(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn green_phases_exclude_yellow_and_all_red() {
+        assert!(is_green_phase("GGgrrr"));
+        assert!(is_green_phase("rrrrrG"));
+        assert!(!is_green_phase("yyygrrr"), "a transition with a lingering g is still a transition");
+        assert!(!is_green_phase("rrrrrr"));
+    }
+
+    #[test]
+    fn bearings_run_clockwise_from_north() {
+        assert_eq!(bearing(0.0, 1.0), 0.0);
+        assert_eq!(bearing(1.0, 0.0), 90.0);
+        assert_eq!(bearing(0.0, -1.0), 180.0);
+        assert_eq!(bearing(-1.0, 0.0), 270.0);
+    }
+
+    /// A plus-shaped network: signal c in the middle, signal n two edges north (through an
+    /// unsignalised junction m), signal e one edge east, dead ends elsewhere.
+    fn plus_net(n_states: [&str; 3]) -> NetFile {
+        use crate::net_file::{Connection, Edge, Junction, Lane, TlLogic};
+        let j = |id: &str, kind: &str, x: f64, y: f64| Junction { id: id.into(), kind: kind.into(), x, y };
+        let edge = |from: &str, to: &str| Edge {
+            id: format!("{from}{to}"),
+            from: from.into(),
+            to: to.into(),
+            lanes: vec![Lane { id: format!("{from}{to}_0"), length: 100.0, passenger: true }],
+        };
+        let pairs = [("c", "m"), ("m", "n"), ("c", "e"), ("c", "s"), ("c", "w"), ("n", "nn"), ("e", "ee")];
+        let mut edges = Vec::new();
+        for (a, b) in pairs {
+            edges.push(edge(a, b));
+            edges.push(edge(b, a));
+        }
+        let con = |from: &str, to: &str, tl: &str, i: usize| Connection {
+            from: from.into(),
+            to: to.into(),
+            from_lane: 0,
+            to_lane: 0,
+            tl: Some((tl.into(), i)),
+        };
+        NetFile {
+            path: "plus.net.xml".into(),
+            junctions: vec![
+                j("c", "traffic_light", 0.0, 0.0),
+                j("m", "priority", 0.0, 100.0),
+                j("n", "traffic_light", 0.0, 200.0),
+                j("e", "traffic_light", 100.0, 0.0),
+                j("s", "dead_end", 0.0, -100.0),
+                j("w", "dead_end", -100.0, 0.0),
+                j("nn", "dead_end", 0.0, 300.0),
+                j("ee", "dead_end", 200.0, 0.0),
+            ],
+            connections: vec![
+                con("sc", "cm", "c", 0),
+                con("wc", "ce", "c", 1),
+                con("mn", "nnn", "n", 0),
+                con("nnnn", "nm", "n", 1),
+                con("ce", "eee", "e", 0),
+                con("eeee", "ec", "e", 1),
+                con("eeee", "ec", "e", 2),
+            ],
+            tl_logics: vec![
+                TlLogic { id: "n".into(), program_id: "0".into(), phases: vec!["Gr".into(), "yr".into(), "rG".into()] },
+                TlLogic { id: "c".into(), program_id: "0".into(), phases: vec!["Gr".into(), "rr".into(), "rG".into()] },
+                TlLogic {
+                    id: "e".into(),
+                    program_id: "0".into(),
+                    phases: n_states.iter().map(|s| s.to_string()).collect(),
+                },
+            ],
+            edges,
+        }
+    }
+
+    #[test]
+    fn agents_phases_and_neighbours_follow_the_rules() {
+        let imp = import_net(plus_net(["GGr", "yyr", "GGr"]), &ImportConfig::default()).unwrap();
+        let ids: Vec<&str> = imp.signals.iter().map(|s| s.id.as_str()).collect();
+        assert_eq!(ids, ["c", "n"], "sorted; e has a single distinct green");
+        assert_eq!(imp.left_alone, [("e".to_string(), "1 distinct green phase(s)".to_string())]);
+        assert_eq!(imp.signals[0].phases, ["Gr", "rG"], "all-red dropped");
+        assert_eq!(imp.signals[1].phases, ["Gr", "rG"], "yellow dropped");
+        assert_eq!(imp.signals[0].neighbours, ["n"], "two edges through an unsignalised junction");
+        let one_hop = ImportConfig { neighbour_hops: 1, ..Default::default() };
+        let imp = import_net(plus_net(["GGr", "yyr", "rrG"]), &one_hop).unwrap();
+        let c = &imp.signals[0];
+        assert_eq!(c.neighbours, ["e"], "n is two edges away");
+        let imp = import_net(plus_net(["GGr", "yyr", "rrG"]), &ImportConfig::default()).unwrap();
+        assert_eq!(imp.signals[0].neighbours, ["n", "e"], "clockwise from north");
+        assert_eq!(imp.signals[1].neighbours, ["c"], "n is three edges from e, but only through signal c");
+        assert_eq!(imp.signals[2].neighbours, ["c"]);
+    }
+
+    #[test]
+    fn uncontrollable_networks_are_errors_naming_the_problem() {
+        let err = import_net(plus_net(["GG", "yy", "rG"]), &ImportConfig::default()).unwrap_err().to_string();
+        assert!(
+            err.contains("phase 0 of traffic light e is \"GG\" (2 states) but the light controls 3 links"),
+            "{err}"
+        );
+        let mut net = plus_net(["GGr", "yyr", "rrG"]);
+        net.tl_logics.clear();
+        assert!(import_net(net, &ImportConfig::default()).unwrap_err().to_string().contains("no traffic lights"));
+        let mut net = plus_net(["GGr", "yyr", "GGr"]);
+        for l in &mut net.tl_logics {
+            l.phases.truncate(1);
+        }
+        let err = import_net(net, &ImportConfig::default()).unwrap_err().to_string();
+        assert!(err.contains("no traffic light has two green phases") && err.contains("c: 1 distinct"), "{err}");
+    }
+}

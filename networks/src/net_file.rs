@@ -1,0 +1,287 @@
+//! The parts of a SUMO `.net.xml` file the import needs: junctions with their positions, road
+//! edges with their lanes and who may drive on them, lane-to-lane connections with the signal
+//! and link index that control them, and the signal programs.
+use quick_xml::events::{BytesStart, Event};
+use std::path::{Path, PathBuf};
+
+/// A junction (node) of the network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Junction {
+    pub id: String,
+    /// SUMO's junction type: `traffic_light`, `priority`, `dead_end`, `internal`, …
+    pub kind: String,
+    pub x: f64,
+    pub y: f64,
+}
+
+/// A lane of a road edge.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Lane {
+    pub id: String,
+    pub length: f64,
+    /// Whether passenger cars may use it (`allow` / `disallow`).
+    pub passenger: bool,
+}
+
+/// A road edge (internal, crossing and walking-area edges are not kept).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Edge {
+    pub id: String,
+    pub from: String,
+    pub to: String,
+    pub lanes: Vec<Lane>,
+}
+
+impl Edge {
+    /// Whether any lane admits passenger cars.
+    pub fn passenger(&self) -> bool {
+        self.lanes.iter().any(|l| l.passenger)
+    }
+}
+
+/// A connection between lanes: of two road edges, or, where `from` starts with `:`, out of an
+/// internal lane (walking areas to crossings; these still hold link indices of a signal).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Connection {
+    pub from: String,
+    pub to: String,
+    pub from_lane: usize,
+    pub to_lane: usize,
+    /// The signal controlling it and its index in the signal's state string.
+    pub tl: Option<(String, usize)>,
+}
+
+/// One signal program (`tlLogic`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TlLogic {
+    pub id: String,
+    pub program_id: String,
+    /// The phase state strings in program order.
+    pub phases: Vec<String>,
+}
+
+/// A parsed network file.
+#[derive(Debug, Clone, Default)]
+pub struct NetFile {
+    pub path: PathBuf,
+    pub junctions: Vec<Junction>,
+    pub edges: Vec<Edge>,
+    pub connections: Vec<Connection>,
+    pub tl_logics: Vec<TlLogic>,
+}
+
+/// Why a network file could not be read.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {msg}")]
+pub struct NetFileError {
+    pub path: PathBuf,
+    pub msg: String,
+}
+
+fn attr(e: &BytesStart, name: &[u8]) -> Option<String> {
+    e.attributes().flatten().find(|a| a.key.as_ref() == name).map(|a| {
+        a.unescape_value().map(|v| v.into_owned()).unwrap_or_else(|_| String::from_utf8_lossy(&a.value).into())
+    })
+}
+
+/// Whether a lane with these `allow` / `disallow` attributes admits passenger cars. SUMO's
+/// default is "everything", so a lane with neither attribute does.
+fn admits_passenger(allow: Option<&str>, disallow: Option<&str>) -> bool {
+    let has = |list: &str| list.split_whitespace().any(|c| c == "passenger" || c == "all");
+    match (allow, disallow) {
+        (Some(a), _) => has(a),
+        (None, Some(d)) => !has(d),
+        (None, None) => true,
+    }
+}
+
+impl NetFile {
+    /// Reads `path`. Errors name the file and, for malformed XML, the byte position.
+    pub fn read(path: &Path) -> Result<NetFile, NetFileError> {
+        let bad = |msg: String| NetFileError { path: path.to_path_buf(), msg };
+        let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+        let mut reader = quick_xml::Reader::from_str(&text);
+        let mut net = NetFile { path: path.to_path_buf(), ..Default::default() };
+        // The edge whose lanes follow, or `None` inside a non-road edge.
+        let mut edge: Option<Edge> = None;
+        let mut logic: Option<TlLogic> = None;
+        let mut saw_net = false;
+        loop {
+            let event = reader
+                .read_event()
+                .map_err(|e| bad(format!("malformed XML at byte {}: {e}", reader.error_position())))?;
+            match event {
+                Event::Eof => break,
+                Event::Start(e) | Event::Empty(e) => {
+                    let need = |name: &[u8]| {
+                        attr(&e, name).ok_or_else(|| {
+                            bad(format!(
+                                "<{}> without a {} attribute",
+                                String::from_utf8_lossy(e.name().as_ref()),
+                                String::from_utf8_lossy(name)
+                            ))
+                        })
+                    };
+                    let number = |name: &[u8]| -> Result<f64, NetFileError> {
+                        let v = need(name)?;
+                        v.parse::<f64>()
+                            .map_err(|_| bad(format!("{} = {v:?} is not a number", String::from_utf8_lossy(name))))
+                    };
+                    match e.name().as_ref() {
+                        b"net" => saw_net = true,
+                        b"junction" => {
+                            let kind = attr(&e, b"type").unwrap_or_default();
+                            if kind != "internal" {
+                                net.junctions.push(Junction {
+                                    id: need(b"id")?,
+                                    kind,
+                                    x: number(b"x")?,
+                                    y: number(b"y")?,
+                                });
+                            }
+                        }
+                        b"edge" => {
+                            if let Some(done) = edge.take() {
+                                net.edges.push(done);
+                            }
+                            let road = attr(&e, b"function").is_none_or(|f| f == "normal");
+                            if road {
+                                edge = Some(Edge {
+                                    id: need(b"id")?,
+                                    from: need(b"from")?,
+                                    to: need(b"to")?,
+                                    lanes: Vec::new(),
+                                });
+                            }
+                        }
+                        b"lane" => {
+                            if let Some(ed) = edge.as_mut() {
+                                let passenger =
+                                    admits_passenger(attr(&e, b"allow").as_deref(), attr(&e, b"disallow").as_deref());
+                                ed.lanes.push(Lane { id: need(b"id")?, length: number(b"length")?, passenger });
+                            }
+                        }
+                        b"connection" => {
+                            let from = need(b"from")?;
+                            let lane = |name: &[u8]| -> Result<usize, NetFileError> {
+                                let v = need(name)?;
+                                v.parse().map_err(|_| bad(format!("connection from {from}: {v:?} is not a lane index")))
+                            };
+                            let tl = match (attr(&e, b"tl"), attr(&e, b"linkIndex")) {
+                                (Some(tl), Some(i)) => Some((
+                                    tl,
+                                    i.parse()
+                                        .map_err(|_| bad(format!("connection from {from}: bad linkIndex {i:?}")))?,
+                                )),
+                                _ => None,
+                            };
+                            net.connections.push(Connection {
+                                to: need(b"to")?,
+                                from_lane: lane(b"fromLane")?,
+                                to_lane: lane(b"toLane")?,
+                                from,
+                                tl,
+                            });
+                        }
+                        b"tlLogic" => {
+                            logic = Some(TlLogic {
+                                id: need(b"id")?,
+                                program_id: attr(&e, b"programID").unwrap_or_default(),
+                                phases: Vec::new(),
+                            });
+                        }
+                        b"phase" => {
+                            if let Some(l) = logic.as_mut() {
+                                l.phases.push(need(b"state")?);
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+                Event::End(e) => match e.name().as_ref() {
+                    b"edge" => {
+                        if let Some(done) = edge.take() {
+                            net.edges.push(done);
+                        }
+                    }
+                    b"tlLogic" => {
+                        if let Some(done) = logic.take() {
+                            net.tl_logics.push(done);
+                        }
+                    }
+                    _ => {}
+                },
+                _ => {}
+            }
+        }
+        if !saw_net {
+            return Err(bad("not a SUMO network file (no <net> element)".into()));
+        }
+        Ok(net)
+    }
+
+    pub fn junction(&self, id: &str) -> Option<&Junction> {
+        self.junctions.iter().find(|j| j.id == id)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const NET: &str = r#"<?xml version="1.0"?>
+<net version="1.20">
+  <edge id=":c_0" function="internal"><lane id=":c_0_0" index="0" speed="5" length="3.5"/></edge>
+  <edge id="a" from="w" to="c"><lane id="a_0" index="0" allow="pedestrian" speed="2" length="1.5"/>
+    <lane id="a_1" index="1" speed="13.9" length="100.0"/></edge>
+  <edge id="b" from="c" to="e"><lane id="b_0" index="0" disallow="passenger" speed="13.9" length="80.0"/></edge>
+  <edge id="cr" function="crossing" crossingEdges="a"><lane id="cr_0" index="0" length="4" speed="1"/></edge>
+  <tlLogic id="c" type="static" programID="0" offset="0">
+    <phase duration="30" state="Gr"/><phase duration="3" state="yr"/><phase duration="30" state="rG"/>
+  </tlLogic>
+  <junction id="w" type="dead_end" x="0.0" y="0.0" incLanes="" intLanes=""/>
+  <junction id="c" type="traffic_light" x="100.0" y="0.0" incLanes="a_0 a_1" intLanes=":c_0_0"/>
+  <junction id=":c_0_0" type="internal" x="100.0" y="0.0" incLanes="" intLanes=""/>
+  <connection from="a" to="b" fromLane="1" toLane="0" via=":c_0_0" tl="c" linkIndex="1" dir="s" state="O"/>
+  <connection from=":c_0" to="b" fromLane="0" toLane="0" dir="s" state="M"/>
+</net>"#;
+
+    fn write(text: &str) -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.net.xml");
+        std::fs::write(&p, text).unwrap();
+        (dir, p)
+    }
+
+    #[test]
+    fn reads_roads_lanes_connections_and_programs() {
+        let (_d, p) = write(NET);
+        let net = NetFile::read(&p).unwrap();
+        assert_eq!(
+            net.edges.iter().map(|e| e.id.as_str()).collect::<Vec<_>>(),
+            ["a", "b"],
+            "internal and crossing edges dropped"
+        );
+        assert_eq!(net.edges[0].lanes.len(), 2);
+        assert!(!net.edges[0].lanes[0].passenger && net.edges[0].lanes[1].passenger);
+        assert!(!net.edges[1].passenger(), "disallow=passenger");
+        assert_eq!(net.junctions.len(), 2, "internal junctions dropped");
+        assert_eq!(net.junction("c").map(|j| (j.x, j.kind.as_str())), Some((100.0, "traffic_light")));
+        assert_eq!(net.connections.len(), 2);
+        assert_eq!(net.connections[0].tl, Some(("c".into(), 1)));
+        assert_eq!(net.connections[1].tl, None);
+        assert_eq!(net.tl_logics[0].phases, ["Gr", "yr", "rG"]);
+    }
+
+    #[test]
+    fn malformed_files_name_the_problem() {
+        let (_d, p) = write("<net><edge id=\"a\" from=\"x\"></edge></net>");
+        assert!(NetFile::read(&p).unwrap_err().to_string().contains("without a to attribute"));
+        let (_d, p) = write("<routes/>");
+        assert!(NetFile::read(&p).unwrap_err().to_string().contains("no <net> element"));
+        let (_d, p) = write("<net><junction id=\"j\" x=\"1\" y=\"one\"/></net>");
+        assert!(NetFile::read(&p).unwrap_err().to_string().contains("\"one\" is not a number"));
+        let err = NetFile::read(Path::new("/nonexistent/x.net.xml")).unwrap_err().to_string();
+        assert!(err.contains("/nonexistent/x.net.xml"), "{err}");
+    }
+}

@@ -1,0 +1,141 @@
+//! Importing SUMO networks: a random network made with `netgenerate` becomes an environment with
+//! the right agents and phase counts and runs; the generated grid goes through the same import
+//! and its directional rules give the paper's grid sets; networks that cannot be controlled
+//! are clear errors.
+use host::env::TrafficEnv;
+use networks::directional::{self, DirectionalRules, GROUP_NAMES};
+use networks::import::{self, is_green_phase, ImportConfig};
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// Compares two sets by size and a few differing elements (the sets are too large to print).
+fn same_set(got: &BTreeSet<(String, String)>, want: &BTreeSet<(String, String)>, what: &str) {
+    let extra: Vec<_> = got.difference(want).take(5).collect();
+    let missing: Vec<_> = want.difference(got).take(5).collect();
+    assert!(
+        extra.is_empty() && missing.is_empty(),
+        "{what}: {} vs {}; extra {extra:?}, missing {missing:?}",
+        got.len(),
+        want.len()
+    );
+}
+
+fn netgenerate(dir: &Path, name: &str, args: &[&str]) -> PathBuf {
+    let out = dir.join(name);
+    let status = Command::new(libsumo::sumo_binary("netgenerate"))
+        .args(args)
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .expect("netgenerate runs");
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    out
+}
+
+fn random_net(dir: &Path) -> PathBuf {
+    netgenerate(
+        dir,
+        "rand.net.xml",
+        &["--rand", "--rand.iterations", "60", "--seed", "7", "--tls.guess", "true", "--tls.guess.threshold", "0"],
+    )
+}
+
+#[test]
+fn a_netgenerate_network_becomes_an_environment_and_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let net = random_net(dir.path());
+    let scenario = import::scenario(&net, &ImportConfig::default()).unwrap();
+    let env = TrafficEnv::new(scenario).unwrap();
+    let spec = env.spec().clone();
+    // Count the programs and their distinct greens straight from SUMO.
+    let sim = libsumo::Simulation::load(&host::env::quiet_args(&net)).unwrap();
+    let mut expected = Vec::new();
+    for id in sim.tls_ids().unwrap() {
+        let mut greens: Vec<String> = Vec::new();
+        for p in sim.tls_phases(&id).unwrap() {
+            if is_green_phase(&p.state) && !greens.contains(&p.state) {
+                greens.push(p.state.clone());
+            }
+        }
+        assert_eq!(sim.tls_links(&id).unwrap().len(), greens[0].len());
+        if greens.len() >= 2 {
+            expected.push((id, greens.len()));
+        }
+    }
+    sim.close().unwrap();
+    expected.sort();
+    let got: Vec<(String, usize)> = spec.agents.iter().map(|a| (a.id.to_string(), a.phases.len())).collect();
+    assert!(got.len() > 10, "a network with many signals ({})", got.len());
+    assert_eq!(got, expected, "one agent per program, its green phases as actions");
+    assert!(spec.agents.iter().all(|a| !a.in_lanes.is_empty()));
+    assert!(!spec.graph.is_empty(), "neighbours give the GCN a graph");
+    assert_eq!(spec.n_groups, 11);
+
+    // A short episode under max-pressure-like cycling: vehicles enter, travel and leave.
+    let mut env = env;
+    env.reset(1).unwrap();
+    let rates = env.demand().rates[10].clone(); // Uniform
+    env.insert(&host::demand::sample_window(&rates, 0.0, 600.0, 2)).unwrap();
+    for step in 0..120u32 {
+        let actions: Vec<u32> = spec.agents.iter().map(|a| (step / 6) % a.phases.len() as u32).collect();
+        env.step(&actions).unwrap();
+    }
+    let stats = env.finish().unwrap();
+    assert!(stats.departed > 100 && stats.arrived > 20, "{stats:?}");
+}
+
+#[test]
+fn the_grid_goes_through_the_import_and_its_directional_sets_are_the_papers() {
+    let scenario = host::scenario::load("grid5x5", None).unwrap();
+    let imp = import::import(&scenario.net_file, &ImportConfig::default()).unwrap();
+    assert_eq!(imp.signals.len(), 25);
+    let groups = directional::groups(&imp, &DirectionalRules::default()).unwrap();
+    let keys: BTreeSet<(String, String)> = networks::grid5x5::demand::universal_pairs().into_iter().collect();
+    for (g, name) in groups.iter().zip(GROUP_NAMES) {
+        assert_eq!(g.name, name);
+        let got: BTreeSet<(String, String)> = g.pairs.iter().map(|p| (p.origin.clone(), p.dest.clone())).collect();
+        same_set(&got, &keys, &format!("{name}: the key set of §3.2"));
+        let top = g.pairs.iter().map(|p| p.veh_per_hour).fold(0.0, f64::max);
+        let main: BTreeSet<(String, String)> =
+            g.pairs.iter().filter(|p| p.veh_per_hour == top).map(|p| (p.origin.clone(), p.dest.clone())).collect();
+        let paper: BTreeSet<(String, String)> = networks::grid5x5::demand::active_pairs(name).into_iter().collect();
+        same_set(&main, &paper, &format!("{name}: the active pairs of §3.2"));
+        assert!((g.total() - 2400.0).abs() < 1e-6, "{name}: {}", g.total());
+    }
+}
+
+#[test]
+fn uncontrollable_networks_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let plain = netgenerate(dir.path(), "plain.net.xml", &["--grid", "--grid.number", "3"]);
+    let host = integration_tests::host_bin();
+    let run = |net: &Path| {
+        let out = Command::new(&host)
+            .args(["eval", "--plugin", "fixed-time", "--budget", "smoke", "--network"])
+            .arg(net)
+            .arg("--out")
+            .arg(dir.path().join("out"))
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = run(&plain);
+    assert!(err.contains("plain.net.xml") && err.contains("no traffic lights"), "{err}");
+    // A signal program whose state strings are shorter than the links it controls.
+    let text = std::fs::read_to_string(random_net(dir.path())).unwrap();
+    let at = text.find("<phase ").unwrap();
+    let s = at + text[at..].find("state=\"").unwrap() + 7;
+    let broken = format!("{}{}", &text[..s], &text[s + 1..]);
+    let bad = dir.path().join("short.net.xml");
+    std::fs::write(&bad, broken).unwrap();
+    let err = run(&bad);
+    assert!(err.contains("short.net.xml") && err.contains("but the light controls"), "{err}");
+    let err = run(&dir.path().join("missing.net.xml"));
+    assert!(err.contains("missing.net.xml") && err.contains("does not exist"), "{err}");
+    let garbage = dir.path().join("garbage.net.xml");
+    std::fs::write(&garbage, "<net><edge id=").unwrap();
+    let err = run(&garbage);
+    assert!(err.contains("garbage.net.xml"), "{err}");
+}

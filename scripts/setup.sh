@@ -15,9 +15,12 @@ VENV="$CACHE/env"
 log() { echo "setup: $*" >&2; }
 
 # SUMO's binaries need a few X/GL libraries even headless (toolchain.md §A).
+# (ldconfig's list is read once: `ldconfig -p | grep -q` under pipefail fails at random when grep
+# exits early and ldconfig dies of SIGPIPE, which looked like a missing library.)
 missing=()
+libs="$(ldconfig -p)"
 for lib in libGL.so.1 libX11.so.6 libXext.so.6 libXrender.so.1; do
-  ldconfig -p | grep -q "$lib" || missing+=("$lib")
+  grep -qF "$lib" <<<"$libs" || missing+=("$lib")
 done
 # The report's figures draw their text with DejaVu Sans (host/src/plots.rs).
 font=()

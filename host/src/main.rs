@@ -37,8 +37,9 @@ enum Command {
     Compare(CompareArgs),
     /// List the plugins found beside the host (or inspect the given files).
     Plugins(PluginsArgs),
-    /// List the built-in networks.
-    Networks,
+    /// List the built-in networks, or describe one network (built-in or a .net.xml file): its
+    /// agents, actions, lanes, neighbours and demand groups, as the environment will see them.
+    Networks(NetworksArgs),
     /// Measure the host against bare `sumo` running the same vehicles.
     Bench(host::bench::BenchArgs),
 }
@@ -171,6 +172,18 @@ struct CompareArgs {
     checkpoints: Vec<String>,
     #[command(flatten)]
     common: Common,
+}
+
+#[derive(Args)]
+struct NetworksArgs {
+    /// A built-in name or a .net.xml file to describe.
+    network: Option<String>,
+    /// Read demand groups from this folder (as for `run`).
+    #[arg(long)]
+    demand_dir: Option<PathBuf>,
+    /// Environment overrides, including [import] (as for `run`).
+    #[arg(long)]
+    env_config: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -313,17 +326,27 @@ fn run(cli: Cli) -> Result<()> {
             .map(|_| ())
         }
         Command::Plugins(a) => commands::plugins::run(&a.paths),
-        Command::Networks => {
-            for e in networks::builtin_networks() {
-                println!("{:10} {}", e.name, e.description);
+        Command::Networks(a) => match &a.network {
+            None => {
+                for e in networks::builtin_networks() {
+                    println!("{:10} {}", e.name, e.description);
+                }
+                println!("{:10} any SUMO network with traffic lights, imported (docs/environment.md)", "FILE.net.xml");
+                Ok(())
             }
-            Ok(())
-        }
+            Some(n) => commands::networks::describe(n, a.demand_dir.as_deref(), a.env_config.as_deref()),
+        },
         Command::Bench(a) => host::bench::run(&a),
     }
 }
 
 fn main() {
+    // Output piped into `head` and the like: end quietly when the reader goes away, as Unix
+    // tools do, instead of panicking in println!.
+    // SAFETY: restoring the default disposition of one signal before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     if let Err(e) = run(cli) {
         eprintln!("error: {e:#}");

@@ -83,6 +83,13 @@ fn a_netgenerate_network_becomes_an_environment_and_runs() {
     }
     let stats = env.finish().unwrap();
     assert!(stats.departed > 100 && stats.arrived > 20, "{stats:?}");
+
+    // `host networks FILE` describes the same environment.
+    let out = Command::new(integration_tests::host_bin()).arg("networks").arg(&net).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains(&format!("{} agents, ", spec.agents.len())), "{text}");
+    assert!(text.contains("Periphery_to_Center") && text.contains("2400.0"), "{text}");
 }
 
 #[test]

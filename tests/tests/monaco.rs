@@ -135,3 +135,72 @@ fn smoke_evaluation_of_two_baselines_over_the_12_groups() {
     let report = std::fs::read_to_string(out.path().join("report.md")).unwrap();
     assert!(report.contains("-10051#2 → 10043"), "the report names the skipped pair");
 }
+
+/// `networks/monaco/fetch.sh` against a local mirror of the upstream layout (a stand-in `curl`
+/// serves files from it; this machine has no route to GitHub): it must rebuild the very folder
+/// the tests use, controllers.csv included.
+#[test]
+fn fetch_script_rebuilds_the_monaco_folder_from_the_upstream_layout() {
+    let Some(dir) = monaco_dir() else { return };
+    let work = tempfile::tempdir().unwrap();
+    let mirror = work.path().join("mirror");
+    let groups = mirror.join("real_net_subnet/demand_groups");
+    std::fs::create_dir_all(&groups).unwrap();
+    std::fs::create_dir_all(mirror.join("real_net_subnet/data/in")).unwrap();
+    std::fs::create_dir_all(mirror.join("envs")).unwrap();
+    std::fs::copy(dir.join("most.net.xml"), mirror.join("real_net_subnet/data/in/most.net.xml")).unwrap();
+    for e in std::fs::read_dir(dir.join("demand")).unwrap().flatten() {
+        let name = e.file_name().to_string_lossy().replace("unseen_", "");
+        std::fs::copy(e.path(), groups.join(name)).unwrap();
+    }
+    // The environment definition, as Python literals, from the tabulated controllers.
+    let controllers = monaco::read_controllers(&dir.join(monaco::CONTROLLERS)).unwrap();
+    let list = |v: &[String]| v.iter().map(|s| format!("'{s}'")).collect::<Vec<_>>().join(", ");
+    let nodes: Vec<String> =
+        controllers.iter().map(|c| format!("'{}': ('{}', [{}])", c.id, c.phase_key, list(&c.neighbours))).collect();
+    let phases: BTreeSet<String> =
+        controllers.iter().map(|c| format!("'{}': [{}]", c.phase_key, list(&c.phases))).collect();
+    let env_py = format!(
+        "import os\nSTATE_NAMES = ['wave']\nNODES = {{{}}}\n\nPHASES = {{{}}}\n",
+        nodes.join(",\n         "),
+        phases.into_iter().collect::<Vec<_>>().join(",\n          ")
+    );
+    std::fs::write(mirror.join("envs/real_net_env.py"), env_py).unwrap();
+    let bin = work.path().join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    // curl -fsSL --retry 3 URL -o OUT: serve URL's path below .../<rev>/ from the mirror.
+    let curl = format!(
+        "#!/bin/sh\nurl=\"$4\"; out=\"$6\"\nrel=\"${{url#*/updated_worst_case_MARL/*/}}\"\nexec cp \"{}/$rel\" \"$out\"\n",
+        mirror.display()
+    );
+    std::fs::write(bin.join("curl"), curl).unwrap();
+    std::process::Command::new("chmod").arg("+x").arg(bin.join("curl")).status().unwrap();
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let data = work.path().join("data");
+    let out = std::process::Command::new("bash")
+        .arg(integration_tests::workspace_root().join("networks/monaco/fetch.sh"))
+        .arg(&data)
+        .env("PATH", path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"), "{}", String::from_utf8_lossy(&out.stderr));
+    let fetched = data.join("monaco");
+    let norm = |p: &std::path::Path| std::fs::read_to_string(p).unwrap().replace("\r\n", "\n");
+    assert_eq!(norm(&fetched.join("controllers.csv")), norm(&dir.join("controllers.csv")));
+    assert!(fetched.join("NOTICE.md").exists());
+    let scenario = monaco::build_from(&fetched).unwrap();
+    assert_eq!(scenario.signals.len(), 28);
+    assert_eq!(scenario.training_groups.len(), 11);
+    assert_eq!(scenario.unseen_groups.len(), 1);
+}
+
+#[test]
+fn a_group_with_no_routable_pair_is_an_error_naming_it() {
+    let Some(dir) = monaco_dir() else { return };
+    let mut scenario = monaco::build_from(&dir).unwrap();
+    scenario.training_groups[3].pairs =
+        vec![networks::OdRate { origin: "-10051#2".into(), dest: "10043".into(), veh_per_hour: 500.0 }];
+    let err = TrafficEnv::new(scenario).err().expect("refused").to_string();
+    assert!(err.contains("demand group E_to_W has no pair SUMO can route"), "{err}");
+}

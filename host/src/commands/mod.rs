@@ -1,5 +1,6 @@
 //! The commands of the `host` binary; each returns `anyhow::Result` and main prints the error.
 pub mod evaluate;
+pub mod networks;
 pub mod phases;
 pub mod plugins;
 pub mod train;

@@ -336,6 +336,13 @@ impl TrafficEnv {
             )));
         }
         sim.close().doing(|| "closing the inspection run".into())?;
+        // A group none of whose demand can be routed would run empty windows: say so instead.
+        for (g, name) in demand.group_names.iter().enumerate() {
+            let routable: f64 = demand.rates[g].iter().zip(&routes).filter(|(_, r)| r.is_some()).map(|(x, _)| x).sum();
+            if routable <= 0.0 {
+                return Err(net_err(format!("demand group {name} has no pair SUMO can route (nothing would drive)")));
+            }
+        }
 
         let mut graph = BTreeSet::new();
         for (a, s) in specs.iter().enumerate() {

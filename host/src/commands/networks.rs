@@ -1,0 +1,46 @@
+//! `host networks NETWORK`: what the environment makes of a network, before any episode runs.
+use anyhow::{Context, Result};
+use std::path::Path;
+
+use host::env::TrafficEnv;
+
+pub fn describe(network: &str, demand_dir: Option<&Path>, env_config: Option<&Path>) -> Result<()> {
+    let scenario = host::scenario::load_with(network, demand_dir, env_config)?;
+    let left_alone = if host::scenario::is_file(network) {
+        networks::import::import(Path::new(network), &Default::default()).map(|i| i.left_alone).unwrap_or_default()
+    } else {
+        Vec::new()
+    };
+    let env = TrafficEnv::new(scenario).context("preparing the environment")?;
+    let (spec, sc) = (env.spec(), env.scenario());
+    let lanes: usize = spec.agents.iter().map(|a| a.in_lanes.len()).sum();
+    println!("network {} ({})", sc.name, sc.net_file.display());
+    println!(
+        "{} agents, {lanes} incoming lanes, {} neighbour pairs; lane features: {}",
+        spec.agents.len(),
+        spec.graph.len(),
+        spec.lane_features.iter().map(|f| f.as_str()).collect::<Vec<_>>().join(", ")
+    );
+    println!("\n{:24} {:>7} {:>5}  neighbours", "agent", "actions", "lanes");
+    for a in spec.agents.iter() {
+        let names: Vec<&str> = a.neighbours.iter().map(|&n| spec.agents[n as usize].id.as_str()).collect();
+        println!("{:24} {:>7} {:>5}  {}", a.id.as_str(), a.phases.len(), a.in_lanes.len(), names.join(" "));
+    }
+    for (id, why) in &left_alone {
+        println!("{id:24} not an agent: {why} (runs its own program)");
+    }
+    println!("\n{:4} {:24} {:>6} {:>10}", "", "demand group", "pairs", "veh/h");
+    for (k, g) in sc.evaluation_groups().enumerate() {
+        let unseen = if k >= sc.training_groups.len() { " (unseen)" } else { "" };
+        let active = g.pairs.iter().filter(|p| p.veh_per_hour > 0.0).count();
+        println!("{:4} {:24} {active:>6} {:>10.1}{unseen}", k + 1, g.name, g.total());
+    }
+    let unroutable = env.unroutable_pairs();
+    if !unroutable.is_empty() {
+        println!("\n{} demand pair(s) have no route and will be skipped:", unroutable.len());
+        for (o, d) in unroutable.iter().take(20) {
+            println!("  {o} -> {d}");
+        }
+    }
+    Ok(())
+}

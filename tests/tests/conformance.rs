@@ -56,6 +56,27 @@ fn every_controller_accepts_its_documented_defaults_and_acts_in_range() {
     }
 }
 
+/// The real Monaco spec (from ../shared; skipped without it): 28 agents with 2 to 6 actions,
+/// 2 to 11 lanes each, no wait feature, an irregular neighbour graph.
+#[test]
+fn every_controller_acts_in_range_on_monacos_heterogeneous_agents() {
+    let Some(net) = integration_tests::shared_data("monaco/most.net.xml") else { return };
+    let scenario = networks::monaco::build_from(net.parent().unwrap()).unwrap();
+    let spec = host::env::TrafficEnv::new(scenario).unwrap().spec().clone();
+    for name in CONTROLLERS {
+        let lib = open(name);
+        let schema = lib.manifest.config_schema.to_string();
+        let mut c = lib.controller(&spec, &schema, 1).unwrap_or_else(|e| panic!("{name} on Monaco: {e}"));
+        for mode in [ActMode::Train, ActMode::Eval] {
+            for actions in drive(&mut c, &spec, 130, mode, 3) {
+                for (a, &x) in actions.iter().enumerate() {
+                    assert!((x as usize) < spec.agents[a].n_actions(), "{name}: action {x} of agent {a}");
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn unknown_config_fields_are_rejected_naming_plugin_and_field() {
     for name in CONTROLLERS {

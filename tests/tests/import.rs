@@ -146,3 +146,28 @@ fn uncontrollable_networks_are_clear_errors() {
     let err = run(&garbage);
     assert!(err.contains("garbage.net.xml"), "{err}");
 }
+
+#[test]
+fn the_import_table_of_env_config_reaches_the_import() {
+    let dir = tempfile::tempdir().unwrap();
+    let net = random_net(dir.path());
+    let net_arg = net.to_str().unwrap();
+    let cfg = dir.path().join("env.toml");
+    std::fs::write(
+        &cfg,
+        "[import]\nneighbour_hops = 1\n[import.demand]\ntotal_veh_per_hour = 1000.0\n[reward]\nqueue_cap = 5.0\n",
+    )
+    .unwrap();
+    let near = host::scenario::load_with(net_arg, None, Some(&cfg)).unwrap();
+    let default = host::scenario::load(net_arg, None).unwrap();
+    assert!((near.training_groups[0].total() - 1000.0).abs() < 1e-6);
+    assert_eq!(near.reward.queue_cap, Some(5.0), "the other tables still apply");
+    let links = |s: &networks::Scenario| s.signals.iter().map(|x| x.neighbours.len()).sum::<usize>();
+    assert!(links(&near) < links(&default), "one hop finds fewer neighbours ({} vs {})", links(&near), links(&default));
+    std::fs::write(&cfg, "[import]\nneighbour_hop = 1\n").unwrap();
+    let err = format!("{:#}", host::scenario::load_with(net_arg, None, Some(&cfg)).unwrap_err());
+    assert!(err.contains("neighbour_hop"), "{err}");
+    std::fs::write(&cfg, "[import]\nneighbour_hops = 1\n").unwrap();
+    let err = format!("{:#}", host::scenario::load_with("grid5x5", None, Some(&cfg)).unwrap_err());
+    assert!(err.contains("[import] applies to imported"), "{err}");
+}

@@ -50,7 +50,7 @@ fn whole_lane_wave_and_capped_queue_reward_match_raw_sumo_reads() {
     let (wave, queue) = (spec.feature(features::WAVE).unwrap(), spec.feature(features::QUEUE).unwrap());
     let mut capped = 0;
     for _ in 0..100 {
-        let out = env.step(&vec![0; 28]).unwrap();
+        let out = env.step(&[0; 28]).unwrap();
         let sim = env.simulation().unwrap();
         for a in 0..28 {
             let mut expected = 0.0;

@@ -27,7 +27,7 @@ pub enum NetworkError {
     Demand { path: PathBuf, line: u64, msg: String },
     #[error("demand directory {dir}: {msg}")]
     DemandDir { dir: PathBuf, msg: String },
-    #[error("unknown network {name:?}; built-in networks: {known}")]
+    #[error("unknown network {name:?}; built-in networks: {known}, or the path of a SUMO .net.xml file")]
     Unknown { name: String, known: String },
     #[error(transparent)]
     Import(#[from] import::ImportError),

@@ -28,20 +28,8 @@ pub const BACKGROUND_STD: f64 = 1.0;
 /// Seed of group k (1-based) is `GROUP_SEED + k`.
 pub const GROUP_SEED: u64 = 0x5EED_0005_0005_0000;
 
-/// The eleven training groups in the paper's numbering (group 1..11).
-pub const GROUP_NAMES: [&str; 11] = [
-    "N_to_S",
-    "S_to_N",
-    "W_to_E",
-    "E_to_W",
-    "NW_to_SE",
-    "SE_to_NW",
-    "SW_to_NE",
-    "NE_to_SW",
-    "Periphery_to_Center",
-    "Center_to_Periphery",
-    "Uniform",
-];
+/// The eleven training groups in the paper's numbering (group 1..11), shared with every network.
+pub use crate::directional::GROUP_NAMES;
 
 /// An edge with the nodes it starts and ends at.
 #[derive(Debug, Clone, PartialEq, Eq)]

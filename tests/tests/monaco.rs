@@ -204,3 +204,19 @@ fn a_group_with_no_routable_pair_is_an_error_naming_it() {
     let err = TrafficEnv::new(scenario).err().expect("refused").to_string();
     assert!(err.contains("demand group E_to_W has no pair SUMO can route"), "{err}");
 }
+
+#[test]
+fn an_estimator_backbone_that_cannot_serve_monaco_is_refused_before_phase_one() {
+    let Some(dir) = monaco_dir() else { return };
+    let out = tempfile::tempdir().unwrap();
+    let run = std::process::Command::new(integration_tests::host_bin())
+        .args(["run", "--plugin", "ppo", "--estimator", "cnn", "--network", "monaco", "--budget", "smoke", "--out"])
+        .arg(out.path())
+        .env("DRMARL_DATA_DIR", dir.parent().unwrap())
+        .output()
+        .unwrap();
+    assert!(!run.status.success());
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(err.contains("not a grid") && err.contains("use gcn"), "{err}");
+    assert!(!out.path().join("phase1").exists(), "no Phase I episode ran");
+}

@@ -207,14 +207,15 @@ pub fn run_learning(
 ) -> Result<()> {
     let (network, demand_dir, seed, budget_name) =
         (c.network.as_str(), c.demand_dir.as_deref(), c.seed, c.budget.as_str());
-    // Fail on a bad estimator config before hours of Phase I.
+    // Fail on a bad estimator config or backbone before hours of Phase I.
+    let mut est_config = host::estimator::EstimatorConfig::parse("")?;
     if let Some(p) = &est.estimator_config {
         let text = std::fs::read_to_string(p).with_context(|| format!("reading --estimator-config {}", p.display()))?;
-        host::estimator::EstimatorConfig::parse(&text)
+        est_config = host::estimator::EstimatorConfig::parse(&text)
             .with_context(|| format!("--estimator-config {}", p.display()))?;
     }
     if let Some(b) = &est.estimator {
-        let (blib, _) = parse_plugin_arg(b).open().with_context(|| format!("--estimator {b}"))?;
+        let (blib, bconfig) = parse_plugin_arg(b).open().with_context(|| format!("--estimator {b}"))?;
         if blib.manifest.kind != plugin_api::PluginKind::EstimatorBackbone {
             bail!(
                 "--estimator {b}: `{}` is a {} plugin, not an estimator backbone (use cnn or gcn)",
@@ -222,6 +223,13 @@ pub fn run_learning(
                 host::plugin::kind_name(blib.manifest.kind)
             );
         }
+        // Build it once on this network: a backbone that cannot serve it (cnn off a grid) or a
+        // bad backbone config is reported now.
+        let scenario = host::scenario::load_with(network, demand_dir, c.env_config.as_deref())?;
+        let env = TrafficEnv::new(scenario).context("preparing the environment")?;
+        let input = est_config.backbone_input(env.spec())?;
+        blib.backbone(env.spec(), &input, &bconfig.unwrap_or_default(), 0)
+            .with_context(|| format!("creating estimator backbone `{}` from {}", blib.name(), blib.path.display()))?;
     }
     let phase1 = common_out.join("phase1");
     let resume = phase1.join("train.json").exists().then(|| phase1.clone());

@@ -132,12 +132,7 @@ fn run_phase_bench(args: &BenchArgs, plugin: &str) -> Result<()> {
     }];
     let config = crate::estimator::EstimatorConfig::default();
     let blib = PluginLibrary::find(&args.estimator)?;
-    let backbone = blib.backbone(
-        env.spec(),
-        &config.backbone_input(env.spec())?,
-        "",
-        derive(args.seed, Stream::PluginInit, &[1]),
-    )?;
+    let backbone = config.create_backbone(&blib, env.spec(), "", derive(args.seed, Stream::PluginInit, &[1]))?;
     let mut est = crate::estimator::Estimator::new(backbone, config, env.spec());
     for phase in [Phase::Estimator, Phase::Robust] {
         let spec = PhaseSpec {

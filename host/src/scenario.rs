@@ -46,20 +46,23 @@ pub fn load_with(network: &str, demand_dir: Option<&Path>, env_config: Option<&P
         let text = std::fs::read_to_string(p).with_context(|| format!("reading --env-config {}", p.display()))?;
         let mut table: toml::Table =
             toml::from_str(&text).map_err(|e| anyhow::anyhow!("--env-config {}: {e}", p.display()))?;
-        let had_import = table.contains_key("import");
-        if let Some(v) = table.remove("import") {
-            if !is_file(network) {
-                bail!(
-                    "--env-config {}: [import] applies to imported .net.xml files, not to the built-in {network}",
-                    p.display()
-                );
+        let rest = match table.remove("import") {
+            Some(v) => {
+                if !is_file(network) {
+                    bail!(
+                        "--env-config {}: [import] applies to imported .net.xml files, not to the built-in {network}",
+                        p.display()
+                    );
+                }
+                import = v.try_into().map_err(|e: toml::de::Error| {
+                    anyhow::anyhow!("--env-config {} [import]: {}", p.display(), e.message())
+                })?;
+                toml::to_string(&table)?
             }
-            import = v.try_into().map_err(|e: toml::de::Error| {
-                anyhow::anyhow!("--env-config {} [import]: {}", p.display(), e.message())
-            })?;
-        }
-        // Without [import] the text goes on as written, so errors quote the user's own lines.
-        env_text = Some((p, if had_import { toml::to_string(&table)? } else { text }));
+            // Without [import] the text goes on as written, so errors quote the user's own lines.
+            None => text,
+        };
+        env_text = Some((p, rest));
     }
     let mut s = load_plain(network, demand_dir, &import)?;
     if let Some((p, text)) = env_text {

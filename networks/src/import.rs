@@ -256,6 +256,7 @@ pub fn scenario(path: &Path, config: &ImportConfig) -> Result<Scenario, ImportEr
         net_file: path.to_path_buf(),
         layout: Layout::General,
         signals: imp.signal_specs(),
+        left_alone: imp.left_alone,
         observation,
         reward,
         vehicle_type,

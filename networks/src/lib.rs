@@ -136,6 +136,9 @@ pub struct Scenario {
     pub layout: Layout,
     /// Agents in their stable order.
     pub signals: Vec<SignalSpec>,
+    /// Signal programs of the network that are not agents, with the reason (they run their own
+    /// program).
+    pub left_alone: Vec<(String, String)>,
     pub observation: ObservationConfig,
     pub reward: RewardConfig,
     pub vehicle_type: VehicleTypeSpec,
@@ -295,6 +298,7 @@ mod tests {
             net_file: PathBuf::new(),
             layout: Layout::General,
             signals: Vec::new(),
+            left_alone: Vec::new(),
             observation: ObservationConfig::default(),
             reward: RewardConfig::default(),
             vehicle_type: VehicleTypeSpec { id: "v".into(), length: 5.0, accel: 5.0, decel: 10.0, speed_dev: None },

@@ -116,6 +116,7 @@ pub fn build_from(dir: &Path) -> Result<Scenario, NetworkError> {
         net_file,
         layout: Layout::General,
         signals,
+        left_alone: imp.left_alone,
         observation,
         reward,
         vehicle_type,

@@ -6,11 +6,6 @@ use host::env::TrafficEnv;
 
 pub fn describe(network: &str, demand_dir: Option<&Path>, env_config: Option<&Path>) -> Result<()> {
     let scenario = host::scenario::load_with(network, demand_dir, env_config)?;
-    let left_alone = if host::scenario::is_file(network) {
-        networks::import::import(Path::new(network), &Default::default()).map(|i| i.left_alone).unwrap_or_default()
-    } else {
-        Vec::new()
-    };
     let env = TrafficEnv::new(scenario).context("preparing the environment")?;
     let (spec, sc) = (env.spec(), env.scenario());
     let lanes: usize = spec.agents.iter().map(|a| a.in_lanes.len()).sum();
@@ -26,7 +21,7 @@ pub fn describe(network: &str, demand_dir: Option<&Path>, env_config: Option<&Pa
         let names: Vec<&str> = a.neighbours.iter().map(|&n| spec.agents[n as usize].id.as_str()).collect();
         println!("{:24} {:>7} {:>5}  {}", a.id.as_str(), a.phases.len(), a.in_lanes.len(), names.join(" "));
     }
-    for (id, why) in &left_alone {
+    for (id, why) in &sc.left_alone {
         println!("{id:24} not an agent: {why} (runs its own program)");
     }
     println!("\n{:4} {:24} {:>6} {:>10}", "", "demand group", "pairs", "veh/h");

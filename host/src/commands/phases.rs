@@ -216,11 +216,8 @@ pub fn run(r: &PhaseRequest) -> Result<PathBuf> {
     let mut controller = make_controller(&lib, &env, &config, r.seed)?;
     let mut estimator = match &backbone_lib {
         Some((blib, bconfig)) => {
-            let input = est_config.backbone_input(env.spec())?;
             let backbone =
-                blib.backbone(env.spec(), &input, bconfig, derive(r.seed, Stream::PluginInit, &[1])).with_context(
-                    || format!("creating estimator backbone `{}` from {}", blib.name(), blib.path.display()),
-                )?;
+                est_config.create_backbone(blib, env.spec(), bconfig, derive(r.seed, Stream::PluginInit, &[1]))?;
             Some(Estimator::new(backbone, est_config.clone(), env.spec()))
         }
         None => None,

@@ -215,21 +215,12 @@ pub fn run_learning(
             .with_context(|| format!("--estimator-config {}", p.display()))?;
     }
     if let Some(b) = &est.estimator {
+        // Build it once on this network: a library that is no backbone, one that cannot serve
+        // this network (cnn off a grid) or a bad backbone config is reported now.
         let (blib, bconfig) = parse_plugin_arg(b).open().with_context(|| format!("--estimator {b}"))?;
-        if blib.manifest.kind != plugin_api::PluginKind::EstimatorBackbone {
-            bail!(
-                "--estimator {b}: `{}` is a {} plugin, not an estimator backbone (use cnn or gcn)",
-                blib.name(),
-                host::plugin::kind_name(blib.manifest.kind)
-            );
-        }
-        // Build it once on this network: a backbone that cannot serve it (cnn off a grid) or a
-        // bad backbone config is reported now.
         let scenario = host::scenario::load_with(network, demand_dir, c.env_config.as_deref())?;
         let env = TrafficEnv::new(scenario).context("preparing the environment")?;
-        let input = est_config.backbone_input(env.spec())?;
-        blib.backbone(env.spec(), &input, &bconfig.unwrap_or_default(), 0)
-            .with_context(|| format!("creating estimator backbone `{}` from {}", blib.name(), blib.path.display()))?;
+        est_config.create_backbone(&blib, env.spec(), &bconfig.unwrap_or_default(), 0)?;
     }
     let phase1 = common_out.join("phase1");
     let resume = phase1.join("train.json").exists().then(|| phase1.clone());

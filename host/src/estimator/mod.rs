@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 use crate::env::WindowSummary;
-use crate::plugin::Backbone;
+use crate::plugin::{Backbone, PluginLibrary};
 use policy::{PolicyKind, Sample};
 
 /// What the estimator observes at a window start.
@@ -132,6 +132,20 @@ impl EstimatorConfig {
             bail!("baseline_decay must be in [0, 1), got {}", self.baseline_decay);
         }
         Ok(())
+    }
+
+    /// Creates the backbone from `lib` for `spec` with this config's input, naming the library
+    /// when it cannot (not a backbone, a network it cannot serve, a bad backbone config).
+    pub fn create_backbone(
+        &self,
+        lib: &PluginLibrary,
+        spec: &EnvSpec,
+        backbone_config: &str,
+        seed: u64,
+    ) -> Result<Backbone> {
+        let input = self.backbone_input(spec)?;
+        lib.backbone(spec, &input, backbone_config, seed)
+            .with_context(|| format!("creating estimator backbone `{}` from {}", lib.name(), lib.path.display()))
     }
 
     /// The backbone's input for this network.

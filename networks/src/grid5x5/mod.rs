@@ -311,6 +311,7 @@ pub fn build(ctx: &BuildContext) -> Result<Scenario, NetworkError> {
         net_file,
         layout: Layout::Grid { rows: N, cols: N },
         signals: agents,
+        left_alone: imp.left_alone,
         observation: ObservationConfig::default(),
         reward: RewardConfig::default(),
         vehicle_type: VehicleTypeSpec { id: "type1".into(), length: 5.0, accel: 5.0, decel: 10.0, speed_dev: None },

@@ -94,8 +94,6 @@ pub struct Sets {
     pub fringe_out: Vec<BTreeSet<String>>,
     pub centre_in: BTreeSet<String>,
     pub centre_out: BTreeSet<String>,
-    /// Agents forming the centre.
-    pub centre_signals: Vec<String>,
 }
 
 fn in_sector(b: f64, centre: f64) -> bool {
@@ -166,14 +164,7 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
             GroupSets { name, origins, dests }
         })
         .collect();
-    Sets {
-        groups,
-        fringe_in,
-        fringe_out,
-        centre_in,
-        centre_out,
-        centre_signals: centre.iter().map(|s| s.id.clone()).collect(),
-    }
+    Sets { groups, fringe_in, fringe_out, centre_in, centre_out }
 }
 
 /// Road edges each edge can continue onto over passenger lanes.

@@ -76,10 +76,6 @@ pub struct PhaseBenchRow {
     pub mean_queue: f64,
 }
 
-struct Quiet;
-impl crate::train::TrainObserver for Quiet {}
-impl crate::phases::PhaseObserver for Quiet {}
-
 fn median_step(walls: &[f64]) -> f64 {
     let steps: Vec<f64> = walls
         .iter()
@@ -98,43 +94,20 @@ fn run_phase_bench(args: &BenchArgs, plugin: &str) -> Result<()> {
     let scenario = crate::scenario::load(&args.network, None)?;
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
     let lib = PluginLibrary::find(plugin)?;
-    let mut controller = crate::train::make_controller(&lib, &env, "", args.seed)?;
+    let mut controller = crate::plugin::make_controller(&lib, env.spec(), "", args.seed)?;
     if let Some(ck) = &args.checkpoint {
-        let dir = crate::train::resolve_checkpoint(ck)?;
-        crate::train::load_into(&mut controller, &dir, &env.scenario().name.clone())?;
+        let dir = crate::checkpoint::resolve(ck)?;
+        crate::checkpoint::load_into(&mut controller, &dir, &env.scenario().name.clone())?;
     }
     let tmp = tempfile::tempdir().context("creating a temporary folder")?;
     let n = u64::from(args.repeat.max(1));
-    let spec1 = crate::train::TrainSpec {
-        phase: "baseline".into(),
-        plugin: lib.name().into(),
-        plugin_version: String::new(),
-        plugin_path: String::new(),
-        config: String::new(),
-        network: env.scenario().name.clone(),
-        seed: args.seed,
-        episodes: n,
-        windows: Vec::new(),
-        env_config: String::new(),
-    };
-    let rows1 = crate::train::train(&mut env, &mut controller, &spec1, &tmp.path().join("p1"), 0, n, &mut Quiet)?;
-    let base = median_step(&rows1.iter().map(|r| r.wall_s).collect::<Vec<_>>());
-    // Phase I's curve has no controller time; an extra episode measures it.
-    let plan = crate::train::train_plan(args.seed, n, &(0..env.scenario().training_groups.len()).collect::<Vec<_>>());
-    let extra = run_episode(&mut env, &mut controller, &plan, || {})?;
-    let mut out = vec![PhaseBenchRow {
-        phase: "I (baseline)".into(),
-        episode_s: base,
-        ratio: 1.0,
-        controller_s: extra.controller_s,
-        estimator_s: 0.0,
-        mean_queue: rows1.iter().map(|r| r.mean_queue).sum::<f64>() / rows1.len().max(1) as f64,
-    }];
-    let config = crate::estimator::EstimatorConfig::default();
     let blib = PluginLibrary::find(&args.estimator)?;
+    let config = crate::estimator::EstimatorConfig::default();
     let backbone = config.create_backbone(&blib, env.spec(), "", derive(args.seed, Stream::PluginInit, &[1]))?;
     let mut est = crate::estimator::Estimator::new(backbone, config, env.spec());
-    for phase in [Phase::Estimator, Phase::Robust] {
+    let mut out: Vec<PhaseBenchRow> = Vec::new();
+    let mut base = f64::NAN;
+    for phase in [Phase::Baseline, Phase::Estimator, Phase::Robust] {
         let spec = PhaseSpec {
             phase,
             plugin: lib.name().into(),
@@ -142,29 +115,29 @@ fn run_phase_bench(args: &BenchArgs, plugin: &str) -> Result<()> {
             plugin_path: String::new(),
             config: String::new(),
             network: env.scenario().name.clone(),
+            network_source: args.network.clone(),
+            demand_dir: String::new(),
             seed: args.seed,
             episodes: n,
+            checkpoint_every: n,
+            windows: Vec::new(),
             env_config: String::new(),
-            backbone: blib.name().into(),
+            backbone: if phase.uses_estimator() { blib.name().into() } else { String::new() },
             backbone_path: String::new(),
             backbone_config: String::new(),
             estimator_config: String::new(),
             controller_from: String::new(),
             estimator_from: String::new(),
         };
-        let rows = run_phase(
-            &mut env,
-            &mut controller,
-            Some(&mut est),
-            &spec,
-            &tmp.path().join(phase.name()),
-            0,
-            n,
-            &mut Quiet,
-        )?;
+        let est = if phase.uses_estimator() { Some(&mut est) } else { None };
+        let dir = tmp.path().join(phase.name());
+        let rows = run_phase(&mut env, &mut controller, est, &spec, &dir, 0, &mut crate::phases::engine::Quiet)?;
         let e = median_step(&rows.iter().map(|r| r.wall_s).collect::<Vec<_>>());
+        if phase == Phase::Baseline {
+            base = e;
+        }
         out.push(PhaseBenchRow {
-            phase: if phase == Phase::Estimator { "II (estimator)".into() } else { "III (robust)".into() },
+            phase: format!("{} ({})", phase.title(), phase.name()),
             episode_s: e,
             ratio: e / base,
             controller_s: median(&rows.iter().map(|r| r.controller_s).collect::<Vec<_>>()),
@@ -320,7 +293,7 @@ fn run_train_bench(args: &BenchArgs) -> Result<()> {
     let scenario = crate::scenario::load(&args.network, None)?;
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
     let groups: Vec<usize> = (0..env.scenario().training_groups.len()).collect();
-    let plan = crate::train::train_plan(args.seed, 0, &groups);
+    let plan = crate::phases::plan(args.seed, crate::phases::Phase::Baseline, 0, &groups);
     let mut names = vec!["fixed-time".to_string()];
     names.extend(args.train.iter().filter(|n| n.as_str() != "fixed-time").cloned());
     let mut rows: Vec<TrainBenchRow> = Vec::new();

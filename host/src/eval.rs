@@ -165,15 +165,27 @@ pub fn aggregate(
     }
 }
 
+/// The evaluation's callbacks, for progress displays and logs.
+pub trait EvalObserver {
+    /// Entry `label` starts: `decisions` in all.
+    fn start(&mut self, _label: &str, _decisions: u64) {}
+    fn decision(&mut self) {}
+    /// A group finished (all its rollouts).
+    fn group(&mut self, _result: &GroupResult) {}
+    fn finish(&mut self) {}
+}
+
+/// An observer that shows nothing.
+pub struct Quiet;
+impl EvalObserver for Quiet {}
+
 /// Evaluates `controller` on every evaluation group of `env`.
-/// `on_decision` is called after each decision, `on_group` after each group.
 pub fn evaluate(
     env: &mut TrafficEnv,
     controller: &mut Controller,
     master: u64,
     budget: EvalBudget,
-    mut on_decision: impl FnMut(),
-    mut on_group: impl FnMut(&GroupResult),
+    observer: &mut dyn EvalObserver,
 ) -> Result<Vec<GroupResult>, RunError> {
     let n_train = env.scenario().training_groups.len();
     let names: Vec<String> = env.scenario().evaluation_groups().map(|g| g.name.clone()).collect();
@@ -181,14 +193,14 @@ pub fn evaluate(
     for (g, name) in names.iter().enumerate() {
         let mut rollouts = Vec::new();
         for r in 0..budget.rollouts {
-            let out = run_episode(env, controller, &eval_plan(master, g, r, budget), &mut on_decision)?;
+            let out = run_episode(env, controller, &eval_plan(master, g, r, budget), || observer.decision())?;
             let horizon = budget.horizon_s as usize;
             let mut seconds = out.seconds;
             seconds.truncate(horizon);
             rollouts.push((seconds, out.stats));
         }
         let result = aggregate(g + 1, name, g >= n_train, &rollouts);
-        on_group(&result);
+        observer.group(&result);
         results.push(result);
     }
     Ok(results)

@@ -3,6 +3,8 @@
 //! `host` (src/main.rs) is a thin command line over this library; the integration tests in
 //! `tests/` use it too.
 pub mod bench;
+pub mod checkpoint;
+pub mod compare;
 pub mod demand;
 pub mod env;
 pub mod estimator;
@@ -15,7 +17,6 @@ pub mod report;
 pub mod rollout;
 pub mod scenario;
 pub mod seeds;
-pub mod train;
 
 /// Resident memory of this process now and at its peak (VmRSS, VmHWM) in MB, on Linux.
 pub fn memory_mb() -> Option<(f64, f64)> {

@@ -10,15 +10,7 @@ use plotters::prelude::*;
 use std::path::Path;
 use std::sync::OnceLock;
 
-use crate::report::Report;
-
-/// A written figure, paths relative to the report folder.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct Figure {
-    pub title: String,
-    pub svg: String,
-    pub png: String,
-}
+use crate::report::{Figure, Report};
 
 const FONT_PATHS: [&str; 4] = [
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
@@ -333,6 +325,23 @@ fn figure(
     Ok(Figure { title, svg, png })
 }
 
+/// Draws the figures of `report` (or records why there are none), then writes the report's
+/// files into `dir`.
+pub fn write_report(report: &mut Report, dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| anyhow!("creating {}: {e}", dir.display()))?;
+    match write_figures(report, dir) {
+        Ok(f) => {
+            report.figures = f;
+            report.figures_note = None;
+        }
+        Err(e) => {
+            report.figures = Vec::new();
+            report.figures_note = Some(format!("{e:#}"));
+        }
+    }
+    report.write(dir)
+}
+
 /// Writes every figure of `report` under `dir/plots`; `Err` names why none could be drawn.
 pub fn write_figures(report: &Report, dir: &Path) -> Result<Vec<Figure>> {
     font().map_err(|e| anyhow!("{e}"))?;
@@ -468,7 +477,7 @@ mod tests {
         }
         let dir = tempfile::tempdir().unwrap();
         let mut r = report();
-        r.write(dir.path()).unwrap();
+        write_report(&mut r, dir.path()).unwrap();
         assert_eq!(r.figures.len(), 6, "{:?}", r.figures_note);
         for f in &r.figures {
             let png = std::fs::read(dir.path().join(&f.png)).unwrap();

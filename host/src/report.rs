@@ -5,9 +5,16 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use crate::eval::{summarise, Average, EvalBudget, GroupResult, Worst};
-use crate::plots::Figure;
 
 pub const SCHEMA: &str = "drmarl.report.v1";
+
+/// A written figure, paths relative to the report folder.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Figure {
+    pub title: String,
+    pub svg: String,
+    pub png: String,
+}
 
 #[derive(Debug, Clone, Serialize)]
 pub struct PluginInfo {
@@ -338,20 +345,11 @@ impl Report {
         w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
     }
 
-    /// Writes report.json, report.md, groups.csv, timeseries.csv and the figures into `dir`.
-    pub fn write(&mut self, dir: &Path) -> anyhow::Result<()> {
+    /// Writes report.json, report.md, groups.csv and timeseries.csv into `dir` (the figures
+    /// listed in `figures` are drawn beforehand: [`crate::plots::write_report`]).
+    pub fn write(&self, dir: &Path) -> anyhow::Result<()> {
         use anyhow::Context;
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        match crate::plots::write_figures(self, dir) {
-            Ok(f) => {
-                self.figures = f;
-                self.figures_note = None;
-            }
-            Err(e) => {
-                self.figures = Vec::new();
-                self.figures_note = Some(format!("{e:#}"));
-            }
-        }
         let put = |name: &str, bytes: &[u8]| {
             let p = dir.join(name);
             networks::write_atomic(&p, bytes).with_context(|| format!("writing {}", p.display()))

@@ -40,33 +40,44 @@ pub fn is_file(network: &str) -> bool {
 /// [`load`], then the overrides of an `--env-config` file: `[observation]` and `[reward]` for
 /// every network, `[import]` (neighbour rule, demand generation) for imported files.
 pub fn load_with(network: &str, demand_dir: Option<&Path>, env_config: Option<&Path>) -> Result<Scenario> {
-    let mut env_text = None;
+    let text = read_env_config(env_config)?;
+    let origin = env_config.map(|p| format!("--env-config {}", p.display())).unwrap_or_default();
+    load_text(network, demand_dir, &text, &origin)
+}
+
+/// The text of `--env-config`, empty without one.
+pub fn read_env_config(env_config: Option<&Path>) -> Result<String> {
+    match env_config {
+        Some(p) => std::fs::read_to_string(p).with_context(|| format!("reading --env-config {}", p.display())),
+        None => Ok(String::new()),
+    }
+}
+
+/// [`load_with`] from the config's text (a run's recorded `env_config`, say); `origin` names
+/// where the text came from in errors.
+pub fn load_text(network: &str, demand_dir: Option<&Path>, env_text: &str, origin: &str) -> Result<Scenario> {
+    let origin = if origin.is_empty() { "environment config" } else { origin };
+    let mut rest = None;
     let mut import = ImportConfig::default();
-    if let Some(p) = env_config {
-        let text = std::fs::read_to_string(p).with_context(|| format!("reading --env-config {}", p.display()))?;
-        let mut table: toml::Table =
-            toml::from_str(&text).map_err(|e| anyhow::anyhow!("--env-config {}: {e}", p.display()))?;
-        let rest = match table.remove("import") {
+    if !env_text.trim().is_empty() {
+        let mut table: toml::Table = toml::from_str(env_text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
+        rest = Some(match table.remove("import") {
             Some(v) => {
                 if !is_file(network) {
-                    bail!(
-                        "--env-config {}: [import] applies to imported .net.xml files, not to the built-in {network}",
-                        p.display()
-                    );
+                    bail!("{origin}: [import] applies to imported .net.xml files, not to the built-in {network}");
                 }
-                import = v.try_into().map_err(|e: toml::de::Error| {
-                    anyhow::anyhow!("--env-config {} [import]: {}", p.display(), e.message())
-                })?;
+                import = v
+                    .try_into()
+                    .map_err(|e: toml::de::Error| anyhow::anyhow!("{origin} [import]: {}", e.message()))?;
                 toml::to_string(&table)?
             }
             // Without [import] the text goes on as written, so errors quote the user's own lines.
-            None => text,
-        };
-        env_text = Some((p, rest));
+            None => env_text.to_string(),
+        });
     }
     let mut s = load_plain(network, demand_dir, &import)?;
-    if let Some((p, text)) = env_text {
-        s.apply_env_config(&text).map_err(|e| anyhow::anyhow!("--env-config {}: {e}", p.display()))?;
+    if let Some(text) = rest {
+        s.apply_env_config(&text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
     }
     Ok(s)
 }

@@ -59,7 +59,7 @@ impl DemandGroup {
 
     /// Writes the group as CSV (rates with four decimals, like the authors' files).
     pub fn write_csv(&self, path: &Path) -> Result<(), NetworkError> {
-        let io = |e: std::io::Error| NetworkError::Io { path: path.to_path_buf(), source: e };
+        let io = |e: std::io::Error| NetworkError::Io { path: path.to_path_buf(), cause: e };
         let mut text = String::from("origin_edge,dest_edge,veh_per_hour\n");
         for p in &self.pairs {
             text.push_str(&format!("{},{},{:.4}\n", p.origin, p.dest, p.veh_per_hour));

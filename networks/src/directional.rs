@@ -22,7 +22,7 @@
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeSet, HashMap, HashSet, VecDeque};
 
-use crate::import::{bearing, junction_graph, ImportError, Imported};
+use crate::topology::{bearing, junction_graph, Imported, ImportedSignal};
 use crate::{DemandGroup, OdRate};
 
 /// The paper's group names in its numbering (group 1..11).
@@ -43,6 +43,11 @@ pub const GROUP_NAMES: [&str; 11] = [
 /// Compass directions with their bearings.
 pub const DIRECTIONS: [(&str, f64); 8] =
     [("N", 0.0), ("NE", 45.0), ("E", 90.0), ("SE", 135.0), ("S", 180.0), ("SW", 225.0), ("W", 270.0), ("NW", 315.0)];
+
+/// Why the rules give no usable groups on a network.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct DemandRuleError(pub String);
 
 /// Knobs of the generator (the `[import.demand]` table of an `--env-config` file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -128,7 +133,7 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
             }
         }
     }
-    let dist = |s: &crate::import::ImportedSignal| ((s.x - cx).powi(2) + (s.y - cy).powi(2)).sqrt();
+    let dist = |s: &ImportedSignal| ((s.x - cx).powi(2) + (s.y - cy).powi(2)).sqrt();
     let far = imp.signals.iter().map(dist).fold(0.0, f64::max);
     let centre: Vec<_> = imp.signals.iter().filter(|s| dist(s) <= rules.centre_fraction * far + 1e-6).collect();
     let junction_of: HashMap<&str, usize> =
@@ -185,8 +190,8 @@ fn successors(imp: &Imported) -> HashMap<&str, Vec<&str>> {
 }
 
 /// The eleven groups of an imported network.
-pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Vec<DemandGroup>, ImportError> {
-    let bad = |msg: String| ImportError::Demand { path: imp.net.path.clone(), msg };
+pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Vec<DemandGroup>, DemandRuleError> {
+    let bad = DemandRuleError;
     rules.check().map_err(bad)?;
     let sets = sets(imp, rules);
     if sets.fringe_in.iter().all(BTreeSet::is_empty) || sets.fringe_out.iter().all(BTreeSet::is_empty) {

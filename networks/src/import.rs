@@ -16,7 +16,9 @@ use std::path::{Path, PathBuf};
 
 use crate::directional::DirectionalRules;
 use crate::net_file::{NetFile, NetFileError};
-use crate::{Layout, ObservationConfig, RewardConfig, Scenario, SignalSpec, VehicleTypeSpec};
+pub use crate::topology::{bearing, is_green_phase, Imported, ImportedSignal};
+use crate::topology::junction_graph;
+use crate::{Layout, ObservationConfig, RewardConfig, Scenario, VehicleTypeSpec};
 
 /// Settings of the import, the `[import]` table of an `--env-config` file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -51,47 +53,6 @@ pub enum ImportError {
     NothingToChoose { path: PathBuf, details: String },
     #[error("{path}: {msg}")]
     Demand { path: PathBuf, msg: String },
-}
-
-/// A signal that becomes an agent.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ImportedSignal {
-    pub id: String,
-    pub junctions: Vec<String>,
-    pub x: f64,
-    pub y: f64,
-    pub links: usize,
-    pub phases: Vec<String>,
-    pub neighbours: Vec<String>,
-}
-
-/// The result of importing a network file.
-#[derive(Debug, Clone)]
-pub struct Imported {
-    pub net: NetFile,
-    pub signals: Vec<ImportedSignal>,
-    /// Programs that are not agents, with the reason.
-    pub left_alone: Vec<(String, String)>,
-}
-
-/// A state string that gives some movement right of way and is not a yellow transition.
-pub fn is_green_phase(state: &str) -> bool {
-    state.contains(['G', 'g']) && !state.contains(['y', 'Y'])
-}
-
-/// Bearing of (dx, dy) in degrees clockwise from north, in [0, 360).
-pub fn bearing(dx: f64, dy: f64) -> f64 {
-    dx.atan2(dy).to_degrees().rem_euclid(360.0)
-}
-
-/// Junction adjacency over road edges passenger cars may use, both directions.
-pub(crate) fn junction_graph(net: &NetFile) -> HashMap<&str, BTreeSet<&str>> {
-    let mut adj: HashMap<&str, BTreeSet<&str>> = HashMap::new();
-    for e in net.edges.iter().filter(|e| e.passenger() && e.from != e.to) {
-        adj.entry(&e.from).or_default().insert(&e.to);
-        adj.entry(&e.to).or_default().insert(&e.from);
-    }
-    adj
 }
 
 /// Reads and imports `path`.
@@ -228,26 +189,12 @@ pub fn real_network_settings() -> (ObservationConfig, RewardConfig, VehicleTypeS
     )
 }
 
-impl Imported {
-    /// The agents as scenario signals, with the imported phases and neighbours.
-    pub fn signal_specs(&self) -> Vec<SignalSpec> {
-        self.signals
-            .iter()
-            .map(|s| SignalSpec {
-                id: s.id.clone(),
-                phases: s.phases.clone(),
-                neighbours: s.neighbours.clone(),
-                grid_pos: None,
-            })
-            .collect()
-    }
-}
-
 /// `path` as a scenario named after the file: imported agents, [`real_network_settings`] and
 /// the eleven directional demand groups (no unseen group; supply one with `--demand-dir`).
 pub fn scenario(path: &Path, config: &ImportConfig) -> Result<Scenario, ImportError> {
     let imp = import(path, config)?;
-    let training_groups = crate::directional::groups(&imp, &config.demand)?;
+    let training_groups = crate::directional::groups(&imp, &config.demand)
+        .map_err(|e| ImportError::Demand { path: path.to_path_buf(), msg: e.to_string() })?;
     let (observation, reward, vehicle_type, time_to_teleport) = real_network_settings();
     let name =
         path.file_name().map(|n| n.to_string_lossy().trim_end_matches(".xml").trim_end_matches(".net").to_string());

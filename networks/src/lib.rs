@@ -13,14 +13,15 @@ pub mod grid5x5;
 pub mod import;
 pub mod monaco;
 pub mod net_file;
+pub mod topology;
 
 pub use demand::{DemandGroup, OdRate};
 
 /// Errors while building a scenario.
 #[derive(Debug, thiserror::Error)]
 pub enum NetworkError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {cause}")]
+    Io { path: PathBuf, cause: std::io::Error },
     #[error("netconvert failed on {config}: {message}")]
     Netconvert { config: PathBuf, message: String },
     #[error("{path}, line {line}: {msg}")]

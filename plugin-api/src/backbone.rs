@@ -11,7 +11,7 @@ use abi_stable::StableAbi;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use crate::guard::{panic_error, Guarded};
-use crate::{EnvSpec, Manifest, PluginError, UpdateReport};
+use crate::{EnvSpec, Manifest, ManifestAbi_Ref, PluginError, UpdateReport};
 
 /// What the backbone's input and output are, besides the network in [`EnvSpec`].
 #[repr(C)]
@@ -98,7 +98,7 @@ pub extern "C" fn new_backbone<T: BackbonePlugin>(
     seed: u64,
 ) -> RResult<BackboneBox, PluginError> {
     let name = match catch_unwind(T::manifest) {
-        Ok(m) => m.name.into_string(),
+        Ok(m) => m.name,
         Err(p) => return RErr(panic_error("<unknown>", p)),
     };
     match catch_unwind(AssertUnwindSafe(|| T::create(spec, input, config.as_str(), seed))) {
@@ -112,9 +112,9 @@ pub extern "C" fn new_backbone<T: BackbonePlugin>(
 }
 
 /// The manifest accessor `export_backbone!` exports.
-pub extern "C" fn manifest_of<T: BackbonePlugin>() -> RResult<Manifest, PluginError> {
+pub extern "C" fn manifest_of<T: BackbonePlugin>() -> RResult<ManifestAbi_Ref, PluginError> {
     match catch_unwind(T::manifest) {
-        Ok(m) => ROk(m),
+        Ok(m) => ROk(m.to_abi()),
         Err(p) => RErr(panic_error("<unknown>", p)),
     }
 }

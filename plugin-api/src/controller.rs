@@ -9,7 +9,7 @@ use abi_stable::StableAbi;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use crate::guard::{panic_error, Guarded};
-use crate::{EnvSpec, Manifest, Observation, PluginError};
+use crate::{EnvSpec, Manifest, ManifestAbi_Ref, Observation, PluginError};
 
 /// Whether an action is for learning (explore, record) or for evaluation.
 #[repr(u8)]
@@ -130,7 +130,7 @@ pub extern "C" fn new_controller<T: ControllerPlugin>(
     seed: u64,
 ) -> RResult<ControllerBox, PluginError> {
     let name = match catch_unwind(T::manifest) {
-        Ok(m) => m.name.into_string(),
+        Ok(m) => m.name,
         Err(p) => return RErr(panic_error("<unknown>", p)),
     };
     match catch_unwind(AssertUnwindSafe(|| T::create(spec, config.as_str(), seed))) {
@@ -144,9 +144,9 @@ pub extern "C" fn new_controller<T: ControllerPlugin>(
 }
 
 /// The manifest accessor `export_controller!` exports.
-pub extern "C" fn manifest_of<T: ControllerPlugin>() -> RResult<Manifest, PluginError> {
+pub extern "C" fn manifest_of<T: ControllerPlugin>() -> RResult<ManifestAbi_Ref, PluginError> {
     match catch_unwind(T::manifest) {
-        Ok(m) => ROk(m),
+        Ok(m) => ROk(m.to_abi()),
         Err(p) => RErr(panic_error("<unknown>", p)),
     }
 }

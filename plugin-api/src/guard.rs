@@ -11,7 +11,9 @@ pub fn panic_error(plugin: &str, payload: Box<dyn std::any::Any + Send>) -> Plug
         .map(|s| s.to_string())
         .or_else(|| payload.downcast_ref::<String>().cloned())
         .unwrap_or_else(|| "non-string panic payload".into());
-    PluginError { plugin: plugin.into(), kind: ErrorKind::Panic, message: text.into() }
+    let mut e = PluginError::new(ErrorKind::Panic, text);
+    e.plugin = plugin.into();
+    e
 }
 
 /// A plugin object behind a panic guard. After a panic it refuses every further call: its state

@@ -45,13 +45,18 @@ pub use controller::{
 };
 pub use error::{ErrorKind, PluginError};
 pub use guard::{panic_error, Guarded};
-pub use manifest::{Manifest, PluginKind};
+pub use manifest::{Manifest, ManifestAbi, ManifestAbi_Ref, PluginKind, UnknownKind};
 pub use module::{NewBackboneFn, NewControllerFn, PluginModule, PluginModule_Ref};
 pub use observation::Observation;
 pub use spec::{AgentSpec, EnvSpec, GraphEdge, GridPos, Layout, LinkSpec};
 
-/// The plugin-api version this library was built with (the ABI version).
-pub const ABI_VERSION: &str = env!("CARGO_PKG_VERSION");
+/// The version of the boundary itself, separate from this crate's version: what the host
+/// compares when it loads a library. Same major and (for 0.x) minor = compatible. An additive
+/// change (a trait method appended after the last prefix field, a field appended to a prefix
+/// type, an enum variant of a non-exhaustive enum) bumps the patch; anything else the minor.
+/// The helpers outside the boundary ([`hold`], [`testing`], [`parse_config`]) are not covered:
+/// they are compiled into each plugin, so changing them never breaks a built library.
+pub const ABI_VERSION: &str = "0.2.0";
 
 /// Names of the per-lane observation features the host offers (see `EnvSpec::lane_features`).
 pub mod features {
@@ -76,8 +81,8 @@ pub fn backbone_manifest(name: &str, version: &str, description: &str, config_sc
         version: version.into(),
         description: description.into(),
         learns: true,
-        needs: Default::default(),
         config_schema: config_schema.into(),
+        ..Default::default()
     }
 }
 
@@ -88,8 +93,6 @@ pub fn manifest(name: &str, version: &str, description: &str) -> Manifest {
         kind: PluginKind::Controller,
         version: version.into(),
         description: description.into(),
-        learns: false,
-        needs: Default::default(),
-        config_schema: Default::default(),
+        ..Default::default()
     }
 }

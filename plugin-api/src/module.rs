@@ -2,9 +2,9 @@
 use abi_stable::library::RootModule;
 use abi_stable::sabi_types::VersionStrings;
 use abi_stable::std_types::{ROption, RResult, RStr};
-use abi_stable::{declare_root_module_statics, package_version_strings, StableAbi};
+use abi_stable::{declare_root_module_statics, StableAbi};
 
-use crate::{BackboneBox, BackboneSpec, ControllerBox, EnvSpec, Manifest, PluginError};
+use crate::{BackboneBox, BackboneSpec, ControllerBox, EnvSpec, ManifestAbi_Ref, PluginError};
 
 /// Creates a controller for an environment from TOML config text and a seed. (A struct so that
 /// it can sit inside `ROption`: abi_stable derives layouts for function pointers in fields only.)
@@ -27,11 +27,11 @@ pub struct NewBackboneFn(
 #[derive(StableAbi)]
 #[sabi(kind(Prefix(prefix_ref = PluginModule_Ref)))]
 pub struct PluginModule {
-    pub manifest: extern "C" fn() -> RResult<Manifest, PluginError>,
+    pub manifest: extern "C" fn() -> RResult<ManifestAbi_Ref, PluginError>,
     /// Present for controller plugins.
     #[sabi(last_prefix_field)]
     pub new_controller: ROption<NewControllerFn>,
-    /// Present for estimator-backbone plugins (appended in 0.1.1).
+    /// Present for estimator-backbone plugins.
     pub new_backbone: ROption<NewBackboneFn>,
 }
 
@@ -39,8 +39,8 @@ impl RootModule for PluginModule_Ref {
     declare_root_module_statics! {PluginModule_Ref}
     const BASE_NAME: &'static str = "drmarl_plugin";
     const NAME: &'static str = "drmarl_plugin";
-    // The plugin-api crate version: the host refuses plugins of another 0.x minor.
-    const VERSION_STRINGS: VersionStrings = package_version_strings!();
+    // The ABI version, not the crate's: helpers outside the boundary change without a bump.
+    const VERSION_STRINGS: VersionStrings = VersionStrings::new(crate::ABI_VERSION);
 }
 
 /// Exports a type implementing [`crate::ControllerPlugin`] as this library's plugin.

@@ -1,18 +1,12 @@
 //! Helpers shared by the integration tests in `tests/`.
 use std::path::{Path, PathBuf};
 
-/// `../shared` beside the checkout, where the authors' reference data lives, if present.
-pub fn shared_dir() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared");
-    p.canonicalize().ok().filter(|p| p.join("data").is_dir())
-}
-
-/// A file under `../shared/data`, or `None` (and a visible note) when it is absent.
-pub fn shared_data(rel: &str) -> Option<PathBuf> {
-    let p = shared_dir().map(|d| d.join("data").join(rel)).filter(|p| p.exists());
-    if p.is_none() {
-        eprintln!("SKIPPED: ../shared/data/{rel} is not present");
-    }
+/// A file under `../shared/data`. Tests that call it are marked
+/// `#[cfg_attr(not(shared_data), ignore = ...)]` (see tests/build.rs): they run only where the
+/// folder was present at build time, or under CI, where its absence fails them here.
+pub fn shared_data(rel: &str) -> PathBuf {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data").join(rel);
+    assert!(p.exists(), "{} is missing: these tests need the authors' data in ../shared/data", p.display());
     p
 }
 
@@ -112,9 +106,11 @@ pub fn test_outside_crate(src: &Path, work: &Path) {
     );
 }
 
-/// Runs the host binary with `args`; returns (exit code, stdout, stderr).
+/// Runs the host binary with `args` in a fresh scratch folder (so a command without `--out`
+/// writes nothing into the checkout); returns (exit code, stdout, stderr).
 pub fn run_host(args: &[&str]) -> (i32, String, String) {
-    let out = std::process::Command::new(host_bin()).args(args).output().expect("host runs");
+    let cwd = tempfile::tempdir().expect("scratch folder");
+    let out = std::process::Command::new(host_bin()).args(args).current_dir(cwd.path()).output().expect("host runs");
     (
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stdout).into_owned(),

@@ -193,9 +193,10 @@ fn a_plugin_that_panics_or_misbehaves_mid_run_is_reported_by_name() {
     }
 }
 
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn the_authors_demand_files_can_drive_the_evaluation() {
-    let Some(demand) = shared_data("grid5x5/demand") else { return };
+    let demand = shared_data("grid5x5/demand");
     let dir = tempfile::tempdir().unwrap();
     let dd = demand.display().to_string();
     let r = smoke("max-pressure", dir.path(), &["--demand-dir", &dd]);

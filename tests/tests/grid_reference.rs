@@ -76,9 +76,10 @@ fn parse(path: &Path) -> Net {
     net
 }
 
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn generated_grid_matches_the_authors_network() {
-    let Some(reference) = integration_tests::shared_data("grid5x5/reference/authors_exp.net.xml") else { return };
+    let reference = integration_tests::shared_data("grid5x5/reference/authors_exp.net.xml");
     let dir = tempfile::tempdir().unwrap();
     let ours = grid5x5::generate_into(dir.path(), &libsumo::sumo_binary("netconvert")).expect("netconvert succeeds");
     let (a, b) = (parse(&ours), parse(&reference));
@@ -101,9 +102,10 @@ fn generated_grid_matches_the_authors_network() {
     );
 }
 
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn generated_demand_groups_match_the_authors_groups() {
-    let Some(dir) = integration_tests::shared_data("grid5x5/demand") else { return };
+    let dir = integration_tests::shared_data("grid5x5/demand");
     for (k, name) in grid5x5::demand::GROUP_NAMES.iter().enumerate() {
         let ours = grid5x5::demand::training_group(k + 1);
         let theirs = networks::DemandGroup::read_csv(&dir.join(format!("{name}.csv"))).unwrap();

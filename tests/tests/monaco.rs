@@ -7,13 +7,14 @@ use networks::monaco;
 use plugin_api::features;
 use std::collections::BTreeSet;
 
-fn monaco_dir() -> Option<std::path::PathBuf> {
-    integration_tests::shared_data("monaco/most.net.xml").and_then(|p| p.parent().map(|d| d.to_path_buf()))
+fn monaco_dir() -> std::path::PathBuf {
+    integration_tests::shared_data("monaco")
 }
 
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn agents_phases_lanes_and_neighbours_follow_controllers_csv() {
-    let Some(dir) = monaco_dir() else { return };
+    let dir = monaco_dir();
     let controllers = monaco::read_controllers(&dir.join(monaco::CONTROLLERS)).unwrap();
     let env = TrafficEnv::new(monaco::build_from(&dir).unwrap()).unwrap();
     let spec = env.spec();
@@ -37,9 +38,10 @@ fn agents_phases_lanes_and_neighbours_follow_controllers_csv() {
     assert_eq!(unroutable, [("-10051#2".to_string(), "10043".to_string())], "environment.md §3.4 pitfall");
 }
 
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn whole_lane_wave_and_capped_queue_reward_match_raw_sumo_reads() {
-    let Some(dir) = monaco_dir() else { return };
+    let dir = monaco_dir();
     let mut env = TrafficEnv::new(monaco::build_from(&dir).unwrap()).unwrap();
     env.reset(42).unwrap();
     // Group 9 (periphery to centre) at three times its rate, with every light stuck on phase 0,
@@ -71,9 +73,10 @@ fn whole_lane_wave_and_capped_queue_reward_match_raw_sumo_reads() {
     env.finish().unwrap();
 }
 
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn unroutable_vehicles_of_group_12_are_counted() {
-    let Some(dir) = monaco_dir() else { return };
+    let dir = monaco_dir();
     let mut env = TrafficEnv::new(monaco::build_from(&dir).unwrap()).unwrap();
     let unseen = env.demand().group_names.iter().position(|n| n.contains("Real_Life")).unwrap();
     let bad = env.demand().pairs.iter().position(|p| p.0 == "-10051#2" && p.1 == "10043").unwrap();
@@ -87,9 +90,10 @@ fn unroutable_vehicles_of_group_12_are_counted() {
     assert_eq!(stats.inserted, vehicles.len() as u64 - expected);
 }
 
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn topology_neighbours_mostly_agree_with_the_authors_map() {
-    let Some(dir) = monaco_dir() else { return };
+    let dir = monaco_dir();
     let imp = networks::import::import(&dir.join(monaco::NET_FILE), &Default::default()).unwrap();
     let controllers = monaco::read_controllers(&dir.join(monaco::CONTROLLERS)).unwrap();
     let ours: BTreeSet<(String, String)> =
@@ -104,21 +108,16 @@ fn topology_neighbours_mostly_agree_with_the_authors_map() {
     assert!(common * 10 >= theirs.len() * 7, "at least 70 % of the authors' links are road neighbours");
 }
 
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn smoke_evaluation_of_two_baselines_over_the_12_groups() {
-    let Some(shared) = integration_tests::shared_dir() else {
-        eprintln!("SKIPPED: ../shared is not present");
-        return;
-    };
-    if monaco_dir().is_none() {
-        return;
-    }
+    let data = integration_tests::shared_data("monaco");
     let out = tempfile::tempdir().unwrap();
     let status = std::process::Command::new(integration_tests::host_bin())
         .args(["compare", "--plugin", "fixed-time", "--plugin", "max-pressure", "--network", "monaco"])
         .args(["--budget", "smoke", "--out"])
         .arg(out.path())
-        .env("DRMARL_DATA_DIR", shared.join("data"))
+        .env("DRMARL_DATA_DIR", data.parent().unwrap())
         .output()
         .unwrap();
     assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
@@ -139,9 +138,10 @@ fn smoke_evaluation_of_two_baselines_over_the_12_groups() {
 /// `networks/monaco/fetch.sh` against a local mirror of the upstream layout (a stand-in `curl`
 /// serves files from it; this machine has no route to GitHub): it must rebuild the very folder
 /// the tests use, controllers.csv included.
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn fetch_script_rebuilds_the_monaco_folder_from_the_upstream_layout() {
-    let Some(dir) = monaco_dir() else { return };
+    let dir = monaco_dir();
     let work = tempfile::tempdir().unwrap();
     let mirror = work.path().join("mirror");
     let groups = mirror.join("real_net_subnet/demand_groups");
@@ -195,9 +195,10 @@ fn fetch_script_rebuilds_the_monaco_folder_from_the_upstream_layout() {
     assert_eq!(scenario.unseen_groups.len(), 1);
 }
 
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn a_group_with_no_routable_pair_is_an_error_naming_it() {
-    let Some(dir) = monaco_dir() else { return };
+    let dir = monaco_dir();
     let mut scenario = monaco::build_from(&dir).unwrap();
     scenario.training_groups[3].pairs =
         vec![networks::OdRate { origin: "-10051#2".into(), dest: "10043".into(), veh_per_hour: 500.0 }];
@@ -205,9 +206,10 @@ fn a_group_with_no_routable_pair_is_an_error_naming_it() {
     assert!(err.contains("demand group E_to_W has no pair SUMO can route"), "{err}");
 }
 
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn an_estimator_backbone_that_cannot_serve_monaco_is_refused_before_phase_one() {
-    let Some(dir) = monaco_dir() else { return };
+    let dir = monaco_dir();
     let out = tempfile::tempdir().unwrap();
     let run = std::process::Command::new(integration_tests::host_bin())
         .args(["run", "--plugin", "ppo", "--estimator", "cnn", "--network", "monaco", "--budget", "smoke", "--out"])

@@ -71,7 +71,7 @@ fn panics_and_errors_inside_a_plugin_come_back_as_errors_naming_it() {
 
     let mut c = lib.controller(&spec, "panic-act", 0).unwrap();
     let err = c.act(&obs, ActMode::Eval).unwrap_err();
-    assert_eq!(err.kind, ErrorKind::Panic);
+    assert_eq!(err.kind(), ErrorKind::Panic);
     assert!(err.to_string().contains("misbehaving") && err.to_string().contains("deliberate panic in act"), "{err}");
     // A controller that panicked refuses further calls: its state may be broken.
     let again = c.act(&obs, ActMode::Eval).unwrap_err();
@@ -79,11 +79,11 @@ fn panics_and_errors_inside_a_plugin_come_back_as_errors_naming_it() {
 
     let mut c = lib.controller(&spec, "error-act", 0).unwrap();
     let err = c.act(&obs, ActMode::Eval).unwrap_err();
-    assert_eq!(err.kind, ErrorKind::Other);
+    assert_eq!(err.kind(), ErrorKind::Other);
     assert!(err.to_string().contains("plugin `misbehaving`"), "{err}");
 
     let mut c = lib.controller(&spec, "panic-window", 0).unwrap();
-    assert_eq!(c.end_window().unwrap_err().kind, ErrorKind::Panic);
+    assert_eq!(c.end_window().unwrap_err().kind(), ErrorKind::Panic);
 }
 
 #[test]

@@ -57,6 +57,27 @@ pub fn sumo_binary(name: &str) -> PathBuf {
     sumo_home().join("bin").join(name)
 }
 
+/// Sets what SUMO reads from the environment, once, before `main` and so before any thread
+/// exists (`setenv` while another thread reads the environment is undefined behaviour):
+/// SUMO_HOME, through which SUMO finds its XML schemas (without it, it warns and skips
+/// validation), and PROJ_LIB for networks with a geo-projection (Monaco), whose PROJ looks
+/// for the proj.db that SUMO ships. Values the user set are kept.
+extern "C" fn prepare_environment() {
+    if std::env::var_os("SUMO_HOME").is_none() {
+        // SAFETY: runs from .init_array, before main: this process has one thread.
+        unsafe { std::env::set_var("SUMO_HOME", sumo_home()) };
+    }
+    let proj = sumo_home().join("data/proj");
+    if std::env::var_os("PROJ_LIB").is_none() && std::env::var_os("PROJ_DATA").is_none() && proj.join("proj.db").exists() {
+        // SAFETY: as above.
+        unsafe { std::env::set_var("PROJ_LIB", &proj) };
+    }
+}
+
+#[used]
+#[link_section = ".init_array"]
+static PREPARE_ENVIRONMENT: extern "C" fn() = prepare_environment;
+
 fn last_error() -> String {
     let mut ptr: *const c_char = std::ptr::null();
     let mut len = 0usize;
@@ -196,20 +217,9 @@ impl Simulation {
         if LIVE.compare_exchange(false, true, Ordering::SeqCst, Ordering::SeqCst).is_err() {
             return Err(SumoError::AlreadyLoaded);
         }
-        // SUMO looks up its XML schemas through SUMO_HOME; without it, it warns and skips
-        // validation. Only the thread holding the guard gets here.
-        if std::env::var_os("SUMO_HOME").is_none() {
-            std::env::set_var("SUMO_HOME", sumo_home());
-        }
-        // Networks with a geo-projection (Monaco) make PROJ look for proj.db; SUMO ships one.
-        // The PROJ in the wheel reads PROJ_LIB (older name of PROJ_DATA).
-        let proj = sumo_home().join("data/proj");
-        if std::env::var_os("PROJ_LIB").is_none()
-            && std::env::var_os("PROJ_DATA").is_none()
-            && proj.join("proj.db").exists()
-        {
-            std::env::set_var("PROJ_LIB", &proj);
-        }
+        // The variables SUMO reads were set before main (see `PREPARE_ENVIRONMENT`); naming
+        // the static here keeps it linked into every binary that loads a simulation.
+        std::hint::black_box(&PREPARE_ENVIRONMENT);
         let loaded = cstrs(args).and_then(|c| {
             let p = ptrs(&c);
             // SAFETY: `p` points into `c`, alive for the call.

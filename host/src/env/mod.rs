@@ -26,8 +26,8 @@ pub const WINDOW_S: f64 = 600.0;
 /// Errors of the environment.
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {
-    #[error("SUMO failed while {doing}: {source}")]
-    Sumo { doing: String, source: SumoError },
+    #[error("SUMO failed while {doing}: {cause}")]
+    Sumo { doing: String, cause: SumoError },
     #[error("network {network}: {message}")]
     Network { network: String, message: String },
     #[error("got {got} actions for {expected} agents")]
@@ -46,7 +46,7 @@ trait Doing<T> {
 
 impl<T> Doing<T> for Result<T, SumoError> {
     fn doing(self, what: impl FnOnce() -> String) -> Result<T, EnvError> {
-        self.map_err(|source| EnvError::Sumo { doing: what(), source })
+        self.map_err(|cause| EnvError::Sumo { doing: what(), cause })
     }
 }
 

@@ -218,7 +218,7 @@ fn fnv1a(parts: &[&[u8]]) -> u64 {
 pub fn generate_into(dir: &Path, netconvert: &Path) -> Result<PathBuf, NetworkError> {
     for (name, text) in definition_files() {
         let path = dir.join(name);
-        write_atomic(&path, text.as_bytes()).map_err(|e| NetworkError::Io { path, source: e })?;
+        write_atomic(&path, text.as_bytes()).map_err(|e| NetworkError::Io { path, cause: e })?;
     }
     let config = dir.join("grid5x5.netccfg");
     let out = Command::new(netconvert).arg("-c").arg("grid5x5.netccfg").current_dir(dir).output().map_err(|e| {
@@ -249,7 +249,7 @@ pub fn network_file(ctx: &BuildContext) -> Result<PathBuf, NetworkError> {
     // Build in a private folder, then rename it into place: a concurrent or interrupted build
     // never leaves a half-written network where the next run would take it.
     let tmp = ctx.cache_dir.join(format!(".{key}.tmp{}", std::process::id()));
-    let io = |path: &Path, e| NetworkError::Io { path: path.to_path_buf(), source: e };
+    let io = |path: &Path, e| NetworkError::Io { path: path.to_path_buf(), cause: e };
     std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
     generate_into(&tmp, &ctx.netconvert)?;
     match std::fs::rename(&tmp, &dir) {

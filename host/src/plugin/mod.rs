@@ -6,12 +6,15 @@
 //! per type and would hand back the first plugin for every later path. Libraries are never
 //! unloaded.
 use abi_stable::library::{lib_header_from_path, LibraryError, RootModuleError};
-use abi_stable::std_types::{RResult, RSlice};
-use plugin_api::{
-    ActMode, BackboneBox, BackboneSpec, ControllerBox, EnvSpec, Manifest, Observation, PluginError, PluginKind,
-    PluginModule_Ref, UpdateReport,
-};
+use abi_stable::std_types::RResult;
+use plugin_api::{BackboneSpec, EnvSpec, Manifest, PluginError, PluginKind, PluginModule_Ref};
 use std::path::{Path, PathBuf};
+
+mod arg;
+mod handles;
+
+pub use arg::{parse_plugin_arg, LoadedPlugin, PluginArg};
+pub use handles::{Backbone, Controller};
 
 /// Why a plugin could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -30,8 +33,10 @@ pub enum LoadError {
     Layout { path: PathBuf, host: String, detail: String },
     #[error("{path}: the plugin failed while initialising: {message}")]
     Init { path: PathBuf, message: String },
-    #[error("{path}: reading the manifest failed: {source}")]
-    Manifest { path: PathBuf, source: PluginError },
+    #[error("{path}: reading the manifest failed: {cause}")]
+    Manifest { path: PathBuf, cause: PluginError },
+    #[error("{path}: a plugin of a role this host does not know (built against a newer plugin-api?)")]
+    UnknownKind { path: PathBuf },
     #[error("{path}: `{name}` is a {kind} plugin, not a controller")]
     NotAController { path: PathBuf, name: String, kind: String },
     #[error("{path}: `{name}` is a {kind} plugin, not an estimator backbone (try --estimator cnn or gcn)")]
@@ -62,13 +67,17 @@ pub fn library_file_name(name: &str) -> String {
     format!("{}{}{}", std::env::consts::DLL_PREFIX, name.replace('-', "_"), std::env::consts::DLL_SUFFIX)
 }
 
-/// Resolves `--plugin` to a file: an existing path as given, else a plugin name.
+/// Whether `--plugin X` names a library file rather than a plugin: it has a slash or ends in
+/// the library suffix. A bare name is always a plugin name, whatever the current folder holds.
+pub fn is_path(name_or_path: &str) -> bool {
+    name_or_path.contains(std::path::MAIN_SEPARATOR) || name_or_path.ends_with(std::env::consts::DLL_SUFFIX)
+}
+
+/// Resolves `--plugin` to a file: a path as given, else a plugin name in the search folders.
 pub fn resolve(name_or_path: &str) -> Result<PathBuf, LoadError> {
     let p = Path::new(name_or_path);
-    let looks_like_path =
-        name_or_path.contains(std::path::MAIN_SEPARATOR) || name_or_path.ends_with(std::env::consts::DLL_SUFFIX);
-    if p.exists() || looks_like_path {
-        if p.exists() {
+    if is_path(name_or_path) {
+        if p.is_file() {
             return Ok(p.to_path_buf());
         }
         return Err(LoadError::NotFound { name: name_or_path.into(), tried: vec![p.to_path_buf()] });
@@ -141,8 +150,8 @@ impl PluginLibrary {
             other => LoadError::Init { path: path.clone(), message: first_lines(&other.to_string(), 4) },
         })?;
         let manifest = match (module.manifest())() {
-            RResult::ROk(m) => m,
-            RResult::RErr(e) => return Err(LoadError::Manifest { path, source: e }),
+            RResult::ROk(m) => Manifest::from_abi(m).map_err(|_| LoadError::UnknownKind { path: path.clone() })?,
+            RResult::RErr(e) => return Err(LoadError::Manifest { path, cause: e }),
         };
         Ok(PluginLibrary { path, manifest, abi_version, module })
     }
@@ -208,36 +217,11 @@ impl PluginLibrary {
     }
 }
 
-/// A live estimator backbone.
-pub struct Backbone {
-    inner: BackboneBox,
-    name: String,
-}
-
-impl Backbone {
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-    /// The logits of a batch of states, as the plugin returns them (the estimator checks their
-    /// number).
-    pub fn forward(&mut self, states: &[f32], batch: usize) -> Result<Vec<f32>, PluginError> {
-        lift(self.inner.forward(RSlice::from_slice(states), batch as u32)).map(|v| v.into_vec())
-    }
-    pub fn apply_gradient(&mut self, states: &[f32], batch: usize, grad: &[f32]) -> Result<UpdateReport, PluginError> {
-        lift(self.inner.apply_gradient(RSlice::from_slice(states), batch as u32, RSlice::from_slice(grad)))
-    }
-    pub fn save(&self) -> Result<Vec<u8>, PluginError> {
-        lift(self.inner.save()).map(|v| v.into_vec())
-    }
-    pub fn load(&mut self, bytes: &[u8]) -> Result<(), PluginError> {
-        lift(self.inner.load(RSlice::from_slice(bytes)))
-    }
-}
-
 pub fn kind_name(kind: PluginKind) -> &'static str {
     match kind {
         PluginKind::Controller => "controller",
         PluginKind::EstimatorBackbone => "estimator backbone",
+        _ => "unknown",
     }
 }
 
@@ -249,41 +233,12 @@ pub enum ControllerError {
     Plugin(#[from] PluginError),
 }
 
-/// A live controller instance; every call returns the plugin's error as a Rust `Result`.
-pub struct Controller {
-    inner: ControllerBox,
-    name: String,
-}
-
-fn lift<T>(r: RResult<T, PluginError>) -> Result<T, PluginError> {
-    r.into_result()
-}
-
-impl Controller {
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-    pub fn start_episode(&mut self, seed: u64) -> Result<(), PluginError> {
-        lift(self.inner.start_episode(seed))
-    }
-    pub fn act(&mut self, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
-        lift(self.inner.act(obs, mode)).map(|v| v.into_vec())
-    }
-    pub fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
-        lift(self.inner.observe(RSlice::from_slice(rewards), next, done))
-    }
-    pub fn end_window(&mut self) -> Result<UpdateReport, PluginError> {
-        lift(self.inner.end_window())
-    }
-    pub fn save(&self) -> Result<Vec<u8>, PluginError> {
-        lift(self.inner.save()).map(|v| v.into_vec())
-    }
-    pub fn load(&mut self, bytes: &[u8]) -> Result<(), PluginError> {
-        lift(self.inner.load(RSlice::from_slice(bytes)))
-    }
-    pub fn set_frozen(&mut self, frozen: bool) -> Result<(), PluginError> {
-        lift(self.inner.set_frozen(frozen))
-    }
+/// Creates `lib`'s controller for an environment, seeded from the run's master seed (every
+/// controller of a run starts from the same stream, whatever command creates it).
+pub fn make_controller(lib: &PluginLibrary, spec: &EnvSpec, config: &str, master: u64) -> anyhow::Result<Controller> {
+    use anyhow::Context;
+    lib.controller(spec, config, crate::seeds::derive(master, crate::seeds::Stream::PluginInit, &[0]))
+        .with_context(|| format!("creating controller `{}` from {}", lib.name(), lib.path.display()))
 }
 
 /// The libraries found in the search folders, for `host plugins`.

@@ -1,0 +1,171 @@
+//! `host run`: the main job. A learning controller goes through Phase I → Phase II → Phase III
+//! (→ the random-mixture ablation) on the budget, then the Phase I and the DR controllers are
+//! evaluated on identical seeds; any other controller is evaluated. Every phase resumes from its
+//! checkpoints and a finished phase is skipped, so rerunning the same command continues.
+use anyhow::{bail, Context, Result};
+use std::path::{Path, PathBuf};
+
+use host::checkpoint;
+use host::compare::{self, Entry, Evaluation};
+use host::env::TrafficEnv;
+use host::estimator::EstimatorConfig;
+use host::phases::files::learned_section;
+use host::phases::prepare::{default_backbone, Resume, Target, DEFAULT_NETWORK, DEFAULT_SEED};
+use host::phases::{prepare, Budget, Phase, PhaseRequest};
+use host::plugin::LoadedPlugin;
+
+use super::evaluate::EvalRequest;
+use super::progress::EvalProgress;
+use crate::{EstimatorArgs, EvalBudgetArgs, ScenarioArgs};
+
+/// `host run`, resolved.
+pub enum RunRequest {
+    /// Evaluate (a controller that does not learn, or a given checkpoint).
+    Evaluate(EvalRequest),
+    /// The DR pipeline of a learning controller.
+    Learn(Pipeline),
+}
+
+pub struct Pipeline {
+    pub plugin: LoadedPlugin,
+    /// The estimator backbone, opened and checked against the network.
+    pub backbone: LoadedPlugin,
+    pub estimator_config: Option<PathBuf>,
+    pub ablation: bool,
+    pub budget: Budget,
+    pub scenario: ScenarioArgs,
+    pub seed: u64,
+    pub out: PathBuf,
+}
+
+impl RunRequest {
+    #[allow(clippy::too_many_arguments)]
+    pub fn resolve(
+        plugin: &str,
+        checkpoint: Option<&Path>,
+        est: &EstimatorArgs,
+        ablation: Option<&str>,
+        budget: &str,
+        overrides: &EvalBudgetArgs,
+        scenario: &ScenarioArgs,
+        out: Option<PathBuf>,
+    ) -> Result<RunRequest> {
+        let plugin = LoadedPlugin::open(plugin)?;
+        let ablation = match ablation {
+            None => false,
+            Some("random-mixture") => true,
+            Some(other) => bail!("unknown --ablation {other:?}; `random-mixture` is available"),
+        };
+        if !plugin.lib.manifest.learns || checkpoint.is_some() {
+            if ablation {
+                bail!("--ablation needs a learning controller trained by `host run` (not --checkpoint or a fixed controller)");
+            }
+            if est.estimator.is_some() || est.estimator_config.is_some() {
+                bail!("--estimator and --estimator-config need a learning controller trained by `host run`");
+            }
+            let ck: Vec<String> = checkpoint.iter().map(|p| p.display().to_string()).collect();
+            return Ok(RunRequest::Evaluate(EvalRequest::resolve(
+                "run",
+                vec![plugin],
+                ck,
+                budget,
+                overrides,
+                scenario,
+                out,
+            )?));
+        }
+        let budget = super::budget(budget, overrides)?;
+        let seed = scenario.seed.unwrap_or(DEFAULT_SEED);
+        let network = scenario.network.as_deref().unwrap_or(DEFAULT_NETWORK);
+        // Fail on a bad estimator config or backbone before hours of Phase I: build the backbone
+        // once on this network (a library that is no backbone, one that cannot serve this
+        // network, such as cnn off a grid, or a bad backbone config is reported now).
+        let est_config = match &est.estimator_config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading --estimator-config {}", p.display()))?;
+                EstimatorConfig::parse(&text).with_context(|| format!("--estimator-config {}", p.display()))?
+            }
+            None => EstimatorConfig::default(),
+        };
+        let loaded = host::scenario::load_with(network, scenario.demand_dir.as_deref(), scenario.env_config.as_deref())?;
+        let env = TrafficEnv::new(loaded).context("preparing the environment")?;
+        let arg = est.estimator.clone().unwrap_or_else(|| default_backbone(&env).to_string());
+        let backbone = LoadedPlugin::open(&arg).with_context(|| format!("--estimator {arg}"))?;
+        est_config.create_backbone(&backbone.lib, env.spec(), backbone.config.as_deref().unwrap_or(""), 0)?;
+        let out = out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{network}-seed{seed}", plugin.name())));
+        Ok(RunRequest::Learn(Pipeline {
+            plugin,
+            backbone,
+            estimator_config: est.estimator_config.clone(),
+            ablation,
+            budget,
+            scenario: scenario.clone(),
+            seed,
+            out,
+        }))
+    }
+}
+
+pub fn run(r: RunRequest) -> Result<()> {
+    match r {
+        RunRequest::Evaluate(e) => super::evaluate::run(e),
+        RunRequest::Learn(p) => run_pipeline(&p),
+    }
+}
+
+fn run_pipeline(p: &Pipeline) -> Result<()> {
+    let s = &p.scenario;
+    let phase = |phase: Phase, dir: &str, controller_from: Option<&Path>, estimator_from: Option<&Path>| {
+        let request = PhaseRequest {
+            plugin: Some(&p.plugin),
+            backbone: phase.uses_estimator().then_some(&p.backbone),
+            controller_from,
+            estimator_from,
+            estimator_config: p.estimator_config.as_deref(),
+            target: Target::Budget(p.budget.clone()),
+            seed: Some(p.seed),
+            network: Some(s.network.as_deref().unwrap_or(DEFAULT_NETWORK)),
+            demand_dir: s.demand_dir.as_deref(),
+            env_config: s.env_config.as_deref(),
+            out: Some(p.out.join(dir)),
+            resume: Resume::IfPresent,
+            ..PhaseRequest::new(phase)
+        };
+        let mut prepared = prepare(&request)?;
+        super::train::run_prepared(&mut prepared)?;
+        Ok::<PathBuf, anyhow::Error>(prepared.dir)
+    };
+    let dir1 = phase(Phase::Baseline, "phase1", None, None)?;
+    let dir2 = phase(Phase::Estimator, "phase2", Some(&dir1), None)?;
+    let dir3 = phase(Phase::Robust, "phase3", Some(&dir1), Some(&dir2))?;
+    let dir_ab =
+        if p.ablation { Some(phase(Phase::RandomMixture, "ablation-random-mixture", Some(&dir1), None)?) } else { None };
+
+    let network = s.network.as_deref().unwrap_or(DEFAULT_NETWORK);
+    let scenario = host::scenario::load_with(network, s.demand_dir.as_deref(), s.env_config.as_deref())?;
+    let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
+    let config = host::phases::PhaseSpec::read(&dir1)?.config;
+    let name = p.plugin.name();
+    let entry = |label: String, dir: &Path| -> Result<Entry> {
+        Ok(Entry { label, lib: p.plugin.lib.clone(), config: config.clone(), checkpoint: Some(checkpoint::resolve(dir)?) })
+    };
+    let mut entries = vec![entry(format!("{name} (Phase I)"), &dir1)?, entry(format!("{name} (DR)"), &dir3)?];
+    if let Some(d) = &dir_ab {
+        entries.push(entry(format!("{name} (random mixture)"), d)?);
+    }
+    let groups: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();
+    let section = learned_section(&groups, &[("II (estimator)", &dir2), ("III (robust)", &dir3)])?;
+    let evaluation = Evaluation {
+        command: "run",
+        seed: p.seed,
+        budget: p.budget.eval,
+        budget_name: &p.budget.name,
+        out: &p.out,
+        estimator: section,
+    };
+    let report = compare::run(&mut env, &entries, evaluation, &mut EvalProgress::default())?;
+    print!("{}", report.markdown());
+    eprintln!("report written to {}", p.out.join("report.md").display());
+    Ok(())
+}

@@ -1,0 +1,67 @@
+//! Live plugin objects: every call returns the plugin's error as a Rust `Result`.
+use abi_stable::std_types::{RResult, RSlice};
+use plugin_api::{ActMode, BackboneBox, ControllerBox, Observation, PluginError, UpdateReport};
+
+/// A live estimator backbone.
+pub struct Backbone {
+    pub(super) inner: BackboneBox,
+    pub(super) name: String,
+}
+
+impl Backbone {
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// The logits of a batch of states, as the plugin returns them (the estimator checks their
+    /// number).
+    pub fn forward(&mut self, states: &[f32], batch: usize) -> Result<Vec<f32>, PluginError> {
+        lift(self.inner.forward(RSlice::from_slice(states), batch as u32)).map(|v| v.into_vec())
+    }
+    pub fn apply_gradient(&mut self, states: &[f32], batch: usize, grad: &[f32]) -> Result<UpdateReport, PluginError> {
+        lift(self.inner.apply_gradient(RSlice::from_slice(states), batch as u32, RSlice::from_slice(grad)))
+    }
+    pub fn save(&self) -> Result<Vec<u8>, PluginError> {
+        lift(self.inner.save()).map(|v| v.into_vec())
+    }
+    pub fn load(&mut self, bytes: &[u8]) -> Result<(), PluginError> {
+        lift(self.inner.load(RSlice::from_slice(bytes)))
+    }
+}
+
+/// A live controller instance; every call returns the plugin's error as a Rust `Result`.
+pub struct Controller {
+    pub(super) inner: ControllerBox,
+    pub(super) name: String,
+}
+
+fn lift<T>(r: RResult<T, PluginError>) -> Result<T, PluginError> {
+    r.into_result()
+}
+
+impl Controller {
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    pub fn start_episode(&mut self, seed: u64) -> Result<(), PluginError> {
+        lift(self.inner.start_episode(seed))
+    }
+    pub fn act(&mut self, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
+        lift(self.inner.act(obs, mode)).map(|v| v.into_vec())
+    }
+    pub fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
+        lift(self.inner.observe(RSlice::from_slice(rewards), next, done))
+    }
+    pub fn end_window(&mut self) -> Result<UpdateReport, PluginError> {
+        lift(self.inner.end_window())
+    }
+    pub fn save(&self) -> Result<Vec<u8>, PluginError> {
+        lift(self.inner.save()).map(|v| v.into_vec())
+    }
+    pub fn load(&mut self, bytes: &[u8]) -> Result<(), PluginError> {
+        lift(self.inner.load(RSlice::from_slice(bytes)))
+    }
+    pub fn set_frozen(&mut self, frozen: bool) -> Result<(), PluginError> {
+        lift(self.inner.set_frozen(frozen))
+    }
+}
+

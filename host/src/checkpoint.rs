@@ -35,7 +35,12 @@ pub fn write_text(path: &Path, text: &str) -> Result<()> {
 /// Writes a checkpoint folder `dir/checkpoints/epNNNNNN`: `write` fills a temporary folder, then
 /// `state.json` is added, the folder renamed into place and `latest` pointed at it. Keeps the
 /// newest `keep`.
-pub fn save(dir: &Path, state: &CheckpointState, keep: usize, write: impl FnOnce(&Path) -> Result<()>) -> Result<PathBuf> {
+pub fn save(
+    dir: &Path,
+    state: &CheckpointState,
+    keep: usize,
+    write: impl FnOnce(&Path) -> Result<()>,
+) -> Result<PathBuf> {
     let root = dir.join("checkpoints");
     std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
     let name = format!("ep{:06}", state.episode);

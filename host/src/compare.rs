@@ -31,7 +31,12 @@ pub fn entries(plugins: &[LoadedPlugin], checkpoints: &[String]) -> Result<Vec<E
     let mut out: Vec<(Entry, bool)> = plugins
         .iter()
         .map(|p| {
-            let e = Entry { label: p.label(), lib: p.lib.clone(), config: p.config.clone().unwrap_or_default(), checkpoint: None };
+            let e = Entry {
+                label: p.label(),
+                lib: p.lib.clone(),
+                config: p.config.clone().unwrap_or_default(),
+                checkpoint: None,
+            };
             (e, p.config.is_some())
         })
         .collect();
@@ -64,10 +69,7 @@ pub fn entries(plugins: &[LoadedPlugin], checkpoints: &[String]) -> Result<Vec<E
     let mut out: Vec<Entry> = out.into_iter().map(|(e, _)| e).collect();
     for e in &out {
         if e.lib.manifest.kind != plugin_api::PluginKind::Controller {
-            bail!(
-                "`{}` is an estimator backbone, not a controller (give it to `host run --estimator`)",
-                e.label
-            );
+            bail!("`{}` is an estimator backbone, not a controller (give it to `host run --estimator`)", e.label);
         }
         if e.lib.manifest.learns && e.checkpoint.is_none() {
             bail!("`{}` is a learning controller: give --checkpoint DIR (a `host train` folder), or let `host run` train it", e.label);

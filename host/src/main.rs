@@ -27,6 +27,7 @@ enum Command {
     /// frozen controller) and Phase III (robust retraining) on the budget, then the Phase I and
     /// the DR controllers are evaluated on identical seeds. Writes the report and figures;
     /// rerunning the same command resumes.
+    #[command(mut_arg("budget", |a| a.help(RUN_BUDGET)), mut_arg("checkpoint", |a| a.help(RUN_CHECKPOINT)))]
     Run(RunArgs),
     /// Evaluate one controller on every demand group (a learning one from `--checkpoint`).
     Eval(EvalArgs),
@@ -67,9 +68,30 @@ pub struct ScenarioArgs {
     pub seed: Option<u64>,
 }
 
+const RUN_BUDGET: &str = "smoke (evaluation 1 rollout x 600 s per group; Phases I/II/III 2/2/2 episodes), quick \
+(2 x 3600 s; 60/40/60) or paper (10 x 3600 s; 10^6 decisions = 758 episodes on the grid, 500, 1000)";
+const RUN_CHECKPOINT: &str = "Evaluate this trained controller instead of training: a training folder (its latest \
+checkpoint) or one checkpoint folder. Its training config is used unless the plugin argument gives one";
+
+/// The controller of `run` and `eval`.
+#[derive(Args, Clone)]
+pub struct ControllerArgs {
+    /// [LABEL=]NAME_OR_PATH[@CONFIG.toml]: a plugin name (`fixed-time`), a library path, and an
+    /// optional TOML config.
+    #[arg(long)]
+    pub plugin: String,
+    /// A trained controller: a training folder (its latest checkpoint) or one checkpoint folder.
+    /// Its training config is used unless the plugin argument gives one.
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+}
+
 /// How much evaluation: a named budget, optionally overridden.
 #[derive(Args, Clone)]
 pub struct EvalBudgetArgs {
+    /// Evaluation per group: smoke (1 rollout x 600 s), quick (2 x 3600 s) or paper (10 x 3600 s).
+    #[arg(long, default_value = "quick")]
+    pub budget: String,
     /// Override the budget's rollouts per group.
     #[arg(long)]
     pub rollouts: Option<u32>,
@@ -80,28 +102,16 @@ pub struct EvalBudgetArgs {
 
 #[derive(Args)]
 struct RunArgs {
-    /// [LABEL=]NAME_OR_PATH[@CONFIG.toml]: a plugin name (`fixed-time`), a library path, and an
-    /// optional TOML config.
-    #[arg(long)]
-    plugin: String,
-    /// Evaluate this trained controller instead of training: a training folder (its latest
-    /// checkpoint) or one checkpoint folder. Its training config is used unless the plugin
-    /// argument gives one.
-    #[arg(long)]
-    checkpoint: Option<PathBuf>,
+    #[command(flatten)]
+    controller: ControllerArgs,
     #[command(flatten)]
     estimator: EstimatorArgs,
     /// Also run an ablation: `random-mixture` retrains for Phase III's episodes on uniformly
     /// random mixtures instead of the estimator's, and is evaluated beside the others.
     #[arg(long)]
     ablation: Option<String>,
-    /// smoke (evaluation 1 rollout x 600 s per group; Phases I/II/III 2/2/2 episodes), quick
-    /// (2 x 3600 s; 60/40/60) or paper (10 x 3600 s; 10^6 decisions = 758 episodes on the grid,
-    /// 500, 1000).
-    #[arg(long, default_value = "quick")]
-    budget: String,
     #[command(flatten)]
-    overrides: EvalBudgetArgs,
+    budget: EvalBudgetArgs,
     #[command(flatten)]
     scenario: ScenarioArgs,
     /// Output folder [default: out/run-<plugin>-<network>-seed<seed>].
@@ -111,19 +121,10 @@ struct RunArgs {
 
 #[derive(Args)]
 struct EvalArgs {
-    /// [LABEL=]NAME_OR_PATH[@CONFIG.toml]: a plugin name (`fixed-time`), a library path, and an
-    /// optional TOML config.
-    #[arg(long)]
-    plugin: String,
-    /// A trained controller: a training folder (its latest checkpoint) or one checkpoint folder.
-    /// Its training config is used unless the plugin argument gives one.
-    #[arg(long)]
-    checkpoint: Option<PathBuf>,
-    /// Evaluation per group: smoke (1 rollout x 600 s), quick (2 x 3600 s) or paper (10 x 3600 s).
-    #[arg(long, default_value = "quick")]
-    budget: String,
     #[command(flatten)]
-    overrides: EvalBudgetArgs,
+    controller: ControllerArgs,
+    #[command(flatten)]
+    budget: EvalBudgetArgs,
     #[command(flatten)]
     scenario: ScenarioArgs,
     /// Output folder [default: out/eval-<network>-seed<seed>].
@@ -139,11 +140,8 @@ struct CompareArgs {
     /// A trained controller for the plugin with that label: [LABEL=]DIR (repeatable).
     #[arg(long = "checkpoint", num_args = 1)]
     checkpoints: Vec<String>,
-    /// Evaluation per group: smoke (1 rollout x 600 s), quick (2 x 3600 s) or paper (10 x 3600 s).
-    #[arg(long, default_value = "quick")]
-    budget: String,
     #[command(flatten)]
-    overrides: EvalBudgetArgs,
+    budget: EvalBudgetArgs,
     #[command(flatten)]
     scenario: ScenarioArgs,
     /// Output folder [default: out/compare-<network>-seed<seed>].
@@ -235,19 +233,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     use commands::{evaluate, run, train};
     match cli.command {
         Command::Run(a) => run::run(run::RunRequest::resolve(
-            &a.plugin,
-            a.checkpoint.as_deref(),
+            &a.controller,
             &a.estimator,
             a.ablation.as_deref(),
             &a.budget,
-            &a.overrides,
             &a.scenario,
             a.out.clone(),
         )?),
         Command::Eval(a) => {
-            let ck: Vec<String> = a.checkpoint.iter().map(|p| p.display().to_string()).collect();
-            let plugins = vec![host::plugin::LoadedPlugin::open(&a.plugin)?];
-            evaluate::run(evaluate::EvalRequest::resolve("eval", plugins, ck, &a.budget, &a.overrides, &a.scenario, a.out)?)
+            let ck: Vec<String> = a.controller.checkpoint.iter().map(|p| p.display().to_string()).collect();
+            let plugins = vec![host::plugin::LoadedPlugin::open(&a.controller.plugin)?];
+            evaluate::run(evaluate::EvalRequest::resolve("eval", plugins, ck, &a.budget, &a.scenario, a.out)?)
         }
         Command::Compare(a) => {
             let plugins =
@@ -257,7 +253,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 plugins,
                 a.checkpoints,
                 &a.budget,
-                &a.overrides,
                 &a.scenario,
                 a.out,
             )?)

@@ -66,9 +66,8 @@ pub fn load_text(network: &str, demand_dir: Option<&Path>, env_text: &str, origi
                 if !is_file(network) {
                     bail!("{origin}: [import] applies to imported .net.xml files, not to the built-in {network}");
                 }
-                import = v
-                    .try_into()
-                    .map_err(|e: toml::de::Error| anyhow::anyhow!("{origin} [import]: {}", e.message()))?;
+                import =
+                    v.try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("{origin} [import]: {}", e.message()))?;
                 toml::to_string(&table)?
             }
             // Without [import] the text goes on as written, so errors quote the user's own lines.

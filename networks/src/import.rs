@@ -16,8 +16,8 @@ use std::path::{Path, PathBuf};
 
 use crate::directional::DirectionalRules;
 use crate::net_file::{NetFile, NetFileError};
-pub use crate::topology::{bearing, is_green_phase, Imported, ImportedSignal};
 use crate::topology::junction_graph;
+pub use crate::topology::{bearing, is_green_phase, Imported, ImportedSignal};
 use crate::{Layout, ObservationConfig, RewardConfig, Scenario, VehicleTypeSpec};
 
 /// Settings of the import, the `[import]` table of an `--env-config` file.

@@ -54,7 +54,7 @@ impl PluginError {
 
     /// The kind; one this build does not know (from a newer plugin) is `Other`.
     pub fn kind(&self) -> ErrorKind {
-        self.kind.as_enum().map(|k| *k).unwrap_or(ErrorKind::Other)
+        self.kind.as_enum().copied().unwrap_or(ErrorKind::Other)
     }
 }
 

@@ -110,10 +110,38 @@ pub fn test_outside_crate(src: &Path, work: &Path) {
 /// writes nothing into the checkout); returns (exit code, stdout, stderr).
 pub fn run_host(args: &[&str]) -> (i32, String, String) {
     let cwd = tempfile::tempdir().expect("scratch folder");
-    let out = std::process::Command::new(host_bin()).args(args).current_dir(cwd.path()).output().expect("host runs");
+    run_host_in(cwd.path(), args)
+}
+
+/// [`run_host`] in the folder `cwd`.
+pub fn run_host_in(cwd: &Path, args: &[&str]) -> (i32, String, String) {
+    let out = std::process::Command::new(host_bin()).args(args).current_dir(cwd).output().expect("host runs");
     (
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
 }
+
+/// The rows of a CSV (header first) without the named columns, which must all exist.
+pub fn csv_without(p: &Path, drop: &[&str]) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let header: Vec<&str> = text.lines().next().unwrap_or_default().split(',').collect();
+    let skip: Vec<usize> = header.iter().enumerate().filter(|(_, h)| drop.contains(h)).map(|(i, _)| i).collect();
+    assert_eq!(skip.len(), drop.len(), "{}: {header:?} lacks some of {drop:?}", p.display());
+    text.lines()
+        .map(|l| l.split(',').enumerate().filter(|(i, _)| !skip.contains(i)).map(|(_, v)| v.to_string()).collect())
+        .collect()
+}
+
+/// One numeric column of a CSV by its header name.
+pub fn csv_column(p: &Path, name: &str) -> Vec<f64> {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let i = header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("{}: no column {name}", p.display()));
+    lines.map(|l| l.split(',').nth(i).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN)).collect()
+}
+
+/// The timing columns of a phase's curve.csv, which differ between identical runs.
+pub const TIMINGS: [&str; 3] = ["wall_s", "controller_s", "estimator_s"];

@@ -235,3 +235,25 @@ fn plugins_lists_and_inspects_the_libraries() {
     assert_ne!(code, 0);
     assert!(stderr.contains("not found"), "{stderr}");
 }
+
+/// `--plugin NAME` is a plugin name even when the current folder holds something of that name.
+#[test]
+fn a_plugin_name_is_never_taken_for_a_folder_of_the_same_name() {
+    let cwd = tempfile::tempdir().unwrap();
+    for name in ["ppo", "max-pressure"] {
+        std::fs::create_dir_all(cwd.path().join(name)).unwrap();
+    }
+    let (code, stdout, stderr) = integration_tests::run_host_in(cwd.path(), &["plugins", "ppo"]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.starts_with("ppo "), "{stdout}");
+    let (code, _, stderr) = integration_tests::run_host_in(
+        cwd.path(),
+        &["run", "--plugin", "max-pressure", "--budget", "smoke", "--out", "o"],
+    );
+    assert_eq!(code, 0, "{stderr}");
+    assert!(cwd.path().join("o/report.json").exists());
+    // A path is a path: ./ppo is the folder, and not a library.
+    let (code, _, stderr) = integration_tests::run_host_in(cwd.path(), &["plugins", "./ppo"]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("./ppo"), "{stderr}");
+}

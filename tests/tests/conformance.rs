@@ -167,7 +167,11 @@ fn the_same_seed_gives_the_same_actions_and_learning() {
 }
 
 fn backbone_input(spec: &EnvSpec) -> BackboneSpec {
-    BackboneSpec { features_per_node: 2, feature_names: vec!["speed".into(), "density".into()].into(), outputs: spec.n_groups }
+    BackboneSpec {
+        features_per_node: 2,
+        feature_names: vec!["speed".into(), "density".into()].into(),
+        outputs: spec.n_groups,
+    }
 }
 
 fn backbone_spec() -> EnvSpec {
@@ -240,7 +244,10 @@ fn a_backbone_checkpoint_reproduces_its_logits_and_seeds_decide_its_start() {
         a.apply_gradient(&x, 2, &grad).unwrap();
         b.apply_gradient(&x, 2, &grad).unwrap();
         assert_eq!(a.forward(&x, 2).unwrap(), b.forward(&x, 2).unwrap(), "{name}: optimiser state lost");
-        assert_eq!(new_backbone(name, "", 3).unwrap().forward(&x, 2).unwrap(), new_backbone(name, "", 3).unwrap().forward(&x, 2).unwrap());
+        assert_eq!(
+            new_backbone(name, "", 3).unwrap().forward(&x, 2).unwrap(),
+            new_backbone(name, "", 3).unwrap().forward(&x, 2).unwrap()
+        );
         let err = b.load(b"not a checkpoint").unwrap_err();
         assert_eq!(err.kind(), ErrorKind::Checkpoint, "{name}: {err}");
         let mut small = testing::grid_spec(4, 4);

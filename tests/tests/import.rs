@@ -171,3 +171,48 @@ fn the_import_table_of_env_config_reaches_the_import() {
     let err = format!("{:#}", host::scenario::load_with("grid5x5", None, Some(&cfg)).unwrap_err());
     assert!(err.contains("[import] applies to imported"), "{err}");
 }
+
+/// A learner on an imported network with an `[import]` table: `host run` takes it through every
+/// phase (the phases used to refuse `[import]`), records it, and a resumed phase rebuilds the
+/// same scenario from the recorded text.
+#[test]
+fn a_learner_runs_the_pipeline_on_an_imported_network_with_an_import_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let net = netgenerate(
+        dir.path(),
+        "g3.net.xml",
+        &["--grid", "--grid.number", "3", "--grid.length", "200", "--grid.attach-length", "150"],
+    );
+    let net = {
+        // netgenerate's grid has no lights unless asked; guessing them needs the threshold.
+        let with_lights = dir.path().join("g3tl.net.xml");
+        let status = Command::new(libsumo::sumo_binary("netconvert"))
+            .args(["--tls.guess", "true", "--tls.guess.threshold", "0", "-s"])
+            .arg(&net)
+            .arg("-o")
+            .arg(&with_lights)
+            .output()
+            .unwrap();
+        assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+        with_lights
+    };
+    let cfg = dir.path().join("env.toml");
+    std::fs::write(&cfg, "[import]\nneighbour_hops = 2\n[import.demand]\ntotal_veh_per_hour = 1200.0\n").unwrap();
+    let out = dir.path().join("run");
+    let (n, c, o) = (net.display().to_string(), cfg.display().to_string(), out.display().to_string());
+    let args = ["run", "--plugin", "ppo", "--network", &n, "--env-config", &c, "--budget", "smoke", "--out", &o];
+    let (code, stdout, stderr) = integration_tests::run_host(&args);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("ppo (DR) Δqueue"), "{stdout}");
+    for phase in ["phase1", "phase2", "phase3"] {
+        let spec: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join(phase).join("phase.json")).unwrap()).unwrap();
+        assert!(spec["env_config"].as_str().unwrap().contains("total_veh_per_hour = 1200.0"), "{phase}: {spec}");
+        assert_eq!(spec["network"], "g3tl");
+    }
+    // Phase I resumed on its own: the recorded [import] text builds the same scenario again.
+    let p1 = out.join("phase1").display().to_string();
+    let (code, _, stderr) = integration_tests::run_host(&["train", "--resume", &p1, "--episodes", "3"]);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(integration_tests::csv_column(&out.join("phase1/curve.csv"), "episode"), [1.0, 2.0, 3.0]);
+}

@@ -222,3 +222,24 @@ fn an_estimator_backbone_that_cannot_serve_monaco_is_refused_before_phase_one() 
     assert!(err.contains("not a grid") && err.contains("use gcn"), "{err}");
     assert!(!out.path().join("phase1").exists(), "no Phase I episode ran");
 }
+
+/// SUMO_HOME and PROJ_LIB are set for SUMO before the host's main runs (libsumo's
+/// `prepare_environment`): without them in the environment, Monaco's projection still finds
+/// SUMO's proj.db.
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
+#[test]
+fn monaco_loads_without_sumo_home_or_proj_lib_in_the_environment() {
+    let data = monaco_dir();
+    let out = std::process::Command::new(integration_tests::host_bin())
+        .args(["networks", "monaco"])
+        .env("DRMARL_DATA_DIR", data.parent().unwrap())
+        .env_remove("SUMO_HOME")
+        .env_remove("PROJ_LIB")
+        .env_remove("PROJ_DATA")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(!stderr.contains("proj.db") && !stderr.contains("SUMO_HOME"), "{stderr}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("28 agents"));
+}

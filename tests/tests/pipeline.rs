@@ -1,6 +1,6 @@
 //! The paper's pipeline on the real grid: `host run` through Phases I → II → III (and the
 //! random-mixture ablation) to the report; Phase III resuming exactly; bad input to the phases.
-use integration_tests::run_host;
+use integration_tests::{csv_without as rows_without, run_host, TIMINGS};
 use serde_json::Value;
 use std::path::Path;
 
@@ -20,17 +20,6 @@ fn fails_with(args: &[&str], needles: &[&str]) {
 
 fn json(p: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))).unwrap()
-}
-
-/// Rows of a CSV without the given columns.
-fn rows_without(p: &Path, drop: &[&str]) -> Vec<Vec<String>> {
-    let text = std::fs::read_to_string(p).unwrap();
-    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
-    let skip: Vec<usize> = header.iter().enumerate().filter(|(_, h)| drop.contains(h)).map(|(i, _)| i).collect();
-    assert_eq!(skip.len(), drop.len(), "{header:?}");
-    text.lines()
-        .map(|l| l.split(',').enumerate().filter(|(i, _)| !skip.contains(i)).map(|(_, v)| v.to_string()).collect())
-        .collect()
 }
 
 /// Each windows.csv row's sampled weights (columns w_*) sum to 1.
@@ -160,8 +149,7 @@ fn phase_three_resumes_exactly_and_bad_phase_input_is_refused() {
     robust(&split, "1");
     ok(&["train", "--resume", &s(&split), "--episodes", "2"]);
     // Everything but the timings.
-    let timings = ["wall_s", "controller_s", "estimator_s"];
-    assert_eq!(rows_without(&straight.join("curve.csv"), &timings), rows_without(&split.join("curve.csv"), &timings));
+    assert_eq!(rows_without(&straight.join("curve.csv"), &TIMINGS), rows_without(&split.join("curve.csv"), &TIMINGS));
     assert_eq!(std::fs::read(straight.join("windows.csv")).unwrap(), std::fs::read(split.join("windows.csv")).unwrap());
     let ck = "checkpoints/ep000002";
     for f in ["estimator.json", "backbone.bin", "controller.bin"] {

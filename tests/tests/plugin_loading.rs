@@ -86,18 +86,25 @@ fn panics_and_errors_inside_a_plugin_come_back_as_errors_naming_it() {
     assert_eq!(c.end_window().unwrap_err().kind(), ErrorKind::Panic);
 }
 
-#[test]
-fn a_plugin_built_against_another_plugin_api_version_is_refused() {
-    let work = tempfile::tempdir().unwrap();
-    // A copy of plugin-api that claims version 0.2.0, standalone (no workspace inheritance).
-    let api = work.path().join("plugin-api-0.2");
-    std::fs::create_dir_all(&api).unwrap();
-    let src = workspace_root().join("plugin-api/src");
-    let dst = api.join("src");
+/// A standalone copy of this workspace's plugin-api in `work`, with `edit` applied to one
+/// source file: the same boundary with one thing changed.
+fn plugin_api_copy(
+    work: &std::path::Path,
+    name: &str,
+    file: &str,
+    edit: impl Fn(String) -> String,
+) -> std::path::PathBuf {
+    let api = work.join(name);
+    let (src, dst) = (workspace_root().join("plugin-api/src"), api.join("src"));
     std::fs::create_dir_all(&dst).unwrap();
     for e in std::fs::read_dir(&src).unwrap().flatten() {
         std::fs::copy(e.path(), dst.join(e.file_name())).unwrap();
     }
+    let path = dst.join(file);
+    let before = std::fs::read_to_string(&path).unwrap();
+    let after = edit(before.clone());
+    assert_ne!(before, after, "the edit of {file} changed nothing");
+    std::fs::write(&path, after).unwrap();
     std::fs::write(
         api.join("Cargo.toml"),
         "[package]\nname = \"plugin-api\"\nversion = \"0.2.0\"\nedition = \"2021\"\n[lib]\nname = \"plugin_api\"\n\
@@ -105,11 +112,23 @@ fn a_plugin_built_against_another_plugin_api_version_is_refused() {
          serde = { version = \"1\", features = [\"derive\"] }\ntoml = \"0.8\"\n",
     )
     .unwrap();
-    let lib = build_outside_crate(&workspace_root().join("tests/fixtures/misbehaving-plugin"), work.path(), Some(&api));
-    let err = PluginLibrary::open(&lib).unwrap_err();
+    api
+}
+
+fn misbehaving(work: &std::path::Path, api: &std::path::Path) -> std::path::PathBuf {
+    build_outside_crate(&workspace_root().join("tests/fixtures/misbehaving-plugin"), work, Some(api))
+}
+
+#[test]
+fn a_plugin_built_against_another_abi_minor_is_refused() {
+    let work = tempfile::tempdir().unwrap();
+    let api = plugin_api_copy(work.path(), "plugin-api-0.3", "lib.rs", |s| {
+        s.replace(&format!("ABI_VERSION: &str = \"{}\"", plugin_api::ABI_VERSION), "ABI_VERSION: &str = \"0.3.0\"")
+    });
+    let err = PluginLibrary::open(&misbehaving(work.path(), &api)).unwrap_err();
     match &err {
         LoadError::Version { plugin, host, .. } => {
-            assert_eq!(plugin, "0.2.0");
+            assert_eq!(plugin, "0.3.0");
             assert_eq!(host, plugin_api::ABI_VERSION);
         }
         other => panic!("expected a version error, got {other}"),
@@ -118,4 +137,36 @@ fn a_plugin_built_against_another_plugin_api_version_is_refused() {
         err.to_string().contains(&format!("rebuild the plugin against plugin-api {}", plugin_api::ABI_VERSION)),
         "{err}"
     );
+}
+
+#[test]
+fn a_layout_that_differs_under_the_same_version_is_refused_as_a_layout_mismatch() {
+    let work = tempfile::tempdir().unwrap();
+    // EnvSpec::window_s as f32: the same names and version, another layout.
+    let api = plugin_api_copy(work.path(), "plugin-api-narrower", "spec.rs", |s| {
+        s.replace("pub window_s: f64,", "pub window_s: f32,")
+    });
+    let err = PluginLibrary::open(&misbehaving(work.path(), &api)).unwrap_err();
+    assert!(matches!(err, LoadError::Layout { .. }), "expected a layout error, got {err}");
+    assert!(err.to_string().contains("different layout"), "{err}");
+}
+
+/// The ABI grows without breaking built plugins: a plugin built against the frozen copy of the
+/// 0.2.0 release in tests/fixtures loads into this host, acts, and its errors and panics still
+/// come back with their kinds.
+#[test]
+fn a_plugin_built_against_the_previous_release_still_loads() {
+    let work = tempfile::tempdir().unwrap();
+    let old = workspace_root().join("tests/fixtures/plugin-api-0.2.0");
+    let lib = PluginLibrary::open(&misbehaving(work.path(), &old)).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(lib.abi_version, "0.2.0");
+    assert_eq!((lib.name(), lib.manifest.kind, lib.manifest.learns), ("misbehaving", PluginKind::Controller, false));
+    let spec = grid_spec();
+    let obs = testing::observation(&spec);
+    let mut c = lib.controller(&spec, "", 1).unwrap();
+    assert_eq!(c.act(&obs, ActMode::Eval).unwrap(), [0, 0]);
+    let mut c = lib.controller(&spec, "error-act", 1).unwrap();
+    assert_eq!(c.act(&obs, ActMode::Eval).unwrap_err().kind(), ErrorKind::Other);
+    let mut c = lib.controller(&spec, "panic-act", 1).unwrap();
+    assert_eq!(c.act(&obs, ActMode::Eval).unwrap_err().kind(), ErrorKind::Panic);
 }

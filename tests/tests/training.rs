@@ -1,12 +1,10 @@
 //! `host train` on the real grid: exact resume, checkpoints that evaluate, and bad input.
-use integration_tests::run_host;
+use integration_tests::{csv_column, csv_without, run_host, TIMINGS};
 use serde_json::Value;
 use std::path::Path;
 
 fn curve(dir: &Path) -> Vec<Vec<String>> {
-    let text = std::fs::read_to_string(dir.join("curve.csv")).unwrap();
-    // Every column but wall_s (the last).
-    text.lines().map(|l| l.split(',').take(5).map(String::from).collect()).collect()
+    csv_without(&dir.join("curve.csv"), &TIMINGS)
 }
 
 fn train(args: &[&str]) {
@@ -100,7 +98,7 @@ fn training_writes_checkpoints_curve_and_events() {
     let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
     assert_eq!(events.lines().count(), 2);
     assert!(events.contains("loss/policy"), "{events}");
-    let spec: Value = serde_json::from_str(&std::fs::read_to_string(out.join("train.json")).unwrap()).unwrap();
+    let spec: Value = serde_json::from_str(&std::fs::read_to_string(out.join("phase.json")).unwrap()).unwrap();
     assert_eq!(spec["windows"], serde_json::json!([1, 2]));
     // A finished run asked to continue to the same target does nothing.
     let (code, _, stderr) = run_host(&["train", "--resume", &o]);
@@ -159,12 +157,7 @@ fn bad_training_input_is_a_clear_error() {
 }
 
 fn queue_column(dir: &Path) -> Vec<f64> {
-    std::fs::read_to_string(dir.join("curve.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(3).unwrap().parse().unwrap())
-        .collect()
+    csv_column(&dir.join("curve.csv"), "mean_queue")
 }
 
 /// The learning check on the real grid: a short Phase I on group 3 (W_to_E, two windows per

@@ -68,7 +68,10 @@ extern "C" fn prepare_environment() {
         unsafe { std::env::set_var("SUMO_HOME", sumo_home()) };
     }
     let proj = sumo_home().join("data/proj");
-    if std::env::var_os("PROJ_LIB").is_none() && std::env::var_os("PROJ_DATA").is_none() && proj.join("proj.db").exists() {
+    if std::env::var_os("PROJ_LIB").is_none()
+        && std::env::var_os("PROJ_DATA").is_none()
+        && proj.join("proj.db").exists()
+    {
         // SAFETY: as above.
         unsafe { std::env::set_var("PROJ_LIB", &proj) };
     }

@@ -27,12 +27,11 @@ impl EvalRequest {
         command: &'static str,
         plugins: Vec<LoadedPlugin>,
         checkpoints: Vec<String>,
-        budget: &str,
-        overrides: &EvalBudgetArgs,
+        budget: &EvalBudgetArgs,
         scenario: &ScenarioArgs,
         out: Option<PathBuf>,
     ) -> Result<EvalRequest> {
-        let budget = super::budget(budget, overrides)?;
+        let budget = super::budget(budget)?;
         let entries = compare::entries(&plugins, &checkpoints)?;
         Ok(EvalRequest {
             command,

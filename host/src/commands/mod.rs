@@ -12,9 +12,9 @@ use anyhow::{bail, Result};
 use crate::EvalBudgetArgs;
 use host::phases::Budget;
 
-/// A named budget with `--rollouts` and `--horizon` applied.
-pub fn budget(name: &str, o: &EvalBudgetArgs) -> Result<Budget> {
-    let mut b = Budget::parse(name)?;
+/// The named budget with `--rollouts` and `--horizon` applied.
+pub fn budget(o: &EvalBudgetArgs) -> Result<Budget> {
+    let mut b = Budget::parse(&o.budget)?;
     if let Some(r) = o.rollouts {
         if r == 0 {
             bail!("--rollouts must be at least 1");

@@ -16,14 +16,14 @@ use host::plugin::LoadedPlugin;
 
 use super::evaluate::EvalRequest;
 use super::progress::EvalProgress;
-use crate::{EstimatorArgs, EvalBudgetArgs, ScenarioArgs};
+use crate::{ControllerArgs, EstimatorArgs, EvalBudgetArgs, ScenarioArgs};
 
 /// `host run`, resolved.
 pub enum RunRequest {
     /// Evaluate (a controller that does not learn, or a given checkpoint).
-    Evaluate(EvalRequest),
+    Evaluate(Box<EvalRequest>),
     /// The DR pipeline of a learning controller.
-    Learn(Pipeline),
+    Learn(Box<Pipeline>),
 }
 
 pub struct Pipeline {
@@ -39,18 +39,16 @@ pub struct Pipeline {
 }
 
 impl RunRequest {
-    #[allow(clippy::too_many_arguments)]
     pub fn resolve(
-        plugin: &str,
-        checkpoint: Option<&Path>,
+        controller: &ControllerArgs,
         est: &EstimatorArgs,
         ablation: Option<&str>,
-        budget: &str,
-        overrides: &EvalBudgetArgs,
+        budget: &EvalBudgetArgs,
         scenario: &ScenarioArgs,
         out: Option<PathBuf>,
     ) -> Result<RunRequest> {
-        let plugin = LoadedPlugin::open(plugin)?;
+        let plugin = LoadedPlugin::open(&controller.plugin)?;
+        let checkpoint = controller.checkpoint.as_deref();
         let ablation = match ablation {
             None => false,
             Some("random-mixture") => true,
@@ -64,17 +62,16 @@ impl RunRequest {
                 bail!("--estimator and --estimator-config need a learning controller trained by `host run`");
             }
             let ck: Vec<String> = checkpoint.iter().map(|p| p.display().to_string()).collect();
-            return Ok(RunRequest::Evaluate(EvalRequest::resolve(
+            return Ok(RunRequest::Evaluate(Box::new(EvalRequest::resolve(
                 "run",
                 vec![plugin],
                 ck,
                 budget,
-                overrides,
                 scenario,
                 out,
-            )?));
+            )?)));
         }
-        let budget = super::budget(budget, overrides)?;
+        let budget = super::budget(budget)?;
         let seed = scenario.seed.unwrap_or(DEFAULT_SEED);
         let network = scenario.network.as_deref().unwrap_or(DEFAULT_NETWORK);
         // Fail on a bad estimator config or backbone before hours of Phase I: build the backbone
@@ -88,13 +85,14 @@ impl RunRequest {
             }
             None => EstimatorConfig::default(),
         };
-        let loaded = host::scenario::load_with(network, scenario.demand_dir.as_deref(), scenario.env_config.as_deref())?;
+        let loaded =
+            host::scenario::load_with(network, scenario.demand_dir.as_deref(), scenario.env_config.as_deref())?;
         let env = TrafficEnv::new(loaded).context("preparing the environment")?;
         let arg = est.estimator.clone().unwrap_or_else(|| default_backbone(&env).to_string());
         let backbone = LoadedPlugin::open(&arg).with_context(|| format!("--estimator {arg}"))?;
         est_config.create_backbone(&backbone.lib, env.spec(), backbone.config.as_deref().unwrap_or(""), 0)?;
         let out = out.unwrap_or_else(|| PathBuf::from(format!("out/run-{}-{network}-seed{seed}", plugin.name())));
-        Ok(RunRequest::Learn(Pipeline {
+        Ok(RunRequest::Learn(Box::new(Pipeline {
             plugin,
             backbone,
             estimator_config: est.estimator_config.clone(),
@@ -103,13 +101,13 @@ impl RunRequest {
             scenario: scenario.clone(),
             seed,
             out,
-        }))
+        })))
     }
 }
 
 pub fn run(r: RunRequest) -> Result<()> {
     match r {
-        RunRequest::Evaluate(e) => super::evaluate::run(e),
+        RunRequest::Evaluate(e) => super::evaluate::run(*e),
         RunRequest::Learn(p) => run_pipeline(&p),
     }
 }
@@ -139,8 +137,11 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
     let dir1 = phase(Phase::Baseline, "phase1", None, None)?;
     let dir2 = phase(Phase::Estimator, "phase2", Some(&dir1), None)?;
     let dir3 = phase(Phase::Robust, "phase3", Some(&dir1), Some(&dir2))?;
-    let dir_ab =
-        if p.ablation { Some(phase(Phase::RandomMixture, "ablation-random-mixture", Some(&dir1), None)?) } else { None };
+    let dir_ab = if p.ablation {
+        Some(phase(Phase::RandomMixture, "ablation-random-mixture", Some(&dir1), None)?)
+    } else {
+        None
+    };
 
     let network = s.network.as_deref().unwrap_or(DEFAULT_NETWORK);
     let scenario = host::scenario::load_with(network, s.demand_dir.as_deref(), s.env_config.as_deref())?;
@@ -148,7 +149,12 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
     let config = host::phases::PhaseSpec::read(&dir1)?.config;
     let name = p.plugin.name();
     let entry = |label: String, dir: &Path| -> Result<Entry> {
-        Ok(Entry { label, lib: p.plugin.lib.clone(), config: config.clone(), checkpoint: Some(checkpoint::resolve(dir)?) })
+        Ok(Entry {
+            label,
+            lib: p.plugin.lib.clone(),
+            config: config.clone(),
+            checkpoint: Some(checkpoint::resolve(dir)?),
+        })
     };
     let mut entries = vec![entry(format!("{name} (Phase I)"), &dir1)?, entry(format!("{name} (DR)"), &dir3)?];
     if let Some(d) = &dir_ab {

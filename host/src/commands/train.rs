@@ -61,8 +61,12 @@ pub fn run(r: &TrainRequest) -> Result<PathBuf> {
         _ => Target::Unset,
     };
     let plugin = r.plugin.map(LoadedPlugin::open).transpose()?;
-    let backbone =
-        r.estimator.estimator.as_deref().map(|b| LoadedPlugin::open(b).with_context(|| format!("--estimator {b}"))).transpose()?;
+    let backbone = r
+        .estimator
+        .estimator
+        .as_deref()
+        .map(|b| LoadedPlugin::open(b).with_context(|| format!("--estimator {b}")))
+        .transpose()?;
     let s = r.scenario;
     let request = PhaseRequest {
         plugin: plugin.as_ref(),

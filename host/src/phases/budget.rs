@@ -45,8 +45,7 @@ impl Budget {
 
     /// [`Budget::named`], or an error listing the names.
     pub fn parse(name: &str) -> anyhow::Result<Budget> {
-        Budget::named(name)
-            .ok_or_else(|| anyhow::anyhow!("unknown budget {name:?}; use {}", Budget::NAMES.join(", ")))
+        Budget::named(name).ok_or_else(|| anyhow::anyhow!("unknown budget {name:?}; use {}", Budget::NAMES.join(", ")))
     }
 
     /// Episodes of `phase` when an episode has `decisions_per_episode` decisions.

@@ -94,11 +94,17 @@ fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
         return Ok((Vec::new(), Vec::new()));
     }
     let mut r = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
-    let header: Vec<String> = r.headers().with_context(|| format!("parsing {}", path.display()))?.iter().map(String::from).collect();
+    let header: Vec<String> =
+        r.headers().with_context(|| format!("parsing {}", path.display()))?.iter().map(String::from).collect();
     let mut rows = Vec::new();
     for rec in r.records() {
         let rec = rec.with_context(|| format!("parsing {}", path.display()))?;
-        rows.push(rec.iter().map(parse_f).collect::<Result<Vec<f64>>>().with_context(|| format!("parsing {}", path.display()))?);
+        rows.push(
+            rec.iter()
+                .map(parse_f)
+                .collect::<Result<Vec<f64>>>()
+                .with_context(|| format!("parsing {}", path.display()))?,
+        );
     }
     Ok((header, rows))
 }
@@ -292,7 +298,8 @@ mod tests {
     fn an_earlier_releases_phase_i_curve_reads_by_column_name() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("curve.csv");
-        std::fs::write(&p, "episode,steps,mean_reward,mean_queue,mean_speed,wall_s\n1,1320,-2.5,40.5,3.25,9.0\n").unwrap();
+        std::fs::write(&p, "episode,steps,mean_reward,mean_queue,mean_speed,wall_s\n1,1320,-2.5,40.5,3.25,9.0\n")
+            .unwrap();
         let r = &read_curve(&p).unwrap()[0];
         assert_eq!((r.episode, r.steps, r.mean_queue, r.mean_reward, r.wall_s), (1, 1320, 40.5, -2.5, 9.0));
         assert!(r.controller_s.is_nan() && r.weights.is_empty());

@@ -115,8 +115,15 @@ impl PreparedPhase {
 
     /// Runs the remaining episodes; returns the rows this session added.
     pub fn run(&mut self, observer: &mut dyn PhaseObserver) -> Result<Vec<EpisodeRow>> {
-        let rows =
-            run_phase(&mut self.env, &mut self.controller, self.estimator.as_mut(), &self.spec, &self.dir, self.start, observer)?;
+        let rows = run_phase(
+            &mut self.env,
+            &mut self.controller,
+            self.estimator.as_mut(),
+            &self.spec,
+            &self.dir,
+            self.start,
+            observer,
+        )?;
         Ok(rows.into_iter().filter(|r| r.episode > self.start).collect())
     }
 }
@@ -164,8 +171,9 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
     // The controller: where it starts from, the plugin, its config.
     let controller_from = if phase.starts_from_controller() {
         Some(match (r.controller_from, &saved) {
-            (Some(p), _) => checkpoint::resolve(p)
-                .with_context(|| format!("phase {} needs a Phase I checkpoint", phase.name()))?,
+            (Some(p), _) => {
+                checkpoint::resolve(p).with_context(|| format!("phase {} needs a Phase I checkpoint", phase.name()))?
+            }
             (None, Some(s)) => PathBuf::from(&s.controller_from),
             (None, None) => bail!(
                 "phase {} starts from a trained controller: give --controller-from DIR (a Phase I `host train` folder)",
@@ -323,7 +331,8 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
     let mut controller = make_controller(lib, env.spec(), &config, seed)?;
     let mut estimator = match &backbone {
         Some((b, bconfig)) => {
-            let net = est_config.create_backbone(&b.lib, env.spec(), &bconfig, derive(seed, Stream::PluginInit, &[1]))?;
+            let net =
+                est_config.create_backbone(&b.lib, env.spec(), bconfig, derive(seed, Stream::PluginInit, &[1]))?;
             Some(Estimator::new(net, est_config.clone(), env.spec()))
         }
         None => None,

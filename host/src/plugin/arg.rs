@@ -41,9 +41,10 @@ impl LoadedPlugin {
         let a = parse_plugin_arg(arg);
         let lib = PluginLibrary::find(&a.target)?;
         let config = match &a.config_path {
-            Some(p) => {
-                Some(std::fs::read_to_string(p).with_context(|| format!("reading the config of {arg}: {}", p.display()))?)
-            }
+            Some(p) => Some(
+                std::fs::read_to_string(p)
+                    .with_context(|| format!("reading config {} (of --plugin {arg})", p.display()))?,
+            ),
             None => None,
         };
         Ok(LoadedPlugin { arg: arg.to_string(), label: a.label, lib, config })

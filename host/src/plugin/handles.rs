@@ -64,4 +64,3 @@ impl Controller {
         lift(self.inner.set_frozen(frozen))
     }
 }
-

@@ -76,7 +76,7 @@ impl ControllerPlugin for Greedy {
             version: env!("CARGO_PKG_VERSION").into(),
             description: "runs the phase serving the most approaching vehicles".into(),
             learns: false,
-            needs: vec!["lane feature: vehicles".into()].into(),
+            needs: vec!["lane feature: vehicles".into()],
             config_schema: CONFIG_SCHEMA.into(),
         }
     }

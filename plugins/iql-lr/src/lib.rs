@@ -379,7 +379,7 @@ impl ControllerPlugin for IqlLr {
             version: env!("CARGO_PKG_VERSION").into(),
             description: "independent Q-learning with a linear Q-function per agent, replay and epsilon-greedy".into(),
             learns: true,
-            needs: vec!["lane feature: wave".into(), "lane feature: wait (optional)".into()].into(),
+            needs: vec!["lane feature: wave".into(), "lane feature: wait (optional)".into()],
             config_schema: CONFIG_SCHEMA.into(),
         }
     }

@@ -102,8 +102,7 @@ pub fn manifest() -> Manifest {
         version: env!("CARGO_PKG_VERSION").into(),
         description: "multi-agent A2C: neighbour policy fingerprints and spatially discounted waves and rewards".into(),
         learns: true,
-        needs: vec!["lane feature: wave".into(), "neighbour lists".into(), "lane feature: wait (optional)".into()]
-            .into(),
+        needs: vec!["lane feature: wave".into(), "neighbour lists".into(), "lane feature: wait (optional)".into()],
         config_schema: CONFIG_SCHEMA.into(),
     }
 }

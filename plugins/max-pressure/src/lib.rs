@@ -134,7 +134,7 @@ impl ControllerPlugin for MaxPressure {
             version: env!("CARGO_PKG_VERSION").into(),
             description: "runs the phase with the largest sum of upstream minus downstream halting vehicles".into(),
             learns: false,
-            needs: vec!["lane feature: lane_queue or queue".into(), "outgoing lane queues".into()].into(),
+            needs: vec!["lane feature: lane_queue or queue".into(), "outgoing lane queues".into()],
             config_schema: CONFIG_SCHEMA.into(),
         }
     }

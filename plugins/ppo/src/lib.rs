@@ -273,7 +273,7 @@ pub fn manifest() -> Manifest {
         version: env!("CARGO_PKG_VERSION").into(),
         description: "PPO (clipped surrogate) with per-agent LSTM policy and value networks".into(),
         learns: true,
-        needs: vec!["lane feature: wave".into(), "lane feature: wait (optional)".into()].into(),
+        needs: vec!["lane feature: wave".into(), "lane feature: wait (optional)".into()],
         config_schema: CONFIG_SCHEMA.into(),
     }
 }

@@ -1,7 +1,7 @@
 //! Longest queue first: every agent serves the phase containing its single longest queue.
 use plugin_api::{
-    export_controller, features, parse_config, ActMode, Controller, ControllerPlugin, EnvSpec, Manifest, Observation,
-    PluginError, PluginKind,
+    export_controller, features, manifest, parse_config, ActMode, Controller, ControllerPlugin, EnvSpec, Manifest,
+    Observation, PluginError,
 };
 use serde::Deserialize;
 
@@ -52,14 +52,12 @@ impl Controller for LongestQueue {
 
 impl ControllerPlugin for LongestQueue {
     fn manifest() -> Manifest {
+        // The fields this plugin sets, the rest from `manifest(..)`: a field added to the
+        // manifest by a later plugin-api keeps this compiling.
         Manifest {
-            name: "longest-queue".into(),
-            kind: PluginKind::Controller,
-            version: env!("CARGO_PKG_VERSION").into(),
-            description: "serves the phase holding each agent's longest queue".into(),
-            learns: false,
-            needs: vec!["lane feature: queue".into()].into(),
+            needs: vec!["lane feature: queue".into()],
             config_schema: "# Queues shorter than this never trigger a switch.\nmin_queue = 1.0\n".into(),
+            ..manifest("longest-queue", env!("CARGO_PKG_VERSION"), "serves the phase holding each agent's longest queue")
         }
     }
 

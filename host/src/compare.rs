@@ -7,12 +7,16 @@ use std::time::Instant;
 
 use crate::checkpoint;
 use crate::env::TrafficEnv;
-use crate::eval::{evaluate, EvalBudget, EvalObserver, GroupResult};
+use crate::env::{EpisodeStats, SecondRecord};
+use crate::eval::{aggregate, eval_plan, evaluate, EvalBudget, EvalObserver, GroupResult};
 use crate::phases::spec::of_checkpoint;
 use crate::plugin::{make_controller, LoadedPlugin, PluginLibrary};
 use crate::records::{JsonlSink, Record, RecordSink};
 use crate::report::{ControllerReport, EstimatorSection, GroupInfo, PluginInfo, Report, SCHEMA};
 use crate::rollout::decisions_per_window;
+use crate::worker::pool::{self, EpisodeTask};
+use crate::worker::protocol::{ControllerSource, PlanData, ScenarioSource};
+use crate::worker::WorkerOptions;
 
 /// One controller to evaluate.
 #[derive(Debug, Clone)]
@@ -132,6 +136,17 @@ impl Record for RunStart<'_> {
     }
 }
 
+#[derive(serde::Serialize)]
+struct ControllerDone<'a> {
+    controller: &'a str,
+    wall_s: f64,
+}
+impl Record for ControllerDone<'_> {
+    fn kind(&self) -> &'static str {
+        "controller"
+    }
+}
+
 /// What an evaluation is.
 pub struct Evaluation<'a> {
     /// The command, recorded in events.jsonl.
@@ -142,6 +157,121 @@ pub struct Evaluation<'a> {
     pub out: &'a Path,
     /// The estimator's section of a DR run.
     pub estimator: Option<EstimatorSection>,
+    /// Worker processes, and the scenario they rebuild (required when there is more than one).
+    pub workers: WorkerOptions,
+    pub source: Option<ScenarioSource>,
+}
+
+/// Per entry: its group results and the wall seconds its episodes took.
+type EntryResults = Vec<(Vec<GroupResult>, f64)>;
+
+/// Every entry's episodes one after another in this process.
+fn in_process(
+    env: &mut TrafficEnv,
+    entries: &[Entry],
+    live: Vec<crate::plugin::Controller>,
+    e: &Evaluation,
+    sink: &mut JsonlSink,
+    observer: &mut dyn EvalObserver,
+) -> Result<EntryResults> {
+    let n_groups = env.scenario().evaluation_groups().count() as u64;
+    let per_episode = decisions_per_window() * e.budget.windows() as u64;
+    let mut out = Vec::new();
+    for (entry, mut controller) in entries.iter().zip(live) {
+        observer.start(&entry.label, n_groups * u64::from(e.budget.rollouts) * per_episode);
+        let started = Instant::now();
+        let mut logged = Logged { inner: &mut *observer, sink: &mut *sink, label: &entry.label, error: None };
+        let groups = evaluate(env, &mut controller, e.seed, e.budget, &mut logged)
+            .with_context(|| format!("evaluating `{}`", entry.label))?;
+        let log_error = logged.error.take();
+        observer.finish();
+        if let Some(err) = log_error {
+            return Err(err).context("writing events.jsonl");
+        }
+        out.push((groups, started.elapsed().as_secs_f64()));
+    }
+    Ok(out)
+}
+
+/// Every (entry, group, rollout) episode spread over worker processes; each group aggregated
+/// from its rollouts in rollout order, so the results are those of [`in_process`].
+fn in_workers(
+    env: &TrafficEnv,
+    entries: &[Entry],
+    e: &Evaluation,
+    source: &ScenarioSource,
+    sink: &mut JsonlSink,
+    observer: &mut dyn EvalObserver,
+) -> Result<EntryResults> {
+    let names: Vec<String> = env.scenario().evaluation_groups().map(|g| g.name.clone()).collect();
+    let n_train = env.scenario().training_groups.len();
+    let rollouts = e.budget.rollouts as usize;
+    let sources: Vec<ControllerSource> = entries
+        .iter()
+        .map(|x| ControllerSource {
+            library: x.lib.path.clone(),
+            config: x.config.clone(),
+            checkpoint: x.checkpoint.clone(),
+            master_seed: e.seed,
+        })
+        .collect();
+    let mut tasks = Vec::new();
+    for (i, entry) in entries.iter().enumerate() {
+        for (g, name) in names.iter().enumerate() {
+            for r in 0..e.budget.rollouts {
+                tasks.push(EpisodeTask {
+                    controller: i,
+                    plan: PlanData::from(&eval_plan(e.seed, g, r, e.budget)),
+                    horizon_s: e.budget.horizon_s,
+                    label: format!("evaluating `{}`, group {} {name}, rollout {}", entry.label, g + 1, r + 1),
+                });
+            }
+        }
+    }
+    let per_episode = decisions_per_window() * e.budget.windows() as u64;
+    observer.start("evaluation", tasks.len() as u64 * per_episode);
+    let per_entry = names.len() * rollouts;
+    let mut left = vec![rollouts; entries.len() * names.len()];
+    let mut finished: Vec<Option<(Vec<SecondRecord>, EpisodeStats)>> = vec![None; tasks.len()];
+    let mut log_error = None;
+    let results = pool::run_episodes(&e.workers, e.workers.workers, source, &sources, &tasks, &mut |t, r| {
+        for _ in 0..per_episode {
+            observer.decision();
+        }
+        finished[t] = Some((r.seconds.clone(), r.stats.clone()));
+        let (i, g) = (t / per_entry, (t % per_entry) / rollouts);
+        left[i * names.len() + g] -= 1;
+        if left[i * names.len() + g] == 0 {
+            let first = i * per_entry + g * rollouts;
+            let group: Vec<_> = finished[first..first + rollouts].iter().flatten().cloned().collect();
+            let result = aggregate(g + 1, &names[g], g >= n_train, &group);
+            observer.group(&result);
+            let rec =
+                GroupDone { controller: &entries[i].label, group: &result, rss_mb: crate::memory_mb().map(|m| m.0) };
+            if let Err(err) = sink.write(&rec) {
+                log_error.get_or_insert(err);
+            }
+        }
+    })?;
+    observer.finish();
+    if let Some(err) = log_error {
+        return Err(err).context("writing events.jsonl");
+    }
+    let mut out = Vec::new();
+    for (i, chunk) in results.chunks(per_entry).enumerate() {
+        let _ = i;
+        let groups = (0..names.len())
+            .map(|g| {
+                let rs: Vec<(Vec<SecondRecord>, EpisodeStats)> = chunk[g * rollouts..(g + 1) * rollouts]
+                    .iter()
+                    .map(|r| (r.seconds.clone(), r.stats.clone()))
+                    .collect();
+                aggregate(g + 1, &names[g], g >= n_train, &rs)
+            })
+            .collect();
+        out.push((groups, chunk.iter().map(|r| r.wall_s).sum()));
+    }
+    Ok(out)
 }
 
 /// Evaluates `entries` on `env` and writes the report into `e.out`.
@@ -167,28 +297,28 @@ pub fn run(env: &mut TrafficEnv, entries: &[Entry], e: Evaluation, observer: &mu
         budget: e.budget,
         controllers: entries.iter().map(|x| x.label.clone()).collect(),
     })?;
-    let n_groups = env.scenario().evaluation_groups().count() as u64;
-    let per_episode = decisions_per_window() * e.budget.windows() as u64;
-    let mut controllers = Vec::new();
-    for (entry, mut controller) in entries.iter().zip(live) {
-        observer.start(&entry.label, n_groups * u64::from(e.budget.rollouts) * per_episode);
-        let started = Instant::now();
-        let mut logged = Logged { inner: &mut *observer, sink: &mut sink, label: &entry.label, error: None };
-        let groups = evaluate(env, &mut controller, e.seed, e.budget, &mut logged)
-            .with_context(|| format!("evaluating `{}`", entry.label))?;
-        let log_error = logged.error.take();
-        observer.finish();
-        if let Some(err) = log_error {
-            return Err(err).context("writing events.jsonl");
-        }
-        let info = PluginInfo {
-            name: entry.lib.name().to_string(),
-            version: entry.lib.manifest.version.clone(),
-            abi_version: entry.lib.abi_version.clone(),
-            path: entry.lib.path.display().to_string(),
-            config: entry.config.clone(),
-        };
-        controllers.push(ControllerReport::new(entry.label.clone(), info, groups, started.elapsed().as_secs_f64()));
+    let results = if e.workers.workers > 1 {
+        let source = e.source.as_ref().context("evaluating in worker processes needs the scenario's source")?;
+        in_workers(env, entries, &e, source, &mut sink, observer)?
+    } else {
+        in_process(env, entries, live, &e, &mut sink, observer)?
+    };
+    let controllers = entries
+        .iter()
+        .zip(results)
+        .map(|(entry, (groups, wall_s))| {
+            let info = PluginInfo {
+                name: entry.lib.name().to_string(),
+                version: entry.lib.manifest.version.clone(),
+                abi_version: entry.lib.abi_version.clone(),
+                path: entry.lib.path.display().to_string(),
+                config: entry.config.clone(),
+            };
+            ControllerReport::new(entry.label.clone(), info, groups, wall_s)
+        })
+        .collect::<Vec<_>>();
+    for c in &controllers {
+        sink.write(&ControllerDone { controller: &c.label, wall_s: c.wall_s }).context("writing events.jsonl")?;
     }
     let n_train = env.scenario().training_groups.len();
     let mut report = Report {

@@ -83,6 +83,15 @@ impl DemandTable {
     }
 }
 
+/// Where a window's demand comes from.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum WindowDemand {
+    /// Group k of the environment's demand table (0-based).
+    Group(usize),
+    /// Explicit per-pair rates (a mixture).
+    Rates(Vec<f64>),
+}
+
 /// One vehicle to insert.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlannedVehicle {

@@ -44,6 +44,10 @@ enum Command {
     Networks(NetworksArgs),
     /// Measure the host against bare `sumo` running the same vehicles.
     Bench(host::bench::BenchArgs),
+    /// A worker process, started by the host itself (it speaks the worker protocol on stdin
+    /// and stdout).
+    #[command(hide = true)]
+    Worker,
 }
 
 /// The scenario: network, demand and environment settings.
@@ -72,6 +76,20 @@ const RUN_BUDGET: &str = "smoke (evaluation 1 rollout x 600 s per group; Phases 
 (2 x 3600 s; 60/40/60) or paper (10 x 3600 s; 10^6 decisions = 758 episodes on the grid, 500, 1000)";
 const RUN_CHECKPOINT: &str = "Evaluate this trained controller instead of training: a training folder (its latest \
 checkpoint) or one checkpoint folder. Its training config is used unless the plugin argument gives one";
+
+/// Worker processes.
+#[derive(Args, Clone)]
+pub struct ParallelArgs {
+    /// Worker processes running episodes at once, one simulation each [default: the machine's
+    /// cores, at most one per episode]; 1 runs everything in this process. Results do not
+    /// depend on it.
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Seconds a worker may take to answer (a whole evaluation episode) before it is taken for
+    /// hung, stopped and its episode run again on a new one.
+    #[arg(long, default_value_t = host::worker::DEFAULT_TIMEOUT_S)]
+    pub worker_timeout: u64,
+}
 
 /// The controller of `run` and `eval`.
 #[derive(Args, Clone)]
@@ -113,6 +131,8 @@ struct RunArgs {
     #[command(flatten)]
     budget: EvalBudgetArgs,
     #[command(flatten)]
+    parallel: ParallelArgs,
+    #[command(flatten)]
     scenario: ScenarioArgs,
     /// Output folder [default: out/run-<plugin>-<network>-seed<seed>].
     #[arg(long)]
@@ -125,6 +145,8 @@ struct EvalArgs {
     controller: ControllerArgs,
     #[command(flatten)]
     budget: EvalBudgetArgs,
+    #[command(flatten)]
+    parallel: ParallelArgs,
     #[command(flatten)]
     scenario: ScenarioArgs,
     /// Output folder [default: out/eval-<network>-seed<seed>].
@@ -142,6 +164,8 @@ struct CompareArgs {
     checkpoints: Vec<String>,
     #[command(flatten)]
     budget: EvalBudgetArgs,
+    #[command(flatten)]
+    parallel: ParallelArgs,
     #[command(flatten)]
     scenario: ScenarioArgs,
     /// Output folder [default: out/compare-<network>-seed<seed>].
@@ -238,12 +262,21 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             a.ablation.as_deref(),
             &a.budget,
             &a.scenario,
+            &a.parallel,
             a.out.clone(),
         )?),
         Command::Eval(a) => {
             let ck: Vec<String> = a.controller.checkpoint.iter().map(|p| p.display().to_string()).collect();
             let plugins = vec![host::plugin::LoadedPlugin::open(&a.controller.plugin)?];
-            evaluate::run(evaluate::EvalRequest::resolve("eval", plugins, ck, &a.budget, &a.scenario, a.out)?)
+            evaluate::run(evaluate::EvalRequest::resolve(
+                "eval",
+                plugins,
+                ck,
+                &a.budget,
+                &a.scenario,
+                &a.parallel,
+                a.out,
+            )?)
         }
         Command::Compare(a) => {
             let plugins =
@@ -254,6 +287,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 a.checkpoints,
                 &a.budget,
                 &a.scenario,
+                &a.parallel,
                 a.out,
             )?)
         }
@@ -285,6 +319,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Some(n) => commands::networks::describe(n, a.demand_dir.as_deref(), a.env_config.as_deref()),
         },
         Command::Bench(a) => host::bench::run(&a),
+        Command::Worker => host::worker::server::serve(),
     }
 }
 

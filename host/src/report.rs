@@ -36,7 +36,9 @@ pub struct ControllerReport {
     /// Over the training groups only.
     pub average_training: Average,
     pub worst_training: Worst,
-    /// Wall-clock seconds of this controller's evaluation (differs between runs).
+    /// Wall-clock seconds of this controller's episodes: in report.md and events.jsonl, not in
+    /// report.json, whose bytes depend only on the seeds and the controllers.
+    #[serde(skip)]
     pub wall_s: f64,
 }
 

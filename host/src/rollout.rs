@@ -1,18 +1,9 @@
 //! One episode: windows of demand, a decision every 5 s, the controller in the loop.
 use plugin_api::{ActMode, Observation, PluginError, UpdateReport};
 
-use crate::demand::sample_window;
+pub use crate::demand::WindowDemand;
 use crate::env::{EnvError, EpisodeStats, SecondRecord, TrafficEnv, WindowSummary, DECISION_S, WINDOW_S};
 use crate::plugin::Controller;
-
-/// Where a window's demand comes from.
-#[derive(Debug, Clone, PartialEq)]
-pub enum WindowDemand {
-    /// Group k of the environment's demand table (0-based).
-    Group(usize),
-    /// Explicit per-pair rates (a mixture).
-    Rates(Vec<f64>),
-}
 
 /// Everything that makes an episode reproducible.
 #[derive(Debug, Clone)]
@@ -90,16 +81,11 @@ pub fn run_episode_with(
     let (mut reward_sum, mut reward_n, mut decisions) = (0.0f64, 0u64, 0u64);
     let mut updates = Vec::new();
     for (w, (demand, seed)) in plan.windows.iter().enumerate() {
-        let t0 = env.time()?;
         let chosen = match hook.as_deref_mut() {
             Some(h) => h.window(w, &summary, &obs).map_err(RunError::Hook)?,
             None => None,
         };
-        let vehicles = match chosen.as_ref().unwrap_or(demand) {
-            WindowDemand::Group(k) => sample_window(&env.demand().rates[*k], t0, WINDOW_S, *seed),
-            WindowDemand::Rates(r) => sample_window(r, t0, WINDOW_S, *seed),
-        };
-        env.insert(&vehicles)?;
+        env.insert_window(chosen.as_ref().unwrap_or(demand), *seed)?;
         for d in 0..per_window {
             let t = std::time::Instant::now();
             let actions = controller.act(&obs, plan.mode)?;

@@ -10,7 +10,7 @@ use host::phases::Budget;
 use host::plugin::LoadedPlugin;
 
 use super::progress::EvalProgress;
-use crate::{EvalBudgetArgs, ScenarioArgs};
+use crate::{EvalBudgetArgs, ParallelArgs, ScenarioArgs};
 
 /// An evaluation, resolved: plugins opened, checkpoints attached, budget parsed.
 pub struct EvalRequest {
@@ -19,6 +19,7 @@ pub struct EvalRequest {
     pub scenario: ScenarioArgs,
     pub seed: u64,
     pub budget: Budget,
+    pub parallel: ParallelArgs,
     pub out: Option<PathBuf>,
 }
 
@@ -29,6 +30,7 @@ impl EvalRequest {
         checkpoints: Vec<String>,
         budget: &EvalBudgetArgs,
         scenario: &ScenarioArgs,
+        parallel: &ParallelArgs,
         out: Option<PathBuf>,
     ) -> Result<EvalRequest> {
         let budget = super::budget(budget)?;
@@ -39,6 +41,7 @@ impl EvalRequest {
             scenario: scenario.clone(),
             seed: scenario.seed.unwrap_or(DEFAULT_SEED),
             budget,
+            parallel: parallel.clone(),
             out,
         })
     }
@@ -60,9 +63,16 @@ pub fn run(r: EvalRequest) -> Result<()> {
         budget_name: &r.budget.name,
         out: &out,
         estimator: None,
+        workers: super::workers(&r.parallel, episodes(&env, &r.entries, &r.budget))?,
+        source: Some(super::scenario_source(&r.scenario)?),
     };
     let report = compare::run(&mut env, &r.entries, evaluation, &mut EvalProgress::default())?;
     print!("{}", report.markdown());
     eprintln!("report written to {}", out.join("report.md").display());
     Ok(())
+}
+
+/// Episodes an evaluation of `entries` runs.
+pub fn episodes(env: &TrafficEnv, entries: &[Entry], budget: &Budget) -> usize {
+    entries.len() * env.scenario().evaluation_groups().count() * budget.eval.rollouts as usize
 }

@@ -9,8 +9,11 @@ pub mod train;
 
 use anyhow::{bail, Result};
 
-use crate::EvalBudgetArgs;
+use crate::{EvalBudgetArgs, ParallelArgs, ScenarioArgs};
+use host::phases::prepare::DEFAULT_NETWORK;
 use host::phases::Budget;
+use host::worker::protocol::ScenarioSource;
+use host::worker::WorkerOptions;
 
 /// The named budget with `--rollouts` and `--horizon` applied.
 pub fn budget(o: &EvalBudgetArgs) -> Result<Budget> {
@@ -28,4 +31,25 @@ pub fn budget(o: &EvalBudgetArgs) -> Result<Budget> {
         b.eval.horizon_s = h;
     }
     Ok(b)
+}
+
+/// `--workers` and `--worker-timeout`, for `tasks` episodes at most at once.
+pub fn workers(p: &ParallelArgs, tasks: usize) -> Result<WorkerOptions> {
+    if p.workers == Some(0) {
+        bail!("--workers must be at least 1");
+    }
+    if p.worker_timeout == 0 {
+        bail!("--worker-timeout must be at least 1 s");
+    }
+    let n = p.workers.unwrap_or_else(|| host::worker::default_workers().min(tasks.max(1)));
+    Ok(WorkerOptions { workers: n, timeout: std::time::Duration::from_secs(p.worker_timeout) })
+}
+
+/// What a worker needs to build the same scenario as this command.
+pub fn scenario_source(s: &ScenarioArgs) -> Result<ScenarioSource> {
+    Ok(ScenarioSource {
+        network: s.network.clone().unwrap_or_else(|| DEFAULT_NETWORK.into()),
+        demand_dir: s.demand_dir.clone(),
+        env_text: host::scenario::read_env_config(s.env_config.as_deref())?,
+    })
 }

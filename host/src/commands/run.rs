@@ -16,7 +16,7 @@ use host::plugin::LoadedPlugin;
 
 use super::evaluate::EvalRequest;
 use super::progress::EvalProgress;
-use crate::{ControllerArgs, EstimatorArgs, EvalBudgetArgs, ScenarioArgs};
+use crate::{ControllerArgs, EstimatorArgs, EvalBudgetArgs, ParallelArgs, ScenarioArgs};
 
 /// `host run`, resolved.
 pub enum RunRequest {
@@ -34,6 +34,7 @@ pub struct Pipeline {
     pub ablation: bool,
     pub budget: Budget,
     pub scenario: ScenarioArgs,
+    pub parallel: ParallelArgs,
     pub seed: u64,
     pub out: PathBuf,
 }
@@ -45,6 +46,7 @@ impl RunRequest {
         ablation: Option<&str>,
         budget: &EvalBudgetArgs,
         scenario: &ScenarioArgs,
+        parallel: &ParallelArgs,
         out: Option<PathBuf>,
     ) -> Result<RunRequest> {
         let plugin = LoadedPlugin::open(&controller.plugin)?;
@@ -68,6 +70,7 @@ impl RunRequest {
                 ck,
                 budget,
                 scenario,
+                parallel,
                 out,
             )?)));
         }
@@ -99,6 +102,7 @@ impl RunRequest {
             ablation,
             budget,
             scenario: scenario.clone(),
+            parallel: parallel.clone(),
             seed,
             out,
         })))
@@ -169,6 +173,8 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
         budget_name: &p.budget.name,
         out: &p.out,
         estimator: section,
+        workers: super::workers(&p.parallel, super::evaluate::episodes(&env, &entries, &p.budget))?,
+        source: Some(super::scenario_source(s)?),
     };
     let report = compare::run(&mut env, &entries, evaluation, &mut EvalProgress::default())?;
     print!("{}", report.markdown());

@@ -11,7 +11,7 @@ use networks::{Scenario, WaitMetric};
 use plugin_api::abi_stable::std_types::RVec;
 use plugin_api::{features, EnvSpec, Observation};
 
-use crate::demand::{DemandTable, MixError, PlannedVehicle};
+use crate::demand::{sample_window, DemandTable, MixError, PlannedVehicle, WindowDemand};
 
 mod build;
 pub mod clearance;
@@ -38,6 +38,8 @@ pub enum EnvError {
     Mix(#[from] MixError),
     #[error("no simulation is running (reset the environment first)")]
     NotRunning,
+    #[error("window demand: {0}")]
+    Demand(String),
 }
 
 trait Doing<T> {
@@ -51,7 +53,7 @@ impl<T> Doing<T> for Result<T, SumoError> {
 }
 
 /// Per-second evaluation metrics.
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct SecondRecord {
     /// Simulation time at the end of the second.
     pub t: u32,
@@ -73,7 +75,7 @@ pub struct SecondRecord {
 
 /// The CB-WCE's view of one demand window (paper §IV-B), accumulated since the last
 /// [`TrafficEnv::take_window`].
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct WindowSummary {
     /// Per agent: mean over the window's decisions of the average speed on its incoming lanes
     /// (lanes weighted equally, an empty lane at its speed limit), m/s.
@@ -115,7 +117,7 @@ pub struct StepOutcome {
 }
 
 /// Totals of an episode, from SUMO's trip statistics and the host's counters.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EpisodeStats {
     pub inserted: u64,
     pub unroutable_vehicles: u64,
@@ -332,6 +334,24 @@ impl TrafficEnv {
             self.stats.inserted += 1;
         }
         Ok(())
+    }
+
+    /// Samples the vehicles of a 600 s window starting now (seeded by `seed`) and inserts them.
+    pub fn insert_window(&mut self, demand: &WindowDemand, seed: u64) -> Result<(), EnvError> {
+        let t0 = self.time()?;
+        let rates = match demand {
+            WindowDemand::Group(k) => self.demand.rates.get(*k).ok_or(EnvError::Demand(format!(
+                "group {} does not exist (there are {})",
+                k + 1,
+                self.demand.rates.len()
+            )))?,
+            WindowDemand::Rates(r) if r.len() == self.demand.pairs.len() => r,
+            WindowDemand::Rates(r) => {
+                return Err(EnvError::Demand(format!("{} rates for {} demand pairs", r.len(), self.demand.pairs.len())))
+            }
+        };
+        let vehicles = sample_window(rates, t0, WINDOW_S, seed);
+        self.insert(&vehicles)
     }
 
     /// Runs one decision step with one action per agent.

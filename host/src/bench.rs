@@ -120,6 +120,7 @@ fn run_phase_bench(args: &BenchArgs, plugin: &str) -> Result<()> {
             seed: args.seed,
             episodes: n,
             checkpoint_every: n,
+            envs: 1,
             windows: Vec::new(),
             env_config: String::new(),
             backbone: if phase.uses_estimator() { blib.name().into() } else { String::new() },
@@ -131,7 +132,9 @@ fn run_phase_bench(args: &BenchArgs, plugin: &str) -> Result<()> {
         };
         let est = if phase.uses_estimator() { Some(&mut est) } else { None };
         let dir = tmp.path().join(phase.name());
-        let rows = run_phase(&mut env, &mut controller, est, &spec, &dir, 0, &mut crate::phases::engine::Quiet)?;
+        let workers = crate::worker::WorkerOptions::in_process();
+        let run = crate::phases::engine::PhaseRun { spec: &spec, dir: &dir, start: 0, workers: &workers };
+        let rows = run_phase(&mut env, &mut controller, est, run, &mut crate::phases::engine::Quiet)?;
         let e = median_step(&rows.iter().map(|r| r.wall_s).collect::<Vec<_>>());
         if phase == Phase::Baseline {
             base = e;

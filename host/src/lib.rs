@@ -17,6 +17,7 @@ pub mod report;
 pub mod rollout;
 pub mod scenario;
 pub mod seeds;
+pub mod venv;
 pub mod worker;
 
 /// Resident memory of this process now and at its peak (VmRSS, VmHWM) in MB, on Linux.

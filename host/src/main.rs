@@ -91,6 +91,20 @@ pub struct ParallelArgs {
     pub worker_timeout: u64,
 }
 
+/// How a learner trains.
+#[derive(Args, Clone)]
+pub struct LearnArgs {
+    /// Environments per learner, run side by side in worker processes: at every decision the
+    /// controller acts for all of them, and at every window end it updates on all N windows
+    /// (vectorised training; docs/training.md). 1 is the paper's protocol. Episodes still count
+    /// one per environment, in rounds of N [default: 1; a resumed run keeps its own].
+    #[arg(long)]
+    pub envs: Option<u32>,
+    /// Seconds a worker may take to answer one decision step before it is taken for hung.
+    #[arg(long, default_value_t = host::worker::DEFAULT_TIMEOUT_S)]
+    pub step_timeout: u64,
+}
+
 /// The controller of `run` and `eval`.
 #[derive(Args, Clone)]
 pub struct ControllerArgs {
@@ -119,24 +133,26 @@ pub struct EvalBudgetArgs {
 }
 
 #[derive(Args)]
-struct RunArgs {
+pub struct RunArgs {
     #[command(flatten)]
-    controller: ControllerArgs,
+    pub controller: ControllerArgs,
     #[command(flatten)]
-    estimator: EstimatorArgs,
+    pub estimator: EstimatorArgs,
     /// Also run an ablation: `random-mixture` retrains for Phase III's episodes on uniformly
     /// random mixtures instead of the estimator's, and is evaluated beside the others.
     #[arg(long)]
-    ablation: Option<String>,
+    pub ablation: Option<String>,
     #[command(flatten)]
-    budget: EvalBudgetArgs,
+    pub learn: LearnArgs,
     #[command(flatten)]
-    parallel: ParallelArgs,
+    pub budget: EvalBudgetArgs,
     #[command(flatten)]
-    scenario: ScenarioArgs,
+    pub parallel: ParallelArgs,
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
     /// Output folder [default: out/run-<plugin>-<network>-seed<seed>].
     #[arg(long)]
-    out: Option<PathBuf>,
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -228,6 +244,8 @@ struct TrainArgs {
     #[arg(long, value_delimiter = ',')]
     windows: Vec<usize>,
     #[command(flatten)]
+    learn: LearnArgs,
+    #[command(flatten)]
     scenario: ScenarioArgs,
     /// Output folder [default: out/train-<plugin>-<network>-seed<seed> for Phase I,
     /// out/<phase>-<plugin>-<network>-seed<seed> otherwise].
@@ -256,15 +274,7 @@ struct PluginsArgs {
 fn run(cli: Cli) -> anyhow::Result<()> {
     use commands::{evaluate, run, train};
     match cli.command {
-        Command::Run(a) => run::run(run::RunRequest::resolve(
-            &a.controller,
-            &a.estimator,
-            a.ablation.as_deref(),
-            &a.budget,
-            &a.scenario,
-            &a.parallel,
-            a.out.clone(),
-        )?),
+        Command::Run(a) => run::run(run::RunRequest::resolve(&a)?),
         Command::Eval(a) => {
             let ck: Vec<String> = a.controller.checkpoint.iter().map(|p| p.display().to_string()).collect();
             let plugins = vec![host::plugin::LoadedPlugin::open(&a.controller.plugin)?];
@@ -303,6 +313,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             resume: a.resume.as_deref(),
             checkpoint_every: a.checkpoint_every,
             windows: &a.windows,
+            learn: &a.learn,
             scenario: &a.scenario,
             out: a.out.as_deref(),
         })

@@ -1,9 +1,11 @@
-//! One episode: windows of demand, a decision every 5 s, the controller in the loop.
+//! The one episode loop: windows of demand, a decision every 5 s, the controller in the loop,
+//! for one environment or N side by side (`--envs`).
 use plugin_api::{ActMode, Observation, PluginError, UpdateReport};
 
 pub use crate::demand::WindowDemand;
 use crate::env::{EnvError, EpisodeStats, SecondRecord, TrafficEnv, WindowSummary, DECISION_S, WINDOW_S};
 use crate::plugin::Controller;
+use crate::venv::{Envs, EnvsError};
 
 /// Everything that makes an episode reproducible.
 #[derive(Debug, Clone)]
@@ -24,15 +26,24 @@ pub enum RunError {
     /// The window hook (the estimator) failed.
     #[error("{0:#}")]
     Hook(anyhow::Error),
+    #[error(transparent)]
+    Envs(#[from] EnvsError),
 }
 
 /// Chooses the demand of each window from how the windows before it went: the CB-WCE's place in
 /// the episode loop.
 pub trait WindowHook {
-    /// Called before window `w`, and once more with `w` = number of windows after the last one.
-    /// `summary` covers window w − 1 (for w = 0: the empty network at t = 0) and `obs` is the
-    /// controllers' current observation. Returns window w's demand (`None`: the plan's).
-    fn window(&mut self, w: usize, summary: &WindowSummary, obs: &Observation) -> anyhow::Result<Option<WindowDemand>>;
+    /// Called for environment `env` before window `w`, and once more with `w` = number of
+    /// windows after the last one. `summary` covers window w − 1 (for w = 0: the empty network
+    /// at t = 0) and `obs` is the controller's current observation of that environment. Returns
+    /// window w's demand (`None`: the plan's).
+    fn window(
+        &mut self,
+        env: usize,
+        w: usize,
+        summary: &WindowSummary,
+        obs: &Observation,
+    ) -> anyhow::Result<Option<WindowDemand>>;
 }
 
 #[derive(Debug, Clone)]
@@ -43,7 +54,8 @@ pub struct EpisodeOutcome {
     pub mean_reward: f64,
     pub decisions: u64,
     pub updates: Vec<UpdateReport>,
-    /// Wall seconds spent inside the controller's calls (act, observe, end_window).
+    /// Wall seconds spent inside the controller's calls (act, observe, end_window); with N
+    /// environments, the round's total divided by N.
     pub controller_s: f64,
     /// The statistics of each window.
     pub windows: Vec<WindowSummary>,
@@ -69,55 +81,105 @@ pub fn run_episode_with(
     env: &mut TrafficEnv,
     controller: &mut Controller,
     plan: &EpisodePlan,
+    hook: Option<&mut dyn WindowHook>,
+    on_decision: impl FnMut(),
+) -> Result<EpisodeOutcome, RunError> {
+    let mut envs = Envs::Local(env);
+    let mut out = run_round(&mut envs, controller, std::slice::from_ref(plan), hook, on_decision)?;
+    Ok(out.remove(0))
+}
+
+/// Runs one episode in each environment of `envs` (plan i in environment i), all in step: the
+/// controller acts for all of them at every decision (batch calls when there are several) and
+/// ends each window once, after all of them.
+pub fn run_round(
+    envs: &mut Envs,
+    controller: &mut Controller,
+    plans: &[EpisodePlan],
     mut hook: Option<&mut dyn WindowHook>,
     mut on_decision: impl FnMut(),
-) -> Result<EpisodeOutcome, RunError> {
-    let mut obs = env.reset(plan.sumo_seed)?;
-    let mut summary = env.take_window()?;
-    let mut summaries = Vec::with_capacity(plan.windows.len());
-    controller.start_episode(plan.plugin_seed)?;
+) -> Result<Vec<EpisodeOutcome>, RunError> {
+    let n = envs.len();
+    assert_eq!(plans.len(), n, "one plan per environment");
+    let one = n == 1;
+    let mode = plans[0].mode;
+    let windows = plans[0].windows.len();
+    let mut obs = envs.reset(&plans.iter().map(|p| p.sumo_seed).collect::<Vec<_>>())?;
+    let mut summaries = envs.take_windows()?;
     let mut in_controller = std::time::Duration::ZERO;
+    let t = std::time::Instant::now();
+    if one {
+        controller.start_episode(plans[0].plugin_seed)?;
+    } else {
+        controller.start_episodes(&plans.iter().map(|p| p.plugin_seed).collect::<Vec<_>>())?;
+    }
+    in_controller += t.elapsed();
     let per_window = decisions_per_window();
-    let (mut reward_sum, mut reward_n, mut decisions) = (0.0f64, 0u64, 0u64);
+    let mut reward_sum = vec![0.0f64; n];
+    let (mut reward_n, mut decisions) = (vec![0u64; n], 0u64);
     let mut updates = Vec::new();
-    for (w, (demand, seed)) in plan.windows.iter().enumerate() {
-        let chosen = match hook.as_deref_mut() {
-            Some(h) => h.window(w, &summary, &obs).map_err(RunError::Hook)?,
-            None => None,
-        };
-        env.insert_window(chosen.as_ref().unwrap_or(demand), *seed)?;
+    let mut window_log: Vec<Vec<WindowSummary>> = vec![Vec::with_capacity(windows); n];
+    for w in 0..windows {
+        let mut demands = Vec::with_capacity(n);
+        for (i, plan) in plans.iter().enumerate() {
+            let (planned, seed) = &plan.windows[w];
+            let chosen = match hook.as_deref_mut() {
+                Some(h) => h.window(i, w, &summaries[i], &obs[i]).map_err(RunError::Hook)?,
+                None => None,
+            };
+            demands.push((chosen.unwrap_or_else(|| planned.clone()), *seed));
+        }
+        envs.insert_windows(&demands)?;
         for d in 0..per_window {
             let t = std::time::Instant::now();
-            let actions = controller.act(&obs, plan.mode)?;
+            let actions = if one { vec![controller.act(&obs[0], mode)?] } else { controller.act_batch(&obs, mode)? };
             in_controller += t.elapsed();
-            let out = env.step(&actions)?;
-            let done = w + 1 == plan.windows.len() && d + 1 == per_window;
+            let outs = envs.step(&actions)?;
+            let done = w + 1 == windows && d + 1 == per_window;
+            for (i, o) in outs.iter().enumerate() {
+                reward_sum[i] += o.rewards.iter().map(|r| f64::from(*r)).sum::<f64>();
+                reward_n[i] += o.rewards.len() as u64;
+            }
+            let (rewards, next): (Vec<Vec<f32>>, Vec<Observation>) =
+                outs.into_iter().map(|o| (o.rewards, o.observation)).unzip();
             let t = std::time::Instant::now();
-            controller.observe(&out.rewards, &out.observation, done)?;
+            if one {
+                controller.observe(&rewards[0], &next[0], done)?;
+            } else {
+                controller.observe_batch(&rewards, &next, done)?;
+            }
             in_controller += t.elapsed();
-            reward_sum += out.rewards.iter().map(|r| f64::from(*r)).sum::<f64>();
-            reward_n += out.rewards.len() as u64;
             decisions += 1;
-            obs = out.observation;
+            obs = next;
             on_decision();
         }
         let t = std::time::Instant::now();
         updates.push(controller.end_window()?);
         in_controller += t.elapsed();
-        summary = env.take_window()?;
-        summaries.push(summary.clone());
+        summaries = envs.take_windows()?;
+        for (log, s) in window_log.iter_mut().zip(&summaries) {
+            log.push(s.clone());
+        }
     }
     if let Some(h) = hook {
-        h.window(plan.windows.len(), &summary, &obs).map_err(RunError::Hook)?;
+        for i in 0..n {
+            h.window(i, windows, &summaries[i], &obs[i]).map_err(RunError::Hook)?;
+        }
     }
-    let stats = env.finish()?;
-    Ok(EpisodeOutcome {
-        seconds: env.seconds().to_vec(),
-        stats,
-        mean_reward: if reward_n > 0 { reward_sum / reward_n as f64 } else { 0.0 },
-        decisions,
-        updates,
-        controller_s: in_controller.as_secs_f64(),
-        windows: summaries,
-    })
+    let finished = envs.finish()?;
+    let controller_s = in_controller.as_secs_f64() / n as f64;
+    Ok(finished
+        .into_iter()
+        .zip(window_log)
+        .enumerate()
+        .map(|(i, ((stats, seconds), windows))| EpisodeOutcome {
+            seconds,
+            stats,
+            mean_reward: if reward_n[i] > 0 { reward_sum[i] / reward_n[i] as f64 } else { 0.0 },
+            decisions,
+            updates: updates.clone(),
+            controller_s,
+            windows,
+        })
+        .collect())
 }

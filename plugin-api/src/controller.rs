@@ -70,6 +70,35 @@ pub trait Controller: Send + 'static {
     fn set_frozen(&mut self, frozen: bool) {
         let _ = frozen;
     }
+
+    /// `--envs N`: N environments run side by side and every call below covers all of them, in
+    /// environment order; `end_window` then follows the window ends of all N and updates on all
+    /// N windows' data. Declare how many you drive in `Manifest::max_envs`; the defaults drive
+    /// one, through the methods above.
+    fn start_episodes(&mut self, seeds: &[u64]) -> Result<(), PluginError> {
+        match seeds {
+            [seed] => self.start_episode(*seed),
+            _ => Err(one_environment(seeds.len())),
+        }
+    }
+    /// One action list per environment.
+    fn act_batch(&mut self, obs: &[Observation], mode: ActMode) -> Result<Vec<Vec<u32>>, PluginError> {
+        match obs {
+            [o] => Ok(vec![self.act(o, mode)?]),
+            _ => Err(one_environment(obs.len())),
+        }
+    }
+    /// Per environment: its rewards and next observation; `done` is the same for all.
+    fn observe_batch(&mut self, rewards: &[&[f32]], next: &[Observation], done: bool) -> Result<(), PluginError> {
+        match (rewards, next) {
+            ([r], [n]) => self.observe(r, n, done),
+            _ => Err(one_environment(next.len())),
+        }
+    }
+}
+
+fn one_environment(n: usize) -> PluginError {
+    PluginError::incompatible(format!("this controller drives one environment at a time, not {n} (--envs)"))
 }
 
 /// How the host creates a controller and learns about it.
@@ -91,6 +120,27 @@ pub trait ControllerAbi: Send {
     fn load(&mut self, bytes: RSlice<'_, u8>) -> RResult<(), PluginError>;
     #[sabi(last_prefix_field)]
     fn set_frozen(&mut self, frozen: bool) -> RResult<(), PluginError>;
+
+    // Appended in ABI 0.2.1 (`--envs`). The default bodies answer for plugins built before:
+    // they drive one environment.
+    fn start_episodes(&mut self, seeds: RSlice<'_, u64>) -> RResult<(), PluginError> {
+        RErr(one_environment(seeds.len()))
+    }
+    /// Actions of every environment, back to back.
+    fn act_batch(&mut self, obs: RSlice<'_, Observation>, mode: ActMode) -> RResult<RVec<u32>, PluginError> {
+        let _ = mode;
+        RErr(one_environment(obs.len()))
+    }
+    /// `rewards`: every environment's, back to back, in the order of `next`.
+    fn observe_batch(
+        &mut self,
+        rewards: RSlice<'_, f32>,
+        next: RSlice<'_, Observation>,
+        done: bool,
+    ) -> RResult<(), PluginError> {
+        let _ = (rewards, done);
+        RErr(one_environment(next.len()))
+    }
 }
 
 /// A boxed controller trait object, as the host holds it.
@@ -119,6 +169,38 @@ impl<C: Controller> ControllerAbi for Guarded<C> {
         self.call_mut(|c| {
             c.set_frozen(frozen);
             Ok(())
+        })
+    }
+    fn start_episodes(&mut self, seeds: RSlice<'_, u64>) -> RResult<(), PluginError> {
+        self.call_mut(|c| c.start_episodes(seeds.as_slice()))
+    }
+    fn act_batch(&mut self, obs: RSlice<'_, Observation>, mode: ActMode) -> RResult<RVec<u32>, PluginError> {
+        self.call_mut(|c| {
+            let all = c.act_batch(obs.as_slice(), mode)?;
+            if all.len() != obs.len() {
+                return Err(PluginError::other(format!("{} action lists for {} environments", all.len(), obs.len())));
+            }
+            Ok(all.into_iter().flatten().collect())
+        })
+    }
+    fn observe_batch(
+        &mut self,
+        rewards: RSlice<'_, f32>,
+        next: RSlice<'_, Observation>,
+        done: bool,
+    ) -> RResult<(), PluginError> {
+        self.call_mut(|c| {
+            let mut split = Vec::with_capacity(next.len());
+            let mut at = 0;
+            for o in next.iter() {
+                let n = o.n_agents();
+                let r = rewards.as_slice().get(at..at + n).ok_or_else(|| {
+                    PluginError::other(format!("{} rewards for {} environments", rewards.len(), next.len()))
+                })?;
+                split.push(r);
+                at += n;
+            }
+            c.observe_batch(&split, next.as_slice(), done)
         })
     }
 }

@@ -56,7 +56,7 @@ pub use spec::{AgentSpec, EnvSpec, GraphEdge, GridPos, Layout, LinkSpec};
 /// type, an enum variant of a non-exhaustive enum) bumps the patch; anything else the minor.
 /// The helpers outside the boundary ([`hold`], [`testing`], [`parse_config`]) are not covered:
 /// they are compiled into each plugin, so changing them never breaks a built library.
-pub const ABI_VERSION: &str = "0.2.0";
+pub const ABI_VERSION: &str = "0.2.1";
 
 /// Names of the per-lane observation features the host offers (see `EnvSpec::lane_features`).
 pub mod features {

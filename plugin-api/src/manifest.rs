@@ -38,6 +38,9 @@ pub struct Manifest {
     pub needs: Vec<String>,
     /// The default configuration as commented TOML; every field documented.
     pub config_schema: String,
+    /// Controllers: how many environments it drives at once (`--envs`; its batch methods);
+    /// 0 or 1 = one. (ABI 0.2.1; a manifest of an older plugin reads as 1.)
+    pub max_envs: u32,
 }
 
 /// The manifest as it crosses the boundary (see the module docs).
@@ -53,6 +56,8 @@ pub struct ManifestAbi {
     pub needs: RSlice<'static, RStr<'static>>,
     #[sabi(last_prefix_field)]
     pub config_schema: RStr<'static>,
+    /// Appended in ABI 0.2.1.
+    pub max_envs: u32,
 }
 
 /// A manifest whose role the reading side does not know.
@@ -75,6 +80,7 @@ impl Manifest {
             learns: self.learns,
             needs: RSlice::from_slice(Box::leak(needs.into_boxed_slice())),
             config_schema: leak(&self.config_schema),
+            max_envs: self.max_envs,
         }
         .leak_into_prefix()
     }
@@ -90,6 +96,7 @@ impl Manifest {
             learns: m.learns(),
             needs: m.needs().iter().map(|s| s.to_string()).collect(),
             config_schema: m.config_schema().to_string(),
+            max_envs: m.max_envs().unwrap_or(1).max(1),
         })
     }
 }

@@ -94,8 +94,20 @@ fn plugin_api_copy(
     file: &str,
     edit: impl Fn(String) -> String,
 ) -> std::path::PathBuf {
+    copy_of(&workspace_root().join("plugin-api"), work, name, file, edit)
+}
+
+/// A standalone copy of the plugin-api crate in `from` (this workspace's, or a frozen release),
+/// with `edit` applied to one source file.
+fn copy_of(
+    from: &std::path::Path,
+    work: &std::path::Path,
+    name: &str,
+    file: &str,
+    edit: impl Fn(String) -> String,
+) -> std::path::PathBuf {
     let api = work.join(name);
-    let (src, dst) = (workspace_root().join("plugin-api/src"), api.join("src"));
+    let (src, dst) = (from.join("src"), api.join("src"));
     std::fs::create_dir_all(&dst).unwrap();
     for e in std::fs::read_dir(&src).unwrap().flatten() {
         std::fs::copy(e.path(), dst.join(e.file_name())).unwrap();
@@ -149,6 +161,15 @@ fn a_layout_that_differs_under_the_same_version_is_refused_as_a_layout_mismatch(
     let err = PluginLibrary::open(&misbehaving(work.path(), &api)).unwrap_err();
     assert!(matches!(err, LoadError::Layout { .. }), "expected a layout error, got {err}");
     assert!(err.to_string().contains("different layout"), "{err}");
+    // The same change to the earlier release is caught too (its libraries are checked the
+    // other way round: the host's types must extend theirs).
+    let old = workspace_root().join("tests/fixtures/plugin-api-0.2.0");
+    let api = copy_of(&old, work.path(), "plugin-api-0.2.0-narrower", "spec.rs", |s| {
+        s.replace("pub window_s: f64,", "pub window_s: f32,")
+    });
+    let work2 = tempfile::tempdir().unwrap();
+    let err = PluginLibrary::open(&misbehaving(work2.path(), &api)).unwrap_err();
+    assert!(matches!(err, LoadError::Layout { .. }), "expected a layout error, got {err}");
 }
 
 /// The ABI grows without breaking built plugins: a plugin built against the frozen copy of the
@@ -161,6 +182,8 @@ fn a_plugin_built_against_the_previous_release_still_loads() {
     let lib = PluginLibrary::open(&misbehaving(work.path(), &old)).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(lib.abi_version, "0.2.0");
     assert_eq!((lib.name(), lib.manifest.kind, lib.manifest.learns), ("misbehaving", PluginKind::Controller, false));
+    // Its manifest has no max_envs (added in 0.2.1): one environment.
+    assert_eq!(lib.manifest.max_envs, 1);
     let spec = grid_spec();
     let obs = testing::observation(&spec);
     let mut c = lib.controller(&spec, "", 1).unwrap();
@@ -169,4 +192,9 @@ fn a_plugin_built_against_the_previous_release_still_loads() {
     assert_eq!(c.act(&obs, ActMode::Eval).unwrap_err().kind(), ErrorKind::Other);
     let mut c = lib.controller(&spec, "panic-act", 1).unwrap();
     assert_eq!(c.act(&obs, ActMode::Eval).unwrap_err().kind(), ErrorKind::Panic);
+    // The batch calls of 0.2.1 do not exist in its vtable: the defaults refuse them.
+    let mut c = lib.controller(&spec, "", 1).unwrap();
+    let err = c.act_batch(&[obs.clone(), obs.clone()], ActMode::Eval).unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Incompatible, "{err}");
+    assert!(err.to_string().contains("one environment"), "{err}");
 }

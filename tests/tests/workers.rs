@@ -140,3 +140,149 @@ fn bad_worker_settings_are_refused() {
         assert!(stderr.contains(flag), "{stderr}");
     }
 }
+
+fn curve_without_timings(dir: &Path) -> Vec<Vec<String>> {
+    integration_tests::csv_without(&dir.join("curve.csv"), &integration_tests::TIMINGS)
+}
+
+/// `--envs 2` for every learner: rounds of two episodes in two workers, the first episode the
+/// very episode of `--envs 1` (same seeds, same starting parameters), and the same bytes again
+/// for the same seed.
+#[test]
+fn every_learner_trains_on_two_environments_deterministically() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for plugin in ["ppo", "ia2c", "ma2c", "iql-lr"] {
+        let train = |name: &str, envs: &str, episodes: &str| {
+            let out = d.join(format!("{plugin}-{name}"));
+            ok(&[
+                "train",
+                "--plugin",
+                plugin,
+                "--windows",
+                "1",
+                "--episodes",
+                episodes,
+                "--envs",
+                envs,
+                "--out",
+                &out.display().to_string(),
+            ]);
+            out
+        };
+        let (a, b, single) = (train("a", "2", "2"), train("b", "2", "2"), train("one", "1", "1"));
+        let rows = curve_without_timings(&a);
+        assert_eq!(rows.len(), 3, "{plugin}: header and two episodes");
+        assert_eq!(rows, curve_without_timings(&b), "{plugin}: same seed, same curve");
+        let ck = "checkpoints/ep000002/controller.bin";
+        assert!(
+            std::fs::read(a.join(ck)).unwrap() == std::fs::read(b.join(ck)).unwrap(),
+            "{plugin}: checkpoints differ"
+        );
+        if plugin != "iql-lr" {
+            // (IQL-LR updates inside the window, from both environments' transitions, so its
+            // first episode already differs.)
+            assert_eq!(rows[1], curve_without_timings(&single)[1], "{plugin}: episode 1 is the episode 1 of --envs 1");
+        }
+        let spec: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(a.join("phase.json")).unwrap()).unwrap();
+        assert_eq!(spec["envs"], 2);
+    }
+}
+
+/// Phases II and III with two environments: the estimator samples a mixture per environment
+/// and window, and updates once per episode.
+#[test]
+fn the_estimator_phases_run_on_two_environments() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let s = |p: &Path| p.display().to_string();
+    let (p1, p2, p3) = (d.join("p1"), d.join("p2"), d.join("p3"));
+    ok(&["train", "--plugin", "ppo", "--windows", "1", "--episodes", "1", "--out", &s(&p1)]);
+    ok(&[
+        "train",
+        "--phase",
+        "estimator",
+        "--controller-from",
+        &s(&p1),
+        "--episodes",
+        "2",
+        "--envs",
+        "2",
+        "--out",
+        &s(&p2),
+    ]);
+    let windows = std::fs::read_to_string(p2.join("windows.csv")).unwrap();
+    assert_eq!(windows.lines().count(), 1 + 2 * 11, "two episodes of 11 windows");
+    let curve = std::fs::read_to_string(p2.join("curve.csv")).unwrap();
+    let objective = integration_tests::csv_column(&p2.join("curve.csv"), "objective");
+    assert!(objective.iter().all(|x| x.is_finite()), "an estimator update after each episode: {curve}");
+    ok(&[
+        "train",
+        "--phase",
+        "robust",
+        "--controller-from",
+        &s(&p1),
+        "--estimator-from",
+        &s(&p2),
+        "--episodes",
+        "2",
+        "--envs",
+        "2",
+        "--out",
+        &s(&p3),
+    ]);
+    assert!(p3.join("checkpoints/ep000002/estimator.json").exists());
+}
+
+/// A worker killed in the middle of training ends the command with a clear error; resuming
+/// continues from the last checkpoint and ends where a run that was never killed ends.
+#[test]
+fn a_worker_killed_in_training_is_an_error_and_the_resumed_run_ends_alike() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (a, b) = (d.join("straight"), d.join("killed"));
+    let args = |out: &Path| {
+        vec![
+            "train".to_string(),
+            "--plugin".into(),
+            "ppo".into(),
+            "--windows".into(),
+            "1".into(),
+            "--episodes".into(),
+            "4".into(),
+            "--envs".into(),
+            "2".into(),
+            "--checkpoint-every".into(),
+            "2".into(),
+            "--out".into(),
+            out.display().to_string(),
+        ]
+    };
+    let straight: Vec<String> = args(&a);
+    ok(&straight.iter().map(String::as_str).collect::<Vec<_>>());
+    // Step 150 of a worker falls in the second round (120 steps per episode).
+    let fault = format!("kill-at-step:150:{}", d.join("marker").display());
+    let killed: Vec<String> = args(&b);
+    let (code, stderr, _) =
+        host_with(&[("DRMARL_WORKER_FAULT", &fault)], &killed.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("environment") && stderr.contains("died") && stderr.contains("episodes 3..4"), "{stderr}");
+    assert_eq!(std::fs::read_to_string(b.join("checkpoints/latest")).unwrap().trim(), "ep000002");
+    ok(&["train", "--resume", &b.display().to_string()]);
+    assert_eq!(curve_without_timings(&a), curve_without_timings(&b));
+    let ck = "checkpoints/ep000004/controller.bin";
+    assert!(std::fs::read(a.join(ck)).unwrap() == std::fs::read(b.join(ck)).unwrap(), "the resumed run ends elsewhere");
+}
+
+#[test]
+fn bad_environment_counts_are_refused_before_any_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x").display().to_string();
+    let (code, _, stderr) = run_host(&["train", "--plugin", "ppo", "--episodes", "1", "--envs", "0", "--out", &out]);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("--envs 0"), "{stderr}");
+    let (code, _, stderr) = run_host(&["run", "--plugin", "max-pressure", "--envs", "2", "--budget", "smoke"]);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("--envs") && stderr.contains("learning controller"), "{stderr}");
+}

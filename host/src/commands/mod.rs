@@ -9,7 +9,7 @@ pub mod train;
 
 use anyhow::{bail, Result};
 
-use crate::{EvalBudgetArgs, ParallelArgs, ScenarioArgs};
+use crate::{EvalBudgetArgs, LearnArgs, ParallelArgs, ScenarioArgs};
 use host::phases::prepare::DEFAULT_NETWORK;
 use host::phases::Budget;
 use host::worker::protocol::ScenarioSource;
@@ -52,4 +52,12 @@ pub fn scenario_source(s: &ScenarioArgs) -> Result<ScenarioSource> {
         demand_dir: s.demand_dir.clone(),
         env_text: host::scenario::read_env_config(s.env_config.as_deref())?,
     })
+}
+
+/// `--step-timeout` as a duration.
+pub fn step_timeout(l: &LearnArgs) -> Result<std::time::Duration> {
+    if l.step_timeout == 0 {
+        bail!("--step-timeout must be at least 1 s");
+    }
+    Ok(std::time::Duration::from_secs(l.step_timeout))
 }

@@ -16,7 +16,7 @@ use host::plugin::LoadedPlugin;
 
 use super::evaluate::EvalRequest;
 use super::progress::EvalProgress;
-use crate::{ControllerArgs, EstimatorArgs, EvalBudgetArgs, ParallelArgs, ScenarioArgs};
+use crate::{LearnArgs, ParallelArgs, RunArgs, ScenarioArgs};
 
 /// `host run`, resolved.
 pub enum RunRequest {
@@ -35,20 +35,16 @@ pub struct Pipeline {
     pub budget: Budget,
     pub scenario: ScenarioArgs,
     pub parallel: ParallelArgs,
+    pub learn: LearnArgs,
     pub seed: u64,
     pub out: PathBuf,
 }
 
 impl RunRequest {
-    pub fn resolve(
-        controller: &ControllerArgs,
-        est: &EstimatorArgs,
-        ablation: Option<&str>,
-        budget: &EvalBudgetArgs,
-        scenario: &ScenarioArgs,
-        parallel: &ParallelArgs,
-        out: Option<PathBuf>,
-    ) -> Result<RunRequest> {
+    pub fn resolve(a: &RunArgs) -> Result<RunRequest> {
+        let (controller, est, budget, scenario, parallel, learn) =
+            (&a.controller, &a.estimator, &a.budget, &a.scenario, &a.parallel, &a.learn);
+        let (ablation, out) = (a.ablation.as_deref(), a.out.clone());
         let plugin = LoadedPlugin::open(&controller.plugin)?;
         let checkpoint = controller.checkpoint.as_deref();
         let ablation = match ablation {
@@ -60,8 +56,8 @@ impl RunRequest {
             if ablation {
                 bail!("--ablation needs a learning controller trained by `host run` (not --checkpoint or a fixed controller)");
             }
-            if est.estimator.is_some() || est.estimator_config.is_some() {
-                bail!("--estimator and --estimator-config need a learning controller trained by `host run`");
+            if est.estimator.is_some() || est.estimator_config.is_some() || learn.envs.is_some() {
+                bail!("--estimator, --estimator-config and --envs need a learning controller trained by `host run`");
             }
             let ck: Vec<String> = checkpoint.iter().map(|p| p.display().to_string()).collect();
             return Ok(RunRequest::Evaluate(Box::new(EvalRequest::resolve(
@@ -103,6 +99,7 @@ impl RunRequest {
             budget,
             scenario: scenario.clone(),
             parallel: parallel.clone(),
+            learn: learn.clone(),
             seed,
             out,
         })))
@@ -132,6 +129,8 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
             env_config: s.env_config.as_deref(),
             out: Some(p.out.join(dir)),
             resume: Resume::IfPresent,
+            envs: p.learn.envs,
+            worker_timeout: super::step_timeout(&p.learn)?,
             ..PhaseRequest::new(phase)
         };
         let mut prepared = prepare(&request)?;

@@ -7,7 +7,7 @@ use host::phases::{prepare, Budget, Phase, PhaseRequest, PhaseSpec};
 use host::plugin::LoadedPlugin;
 
 use super::progress::{bar, PhaseProgress};
-use crate::{EstimatorArgs, ScenarioArgs};
+use crate::{EstimatorArgs, LearnArgs, ScenarioArgs};
 
 /// What `host train` was asked for.
 pub struct TrainRequest<'a> {
@@ -22,6 +22,7 @@ pub struct TrainRequest<'a> {
     pub resume: Option<&'a Path>,
     pub checkpoint_every: Option<u64>,
     pub windows: &'a [usize],
+    pub learn: &'a LearnArgs,
     pub scenario: &'a ScenarioArgs,
     pub out: Option<&'a Path>,
 }
@@ -83,6 +84,8 @@ pub fn run(r: &TrainRequest) -> Result<PathBuf> {
         resume: if r.resume.is_some() { Resume::Required } else { Resume::Never },
         checkpoint_every: r.checkpoint_every,
         windows: r.windows.to_vec(),
+        envs: r.learn.envs,
+        worker_timeout: super::step_timeout(r.learn)?,
         ..PhaseRequest::new(phase)
     };
     let mut p = prepare(&request)?;

@@ -5,15 +5,18 @@ use plugin_api::UpdateReport;
 use std::path::Path;
 
 use super::files::{read_curve, read_windows, write_curve, write_windows, EpisodeRow, WindowRow};
-use super::schedule::{Schedule, ScheduleHook};
+use super::schedule::{Schedule, ScheduleHook, WindowLog};
 use super::{plan, Phase, PhaseSpec};
 use crate::checkpoint::{self, CheckpointState};
 use crate::env::TrafficEnv;
 use crate::estimator::{self, Estimator, EstimatorConfig};
 use crate::plugin::Controller;
 use crate::records::{JsonlSink, Record, RecordSink};
-use crate::rollout::{decisions_per_window, run_episode_with};
+use crate::rollout::{decisions_per_window, run_round};
 use crate::seeds::{derive, Stream};
+use crate::venv::Envs;
+use crate::worker::protocol::ScenarioSource;
+use crate::worker::WorkerOptions;
 
 /// Checkpoints kept per run folder.
 const KEEP_CHECKPOINTS: usize = 3;
@@ -57,21 +60,38 @@ pub fn mean_stats(updates: &[UpdateReport]) -> Vec<(String, f64)> {
     acc.into_iter().map(|(n, v, c)| (n, v / f64::from(c))).collect()
 }
 
+/// Where and from where a phase runs.
+pub struct PhaseRun<'a> {
+    pub spec: &'a PhaseSpec,
+    /// The run folder.
+    pub dir: &'a Path,
+    /// Episodes already completed.
+    pub start: u64,
+    /// How environments in workers are run (`spec.envs` > 1).
+    pub workers: &'a WorkerOptions,
+}
+
 /// Runs `spec.phase` in `dir` from `start` completed episodes to `spec.episodes`, checkpointing
 /// every `spec.checkpoint_every` episodes and at the end. `estimator` is required exactly when
-/// the phase uses one.
+/// the phase uses one. With `spec.envs` = N > 1 the episodes run N at a time in worker
+/// processes (a round), episode e in environment e mod N with the seeds it has with one
+/// environment; the controller updates once per window on all N windows and the estimator
+/// updates once per episode, in episode order.
 pub fn run_phase(
     env: &mut TrafficEnv,
     controller: &mut Controller,
     mut estimator: Option<&mut Estimator>,
-    spec: &PhaseSpec,
-    dir: &Path,
-    start: u64,
+    run: PhaseRun,
     observer: &mut dyn PhaseObserver,
 ) -> Result<Vec<EpisodeRow>> {
+    let PhaseRun { spec, dir, start, workers } = run;
     let phase = spec.phase;
     if phase.uses_estimator() != estimator.is_some() {
         bail!("phase {} {} an estimator", phase.name(), if phase.uses_estimator() { "needs" } else { "takes no" });
+    }
+    let n = u64::from(spec.envs.max(1));
+    if !start.is_multiple_of(n) || !spec.episodes.is_multiple_of(n) {
+        bail!("with {n} environments a run goes in rounds of {n} episodes (start {start}, target {})", spec.episodes);
     }
     let k = env.scenario().training_groups.len();
     let groups: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();
@@ -97,76 +117,94 @@ pub fn run_phase(
     let wall0 = rows.last().map_or(0.0, |r| r.wall_s);
     let started = std::time::Instant::now();
     controller.set_frozen(!phase.controller_learns()).context("freezing the controller")?;
+    let source = ScenarioSource {
+        network: if spec.network_source.is_empty() { spec.network.clone() } else { spec.network_source.clone() },
+        demand_dir: (!spec.demand_dir.is_empty()).then(|| spec.demand_dir.clone().into()),
+        env_text: spec.env_config.clone(),
+    };
+    let mut envs = Envs::new(env, n as usize, &source, workers).context("starting the environments' workers")?;
 
-    for ep in start..spec.episodes {
-        let plan = plan(spec.seed, phase, ep, &schedule);
-        let rng = estimator::rng(derive(spec.seed, Stream::Estimator, &[phase.tag(), ep, 0]));
+    let mut first = start;
+    while first < spec.episodes {
+        let round: Vec<u64> = (first..first + n).collect();
+        let plans: Vec<_> = round.iter().map(|&e| plan(spec.seed, phase, e, &schedule)).collect();
+        let rngs =
+            round.iter().map(|&e| estimator::rng(derive(spec.seed, Stream::Estimator, &[phase.tag(), e, 0]))).collect();
         let chooser = match (phase, estimator.as_deref_mut()) {
             (Phase::Baseline, _) => Schedule::Fixed(&schedule),
             (_, Some(e)) => Schedule::Estimator(e),
             (_, None) => Schedule::Uniform,
         };
-        let mut hook = ScheduleHook::new(chooser, &config, &env_spec, &table, schedule.len(), k, rng);
-        let out = run_episode_with(env, controller, &plan, Some(&mut hook), || observer.decision())
-            .with_context(|| format!("{} of `{}`, episode {}", phase.title(), controller.name(), ep + 1))?;
-        let log = std::mem::take(&mut hook.log);
+        let mut hook = ScheduleHook::new(chooser, &config, &env_spec, &table, schedule.len(), k, rngs);
+        let what =
+            if n == 1 { format!("episode {}", first + 1) } else { format!("episodes {}..{}", first + 1, first + n) };
+        let outs = run_round(&mut envs, controller, &plans, Some(&mut hook), || observer.decision())
+            .with_context(|| format!("{} of `{}`, {what}", phase.title(), controller.name()))?;
+        let logs: Vec<Vec<WindowLog>> = hook.envs.iter_mut().map(|e| std::mem::take(&mut e.log)).collect();
         let mut estimator_s = hook.busy.as_secs_f64();
         drop(hook);
         let t_update = std::time::Instant::now();
-        let update = match estimator.as_deref_mut() {
-            Some(e) => {
-                Some(e.update(&mut estimator::rng(derive(spec.seed, Stream::Estimator, &[phase.tag(), ep, 1])))?)
-            }
-            None => None,
-        };
-        estimator_s += t_update.elapsed().as_secs_f64();
-
-        let n = out.seconds.len().max(1) as f64;
-        let n_log = log.len().max(1) as f64;
-        let mut weights = vec![0.0; k];
-        for l in &log {
-            for (acc, w) in weights.iter_mut().zip(&l.weights) {
-                *acc += w / n_log;
-            }
+        let mut updates = Vec::with_capacity(round.len());
+        for &e in &round {
+            updates.push(match estimator.as_deref_mut() {
+                Some(est) => {
+                    Some(est.update(&mut estimator::rng(derive(spec.seed, Stream::Estimator, &[phase.tag(), e, 1])))?)
+                }
+                None => None,
+            });
         }
-        let row = EpisodeRow {
-            episode: ep + 1,
-            steps: (ep + 1) * per_episode,
-            mean_queue: out.seconds.iter().map(|s| f64::from(s.queue)).sum::<f64>() / n,
-            mean_speed: out.seconds.iter().map(|s| f64::from(s.speed)).sum::<f64>() / n,
-            mean_reward: out.mean_reward,
-            estimator_reward: log.iter().map(|l| l.reward).sum::<f64>() / n_log,
-            objective: update.as_ref().map_or(f64::NAN, |u| u.objective),
-            mean_log_std: update.as_ref().map_or(f64::NAN, |u| u.mean_log_std),
-            grad_norm: update.as_ref().map_or(f64::NAN, |u| u.grad_norm),
-            wall_s: wall0 + started.elapsed().as_secs_f64(),
-            controller_s: out.controller_s,
-            estimator_s,
-            weights,
-        };
-        wrows.extend(log.into_iter().map(|l| WindowRow {
-            episode: ep + 1,
-            window: l.window,
-            reward: l.reward,
-            waiting_vehicle_s: l.waiting,
-            weights: l.weights,
-            mean_weights: l.mean_weights,
-        }));
-        let stats = mean_stats(&out.updates);
-        events.write(&EpisodeDone { row: &row, stats: &stats, rss_mb: crate::memory_mb().map(|m| m.0) })?;
-        observer.episode(&row, &stats);
-        rows.push(row);
+        estimator_s += t_update.elapsed().as_secs_f64();
+        let wall_s = wall0 + started.elapsed().as_secs_f64();
+
+        for (((&e, out), log), update) in round.iter().zip(&outs).zip(logs).zip(&updates) {
+            let secs = out.seconds.len().max(1) as f64;
+            let n_log = log.len().max(1) as f64;
+            let mut weights = vec![0.0; k];
+            for l in &log {
+                for (acc, w) in weights.iter_mut().zip(&l.weights) {
+                    *acc += w / n_log;
+                }
+            }
+            let row = EpisodeRow {
+                episode: e + 1,
+                steps: (e + 1) * per_episode,
+                mean_queue: out.seconds.iter().map(|s| f64::from(s.queue)).sum::<f64>() / secs,
+                mean_speed: out.seconds.iter().map(|s| f64::from(s.speed)).sum::<f64>() / secs,
+                mean_reward: out.mean_reward,
+                estimator_reward: log.iter().map(|l| l.reward).sum::<f64>() / n_log,
+                objective: update.as_ref().map_or(f64::NAN, |u| u.objective),
+                mean_log_std: update.as_ref().map_or(f64::NAN, |u| u.mean_log_std),
+                grad_norm: update.as_ref().map_or(f64::NAN, |u| u.grad_norm),
+                wall_s,
+                controller_s: out.controller_s,
+                estimator_s: estimator_s / n as f64,
+                weights,
+            };
+            wrows.extend(log.into_iter().map(|l| WindowRow {
+                episode: e + 1,
+                window: l.window,
+                reward: l.reward,
+                waiting_vehicle_s: l.waiting,
+                weights: l.weights,
+                mean_weights: l.mean_weights,
+            }));
+            let stats = mean_stats(&out.updates);
+            events.write(&EpisodeDone { row: &row, stats: &stats, rss_mb: crate::memory_mb().map(|m| m.0) })?;
+            observer.episode(&row, &stats);
+            rows.push(row);
+        }
         write_curve(&curve_path, &rows, &group_refs)?;
         write_windows(&windows_path, &wrows, &group_refs)?;
 
-        if (ep + 1) % every == 0 || ep + 1 == spec.episodes {
+        let done = first + n;
+        if done / every > first / every || done == spec.episodes {
             let state = CheckpointState {
                 plugin: spec.plugin.clone(),
                 network: spec.network.clone(),
                 phase: phase.name().to_string(),
                 seed: spec.seed,
-                episode: ep + 1,
-                steps: (ep + 1) * per_episode,
+                episode: done,
+                steps: done * per_episode,
             };
             let est = estimator.as_deref();
             let ctl = &*controller;
@@ -180,6 +218,7 @@ pub fn run_phase(
                 Ok(())
             })?;
         }
+        first = done;
     }
     Ok(rows)
 }

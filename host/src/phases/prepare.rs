@@ -5,7 +5,7 @@
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 
-use super::engine::{run_phase, PhaseObserver};
+use super::engine::{run_phase, PhaseObserver, PhaseRun};
 use super::files::{read_curve, EpisodeRow};
 use super::spec::{of_checkpoint, PhaseSpec};
 use super::{Budget, Phase};
@@ -15,11 +15,14 @@ use crate::estimator::{Estimator, EstimatorConfig};
 use crate::plugin::{make_controller, Controller, LoadedPlugin};
 use crate::rollout::decisions_per_window;
 use crate::seeds::{derive, Stream};
+use crate::worker::WorkerOptions;
 
 /// The network, seed and checkpoint interval when neither the command nor a run gives one.
 pub const DEFAULT_NETWORK: &str = "grid5x5";
 pub const DEFAULT_SEED: u64 = 42;
 pub const DEFAULT_CHECKPOINT_EVERY: u64 = 10;
+/// The most environments one learner drives (each is a worker process).
+pub const MAX_ENVS: u32 = 64;
 
 /// How many episodes to run.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,6 +67,10 @@ pub struct PhaseRequest<'a> {
     pub checkpoint_every: Option<u64>,
     /// Phase I: 1-based groups of an episode's windows; empty = the full cycle.
     pub windows: Vec<usize>,
+    /// Environments side by side (`--envs`).
+    pub envs: Option<u32>,
+    /// How long a worker may take to answer one request (environments in workers).
+    pub worker_timeout: std::time::Duration,
 }
 
 impl<'a> PhaseRequest<'a> {
@@ -85,6 +92,8 @@ impl<'a> PhaseRequest<'a> {
             resume: Resume::Never,
             checkpoint_every: None,
             windows: Vec::new(),
+            envs: None,
+            worker_timeout: std::time::Duration::from_secs(crate::worker::DEFAULT_TIMEOUT_S),
         }
     }
 }
@@ -98,6 +107,7 @@ pub struct PreparedPhase {
     pub dir: PathBuf,
     /// Episodes already completed (from the folder's checkpoint).
     pub start: u64,
+    pub workers: WorkerOptions,
 }
 
 impl PreparedPhase {
@@ -106,24 +116,18 @@ impl PreparedPhase {
         self.start >= self.spec.episodes
     }
 
-    /// Decisions left to run.
+    /// Decisions left to run (with N environments, decisions of all N at once count as one).
     pub fn decisions_left(&self) -> u64 {
         let k = self.env.scenario().training_groups.len();
         let windows = self.spec.schedule(k).map(|s| s.len()).unwrap_or(k) as u64;
-        self.spec.episodes.saturating_sub(self.start) * windows * decisions_per_window()
+        let rounds = self.spec.episodes.saturating_sub(self.start) / u64::from(self.spec.envs.max(1));
+        rounds * windows * decisions_per_window()
     }
 
     /// Runs the remaining episodes; returns the rows this session added.
     pub fn run(&mut self, observer: &mut dyn PhaseObserver) -> Result<Vec<EpisodeRow>> {
-        let rows = run_phase(
-            &mut self.env,
-            &mut self.controller,
-            self.estimator.as_mut(),
-            &self.spec,
-            &self.dir,
-            self.start,
-            observer,
-        )?;
+        let run = PhaseRun { spec: &self.spec, dir: &self.dir, start: self.start, workers: &self.workers };
+        let rows = run_phase(&mut self.env, &mut self.controller, self.estimator.as_mut(), run, observer)?;
         Ok(rows.into_iter().filter(|r| r.episode > self.start).collect())
     }
 }
@@ -297,6 +301,7 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
             .checkpoint_every
             .or(saved.as_ref().map(|s| s.checkpoint_every).filter(|&e| e > 0))
             .unwrap_or(DEFAULT_CHECKPOINT_EVERY),
+        envs: r.envs.or(saved.as_ref().map(|s| s.envs)).unwrap_or(1),
         windows,
         env_config: env_text,
         backbone: backbone.as_ref().map(|(b, _)| b.name().to_string()).unwrap_or_default(),
@@ -319,6 +324,19 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
     if spec.episodes == 0 {
         bail!("a phase needs at least one episode");
     }
+    if spec.envs == 0 || spec.envs > MAX_ENVS {
+        bail!("--envs {} must be between 1 and {MAX_ENVS}", spec.envs);
+    }
+    if spec.envs > lib.manifest.max_envs {
+        bail!(
+            "`{}` drives at most {} environment(s) at once (its manifest's max_envs); --envs {} needs a plugin with batch support",
+            lib.name(),
+            lib.manifest.max_envs,
+            spec.envs
+        );
+    }
+    // Rounds of N episodes: the target rounds up to whole rounds.
+    spec.episodes = spec.episodes.div_ceil(u64::from(spec.envs)) * u64::from(spec.envs);
     if spec.checkpoint_every == 0 {
         bail!("--checkpoint-every must be at least 1");
     }
@@ -373,7 +391,8 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
         }
     };
     spec.write(&dir)?;
-    Ok(PreparedPhase { env, controller, estimator, spec, dir, start })
+    let workers = WorkerOptions { workers: spec.envs as usize, timeout: r.worker_timeout };
+    Ok(PreparedPhase { env, controller, estimator, spec, dir, start, workers })
 }
 
 /// The estimator backbone of a network when none is given: the CNN on a grid, the GCN elsewhere.

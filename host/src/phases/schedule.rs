@@ -33,7 +33,21 @@ pub struct WindowLog {
     pub mean_weights: Vec<f64>,
 }
 
-/// The window hook of one episode.
+/// One environment's part of the hook: its own sampling stream, the window waiting for its
+/// reward, and the log of its finished windows.
+pub struct EnvSchedule {
+    pub rng: ChaCha8Rng,
+    pending: Option<(Vec<f32>, Sample, Vec<f64>)>,
+    pub log: Vec<WindowLog>,
+}
+
+impl EnvSchedule {
+    pub fn new(rng: ChaCha8Rng) -> Self {
+        EnvSchedule { rng, pending: None, log: Vec::new() }
+    }
+}
+
+/// The window hook of one round of episodes (one per environment).
 pub struct ScheduleHook<'a> {
     pub schedule: Schedule<'a>,
     pub config: &'a EstimatorConfig,
@@ -42,9 +56,8 @@ pub struct ScheduleHook<'a> {
     /// Windows in the episode and training groups K (the length of a weight vector).
     pub windows: usize,
     pub k: usize,
-    pub rng: ChaCha8Rng,
-    pending: Option<(Vec<f32>, Sample, Vec<f64>)>,
-    pub log: Vec<WindowLog>,
+    /// Per environment, in order.
+    pub envs: Vec<EnvSchedule>,
     /// Time spent in the estimator's calls.
     pub busy: std::time::Duration,
 }
@@ -58,27 +71,24 @@ impl<'a> ScheduleHook<'a> {
         table: &'a DemandTable,
         windows: usize,
         k: usize,
-        rng: ChaCha8Rng,
+        rngs: Vec<ChaCha8Rng>,
     ) -> Self {
-        ScheduleHook {
-            schedule,
-            config,
-            spec,
-            table,
-            windows,
-            k,
-            rng,
-            pending: None,
-            log: Vec::new(),
-            busy: std::time::Duration::ZERO,
-        }
+        let envs = rngs.into_iter().map(EnvSchedule::new).collect();
+        ScheduleHook { schedule, config, spec, table, windows, k, envs, busy: std::time::Duration::ZERO }
     }
 
-    fn choose(&mut self, w: usize, summary: &WindowSummary, obs: &Observation) -> Result<Option<WindowDemand>> {
+    fn choose(
+        &mut self,
+        env: usize,
+        w: usize,
+        summary: &WindowSummary,
+        obs: &Observation,
+    ) -> Result<Option<WindowDemand>> {
         let s = self.config.state(self.spec, summary, obs);
-        if let Some((prev, sample, mean_w)) = self.pending.take() {
+        let slot = &mut self.envs[env];
+        if let Some((prev, sample, mean_w)) = slot.pending.take() {
             let reward = self.config.reward(summary);
-            self.log.push(WindowLog {
+            slot.log.push(WindowLog {
                 window: w - 1,
                 reward,
                 waiting: summary.waiting_vehicle_s,
@@ -102,25 +112,31 @@ impl<'a> ScheduleHook<'a> {
                 (sample, one_hot, None)
             }
             Schedule::Estimator(est) => {
-                let (sample, mean_w) = est.act(&s, &mut self.rng)?;
+                let (sample, mean_w) = est.act(&s, &mut slot.rng)?;
                 let rates = self.table.mix(&sample.weights).context("mixing demand")?;
                 (sample, mean_w, Some(WindowDemand::Rates(rates)))
             }
             Schedule::Uniform => {
-                let u = policy::uniform_simplex(self.k, &mut self.rng);
+                let u = policy::uniform_simplex(self.k, &mut slot.rng);
                 let rates = self.table.mix(&u).context("mixing demand")?;
                 (Sample { action: u.clone(), weights: u.clone() }, u, Some(WindowDemand::Rates(rates)))
             }
         };
-        self.pending = Some((s, sample, mean_w));
+        slot.pending = Some((s, sample, mean_w));
         Ok(demand)
     }
 }
 
 impl WindowHook for ScheduleHook<'_> {
-    fn window(&mut self, w: usize, summary: &WindowSummary, obs: &Observation) -> Result<Option<WindowDemand>> {
+    fn window(
+        &mut self,
+        env: usize,
+        w: usize,
+        summary: &WindowSummary,
+        obs: &Observation,
+    ) -> Result<Option<WindowDemand>> {
         let started = std::time::Instant::now();
-        let out = self.choose(w, summary, obs);
+        let out = self.choose(env, w, summary, obs);
         if !matches!(self.schedule, Schedule::Fixed(_)) {
             self.busy += started.elapsed();
         }

@@ -28,6 +28,9 @@ pub struct PhaseSpec {
     /// Episodes between checkpoints.
     #[serde(default)]
     pub checkpoint_every: u64,
+    /// Environments side by side (`--envs`; 1 = the paper's protocol).
+    #[serde(default = "one")]
+    pub envs: u32,
     /// Phase I: the windows of an episode as 1-based group numbers; empty = every training
     /// group once, in order (the paper's Phase I).
     #[serde(default)]
@@ -102,6 +105,9 @@ impl PhaseSpec {
                 now.windows
             );
         }
+        if self.envs != now.envs {
+            bail!("cannot resume: the run was started with --envs {}, this command has {}", self.envs, now.envs);
+        }
         if self.seed != now.seed {
             bail!("cannot resume: the run was started with --seed {}, this command has {}", self.seed, now.seed);
         }
@@ -126,6 +132,10 @@ impl PhaseSpec {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         crate::checkpoint::write_text(&dir.join(SPEC_FILE), &serde_json::to_string_pretty(self)?)
     }
+}
+
+fn one() -> u32 {
+    1
 }
 
 pub const SPEC_FILE: &str = "phase.json";
@@ -153,6 +163,7 @@ mod tests {
             seed: 42,
             episodes: 10,
             checkpoint_every: 10,
+            envs: 1,
             windows: Vec::new(),
             env_config: String::new(),
             backbone: "cnn".into(),

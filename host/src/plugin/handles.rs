@@ -63,4 +63,31 @@ impl Controller {
     pub fn set_frozen(&mut self, frozen: bool) -> Result<(), PluginError> {
         lift(self.inner.set_frozen(frozen))
     }
+    /// `--envs N`: one episode seed per environment.
+    pub fn start_episodes(&mut self, seeds: &[u64]) -> Result<(), PluginError> {
+        lift(self.inner.start_episodes(RSlice::from_slice(seeds)))
+    }
+    /// One action list per environment, cut by each observation's agent count.
+    pub fn act_batch(&mut self, obs: &[Observation], mode: ActMode) -> Result<Vec<Vec<u32>>, PluginError> {
+        let flat = lift(self.inner.act_batch(RSlice::from_slice(obs), mode))?.into_vec();
+        let want: usize = obs.iter().map(Observation::n_agents).sum();
+        if flat.len() != want {
+            return Err(PluginError::other(format!(
+                "{} actions for {want} agents in {} environments",
+                flat.len(),
+                obs.len()
+            )));
+        }
+        let mut out = Vec::with_capacity(obs.len());
+        let mut at = 0;
+        for o in obs {
+            out.push(flat[at..at + o.n_agents()].to_vec());
+            at += o.n_agents();
+        }
+        Ok(out)
+    }
+    pub fn observe_batch(&mut self, rewards: &[Vec<f32>], next: &[Observation], done: bool) -> Result<(), PluginError> {
+        let flat: Vec<f32> = rewards.iter().flatten().copied().collect();
+        lift(self.inner.observe_batch(RSlice::from_slice(&flat), RSlice::from_slice(next), done))
+    }
 }

@@ -7,6 +7,7 @@
 //! unloaded.
 use abi_stable::library::{lib_header_from_path, LibraryError, RootModuleError};
 use abi_stable::std_types::RResult;
+use abi_stable::StableAbi;
 use plugin_api::{BackboneSpec, EnvSpec, Manifest, PluginError, PluginKind, PluginModule_Ref};
 use std::path::{Path, PathBuf};
 
@@ -100,6 +101,19 @@ pub fn abi_compatible(host: &str, plugin: &str) -> bool {
     }
 }
 
+/// Whether a library of ABI version `plugin` is an earlier patch of the host's `host` (same
+/// major and minor, lower patch).
+pub fn earlier_patch(host: &str, plugin: &str) -> bool {
+    let parse = |v: &str| -> Option<(u64, u64, u64)> {
+        let mut it = v.split('.');
+        Some((it.next()?.parse().ok()?, it.next()?.parse().ok()?, it.next()?.parse().ok()?))
+    };
+    match (parse(host), parse(plugin)) {
+        (Some((hm, hn, hp)), Some((pm, pn, pp))) => hm == pm && hn == pn && pp < hp,
+        _ => false,
+    }
+}
+
 /// The first lines of abi_stable's (very long) layout report.
 fn first_lines(text: &str, n: usize) -> String {
     text.lines().map(str::trim).filter(|l| !l.is_empty()).take(n).collect::<Vec<_>>().join(" / ")
@@ -137,7 +151,7 @@ impl PluginLibrary {
         if !abi_compatible(&host, &abi_version) {
             return Err(LoadError::Version { path, plugin: abi_version, host });
         }
-        let module = header.init_root_module::<PluginModule_Ref>().map_err(|e| match e {
+        let init_error = |e: LibraryError| match e {
             LibraryError::IncompatibleVersionNumber { actual_version, .. } => {
                 LoadError::Version { path: path.clone(), plugin: actual_version.to_string(), host: host.clone() }
             }
@@ -148,7 +162,27 @@ impl PluginLibrary {
                 LoadError::Init { path: path.clone(), message: "panicked".into() }
             }
             other => LoadError::Init { path: path.clone(), message: first_lines(&other.to_string(), 4) },
-        })?;
+        };
+        let module = if earlier_patch(&host, &abi_version) {
+            // abi_stable's check wants the library at least as new as the host's interface (a
+            // prefix type may have more fields in the library, not fewer). A library of an
+            // earlier patch of this ABI is the other way round, so the check runs reversed: the
+            // host's types must extend the library's (fields and methods only appended).
+            let Some(layout) = header.layout() else { return Err(LoadError::NotAPlugin { path }) };
+            abi_stable::abi_stability::check_layout_compatibility(layout, <PluginModule_Ref as StableAbi>::LAYOUT)
+                .into_result()
+                .map_err(|err| LoadError::Layout {
+                    path: path.clone(),
+                    host: host.clone(),
+                    detail: first_lines(&err.to_string(), 4),
+                })?;
+            // SAFETY: the check above proved that every type the library's root module reaches
+            // has, in this host, the same layout or the same one with fields appended; what an
+            // earlier library lacks reads as absent through the prefix types' accessors.
+            unsafe { header.init_root_module_with_unchecked_layout::<PluginModule_Ref>() }.map_err(init_error)?
+        } else {
+            header.init_root_module::<PluginModule_Ref>().map_err(init_error)?
+        };
         let manifest = match (module.manifest())() {
             RResult::ROk(m) => Manifest::from_abi(m).map_err(|_| LoadError::UnknownKind { path: path.clone() })?,
             RResult::RErr(e) => return Err(LoadError::Manifest { path, cause: e }),
@@ -271,6 +305,10 @@ mod tests {
         assert!(abi_compatible("1.2.0", "1.0.3"));
         assert!(!abi_compatible("1.0.0", "2.0.0"));
         assert!(!abi_compatible("0.1.0", "garbage"));
+        assert!(earlier_patch("0.2.1", "0.2.0"));
+        assert!(
+            !earlier_patch("0.2.1", "0.2.1") && !earlier_patch("0.2.0", "0.2.1") && !earlier_patch("0.3.1", "0.2.0")
+        );
     }
 
     #[test]

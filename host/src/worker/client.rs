@@ -215,7 +215,7 @@ impl Fleet {
         self.wait(slot)
     }
 
-    /// Waits for the answer of the worker in `slot`; answers of others are kept for [`Fleet::next`].
+    /// Waits for the answer of the worker in `slot`; answers of others are kept for [`Fleet::next_answer`].
     pub fn wait(&mut self, slot: usize) -> Result<Response, WorkerError> {
         loop {
             let since = self.workers[slot].as_ref().and_then(|w| w.busy_since);
@@ -247,7 +247,7 @@ impl Fleet {
 
     /// The next answer of any busy worker: (slot, its response or why there is none). A worker
     /// that died or timed out is stopped and its slot emptied; the caller may `spawn` it again.
-    pub fn next(&mut self) -> Result<(usize, Result<Response, WorkerError>), WorkerError> {
+    pub fn next_answer(&mut self) -> Result<(usize, Result<Response, WorkerError>), WorkerError> {
         loop {
             if let Some((slot, generation, msg)) = self.pending.pop_front() {
                 if let Some(r) = self.accept(slot, generation, msg) {

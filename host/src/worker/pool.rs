@@ -107,7 +107,7 @@ pub fn run_episodes(
             // Every assignment failed over to a new worker: assign again.
             continue;
         }
-        let (slot, answer) = fleet.next()?;
+        let (slot, answer) = fleet.next_answer()?;
         let Some(t) = running[slot].take() else { bail!("worker {slot} answered without a request") };
         match answer {
             Ok(Response::Episode { seconds, stats, controller_s, wall_s }) => {

@@ -18,20 +18,32 @@ use crate::rollout::{run_episode, EpisodePlan};
 /// Fault injection for the tests of the leader's recovery (`DRMARL_WORKER_FAULT`, inherited from
 /// the leader): `hang` stops answering at the first episode or step; `kill-once:FILE` kills this
 /// worker with SIGKILL in the middle of its first episode unless FILE exists (creating it first,
-/// so the rerun succeeds); `version:N` makes the worker claim protocol version N.
-fn inject_fault() {
+/// so the rerun succeeds); `kill-at-step:N:FILE` does the same at this worker's N-th decision
+/// step; `version:N` makes the worker claim protocol version N.
+fn inject_fault(steps: u64) {
     let Ok(fault) = std::env::var("DRMARL_WORKER_FAULT") else { return };
+    if let Some((n, marker)) = fault.strip_prefix("kill-at-step:").and_then(|r| r.split_once(':')) {
+        if n.parse::<u64>().ok() == Some(steps) {
+            kill_once(marker);
+        }
+        return;
+    }
     if fault == "hang" {
         loop {
             std::thread::sleep(std::time::Duration::from_secs(3600));
         }
     }
     if let Some(marker) = fault.strip_prefix("kill-once:") {
-        if std::fs::OpenOptions::new().write(true).create_new(true).open(marker).is_ok() {
-            // SAFETY: sends a signal to this very process.
-            unsafe {
-                libc::kill(libc::getpid(), libc::SIGKILL);
-            }
+        kill_once(marker);
+    }
+}
+
+/// SIGKILL to this process, unless `marker` exists (it is created first).
+fn kill_once(marker: &str) {
+    if std::fs::OpenOptions::new().write(true).create_new(true).open(marker).is_ok() {
+        // SAFETY: sends a signal to this very process.
+        unsafe {
+            libc::kill(libc::getpid(), libc::SIGKILL);
         }
     }
 }
@@ -39,6 +51,8 @@ fn inject_fault() {
 struct Worker {
     env: Option<TrafficEnv>,
     controllers: HashMap<usize, Controller>,
+    /// Decision steps served (fault injection counts them).
+    steps: u64,
 }
 
 impl Worker {
@@ -78,7 +92,7 @@ impl Worker {
                 let started = std::time::Instant::now();
                 let out = run_episode(env, c, &plan, || {
                     if std::mem::take(&mut first) {
-                        inject_fault();
+                        inject_fault(0);
                     }
                 })?;
                 let mut seconds = out.seconds;
@@ -96,7 +110,8 @@ impl Worker {
                 Response::Done
             }
             Request::Step { actions } => {
-                inject_fault();
+                self.steps += 1;
+                inject_fault(self.steps);
                 Response::step(self.env()?.step(&actions)?)
             }
             Request::TakeWindow => Response::Window(self.env()?.take_window()?),
@@ -140,7 +155,7 @@ pub fn serve() -> Result<()> {
         Err(e) => return Err(e.into()),
     }
     write_frame(&mut out, &Response::Ready { version: PROTOCOL_VERSION, pid: std::process::id() })?;
-    let mut worker = Worker { env: None, controllers: HashMap::new() };
+    let mut worker = Worker { env: None, controllers: HashMap::new(), steps: 0 };
     loop {
         let req = match read_frame::<Request>(&mut input) {
             Ok(r) => r,

@@ -100,6 +100,7 @@ impl ControllerPlugin for FixedTime {
             learns: false,
             needs: Default::default(),
             config_schema: CONFIG_SCHEMA.into(),
+            max_envs: 1,
         }
     }
 

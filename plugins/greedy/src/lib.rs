@@ -78,6 +78,7 @@ impl ControllerPlugin for Greedy {
             learns: false,
             needs: vec!["lane feature: vehicles".into()],
             config_schema: CONFIG_SCHEMA.into(),
+            max_envs: 1,
         }
     }
 

@@ -98,6 +98,7 @@ pub fn manifest() -> Manifest {
         learns: true,
         needs: vec!["lane feature: wave".into(), "lane feature: wait (optional)".into()],
         config_schema: CONFIG_SCHEMA.into(),
+        max_envs: rl_common::agent::MAX_ENVS,
     }
 }
 

@@ -33,6 +33,9 @@ use tch::{Device, Kind, Tensor};
 
 pub const CONFIG_SCHEMA: &str = include_str!("../config.toml");
 
+/// Environments one instance drives at once (`--envs`).
+pub const MAX_ENVS: u32 = 64;
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
@@ -189,12 +192,15 @@ pub struct IqlLr {
     mask: Tensor,
     opt: AdamTf1,
     replay: Replay,
+    /// Environment 0's stream: its exploration and the replay minibatches.
     rng: ChaCha8Rng,
-    /// Training decisions taken (ε's clock).
+    /// Training decisions taken, over all environments (ε's clock).
     steps: u64,
     since_update: usize,
-    /// The state and actions of the decision awaiting its reward.
-    pending: Option<(Vec<f32>, Vec<u32>)>,
+    /// Per environment: the state and actions of the decision awaiting its reward.
+    pending: Vec<Option<(Vec<f32>, Vec<u32>)>>,
+    /// The exploration streams of environments 1.. (`--envs`).
+    other_rngs: Vec<ChaCha8Rng>,
     frozen: bool,
     losses: Vec<f64>,
     shape: serde_json::Value,
@@ -242,14 +248,10 @@ impl IqlLr {
     }
 }
 
-impl Controller for IqlLr {
-    fn start_episode(&mut self, seed: u64) -> Result<(), PluginError> {
-        self.rng = ChaCha8Rng::seed_from_u64(seed);
-        self.pending = None;
-        Ok(())
-    }
-
-    fn act(&mut self, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
+/// With N environments every environment's decisions are transitions of their own: ε's clock and
+/// the update schedule (`update_every`) count them all, environment by environment.
+impl IqlLr {
+    fn act_env(&mut self, env: usize, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
         if obs.n_agents() != self.layout.n_agents {
             return Err(PluginError::incompatible(format!(
                 "observation has {} agents, the controller {}",
@@ -265,11 +267,12 @@ impl Controller for IqlLr {
         let k = self.layout.max_actions;
         let training = mode == ActMode::Train && !self.frozen;
         let eps = if training { self.cfg.epsilon(self.steps) } else { 0.0 };
+        let rng = if env == 0 { &mut self.rng } else { &mut self.other_rngs[env - 1] };
         let actions: Vec<u32> = (0..n)
             .map(|a| {
                 let na = self.layout.n_actions[a];
-                if training && self.rng.random::<f64>() < eps {
-                    self.rng.random_range(0..na) as u32
+                if training && rng.random::<f64>() < eps {
+                    rng.random_range(0..na) as u32
                 } else {
                     argmax(&q[a * k..a * k + na])
                 }
@@ -277,15 +280,15 @@ impl Controller for IqlLr {
             .collect();
         if training {
             self.steps += 1;
-            self.pending = Some((s, actions.clone()));
+            self.pending[env] = Some((s, actions.clone()));
         } else {
-            self.pending = None;
+            self.pending[env] = None;
         }
         Ok(actions)
     }
 
-    fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
-        let Some((s, a)) = self.pending.take() else { return Ok(()) };
+    fn observe_env(&mut self, env: usize, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
+        let Some((s, a)) = self.pending[env].take() else { return Ok(()) };
         let shaped: Vec<f32> = match self.cfg.reward {
             RewardMode::Local => rewards.to_vec(),
             RewardMode::Global => vec![rewards.iter().sum(); rewards.len()],
@@ -303,6 +306,56 @@ impl Controller for IqlLr {
             }
         }
         Ok(())
+    }
+
+    fn envs(&self) -> usize {
+        self.pending.len()
+    }
+}
+
+impl Controller for IqlLr {
+    fn start_episode(&mut self, seed: u64) -> Result<(), PluginError> {
+        self.start_episodes(&[seed])
+    }
+
+    fn start_episodes(&mut self, seeds: &[u64]) -> Result<(), PluginError> {
+        let Some((first, rest)) = seeds.split_first() else {
+            return Err(PluginError::incompatible("no environment to start"));
+        };
+        self.rng = ChaCha8Rng::seed_from_u64(*first);
+        self.other_rngs = rest.iter().map(|&s| ChaCha8Rng::seed_from_u64(s)).collect();
+        self.pending = vec![None; seeds.len()];
+        Ok(())
+    }
+
+    fn act(&mut self, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
+        self.act_env(0, obs, mode)
+    }
+
+    fn act_batch(&mut self, obs: &[Observation], mode: ActMode) -> Result<Vec<Vec<u32>>, PluginError> {
+        if obs.len() != self.envs() {
+            return Err(PluginError::incompatible(format!(
+                "{} observations for {} environments",
+                obs.len(),
+                self.envs()
+            )));
+        }
+        (0..obs.len()).map(|i| self.act_env(i, &obs[i], mode)).collect()
+    }
+
+    fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
+        self.observe_env(0, rewards, next, done)
+    }
+
+    fn observe_batch(&mut self, rewards: &[&[f32]], next: &[Observation], done: bool) -> Result<(), PluginError> {
+        if next.len() != self.envs() || rewards.len() != next.len() {
+            return Err(PluginError::incompatible(format!(
+                "{} observations for {} environments",
+                next.len(),
+                self.envs()
+            )));
+        }
+        (0..next.len()).try_for_each(|i| self.observe_env(i, rewards[i], &next[i], done))
     }
 
     fn end_window(&mut self) -> Result<UpdateReport, PluginError> {
@@ -367,7 +420,7 @@ impl Controller for IqlLr {
 
     fn set_frozen(&mut self, frozen: bool) {
         self.frozen = frozen;
-        self.pending = None;
+        self.pending.iter_mut().for_each(|p| *p = None);
     }
 }
 
@@ -381,6 +434,7 @@ impl ControllerPlugin for IqlLr {
             learns: true,
             needs: vec!["lane feature: wave".into(), "lane feature: wait (optional)".into()],
             config_schema: CONFIG_SCHEMA.into(),
+            max_envs: MAX_ENVS,
         }
     }
 
@@ -424,7 +478,8 @@ impl ControllerPlugin for IqlLr {
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x1011),
             steps: 0,
             since_update: 0,
-            pending: None,
+            pending: vec![None],
+            other_rngs: Vec::new(),
             frozen: false,
             losses: Vec::new(),
             shape,

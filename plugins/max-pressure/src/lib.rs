@@ -136,6 +136,7 @@ impl ControllerPlugin for MaxPressure {
             learns: false,
             needs: vec!["lane feature: lane_queue or queue".into(), "outgoing lane queues".into()],
             config_schema: CONFIG_SCHEMA.into(),
+            max_envs: 1,
         }
     }
 

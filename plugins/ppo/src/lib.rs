@@ -21,7 +21,7 @@ use rl_common::agent::{ActorCriticAgent, AgentSettings, EvalPolicy, Learner, Rew
 use rl_common::checks::{check_common, check_loss_weights, CommonSettings};
 use rl_common::device::{self, DeviceChoice};
 use rl_common::nn::NetSizes;
-use rl_common::optim::{clip_grad_norm_per_agent, AdamTf1};
+use rl_common::optim::{clip_grad_norm_per_agent, mean_gradients, AdamTf1};
 use rl_common::returns::{gae, n_step_returns, normalize};
 use serde::Deserialize;
 use tch::{Kind, Tensor};
@@ -169,17 +169,25 @@ pub fn ppo_terms(
     (policy, value, bonus, approx_kl, clip_frac)
 }
 
-impl Learner for PpoLearner {
-    fn update(
-        &mut self,
-        model: &mut ActorCritic,
-        rollout: &Rollout,
+/// What the update needs of one rollout, computed once before the epochs.
+struct Prepared<'r> {
+    rollout: &'r Rollout,
+    returns: Tensor,
+    adv: Tensor,
+    old_logp: Tensor,
+    actions: Tensor,
+}
+
+impl PpoLearner {
+    fn prepare<'r>(
+        &self,
+        model: &ActorCritic,
+        rollout: &'r Rollout,
         bootstrap: &[f32],
-        rng: &mut ChaCha8Rng,
-    ) -> Result<UpdateReport, PluginError> {
-        let (Some(s_pi), Some(s_v)) = (&rollout.start_pi, &rollout.start_v) else {
+    ) -> Result<Prepared<'r>, PluginError> {
+        if rollout.start_pi.is_none() || rollout.start_v.is_none() {
             return Err(PluginError::other("rollout without its starting LSTM state"));
-        };
+        }
         let c = &self.cfg;
         let device = model.device;
         let (rets, mut advs) = targets(rollout, bootstrap, c.gamma, c.gae_lambda);
@@ -190,14 +198,59 @@ impl Learner for PpoLearner {
             let flat: Vec<f32> = rows.iter().flatten().copied().collect();
             Tensor::from_slice(&flat).reshape([rows.len() as i64, rollout.len() as i64]).to_device(device)
         };
-        let (returns, adv) = (to_tensor(&rets), to_tensor(&advs));
-        let old_logp = agent_time(&rollout.logp, device);
-        let actions = agent_time_actions(&rollout.actions, device);
-        let t = rollout.len();
+        Ok(Prepared {
+            rollout,
+            returns: to_tensor(&rets),
+            adv: to_tensor(&advs),
+            old_logp: agent_time(&rollout.logp, device),
+            actions: agent_time_actions(&rollout.actions, device),
+        })
+    }
+
+    /// Gradients of one rollout's loss on its chunk [a, b), and the diagnostics.
+    fn chunk_gradients(&self, model: &ActorCritic, p: &Prepared, (a, b): (usize, usize)) -> (Vec<Tensor>, [Tensor; 5]) {
+        let c = &self.cfg;
+        let r = p.rollout;
+        let (sp, sv) = match (a, &r.start_pi, &r.start_v) {
+            (0, Some(sp), Some(sv)) => (sp, sv),
+            _ => (&r.step_states[a].0, &r.step_states[a].1),
+        };
+        let xs: Vec<_> = r.inputs[a..b].iter().collect();
+        let (logits, values, tape_pi, tape_v) = model.unroll_taped(&xs, sp, sv);
+        let sl = |x: &Tensor| x.narrow(1, a as i64, (b - a) as i64);
+        let (policy, value, bonus, kl, cf) = ppo_terms(
+            &logits,
+            &values,
+            &sl(&p.actions),
+            &sl(&p.old_logp),
+            &sl(&p.returns),
+            &sl(&p.adv),
+            c.clip_ratio,
+            c.value_coef,
+            c.entropy_coef,
+        );
+        let loss = (&policy + &value + &bonus).sum(Kind::Float);
+        let grads = model.gradients(&loss, &tape_pi, &tape_v);
+        (grads, [policy.mean(Kind::Float), value.mean(Kind::Float), bonus.mean(Kind::Float), kl, cf])
+    }
+
+    /// `epochs` passes over the rollouts' chunks (the same chunks in every rollout, one shuffled
+    /// order per pass); each step follows the mean gradient of the rollouts' losses on a chunk.
+    fn optimise(
+        &mut self,
+        model: &mut ActorCritic,
+        prepared: &[Prepared],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<UpdateReport, PluginError> {
+        let c = &self.cfg;
+        let t = prepared[0].rollout.len();
+        if prepared.iter().any(|p| p.rollout.len() != t) {
+            return Err(PluginError::other("the rollouts of one update differ in length"));
+        }
         // Contiguous chunks [start, end) of the rollout.
         let n_chunks = c.minibatches.min(t).max(1);
         let chunks: Vec<(usize, usize)> = (0..n_chunks).map(|k| (k * t / n_chunks, (k + 1) * t / n_chunks)).collect();
-        if n_chunks > 1 && rollout.step_states.len() != t {
+        if n_chunks > 1 && prepared.iter().any(|p| p.rollout.step_states.len() != t) {
             return Err(PluginError::other("minibatches need the LSTM state of every step"));
         }
         let mut last = Vec::new();
@@ -207,35 +260,15 @@ impl Learner for PpoLearner {
                 order.shuffle(rng);
             }
             for &k in &order {
-                let (a, b) = chunks[k];
-                let (sp, sv) =
-                    if a == 0 { (s_pi, s_v) } else { (&rollout.step_states[a].0, &rollout.step_states[a].1) };
-                let xs: Vec<_> = rollout.inputs[a..b].iter().collect();
-                let (logits, values, tape_pi, tape_v) = model.unroll_taped(&xs, sp, sv);
-                let sl = |x: &Tensor| x.narrow(1, a as i64, (b - a) as i64);
-                let (policy, value, bonus, kl, cf) = ppo_terms(
-                    &logits,
-                    &values,
-                    &sl(&actions),
-                    &sl(&old_logp),
-                    &sl(&returns),
-                    &sl(&adv),
-                    c.clip_ratio,
-                    c.value_coef,
-                    c.entropy_coef,
-                );
-                let loss = (&policy + &value + &bonus).sum(Kind::Float);
-                let mut grads = model.gradients(&loss, &tape_pi, &tape_v);
-                let norms = clip_grad_norm_per_agent(&mut grads, c.max_grad_norm);
+                let (all, terms): (Vec<_>, Vec<_>) =
+                    prepared.iter().map(|p| self.chunk_gradients(model, p, chunks[k])).unzip();
+                let mut grads = mean_gradients(all);
+                let norms = clip_grad_norm_per_agent(&mut grads, self.cfg.max_grad_norm);
                 self.opt.step(&model.params.tensors, &grads);
-                last = vec![
-                    policy.mean(Kind::Float),
-                    value.mean(Kind::Float),
-                    bonus.mean(Kind::Float),
-                    kl,
-                    cf,
-                    norms.mean(Kind::Float),
-                ];
+                let mean = |i: usize| {
+                    terms.iter().map(|t: &[Tensor; 5]| t[i].double_value(&[])).sum::<f64>() / terms.len() as f64
+                };
+                last = vec![mean(0), mean(1), mean(2), mean(3), mean(4), norms.mean(Kind::Float).double_value(&[])];
             }
         }
         let names = [
@@ -251,10 +284,35 @@ impl Learner for PpoLearner {
             stats: names
                 .iter()
                 .zip(&last)
-                .map(|(n, v)| Stat { name: (*n).into(), value: v.double_value(&[]) })
+                .map(|(n, v)| Stat { name: (*n).into(), value: *v })
                 .collect::<Vec<_>>()
                 .into(),
         })
+    }
+}
+
+impl Learner for PpoLearner {
+    fn update(
+        &mut self,
+        model: &mut ActorCritic,
+        rollout: &Rollout,
+        bootstrap: &[f32],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<UpdateReport, PluginError> {
+        let prepared = [self.prepare(model, rollout, bootstrap)?];
+        self.optimise(model, &prepared, rng)
+    }
+
+    fn update_batch(
+        &mut self,
+        model: &mut ActorCritic,
+        rollouts: &[Rollout],
+        bootstraps: &[Vec<f32>],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<UpdateReport, PluginError> {
+        let prepared =
+            rollouts.iter().zip(bootstraps).map(|(r, b)| self.prepare(model, r, b)).collect::<Result<Vec<_>, _>>()?;
+        self.optimise(model, &prepared, rng)
     }
 
     fn state(&self) -> Vec<(String, Tensor)> {
@@ -275,6 +333,7 @@ pub fn manifest() -> Manifest {
         learns: true,
         needs: vec!["lane feature: wave".into(), "lane feature: wait (optional)".into()],
         config_schema: CONFIG_SCHEMA.into(),
+        max_envs: rl_common::agent::MAX_ENVS,
     }
 }
 

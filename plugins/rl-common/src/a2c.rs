@@ -17,7 +17,7 @@ use tch::{Kind, Tensor};
 
 use crate::actor_critic::{agent_time, agent_time_actions, ActorCritic, Rollout};
 use crate::agent::Learner;
-use crate::optim::{clip_grad_norm_per_agent, RmsPropTf1};
+use crate::optim::{clip_grad_norm_per_agent, mean_gradients, RmsPropTf1};
 use crate::returns::n_step_returns;
 
 /// The A2C hyperparameters (the authors' ia2c/ma2c configs).
@@ -87,14 +87,14 @@ pub fn a2c_terms(
     (policy, value, bonus)
 }
 
-impl Learner for A2cLearner {
-    fn update(
-        &mut self,
-        model: &mut ActorCritic,
+impl A2cLearner {
+    /// The gradients of one rollout's loss, and its (policy, value, entropy bonus) terms.
+    fn gradients(
+        &self,
+        model: &ActorCritic,
         rollout: &Rollout,
         bootstrap: &[f32],
-        _rng: &mut ChaCha8Rng,
-    ) -> Result<UpdateReport, PluginError> {
+    ) -> Result<(Vec<Tensor>, [Tensor; 3]), PluginError> {
         let (Some(s_pi), Some(s_v)) = (&rollout.start_pi, &rollout.start_v) else {
             return Err(PluginError::other("rollout without its starting LSTM state"));
         };
@@ -106,20 +106,55 @@ impl Learner for A2cLearner {
         let (logits, values, tape_pi, tape_v) = model.unroll_taped(&xs, s_pi, s_v);
         let (policy, value, bonus) = a2c_terms(&logits, &values, &actions, &returns, &adv, &self.p);
         let loss = (&policy + &value + &bonus).sum(Kind::Float);
-        let mut grads = model.gradients(&loss, &tape_pi, &tape_v);
+        let grads = model.gradients(&loss, &tape_pi, &tape_v);
+        Ok((grads, [policy.detach(), value.detach(), bonus.detach()]))
+    }
+
+    /// Clips and applies `grads`; the report from the loss terms.
+    fn step(&mut self, model: &mut ActorCritic, mut grads: Vec<Tensor>, terms: &[[Tensor; 3]]) -> UpdateReport {
         let norms = clip_grad_norm_per_agent(&mut grads, self.p.max_grad_norm);
         self.opt.step(&model.params.tensors, &grads);
-        let mean = |t: &Tensor| t.mean(Kind::Float).double_value(&[]);
-        Ok(UpdateReport {
+        let mean =
+            |i: usize| terms.iter().map(|t| t[i].mean(Kind::Float).double_value(&[])).sum::<f64>() / terms.len() as f64;
+        UpdateReport {
             updated: true,
             stats: vec![
-                Stat { name: "loss/policy".into(), value: mean(&policy) },
-                Stat { name: "loss/value".into(), value: mean(&value) },
-                Stat { name: "loss/entropy_bonus".into(), value: mean(&bonus) },
-                Stat { name: "train/grad_norm".into(), value: mean(&norms) },
+                Stat { name: "loss/policy".into(), value: mean(0) },
+                Stat { name: "loss/value".into(), value: mean(1) },
+                Stat { name: "loss/entropy_bonus".into(), value: mean(2) },
+                Stat { name: "train/grad_norm".into(), value: norms.mean(Kind::Float).double_value(&[]) },
             ]
             .into(),
-        })
+        }
+    }
+}
+
+impl Learner for A2cLearner {
+    fn update(
+        &mut self,
+        model: &mut ActorCritic,
+        rollout: &Rollout,
+        bootstrap: &[f32],
+        _rng: &mut ChaCha8Rng,
+    ) -> Result<UpdateReport, PluginError> {
+        let (grads, terms) = self.gradients(model, rollout, bootstrap)?;
+        Ok(self.step(model, grads, &[terms]))
+    }
+
+    fn update_batch(
+        &mut self,
+        model: &mut ActorCritic,
+        rollouts: &[Rollout],
+        bootstraps: &[Vec<f32>],
+        _rng: &mut ChaCha8Rng,
+    ) -> Result<UpdateReport, PluginError> {
+        let (mut all, mut terms) = (Vec::new(), Vec::new());
+        for (r, b) in rollouts.iter().zip(bootstraps) {
+            let (g, t) = self.gradients(model, r, b)?;
+            all.push(g);
+            terms.push(t);
+        }
+        Ok(self.step(model, mean_gradients(all), &terms))
     }
 
     fn state(&self) -> Vec<(String, Tensor)> {

@@ -61,6 +61,13 @@ impl Rollout {
     }
 }
 
+/// What an [`ActorCritic`] carries from one decision to the next within an episode.
+pub struct Runtime {
+    pub state_pi: LstmState,
+    pub state_v: LstmState,
+    pub policies: Vec<Vec<f32>>,
+}
+
 pub struct ActorCritic {
     pub layout: InputLayout,
     pub device: Device,
@@ -115,6 +122,24 @@ impl ActorCritic {
             mask,
             use_fp,
         })
+    }
+
+    /// Swaps this model's recurrent state (LSTM states and fingerprints) with `other`: how one
+    /// model acts for several environments, each keeping its own state between decisions.
+    pub fn swap_runtime(&mut self, other: &mut Runtime) {
+        std::mem::swap(&mut self.state_pi, &mut other.state_pi);
+        std::mem::swap(&mut self.state_v, &mut other.state_v);
+        std::mem::swap(&mut self.policies, &mut other.policies);
+    }
+
+    /// The state of a fresh episode, for an environment's slot.
+    pub fn fresh_runtime(&self) -> Runtime {
+        let (n, lstm) = (self.layout.n_agents, self.pi.lstm.n);
+        Runtime {
+            state_pi: LstmState::zeros(n, lstm, self.device),
+            state_v: LstmState::zeros(n, lstm, self.device),
+            policies: self.layout.uniform_policies(),
+        }
     }
 
     /// Zero LSTM states and uniform fingerprints: the start of an episode.

@@ -12,10 +12,13 @@ use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 use tch::Tensor;
 
-use crate::actor_critic::{ActorCritic, Rollout, StepInputs};
+use crate::actor_critic::{ActorCritic, Rollout, Runtime, StepInputs};
 use crate::checkpoint;
 use crate::returns::scale_reward;
 use crate::sampling;
+
+/// Environments one actor-critic instance drives at once (`--envs`).
+pub const MAX_ENVS: u32 = 64;
 
 /// What each agent learns from.
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
@@ -67,6 +70,21 @@ pub trait Learner: Send + 'static {
         bootstrap: &[f32],
         rng: &mut ChaCha8Rng,
     ) -> Result<UpdateReport, PluginError>;
+    /// One update from the rollouts of N environments of the same window (`--envs`), each with
+    /// its bootstrap values: the gradient of the mean of their losses. Learners without it
+    /// drive one environment.
+    fn update_batch(
+        &mut self,
+        model: &mut ActorCritic,
+        rollouts: &[Rollout],
+        bootstraps: &[Vec<f32>],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<UpdateReport, PluginError> {
+        match (rollouts, bootstraps) {
+            ([r], [b]) => self.update(model, r, b, rng),
+            _ => Err(PluginError::incompatible("this learner updates on one environment's rollout")),
+        }
+    }
     /// Optimiser state for checkpoints.
     fn state(&self) -> Vec<(String, Tensor)>;
     fn load_state(&mut self, named: &[(String, Tensor)]) -> Result<(), PluginError>;
@@ -84,15 +102,24 @@ pub struct AgentSettings {
     pub record_states: bool,
 }
 
+/// One environment's part of the running episodes: its recurrent state, its rollout since the
+/// last update, the inputs of its latest state and its sampling stream.
+struct EnvSlot {
+    runtime: Runtime,
+    rollout: Rollout,
+    /// Inputs of the latest observed state (the bootstrap state at a window end).
+    next_inputs: Option<StepInputs>,
+    rng: ChaCha8Rng,
+}
+
 pub struct ActorCriticAgent<L: Learner> {
     settings: AgentSettings,
     pub model: ActorCritic,
     learner: L,
-    rollout: Rollout,
-    rng: ChaCha8Rng,
+    /// One slot per environment (one unless `--envs`). Acting for environment i swaps its
+    /// recurrent state into the model and back.
+    envs: Vec<EnvSlot>,
     frozen: bool,
-    /// Inputs of the latest observed state (the bootstrap state at a window end).
-    next_inputs: Option<StepInputs>,
     /// Whether the last `act` was recorded (training and not frozen).
     recording: bool,
     updates: u64,
@@ -108,14 +135,18 @@ impl<L: Learner> ActorCriticAgent<L> {
             "wait": model.layout.wait_dims,
             "network": spec.network.as_str(),
         });
+        let slot = EnvSlot {
+            runtime: model.fresh_runtime(),
+            rollout: Rollout::default(),
+            next_inputs: None,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        };
         ActorCriticAgent {
             settings,
             model,
             learner,
-            rollout: Rollout::default(),
-            rng: ChaCha8Rng::seed_from_u64(seed),
+            envs: vec![slot],
             frozen: false,
-            next_inputs: None,
             recording: false,
             updates: 0,
             shape,
@@ -127,16 +158,8 @@ impl<L: Learner> ActorCriticAgent<L> {
     }
 }
 
-impl<L: Learner> Controller for ActorCriticAgent<L> {
-    fn start_episode(&mut self, seed: u64) -> Result<(), PluginError> {
-        self.model.reset_state();
-        self.rollout.clear();
-        self.next_inputs = None;
-        self.rng = ChaCha8Rng::seed_from_u64(seed);
-        Ok(())
-    }
-
-    fn act(&mut self, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
+impl<L: Learner> ActorCriticAgent<L> {
+    fn act_env(&mut self, i: usize, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
         if obs.n_agents() != self.model.layout.n_agents {
             return Err(PluginError::incompatible(format!(
                 "observation has {} agents, the controller was built for {}",
@@ -144,33 +167,36 @@ impl<L: Learner> Controller for ActorCriticAgent<L> {
                 self.model.layout.n_agents
             )));
         }
+        let slot = &mut self.envs[i];
+        self.model.swap_runtime(&mut slot.runtime);
         let x = self.model.inputs(obs);
         self.recording = mode == ActMode::Train && !self.frozen;
-        if self.recording && self.rollout.is_empty() {
-            self.rollout.start_pi = Some(self.model.state_pi.detached());
-            self.rollout.start_v = Some(self.model.state_v.detached());
+        if self.recording && slot.rollout.is_empty() {
+            slot.rollout.start_pi = Some(self.model.state_pi.detached());
+            slot.rollout.start_v = Some(self.model.state_v.detached());
         }
         if self.recording && self.settings.record_states {
-            self.rollout.step_states.push((self.model.state_pi.detached(), self.model.state_v.detached()));
+            slot.rollout.step_states.push((self.model.state_pi.detached(), self.model.state_v.detached()));
         }
         let out = self.model.act(&x);
+        self.model.swap_runtime(&mut slot.runtime);
         let greedy = mode == ActMode::Eval && self.settings.eval_policy == EvalPolicy::Greedy;
         let actions: Vec<u32> = out
             .probs
             .iter()
-            .map(|p| if greedy { sampling::argmax(p) } else { sampling::sample(p, &mut self.rng) })
+            .map(|p| if greedy { sampling::argmax(p) } else { sampling::sample(p, &mut slot.rng) })
             .collect();
         if self.recording {
             let logp = actions.iter().zip(&out.probs).map(|(&a, p)| p[a as usize].clamp(1e-8, 1.0).ln()).collect();
-            self.rollout.inputs.push(x);
-            self.rollout.actions.push(actions.clone());
-            self.rollout.values.push(out.values);
-            self.rollout.logp.push(logp);
+            slot.rollout.inputs.push(x);
+            slot.rollout.actions.push(actions.clone());
+            slot.rollout.values.push(out.values);
+            slot.rollout.logp.push(logp);
         }
         Ok(actions)
     }
 
-    fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
+    fn observe_env(&mut self, i: usize, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
         if rewards.len() != self.model.layout.n_agents {
             return Err(PluginError::incompatible(format!(
                 "{} rewards for {} agents",
@@ -178,33 +204,105 @@ impl<L: Learner> Controller for ActorCriticAgent<L> {
                 self.model.layout.n_agents
             )));
         }
+        let slot = &mut self.envs[i];
         // The next decision's inputs (fingerprints now carry this step's policies).
-        self.next_inputs = Some(self.model.inputs(next));
-        if self.recording && self.rollout.rewards.len() < self.rollout.actions.len() {
+        self.model.swap_runtime(&mut slot.runtime);
+        slot.next_inputs = Some(self.model.inputs(next));
+        self.model.swap_runtime(&mut slot.runtime);
+        if self.recording && slot.rollout.rewards.len() < slot.rollout.actions.len() {
             let shaped = self.settings.shaping.apply(rewards, &self.model);
             let s = &self.settings;
-            self.rollout.rewards.push(shaped.iter().map(|r| scale_reward(*r, s.reward_norm, s.reward_clip)).collect());
-            self.rollout.dones.push(done);
+            slot.rollout.rewards.push(shaped.iter().map(|r| scale_reward(*r, s.reward_norm, s.reward_clip)).collect());
+            slot.rollout.dones.push(done);
         }
         Ok(())
     }
 
+    fn clear_rollouts(&mut self) {
+        for slot in &mut self.envs {
+            slot.rollout.clear();
+        }
+    }
+}
+
+impl<L: Learner> Controller for ActorCriticAgent<L> {
+    fn start_episode(&mut self, seed: u64) -> Result<(), PluginError> {
+        self.start_episodes(&[seed])
+    }
+
+    fn start_episodes(&mut self, seeds: &[u64]) -> Result<(), PluginError> {
+        self.model.reset_state();
+        self.envs = seeds
+            .iter()
+            .map(|&s| EnvSlot {
+                runtime: self.model.fresh_runtime(),
+                rollout: Rollout::default(),
+                next_inputs: None,
+                rng: ChaCha8Rng::seed_from_u64(s),
+            })
+            .collect();
+        Ok(())
+    }
+
+    fn act(&mut self, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
+        self.act_env(0, obs, mode)
+    }
+
+    fn act_batch(&mut self, obs: &[Observation], mode: ActMode) -> Result<Vec<Vec<u32>>, PluginError> {
+        if obs.len() != self.envs.len() {
+            return Err(PluginError::incompatible(format!(
+                "{} observations for {} environments",
+                obs.len(),
+                self.envs.len()
+            )));
+        }
+        (0..obs.len()).map(|i| self.act_env(i, &obs[i], mode)).collect()
+    }
+
+    fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
+        self.observe_env(0, rewards, next, done)
+    }
+
+    fn observe_batch(&mut self, rewards: &[&[f32]], next: &[Observation], done: bool) -> Result<(), PluginError> {
+        if next.len() != self.envs.len() || rewards.len() != next.len() {
+            return Err(PluginError::incompatible(format!(
+                "{} observations for {} environments",
+                next.len(),
+                self.envs.len()
+            )));
+        }
+        (0..next.len()).try_for_each(|i| self.observe_env(i, rewards[i], &next[i], done))
+    }
+
     fn end_window(&mut self) -> Result<UpdateReport, PluginError> {
-        let complete = self.rollout.rewards.len() == self.rollout.actions.len();
-        if self.frozen || self.rollout.is_empty() || !complete {
-            self.rollout.clear();
+        let complete =
+            self.envs.iter().all(|s| !s.rollout.is_empty() && s.rollout.rewards.len() == s.rollout.actions.len());
+        if self.frozen || !complete {
+            self.clear_rollouts();
             return Ok(UpdateReport::default());
         }
         let n = self.model.layout.n_agents;
-        let ended = self.rollout.dones.last().copied().unwrap_or(false);
-        let bootstrap = match (&self.next_inputs, ended) {
-            (Some(x), false) => self.model.peek_value(x),
-            _ => vec![0.0; n],
+        let mut bootstraps = Vec::with_capacity(self.envs.len());
+        for slot in &mut self.envs {
+            let ended = slot.rollout.dones.last().copied().unwrap_or(false);
+            self.model.swap_runtime(&mut slot.runtime);
+            bootstraps.push(match (&slot.next_inputs, ended) {
+                (Some(x), false) => self.model.peek_value(x),
+                _ => vec![0.0; n],
+            });
+            self.model.swap_runtime(&mut slot.runtime);
+        }
+        let rollouts: Vec<Rollout> = self.envs.iter_mut().map(|s| std::mem::take(&mut s.rollout)).collect();
+        let rng = &mut self.envs[0].rng;
+        let mut report = if rollouts.len() == 1 {
+            self.learner.update(&mut self.model, &rollouts[0], &bootstraps[0], rng)?
+        } else {
+            self.learner.update_batch(&mut self.model, &rollouts, &bootstraps, rng)?
         };
-        let rollout = std::mem::take(&mut self.rollout);
-        let mut report = self.learner.update(&mut self.model, &rollout, &bootstrap, &mut self.rng)?;
         self.updates += 1;
-        let mean_reward = rollout.rewards.iter().flatten().sum::<f32>() / (rollout.len() * n).max(1) as f32;
+        let steps: usize = rollouts.iter().map(Rollout::len).sum();
+        let total: f32 = rollouts.iter().flat_map(|r| r.rewards.iter().flatten()).sum();
+        let mean_reward = total / (steps * n).max(1) as f32;
         report.stats.push(Stat { name: "train/scaled_reward".into(), value: f64::from(mean_reward) });
         Ok(report)
     }
@@ -233,7 +331,7 @@ impl<L: Learner> Controller for ActorCriticAgent<L> {
 
     fn set_frozen(&mut self, frozen: bool) {
         self.frozen = frozen;
-        self.rollout.clear();
+        self.clear_rollouts();
     }
 }
 
@@ -276,6 +374,24 @@ macro_rules! export_actor_critic {
             }
             fn set_frozen(&mut self, frozen: bool) {
                 self.0.set_frozen(frozen)
+            }
+            fn start_episodes(&mut self, seeds: &[u64]) -> Result<(), plugin_api::PluginError> {
+                self.0.start_episodes(seeds)
+            }
+            fn act_batch(
+                &mut self,
+                obs: &[plugin_api::Observation],
+                mode: plugin_api::ActMode,
+            ) -> Result<Vec<Vec<u32>>, plugin_api::PluginError> {
+                self.0.act_batch(obs, mode)
+            }
+            fn observe_batch(
+                &mut self,
+                r: &[&[f32]],
+                next: &[plugin_api::Observation],
+                done: bool,
+            ) -> Result<(), plugin_api::PluginError> {
+                self.0.observe_batch(r, next, done)
             }
         }
 

@@ -61,6 +61,10 @@ pub struct BenchArgs {
     /// With --phases: the estimator backbone plugin.
     #[arg(long, default_value = "cnn")]
     pub estimator: String,
+    /// Run the host's episodes without SUMO's tripinfo device (as training does), to measure
+    /// what it costs.
+    #[arg(long)]
+    pub without_tripinfo: bool,
 }
 
 /// One phase's episode timing (`host bench --phases`).
@@ -343,6 +347,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let net = scenario.net_file.clone();
     let tt = scenario.time_to_teleport;
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
+    env.set_trip_statistics(!args.without_tripinfo);
     let n_groups = env.demand().n_groups();
     if args.group == 0 || args.group > n_groups {
         anyhow::bail!("--group {} is out of range 1..={n_groups}", args.group);

@@ -103,7 +103,12 @@ impl EvalObserver for Logged<'_> {
     }
     fn group(&mut self, g: &GroupResult) {
         self.inner.group(g);
-        let rec = GroupDone { controller: self.label, group: g, rss_mb: crate::memory_mb().map(|m| m.0) };
+        let rec = GroupDone {
+            controller: self.label,
+            group: g,
+            rss_mb: crate::memory_mb().map(|m| m.0),
+            worker_rss_mb: None,
+        };
         if let Err(err) = self.sink.write(&rec) {
             self.error.get_or_insert(err);
         }
@@ -114,7 +119,11 @@ impl EvalObserver for Logged<'_> {
 struct GroupDone<'a> {
     controller: &'a str,
     group: &'a GroupResult,
+    /// Resident memory of this process, and (with workers) the largest of the workers that ran
+    /// the group's rollouts.
     rss_mb: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    worker_rss_mb: Option<f64>,
 }
 impl Record for GroupDone<'_> {
     fn kind(&self) -> &'static str {
@@ -233,12 +242,14 @@ fn in_workers(
     let per_entry = names.len() * rollouts;
     let mut left = vec![rollouts; entries.len() * names.len()];
     let mut finished: Vec<Option<(Vec<SecondRecord>, EpisodeStats)>> = vec![None; tasks.len()];
+    let mut worker_rss = vec![0.0f64; tasks.len()];
     let mut log_error = None;
     let results = pool::run_episodes(&e.workers, e.workers.workers, source, &sources, &tasks, &mut |t, r| {
         for _ in 0..per_episode {
             observer.decision();
         }
         finished[t] = Some((r.seconds.clone(), r.stats.clone()));
+        worker_rss[t] = r.rss_mb;
         let (i, g) = (t / per_entry, (t % per_entry) / rollouts);
         left[i * names.len() + g] -= 1;
         if left[i * names.len() + g] == 0 {
@@ -246,8 +257,13 @@ fn in_workers(
             let group: Vec<_> = finished[first..first + rollouts].iter().flatten().cloned().collect();
             let result = aggregate(g + 1, &names[g], g >= n_train, &group);
             observer.group(&result);
-            let rec =
-                GroupDone { controller: &entries[i].label, group: &result, rss_mb: crate::memory_mb().map(|m| m.0) };
+            let rss = worker_rss[first..first + rollouts].iter().copied().fold(f64::NAN, f64::max);
+            let rec = GroupDone {
+                controller: &entries[i].label,
+                group: &result,
+                rss_mb: crate::memory_mb().map(|m| m.0),
+                worker_rss_mb: Some(rss),
+            };
             if let Err(err) = sink.write(&rec) {
                 log_error.get_or_insert(err);
             }

@@ -173,3 +173,34 @@ fn bad_actions_are_errors_and_the_episode_goes_on() {
     env.finish().unwrap();
     assert!(matches!(env.step(&[0; 25]), Err(host::env::EnvError::NotRunning)));
 }
+
+/// The per-second mean speed comes from the lanes: Σ (lane mean speed × lane vehicles) / Σ lane
+/// vehicles over every lane of the network, junction lanes included, and the halted count from
+/// the lanes' halting numbers. On a real episode that gridlocks (one phase held for an hour, so
+/// vehicles queue, wait on junctions and teleport), it equals the mean and the halted count over
+/// every vehicle, second by second.
+#[test]
+fn the_mean_speed_read_from_the_lanes_equals_the_mean_over_vehicles() {
+    let mut scenario = host::scenario::load("grid5x5", None).expect("grid builds");
+    scenario.time_to_teleport = 60.0;
+    let mut env = TrafficEnv::new(scenario).expect("environment");
+    env.audit_speeds(true);
+    env.reset(11).unwrap();
+    let actions = vec![0u32; 25];
+    for w in 0..6 {
+        let t0 = env.time().unwrap();
+        let uniform = env.demand().n_groups() - 2;
+        env.insert(&sample_window(&env.demand().rates[uniform], t0, WINDOW_S, 100 + w)).unwrap();
+        for _ in 0..120 {
+            env.step(&actions).unwrap();
+        }
+    }
+    let a = env.speed_audit().unwrap().clone();
+    assert_eq!(a.seconds, 3600);
+    assert_eq!(a.count_mismatches, 0, "{a:?}");
+    assert!(a.max_mean_diff < 1e-6, "{a:?}");
+    assert!(a.seconds_with_junction_vehicles > 1000, "the check covered vehicles on junctions: {a:?}");
+    assert!(a.seconds_with_teleports > 0, "the check covered teleporting vehicles: {a:?}");
+    let last = env.seconds().last().copied().unwrap();
+    assert!(last.teleports > 0 && last.halted > 100, "a gridlocked hour: {last:?}");
+}

@@ -96,6 +96,7 @@ int drm_step_counts(int* out) {
         out[3] = libsumo::Simulation::getLoadedNumber();
         out[4] = libsumo::Simulation::getMinExpectedNumber();
         out[5] = static_cast<int>(libsumo::Simulation::getPendingVehicles().size());
+        out[6] = libsumo::Simulation::getEndingTeleportNumber();
     });
 }
 
@@ -247,6 +248,28 @@ int drm_lane_set_traffic(size_t handle, float* vehicles, float* speed) {
             vehicles[i] = static_cast<float>(libsumo::Lane::getLastStepVehicleNumber((*lanes)[i]));
             speed[i] = static_cast<float>(libsumo::Lane::getLastStepMeanSpeed((*lanes)[i]));
         }
+    });
+}
+
+// Over the lanes of a set (every lane of the network, internal ones included): the sum of the
+// vehicles' speeds as Σ (lane mean speed × lane vehicle count), their number and how many halt
+// (speed < 0.1 m/s, SUMO's halting threshold). Equal to the per-vehicle sums as long as every
+// vehicle in the network is on exactly one lane; tests/tests/env_grid.rs checks it.
+int drm_lane_set_speed_sum(size_t handle, double* sum, int* count, int* halted) {
+    return guarded([&] {
+        const auto* lanes = lane_set(handle);
+        double s = 0;
+        int n = 0, h = 0;
+        for (const std::string& lane : *lanes) {
+            const int k = libsumo::Lane::getLastStepVehicleNumber(lane);
+            if (k == 0) continue;
+            s += libsumo::Lane::getLastStepMeanSpeed(lane) * k;
+            n += k;
+            h += libsumo::Lane::getLastStepHaltingNumber(lane);
+        }
+        *sum = s;
+        *count = n;
+        *halted = h;
     });
 }
 

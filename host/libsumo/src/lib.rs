@@ -137,6 +137,8 @@ pub struct StepCounts {
     pub min_expected: u32,
     /// Vehicles whose departure time has passed but that SUMO could not insert yet.
     pub pending: u32,
+    /// Teleports that ended in the last step (the vehicle is back on a lane).
+    pub teleports_ended: u32,
 }
 
 /// One controlled link of a traffic light: incoming lane, internal lane, outgoing lane.
@@ -286,8 +288,8 @@ impl Simulation {
     }
 
     pub fn step_counts(&self) -> Result<StepCounts> {
-        let mut v = [0 as c_int; 6];
-        // SAFETY: the shim writes exactly six ints.
+        let mut v = [0 as c_int; 7];
+        // SAFETY: the shim writes exactly seven ints.
         check(unsafe { ffi::drm_step_counts(v.as_mut_ptr()) })?;
         let u = |x: c_int| x.max(0) as u32;
         Ok(StepCounts {
@@ -297,6 +299,7 @@ impl Simulation {
             loaded: u(v[3]),
             min_expected: u(v[4]),
             pending: u(v[5]),
+            teleports_ended: u(v[6]),
         })
     }
 
@@ -503,6 +506,23 @@ impl Simulation {
         }
         // SAFETY: both buffers have exactly `set.len` floats.
         check(unsafe { ffi::drm_lane_set_traffic(set.handle, vehicles.as_mut_ptr(), speed.as_mut_ptr()) })
+    }
+
+    /// Mean speed, number and halted count of the vehicles on the lanes of `set`, from the lanes'
+    /// mean speeds and vehicle counts (one call per lane instead of one per vehicle). Over every
+    /// lane of the network it equals [`Simulation::vehicle_speeds`] while every vehicle is on
+    /// exactly one lane.
+    pub fn lane_speeds(&self, set: &LaneSet) -> Result<VehicleSpeeds> {
+        self.own(set)?;
+        let (mut sum, mut n, mut halted) = (0.0, 0 as c_int, 0 as c_int);
+        // SAFETY: writes one double and two ints.
+        check(unsafe { ffi::drm_lane_set_speed_sum(set.handle, &mut sum, &mut n, &mut halted) })?;
+        let count = n.max(0) as usize;
+        Ok(VehicleSpeeds {
+            mean: if count == 0 { 0.0 } else { sum / count as f64 },
+            count,
+            halted: halted.max(0) as usize,
+        })
     }
 
     /// Per lane of the set, over vehicles within `zone[i]` metres of the stop line: their number,

@@ -51,6 +51,7 @@ pub fn scenario_source(s: &ScenarioArgs) -> Result<ScenarioSource> {
         network: s.network.clone().unwrap_or_else(|| DEFAULT_NETWORK.into()),
         demand_dir: s.demand_dir.clone(),
         env_text: host::scenario::read_env_config(s.env_config.as_deref())?,
+        trip_statistics: true,
     })
 }
 

@@ -100,6 +100,7 @@ impl TrafficEnv {
             in_lanes.extend(ins);
             out_lanes.extend(outs);
         }
+        let all_lanes = sim.lane_ids().doing(|| "listing the network's lanes".into())?;
         let mut zones = Vec::with_capacity(in_lanes.len());
         let mut lane_km = Vec::with_capacity(in_lanes.len());
         for lane in &in_lanes {
@@ -192,6 +193,9 @@ impl TrafficEnv {
             stats: EpisodeStats::default(),
             trace_agent: None,
             trace: Vec::new(),
+            all_lanes,
+            audit: None,
+            trip_statistics: true,
         })
     }
 }

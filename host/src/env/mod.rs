@@ -150,9 +150,28 @@ struct Running {
     out_halting: Vec<i32>,
     lane_vehicles: Vec<f32>,
     lane_speed: Vec<f32>,
+    /// Every lane of the network, internal ones included: the per-second mean speed is read
+    /// from their means and counts.
+    all_set: LaneSet,
     prev: Vec<u32>,
     vehicle_counter: u64,
     window: WindowAccumulator,
+}
+
+/// What [`TrafficEnv::audit_speeds`] found: the per-second mean speed and halted count from the
+/// lanes against the same from every vehicle, over the seconds audited.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SpeedAudit {
+    pub seconds: u64,
+    /// Seconds whose vehicle or halted counts differ.
+    pub count_mismatches: u64,
+    /// Largest difference of the mean speeds, m/s.
+    pub max_mean_diff: f64,
+    /// Seconds with vehicles on internal (junction) lanes, and with vehicles teleporting.
+    pub seconds_with_junction_vehicles: u64,
+    pub seconds_with_teleports: u64,
+    /// Vehicles teleporting now (started minus ended teleports).
+    pub teleporting: i64,
 }
 
 /// A scenario turned into an environment. Create once; `reset` starts each episode.
@@ -178,6 +197,12 @@ pub struct TrafficEnv {
     /// Agent whose signal state is recorded every second (debugging, tests).
     trace_agent: Option<usize>,
     trace: Vec<String>,
+    /// Every lane of the network (internal ones included), and which are internal.
+    all_lanes: Vec<String>,
+    /// Checks the per-second mean speed against the per-vehicle one (tests).
+    audit: Option<SpeedAudit>,
+    /// Whether SUMO's tripinfo device records every trip (travel time and delay at `finish`).
+    trip_statistics: bool,
 }
 
 /// Names of the per-lane features, in storage order, for a scenario.
@@ -230,6 +255,24 @@ impl TrafficEnv {
         self.trace.clear();
     }
 
+    /// Whether episodes from the next `reset` record trip statistics (mean travel time and
+    /// delay in [`EpisodeStats`]; NaN without). On by default; training, which reports neither,
+    /// turns it off.
+    pub fn set_trip_statistics(&mut self, on: bool) {
+        self.trip_statistics = on;
+    }
+
+    /// Starts (or stops) checking, every second, the mean speed and halted count read from the
+    /// lanes against the same read from every vehicle (slow: for tests).
+    pub fn audit_speeds(&mut self, on: bool) {
+        self.audit = on.then(SpeedAudit::default);
+    }
+
+    /// What the audit found so far.
+    pub fn speed_audit(&self) -> Option<&SpeedAudit> {
+        self.audit.as_ref()
+    }
+
     /// The recorded signal states, one per simulated second of the current episode.
     pub fn signal_trace(&self) -> &[String] {
         &self.trace
@@ -279,14 +322,16 @@ impl TrafficEnv {
             self.scenario.time_to_teleport.to_string(),
             "--waiting-time-memory".into(),
             self.scenario.observation.wait_memory_s.to_string(),
-            "--device.tripinfo.probability".into(),
-            "1".into(),
         ]);
+        if self.trip_statistics {
+            args.extend(["--device.tripinfo.probability".into(), "1".into()]);
+        }
         let mut sim = Simulation::load(&args).doing(|| format!("loading {}", self.scenario.net_file.display()))?;
         sim.define_vehicle_type(&vehicle_type(&self.scenario.vehicle_type))
             .doing(|| "defining the vehicle type".into())?;
         let in_set = sim.register_lanes(&self.in_lanes).doing(|| "registering incoming lanes".into())?;
         let out_set = sim.register_lanes(&self.out_lanes).doing(|| "registering outgoing lanes".into())?;
+        let all_set = sim.register_lanes(&self.all_lanes).doing(|| "registering the network's lanes".into())?;
         for a in &self.agents {
             sim.set_tls_state(&a.id, &a.phases[0]).doing(|| format!("setting the phase of {}", a.id))?;
         }
@@ -300,6 +345,7 @@ impl TrafficEnv {
             out_halting: vec![0; self.out_lanes.len()],
             lane_vehicles: vec![0.0; self.in_lanes.len()],
             lane_speed: vec![0.0; self.in_lanes.len()],
+            all_set,
             prev: vec![0; self.agents.len()],
             vehicle_counter: 0,
             window: WindowAccumulator::new(self.agents.len()),
@@ -307,6 +353,9 @@ impl TrafficEnv {
         self.seconds.clear();
         self.trace.clear();
         self.stats = EpisodeStats::default();
+        if let Some(a) = self.audit.as_mut() {
+            a.teleporting = 0;
+        }
         let (obs, _) = self.observe()?;
         Ok(obs)
     }
@@ -402,8 +451,29 @@ impl TrafficEnv {
         run.sim.step().doing(|| "advancing the simulation".into())?;
         run.sim.read_halting(&run.in_set, &mut run.in_halting).doing(|| "reading lane queues".into())?;
         let queue: i32 = run.in_halting.iter().zip(&self.first_occurrence).filter(|(_, f)| **f).map(|(h, _)| *h).sum();
-        let v = run.sim.vehicle_speeds().doing(|| "reading vehicle speeds".into())?;
+        let v = run.sim.lane_speeds(&run.all_set).doing(|| "reading lane speeds".into())?;
         let c = run.sim.step_counts().doing(|| "reading step counters".into())?;
+        if let Some(a) = self.audit.as_mut() {
+            let w = run.sim.vehicle_speeds().doing(|| "reading vehicle speeds".into())?;
+            a.seconds += 1;
+            if w.count != v.count || w.halted != v.halted {
+                a.count_mismatches += 1;
+            }
+            a.max_mean_diff = a.max_mean_diff.max((w.mean - v.mean).abs());
+            let on_junctions: u32 = self
+                .all_lanes
+                .iter()
+                .filter(|l| l.starts_with(':'))
+                .map(|l| run.sim.lane_vehicle_count(l).unwrap_or(0))
+                .sum();
+            if on_junctions > 0 {
+                a.seconds_with_junction_vehicles += 1;
+            }
+            a.teleporting = (a.teleporting + i64::from(c.teleports_started)) - i64::from(c.teleports_ended);
+            if a.teleporting > 0 || c.teleports_started > 0 {
+                a.seconds_with_teleports += 1;
+            }
+        }
         run.window.waiting += (v.halted + c.pending as usize) as f64;
         run.window.seconds += 1;
         let last = self.seconds.last().copied().unwrap_or_default();

@@ -121,7 +121,10 @@ pub fn run_phase(
         network: if spec.network_source.is_empty() { spec.network.clone() } else { spec.network_source.clone() },
         demand_dir: (!spec.demand_dir.is_empty()).then(|| spec.demand_dir.clone().into()),
         env_text: spec.env_config.clone(),
+        trip_statistics: false,
     };
+    // Training reports no travel times: SUMO's tripinfo device stays off.
+    env.set_trip_statistics(false);
     let mut envs = Envs::new(env, n as usize, &source, workers).context("starting the environments' workers")?;
 
     let mut first = start;

@@ -30,8 +30,9 @@ pub struct EpisodeResult {
     pub seconds: Vec<SecondRecord>,
     pub stats: EpisodeStats,
     pub controller_s: f64,
-    /// Wall seconds the episode took in its worker.
+    /// Wall seconds the episode took in its worker, and the worker's resident memory after it.
     pub wall_s: f64,
+    pub rss_mb: f64,
 }
 
 /// Runs `tasks` on `workers` processes; `done(i, result)` is called as each finishes (in any
@@ -110,8 +111,8 @@ pub fn run_episodes(
         let (slot, answer) = fleet.next_answer()?;
         let Some(t) = running[slot].take() else { bail!("worker {slot} answered without a request") };
         match answer {
-            Ok(Response::Episode { seconds, stats, controller_s, wall_s }) => {
-                let r = EpisodeResult { seconds, stats, controller_s, wall_s };
+            Ok(Response::Episode { seconds, stats, controller_s, wall_s, rss_mb }) => {
+                let r = EpisodeResult { seconds, stats, controller_s, wall_s, rss_mb };
                 done(t, &r);
                 results[t] = Some(r);
                 finished += 1;

@@ -25,6 +25,8 @@ pub struct ScenarioSource {
     pub demand_dir: Option<PathBuf>,
     /// The environment config's text (empty: none).
     pub env_text: String,
+    /// Whether episodes record trip statistics (evaluation does; training need not).
+    pub trip_statistics: bool,
 }
 
 /// A controller for evaluation episodes, built in the worker as the leader would build it.
@@ -161,11 +163,13 @@ pub enum Response {
         stats: EpisodeStats,
         seconds: Vec<SecondRecord>,
     },
+    /// `rss_mb`: the worker's resident memory after the episode.
     Episode {
         seconds: Vec<SecondRecord>,
         stats: EpisodeStats,
         controller_s: f64,
         wall_s: f64,
+        rss_mb: f64,
     },
     /// The request failed in a way a rerun would repeat (a SUMO error, a plugin error).
     Failed {

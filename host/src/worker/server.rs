@@ -76,7 +76,9 @@ impl Worker {
             Request::Hello { .. } => bail!("Hello twice"),
             Request::Open(s) => {
                 let scenario = crate::scenario::load_text(&s.network, s.demand_dir.as_deref(), &s.env_text, "")?;
-                self.env = Some(TrafficEnv::new(scenario).context("preparing the environment")?);
+                let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
+                env.set_trip_statistics(s.trip_statistics);
+                self.env = Some(env);
                 Response::Done
             }
             Request::Controller { id, source } => {
@@ -102,6 +104,7 @@ impl Worker {
                     stats: out.stats,
                     controller_s: out.controller_s,
                     wall_s: started.elapsed().as_secs_f64(),
+                    rss_mb: crate::memory_mb().map_or(f64::NAN, |m| m.0),
                 }
             }
             Request::Reset { sumo_seed } => Response::Observation(ObsData::from(&self.env()?.reset(sumo_seed)?)),

@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# The parallel-runtime benchmarks of docs/benchmarks.md, in one command:
+#   1. evaluation throughput: a 12-group eval (1 rollout x 3600 s, fixed-time) with --workers 1
+#      and 2, alternating, and whether the report bytes are identical;
+#   2. the host against bare sumo per group (host bench), with and without SUMO's tripinfo device;
+#   3. Phase I training: episodes per hour for --envs 1, 2, 4 for each learner (4 episodes each);
+#   4. worker memory over 108 evaluation episodes (12 groups x 9 rollouts x 600 s).
+# Usage: scripts/bench-parallel.sh [OUT_DIR]   (default ~/.cache/drmarl/bench-parallel)
+# Prints tab-separated results; everything it ran stays in OUT_DIR.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+H="${DRMARL_HOST:-$PWD/target/release/host}"
+OUT="${1:-$HOME/.cache/drmarl/bench-parallel}"
+mkdir -p "$OUT"
+secs() { local t0 t1; t0=$(date +%s.%N); "$@" >/dev/null 2>>"$OUT/stderr.log"; t1=$(date +%s.%N); echo "$t1 - $t0" | bc; }
+
+echo "## evaluation throughput (12 groups x 1 x 3600 s, fixed-time)"
+for rep in 1 2 3; do
+  for w in 1 2; do
+    rm -rf "$OUT/eval-w$w"
+    s=$(secs "$H" eval --plugin fixed-time --rollouts 1 --horizon 3600 --workers $w --out "$OUT/eval-w$w")
+    echo -e "eval\tworkers=$w\trep=$rep\t$s"
+  done
+  for f in report.json groups.csv timeseries.csv; do
+    cmp -s "$OUT/eval-w1/$f" "$OUT/eval-w2/$f" && echo -e "identical\t$f" || echo -e "DIFFERENT\t$f"
+  done
+done
+
+echo "## host vs bare sumo per group (3600 s, fixed-time)"
+for g in $(seq 1 12); do
+  for trip in with without; do
+    flag=""; [ $trip = without ] && flag="--without-tripinfo"
+    "$H" bench --group $g --repeat 3 --memory-episodes 0 $flag --out "$OUT/bench-$g-$trip" >/dev/null 2>>"$OUT/stderr.log"
+    python3 -c "import json,sys; b=json.load(open('$OUT/bench-$g-$trip/bench.json')); print('bench\tgroup=$g\ttripinfo=$trip\thost=%.3f\tsumo=%.3f\tratio=%.3f' % (b['host_median_s'], b['sumo_median_s'], b['ratio']))"
+  done
+done
+
+echo "## Phase I: 4 episodes of 6600 s per learner and --envs"
+for p in ppo ia2c ma2c iql-lr; do
+  for n in 1 2 4; do
+    rm -rf "$OUT/train-$p-$n"
+    s=$(secs "$H" train --plugin $p --episodes 4 --envs $n --checkpoint-every 100 --out "$OUT/train-$p-$n")
+    ctl=$(python3 -c "import csv; r=list(csv.DictReader(open('$OUT/train-$p-$n/curve.csv'))); print('%.2f' % sum(float(x['controller_s']) for x in r))")
+    q=$(python3 -c "import csv; r=list(csv.DictReader(open('$OUT/train-$p-$n/curve.csv'))); print('%.1f' % (sum(float(x['mean_queue']) for x in r)/len(r)))")
+    echo -e "train\t$p\tenvs=$n\twall=$s\tcontroller_s=$ctl\tmean_queue=$q\tepisodes_per_hour=$(echo "4 * 3600 / $s" | bc -l | cut -c1-6)"
+  done
+done
+
+echo "## worker memory over 108 episodes (max-pressure, 2 workers)"
+rm -rf "$OUT/mem"
+"$H" eval --plugin max-pressure --rollouts 9 --horizon 600 --workers 2 --out "$OUT/mem" >/dev/null 2>>"$OUT/stderr.log"
+python3 -c "
+import json
+rows=[json.loads(l) for l in open('$OUT/mem/events.jsonl')]
+g=[r['data'] for r in rows if r['kind']=='group']
+print('memory\tleader_mb\t' + ' '.join('%.0f' % x['rss_mb'] for x in g))
+print('memory\tworker_mb\t' + ' '.join('%.0f' % x['worker_rss_mb'] for x in g))
+"

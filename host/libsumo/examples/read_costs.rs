@@ -7,8 +7,14 @@
 use libsumo::{Simulation, SumoError, WaitKind, ZoneReading};
 use std::time::Instant;
 
-const VARIANTS: [&str; 5] =
-    ["step only", "+ lane halting", "+ mean vehicle speed", "+ step counters", "+ zone read every 5 s"];
+const VARIANTS: [&str; 6] = [
+    "step only",
+    "+ lane halting",
+    "+ mean speed, per vehicle",
+    "+ mean speed, from lanes",
+    "+ step counters",
+    "+ zone read every 5 s",
+];
 
 fn run(args: &[String], level: usize) -> Result<f64, SumoError> {
     let t = Instant::now();
@@ -22,6 +28,8 @@ fn run(args: &[String], level: usize) -> Result<f64, SumoError> {
         }
     }
     let set = sim.register_lanes(&lanes)?;
+    let all = sim.lane_ids()?;
+    let all_set = sim.register_lanes(&all)?;
     let mut halting = vec![0i32; lanes.len()];
     let zone = vec![50.0; lanes.len()];
     let mut reading = ZoneReading::with_len(lanes.len());
@@ -32,13 +40,18 @@ fn run(args: &[String], level: usize) -> Result<f64, SumoError> {
             sim.read_halting(&set, &mut halting)?;
             sink += f64::from(halting[0]);
         }
-        if level >= 2 {
+        // Level 2 reads the mean speed per vehicle; from level 3 on, from the lanes instead
+        // (what the host does).
+        if level == 2 {
             sink += sim.mean_vehicle_speed()?.0;
         }
         if level >= 3 {
+            sink += sim.lane_speeds(&all_set)?.mean;
+        }
+        if level >= 4 {
             sink += f64::from(sim.step_counts()?.arrived);
         }
-        if level >= 4 && second % 5 == 4 {
+        if level >= 5 && second % 5 == 4 {
             sim.read_zone(&set, &zone, 0.1, WaitKind::Accumulated, &mut reading)?;
         }
     }

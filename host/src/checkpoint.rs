@@ -7,6 +7,9 @@
 //! ```
 //! A checkpoint is written into a temporary folder and renamed, then `latest` is replaced
 //! atomically, so an interruption at any moment leaves the previous checkpoint usable.
+//! `state.json` records the SHA-256 of every other file of the folder; loading verifies them,
+//! so a damaged file is an error, not silently different parameters. (Checkpoints of earlier
+//! releases have no checksums and load unverified.)
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -25,6 +28,28 @@ pub struct CheckpointState {
     pub episode: u64,
     /// Decisions completed.
     pub steps: u64,
+    /// SHA-256 (hex) of every other file of the checkpoint folder, by file name.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub files: std::collections::BTreeMap<String, String>,
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Checks every file `state.json` lists against its recorded checksum.
+pub fn verify(dir: &Path) -> Result<()> {
+    let state = read_state(dir)?;
+    for (name, want) in &state.files {
+        let p = dir.join(name);
+        let bytes = std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
+        let got = sha256_hex(&bytes);
+        if &got != want {
+            bail!("{} is damaged: its SHA-256 is {got}, the checkpoint recorded {want}", p.display());
+        }
+    }
+    Ok(())
 }
 
 /// Writes `text` through a temporary file and a rename.
@@ -44,11 +69,28 @@ pub fn save(
     let root = dir.join("checkpoints");
     std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
     let name = format!("ep{:06}", state.episode);
+    // Temporary folders an interrupted run left behind (one writer per run folder at a time).
+    for e in std::fs::read_dir(&root)?.flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        if n.starts_with(".ep") && n.contains(".tmp") {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
     let tmp = root.join(format!(".{name}.tmp{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     write(&tmp)?;
-    write_text(&tmp.join("state.json"), &serde_json::to_string_pretty(state)?)?;
+    let mut state = state.clone();
+    state.files.clear();
+    let mut names: Vec<PathBuf> =
+        std::fs::read_dir(&tmp)?.flatten().map(|e| e.path()).filter(|p| p.is_file()).collect();
+    names.sort();
+    for p in names {
+        let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let bytes = std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
+        state.files.insert(name, sha256_hex(&bytes));
+    }
+    write_text(&tmp.join("state.json"), &serde_json::to_string_pretty(&state)?)?;
     let final_dir = root.join(&name);
     let _ = std::fs::remove_dir_all(&final_dir);
     std::fs::rename(&tmp, &final_dir).with_context(|| format!("moving the checkpoint into {}", final_dir.display()))?;
@@ -72,11 +114,21 @@ pub fn write_controller(tmp: &Path, controller: &Controller) -> Result<()> {
     networks::write_atomic(&tmp.join("controller.bin"), &bytes).context("writing controller.bin")
 }
 
+/// Whether `name` is a checkpoint folder's name, `ep` and six digits (so `latest` cannot point
+/// outside `checkpoints/`).
+fn is_checkpoint_name(name: &str) -> bool {
+    name.len() == 8 && name.starts_with("ep") && name[2..].bytes().all(|b| b.is_ascii_digit())
+}
+
 /// The newest checkpoint folder of a run folder, if any (`checkpoints/latest`).
 pub fn latest(dir: &Path) -> Option<PathBuf> {
     let name = std::fs::read_to_string(dir.join("checkpoints/latest")).ok()?;
-    let d = dir.join("checkpoints").join(name.trim());
-    d.join("state.json").exists().then_some(d)
+    let name = name.trim();
+    if !is_checkpoint_name(name) {
+        return None;
+    }
+    let d = dir.join("checkpoints").join(name);
+    d.join("state.json").is_file().then_some(d)
 }
 
 /// Resolves a controller checkpoint: a run folder (its `checkpoints/latest`) or one checkpoint.
@@ -91,7 +143,11 @@ pub fn resolve(path: &Path) -> Result<PathBuf> {
             path.display()
         )
     })?;
-    let dir = path.join("checkpoints").join(name.trim());
+    let name = name.trim();
+    if !is_checkpoint_name(name) {
+        bail!("{} names {name:?}, which is not a checkpoint (epNNNNNN)", latest.display());
+    }
+    let dir = path.join("checkpoints").join(name);
     if !dir.join("controller.bin").exists() {
         bail!("{} names {}, which has no controller.bin", latest.display(), dir.display());
     }
@@ -105,8 +161,10 @@ pub fn read_state(dir: &Path) -> Result<CheckpointState> {
     serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))
 }
 
-/// Loads a checkpoint into `controller`, after checking it belongs to this plugin and network.
+/// Loads a checkpoint into `controller`, after checking it belongs to this plugin and network
+/// and that its files are intact.
 pub fn load_into(controller: &mut Controller, dir: &Path, network: &str) -> Result<CheckpointState> {
+    verify(dir)?;
     let state = read_state(dir)?;
     if state.plugin != controller.name() {
         bail!("checkpoint {} is of plugin `{}`, not `{}`", dir.display(), state.plugin, controller.name());

@@ -53,7 +53,7 @@ pub fn eval_plan(master: u64, group: usize, rollout: u32, budget: EvalBudget) ->
 }
 
 /// Mean, min and max over rollouts at one second.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize, PartialEq)]
 pub struct SeriesPoint {
     pub t: u32,
     pub queue_mean: f64,
@@ -64,7 +64,7 @@ pub struct SeriesPoint {
     pub speed_max: f64,
 }
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct GroupResult {
     /// 1-based, the paper's numbering.
     pub index: usize,
@@ -187,21 +187,29 @@ pub fn evaluate(
     budget: EvalBudget,
     observer: &mut dyn EvalObserver,
 ) -> Result<Vec<GroupResult>, RunError> {
+    let n = env.scenario().evaluation_groups().count();
+    (0..n).map(|g| evaluate_group(env, controller, master, budget, g, observer)).collect()
+}
+
+/// Evaluates `controller` on evaluation group `g` (0-based) of `env`: its rollouts, aggregated.
+pub fn evaluate_group(
+    env: &mut TrafficEnv,
+    controller: &mut Controller,
+    master: u64,
+    budget: EvalBudget,
+    g: usize,
+    observer: &mut dyn EvalObserver,
+) -> Result<GroupResult, RunError> {
     let n_train = env.scenario().training_groups.len();
-    let names: Vec<String> = env.scenario().evaluation_groups().map(|g| g.name.clone()).collect();
-    let mut results = Vec::new();
-    for (g, name) in names.iter().enumerate() {
-        let mut rollouts = Vec::new();
-        for r in 0..budget.rollouts {
-            let out = run_episode(env, controller, &eval_plan(master, g, r, budget), || observer.decision())?;
-            let horizon = budget.horizon_s as usize;
-            let mut seconds = out.seconds;
-            seconds.truncate(horizon);
-            rollouts.push((seconds, out.stats));
-        }
-        let result = aggregate(g + 1, name, g >= n_train, &rollouts);
-        observer.group(&result);
-        results.push(result);
+    let name = env.scenario().evaluation_groups().nth(g).map(|x| x.name.clone()).unwrap_or_default();
+    let mut rollouts = Vec::new();
+    for r in 0..budget.rollouts {
+        let out = run_episode(env, controller, &eval_plan(master, g, r, budget), || observer.decision())?;
+        let mut seconds = out.seconds;
+        seconds.truncate(budget.horizon_s as usize);
+        rollouts.push((seconds, out.stats));
     }
-    Ok(results)
+    let result = aggregate(g + 1, &name, g >= n_train, &rollouts);
+    observer.group(&result);
+    Ok(result)
 }

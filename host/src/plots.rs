@@ -454,6 +454,7 @@ mod tests {
             groups: (1..=3).map(|i| GroupInfo { index: i, name: format!("G{i}"), unseen: i == 3 }).collect(),
             unroutable_pairs: Vec::new(),
             controllers: vec![a, b],
+            failed: Vec::new(),
             estimator: None,
             figures: Vec::new(),
             figures_note: None,

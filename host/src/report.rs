@@ -70,6 +70,9 @@ pub struct Report {
     /// Demand pairs SUMO could not route, skipped at insertion (origin, destination).
     pub unroutable_pairs: Vec<(String, String)>,
     pub controllers: Vec<ControllerReport>,
+    /// Controllers whose evaluation failed (not in the tables).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub failed: Vec<FailedController>,
     /// What the CB-WCE learnt (runs with Phases II and III).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub estimator: Option<EstimatorSection>,
@@ -77,6 +80,14 @@ pub struct Report {
     pub figures: Vec<Figure>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub figures_note: Option<String>,
+}
+
+/// A controller whose evaluation did not finish, and why.
+#[derive(Debug, Clone, Serialize)]
+pub struct FailedController {
+    pub label: String,
+    pub plugin: PluginInfo,
+    pub error: String,
 }
 
 /// The estimator's learned weights per group at the end of a phase.
@@ -116,6 +127,9 @@ impl Report {
             "Master seed {}, budget `{}`: {} rollout(s) x {} s per group; identical seeds for every controller.\n",
             self.seed, self.budget_name, self.budget.rollouts, self.budget.horizon_s
         );
+        for f in &self.failed {
+            let _ = writeln!(s, "**`{}` failed and is not in the tables:** {}\n", f.label, f.error);
+        }
         let _ = writeln!(s, "Queue = halting vehicles on all controlled incoming lanes (mean over seconds and rollouts); speed = mean speed of vehicles in the network (m/s). * = unseen group.\n");
         let mut header = String::from("| group |");
         let mut rule = String::from("|---|");

@@ -5,6 +5,13 @@ use std::path::Path;
 
 use crate::NetworkError;
 
+/// The largest rate one pair may have (veh/h): several times what a lane can carry, so a real
+/// demand file never meets it, while a typo (1e12) is refused before anything is allocated.
+pub const MAX_PAIR_VEH_PER_HOUR: f64 = 20_000.0;
+/// The largest total rate of a group (veh/h): a window of 600 s then samples at most about
+/// 170 000 vehicles.
+pub const MAX_GROUP_VEH_PER_HOUR: f64 = 1_000_000.0;
+
 /// One origin–destination pair and its rate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OdRate {
@@ -41,15 +48,33 @@ impl DemandGroup {
                 format!("header is {:?}, expected {}", headers.iter().collect::<Vec<_>>(), expected.join(",")),
             ));
         }
-        let mut pairs = Vec::new();
+        let mut pairs: Vec<OdRate> = Vec::new();
+        let mut seen: std::collections::HashMap<(String, String), u64> = std::collections::HashMap::new();
+        let mut total = 0.0;
         for record in reader.deserialize::<OdRate>() {
             let line = pairs.len() as u64 + 2;
             let od = record.map_err(|e| bad(line, e.to_string()))?;
             if !od.veh_per_hour.is_finite() || od.veh_per_hour < 0.0 {
                 return Err(bad(line, format!("rate {} is not a finite non-negative number", od.veh_per_hour)));
             }
+            if od.veh_per_hour > MAX_PAIR_VEH_PER_HOUR {
+                return Err(bad(
+                    line,
+                    format!(
+                        "rate {} veh/h is above the limit of {MAX_PAIR_VEH_PER_HOUR} for one pair",
+                        od.veh_per_hour
+                    ),
+                ));
+            }
             if od.origin.is_empty() || od.dest.is_empty() {
                 return Err(bad(line, "empty edge id".into()));
+            }
+            if let Some(first) = seen.insert((od.origin.clone(), od.dest.clone()), line) {
+                return Err(bad(line, format!("pair {} -> {} is already on line {first}", od.origin, od.dest)));
+            }
+            total += od.veh_per_hour;
+            if total > MAX_GROUP_VEH_PER_HOUR {
+                return Err(bad(line, format!("the group's rates add up past {MAX_GROUP_VEH_PER_HOUR} veh/h")));
             }
             pairs.push(od);
         }

@@ -194,8 +194,12 @@ impl Scenario {
         if positive.iter().any(|v| bad(*v)) || o.zone_m.is_some_and(bad) {
             return Err("norms, clips, halt_speed, wait_memory_s and zone_m must be positive".into());
         }
-        if cfg.reward.wait_coef.is_nan() || cfg.reward.wait_coef < 0.0 || cfg.reward.queue_cap.is_some_and(bad) {
-            return Err("reward.wait_coef must be >= 0 and reward.queue_cap positive".into());
+        let r = &cfg.reward;
+        if !r.wait_coef.is_finite() || r.wait_coef < 0.0 {
+            return Err(format!("reward.wait_coef = {} must be a finite number >= 0", r.wait_coef));
+        }
+        if r.queue_cap.is_some_and(bad) {
+            return Err("reward.queue_cap must be a positive finite number".into());
         }
         self.observation = cfg.observation;
         self.reward = cfg.reward;
@@ -319,5 +323,7 @@ mod tests {
         assert!(s.apply_env_config("[reward]\nwait_coefficient = 1.0\n").unwrap_err().contains("wait_coefficient"));
         assert!(s.apply_env_config("[observation]\nwave_norm = -1.0\n").is_err());
         assert!(s.apply_env_config("[observation]\nwait_kind = \"sometimes\"\n").is_err());
+        assert!(s.apply_env_config("[reward]\nwait_coef = inf\n").unwrap_err().contains("wait_coef = inf"));
+        assert!(s.apply_env_config("[observation]\nwave_norm = nan\n").is_err());
     }
 }

@@ -215,6 +215,45 @@ pub struct Simulation {
     _not_send: PhantomData<*const ()>,
 }
 
+/// File descriptor 2 pointed at a temporary file for a while.
+struct StderrCapture {
+    saved: c_int,
+    path: std::path::PathBuf,
+}
+
+impl StderrCapture {
+    fn start(generation: u64) -> Option<StderrCapture> {
+        use std::os::fd::AsRawFd;
+        let path = std::env::temp_dir().join(format!("drmarl-sumo-{}-{generation}.stderr", std::process::id()));
+        let file = std::fs::File::create(&path).ok()?;
+        // SAFETY: duplicating and replacing this process's own descriptor 2; `file` stays open
+        // until dup2 has made fd 2 a second handle on it.
+        unsafe {
+            let saved = libc::dup(2);
+            if saved < 0 {
+                return None;
+            }
+            if libc::dup2(file.as_raw_fd(), 2) < 0 {
+                libc::close(saved);
+                return None;
+            }
+            Some(StderrCapture { saved, path })
+        }
+    }
+
+    /// Restores stderr; what was written meanwhile.
+    fn finish(self) -> String {
+        // SAFETY: puts back the descriptor saved by `start` and closes the copy.
+        unsafe {
+            libc::dup2(self.saved, 2);
+            libc::close(self.saved);
+        }
+        let text = std::fs::read_to_string(&self.path).unwrap_or_default();
+        let _ = std::fs::remove_file(&self.path);
+        text
+    }
+}
+
 impl Simulation {
     /// Loads a simulation with SUMO command-line arguments, without the binary name
     /// (for example `["-n", "net.xml", "--seed", "42"]`).
@@ -225,20 +264,31 @@ impl Simulation {
         // The variables SUMO reads were set before main (see `PREPARE_ENVIRONMENT`); naming
         // the static here keeps it linked into every binary that loads a simulation.
         std::hint::black_box(&PREPARE_ENVIRONMENT);
+        // SUMO prints the cause of a failed load (a bad tlLogic, say) on stderr and libsumo's
+        // exception only says "Process Error": what it prints while loading is caught, and
+        // carried by the error (or passed on when the load succeeds).
+        let generation = GENERATION.fetch_add(1, Ordering::SeqCst) + 1;
+        let capture = StderrCapture::start(generation);
         let loaded = cstrs(args).and_then(|c| {
             let p = ptrs(&c);
             // SAFETY: `p` points into `c`, alive for the call.
             check(unsafe { ffi::drm_load(p.as_ptr(), p.len()) })
         });
+        let said = capture.map(StderrCapture::finish).unwrap_or_default();
         match loaded {
-            Ok(()) => Ok(Simulation {
-                generation: GENERATION.fetch_add(1, Ordering::SeqCst) + 1,
-                closed: false,
-                _not_send: PhantomData,
-            }),
+            Ok(()) => {
+                if !said.is_empty() {
+                    eprint!("{said}");
+                }
+                Ok(Simulation { generation, closed: false, _not_send: PhantomData })
+            }
             Err(e) => {
                 LIVE.store(false, Ordering::SeqCst);
-                Err(e)
+                let lines: Vec<&str> = said.lines().map(str::trim).filter(|l| !l.is_empty()).take(5).collect();
+                Err(match e {
+                    SumoError::Sumo(m) if !lines.is_empty() => SumoError::Sumo(format!("{m}: {}", lines.join(" / "))),
+                    other => other,
+                })
             }
         }
     }

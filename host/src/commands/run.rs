@@ -46,6 +46,13 @@ impl RunRequest {
             (&a.controller, &a.estimator, &a.budget, &a.scenario, &a.parallel, &a.learn);
         let (ablation, out) = (a.ablation.as_deref(), a.out.clone());
         let plugin = LoadedPlugin::open(&controller.plugin)?;
+        if plugin.lib.manifest.kind != plugin_api::PluginKind::Controller {
+            bail!(
+                "`{}` is an estimator backbone, not a controller: `host run --plugin CONTROLLER --estimator {}` uses it",
+                plugin.name(),
+                plugin.arg
+            );
+        }
         let checkpoint = controller.checkpoint.as_deref();
         let ablation = match ablation {
             None => false,

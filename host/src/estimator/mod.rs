@@ -94,6 +94,10 @@ impl Default for EstimatorConfig {
     }
 }
 
+/// The largest replay buffer (windows) and number of updates per episode a config may ask for.
+pub const MAX_BUFFER: usize = 1_000_000;
+pub const MAX_UPDATES: usize = 10_000;
+
 /// The commented defaults, for `host run --help` readers and docs.
 pub const CONFIG_SCHEMA: &str = include_str!("estimator.toml");
 
@@ -105,6 +109,24 @@ impl EstimatorConfig {
     }
 
     pub fn check(&self) -> Result<()> {
+        for (name, x) in [
+            ("init_log_std", self.init_log_std),
+            ("min_log_std", self.min_log_std),
+            ("max_log_std", self.max_log_std),
+            ("speed_norm", self.speed_norm),
+            ("density_norm", self.density_norm),
+        ] {
+            if !x.is_finite() {
+                bail!("{name} = {x} must be a finite number");
+            }
+        }
+        if self.buffer_capacity > MAX_BUFFER || self.updates_per_episode > MAX_UPDATES {
+            bail!(
+                "buffer_capacity ({}) must be at most {MAX_BUFFER} and updates_per_episode ({}) at most {MAX_UPDATES}",
+                self.buffer_capacity,
+                self.updates_per_episode
+            );
+        }
         let ordered = self.min_log_std < self.max_log_std;
         if !ordered {
             bail!("min_log_std ({}) must be below max_log_std ({})", self.min_log_std, self.max_log_std);

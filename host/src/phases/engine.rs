@@ -43,6 +43,33 @@ impl Record for EpisodeDone<'_> {
     }
 }
 
+/// The first number of an episode that is not finite (the rewards, the plugin's update
+/// statistics, the estimator's update when there was one), named.
+fn check_finite(row: &EpisodeRow, estimator_updated: bool, stats: &[(String, f64)]) -> Result<(), String> {
+    let mut named = vec![("the mean reward", row.mean_reward), ("the estimator reward", row.estimator_reward)];
+    if estimator_updated {
+        named.extend([("the estimator objective", row.objective), ("the estimator gradient norm", row.grad_norm)]);
+    }
+    if let Some((what, x)) = named.into_iter().find(|(_, x)| x.is_nan() || x.is_infinite()) {
+        return Err(format!("{what} became {x}"));
+    }
+    match stats.iter().find(|(_, x)| !x.is_finite()) {
+        Some((name, x)) => Err(format!("the plugin's {name} became {x}")),
+        None => Ok(()),
+    }
+}
+
+#[derive(serde::Serialize)]
+struct Resumed {
+    /// Episodes completed at the checkpoint the run continues from.
+    from_episode: u64,
+}
+impl Record for Resumed {
+    fn kind(&self) -> &'static str {
+        "resume"
+    }
+}
+
 /// Per-episode means of the plugin's update statistics.
 pub fn mean_stats(updates: &[UpdateReport]) -> Vec<(String, f64)> {
     let mut acc: Vec<(String, f64, u32)> = Vec::new();
@@ -113,7 +140,13 @@ pub fn run_phase(
     let mut wrows: Vec<WindowRow> =
         read_windows(&windows_path, k)?.into_iter().filter(|r| r.episode <= start).collect();
     let events_path = dir.join("events.jsonl");
+    let resumed = std::fs::metadata(&events_path).is_ok_and(|m| m.len() > 0);
     let mut events = JsonlSink::append(&events_path).with_context(|| format!("writing {}", events_path.display()))?;
+    if resumed {
+        // Episodes after `start` that an interrupted session logged run again: readers take the
+        // records after this one.
+        events.write(&Resumed { from_episode: start })?;
+    }
     let wall0 = rows.last().map_or(0.0, |r| r.wall_s);
     let started = std::time::Instant::now();
     controller.set_frozen(!phase.controller_learns()).context("freezing the controller")?;
@@ -192,6 +225,15 @@ pub fn run_phase(
                 mean_weights: l.mean_weights,
             }));
             let stats = mean_stats(&out.updates);
+            check_finite(&row, update.is_some(), &stats).map_err(|what| {
+                let last = checkpoint::latest(dir).map_or("none yet".into(), |c| c.display().to_string());
+                anyhow::anyhow!(
+                    "{} of `{}`, episode {}: {what}; the run stopped without writing this episode (last good checkpoint: {last})",
+                    phase.title(),
+                    spec.plugin,
+                    e + 1
+                )
+            })?;
             events.write(&EpisodeDone { row: &row, stats: &stats, rss_mb: crate::memory_mb().map(|m| m.0) })?;
             observer.episode(&row, &stats);
             rows.push(row);
@@ -208,6 +250,7 @@ pub fn run_phase(
                 seed: spec.seed,
                 episode: done,
                 steps: done * per_episode,
+                files: Default::default(),
             };
             let est = estimator.as_deref();
             let ctl = &*controller;

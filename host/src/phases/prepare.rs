@@ -205,6 +205,9 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
         },
     };
     let lib = &plugin.lib;
+    if lib.manifest.kind != plugin_api::PluginKind::Controller {
+        bail!("`{}` is an estimator backbone, not a controller (give it with --estimator)", lib.name());
+    }
     if !lib.manifest.learns {
         bail!("`{}` does not learn; there is nothing to train (evaluate it with `host run`)", lib.name());
     }
@@ -370,6 +373,7 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
                 checkpoint::read_state(ck)?
             };
             if let Some(e) = estimator.as_mut() {
+                checkpoint::verify(ck)?;
                 e.load(ck)?;
             }
             state.episode
@@ -383,6 +387,7 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
                 let ck = checkpoint::latest(from)
                     .filter(|c| c.join("estimator.json").exists())
                     .with_context(|| format!("{} has no estimator checkpoint (run Phase II first)", from.display()))?;
+                checkpoint::verify(&ck)?;
                 e.load(&ck).with_context(|| format!("starting phase {} from {}", phase.name(), ck.display()))?;
             } else if phase == Phase::Robust {
                 bail!("phase robust (III) starts from a Phase II estimator: give --estimator-from DIR");

@@ -12,6 +12,7 @@ use plugin_api::{BackboneSpec, EnvSpec, Manifest, PluginError, PluginKind, Plugi
 use std::path::{Path, PathBuf};
 
 mod arg;
+pub mod elf;
 mod handles;
 
 pub use arg::{parse_plugin_arg, LoadedPlugin, PluginArg};
@@ -139,6 +140,8 @@ impl PluginLibrary {
     /// Opens a plugin library and reads its manifest.
     pub fn open(path: &Path) -> Result<PluginLibrary, LoadError> {
         let path = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+        // Before dlopen: a truncated library would be mapped and kill the process with SIGBUS.
+        elf::check_file(&path).map_err(|e| LoadError::Open { path: path.clone(), message: e.to_string() })?;
         let header = lib_header_from_path(&path).map_err(|e| match e {
             LibraryError::OpenError { err, .. } => LoadError::Open { path: path.clone(), message: err.to_string() },
             LibraryError::GetSymbolError { .. } => LoadError::NotAPlugin { path: path.clone() },

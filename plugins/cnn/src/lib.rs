@@ -104,8 +104,11 @@ impl NetworkPlugin for CnnNet {
         let cfg: Config = parse_config(config)?;
         cfg.optim().check()?;
         for (name, v) in [("conv1", cfg.conv1), ("conv2", cfg.conv2), ("fc", cfg.fc), ("threads", cfg.threads)] {
-            if v == 0 {
-                return Err(PluginError::config(format!("{name} must be at least 1")));
+            if !(1..=rl_common::checks::MAX_SIZE).contains(&v) {
+                return Err(PluginError::config(format!(
+                    "{name} = {v} must be in 1..={}",
+                    rl_common::checks::MAX_SIZE
+                )));
             }
         }
         let (rows, cols, cells) = grid_cells(spec)?;

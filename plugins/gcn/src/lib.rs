@@ -127,8 +127,11 @@ impl NetworkPlugin for GcnNet {
         };
         optim.check()?;
         for (name, v) in [("gcn1", cfg.gcn1), ("gcn2", cfg.gcn2), ("fc", cfg.fc), ("threads", cfg.threads)] {
-            if v == 0 {
-                return Err(PluginError::config(format!("{name} must be at least 1")));
+            if !(1..=rl_common::checks::MAX_SIZE).contains(&v) {
+                return Err(PluginError::config(format!(
+                    "{name} = {v} must be in 1..={}",
+                    rl_common::checks::MAX_SIZE
+                )));
             }
         }
         let n = spec.agents.len();

@@ -33,6 +33,9 @@ use tch::{Device, Kind, Tensor};
 
 pub const CONFIG_SCHEMA: &str = include_str!("../config.toml");
 
+/// The largest replay buffer (transitions; each holds every agent's two states).
+pub const MAX_BUFFER: usize = 1_000_000;
+
 /// Environments one instance drives at once (`--envs`).
 pub const MAX_ENVS: u32 = 64;
 
@@ -91,9 +94,12 @@ impl Config {
             threads: self.threads,
             layers: &[("update_every", self.update_every), ("updates_per_call", self.updates_per_call)],
         })?;
-        config::check(self.adam_epsilon > 0.0, || "adam_epsilon must be positive".into())?;
+        rl_common::checks::check_positive("adam_epsilon", self.adam_epsilon)?;
         config::check(self.batch_size >= 1 && self.buffer_size >= self.batch_size, || {
             format!("need 1 <= batch_size ({}) <= buffer_size ({})", self.batch_size, self.buffer_size)
+        })?;
+        config::check(self.buffer_size <= MAX_BUFFER, || {
+            format!("buffer_size = {} must be at most {MAX_BUFFER}", self.buffer_size)
         })?;
         config::check((0.0..=1.0).contains(&self.epsilon_init) && (0.0..=1.0).contains(&self.epsilon_min), || {
             "epsilons must be in [0, 1]".into()

@@ -98,10 +98,11 @@ impl Config {
             ],
         })?;
         check_loss_weights(self.value_coef, self.entropy_coef)?;
-        config::check(self.adam_epsilon > 0.0, || "adam_epsilon must be positive".into())?;
+        rl_common::checks::check_positive("adam_epsilon", self.adam_epsilon)?;
         config::check(self.clip_ratio > 0.0 && self.clip_ratio < 1.0, || {
             format!("clip_ratio = {} must be in (0, 1)", self.clip_ratio)
         })?;
+        config::check(self.clip_ratio.is_finite(), || "clip_ratio must be finite".into())?;
         match self.gae_lambda {
             Some(l) => config::check((0.0..=1.0).contains(&l), || format!("gae_lambda = {l} must be in [0, 1]")),
             None => Ok(()),

@@ -43,7 +43,7 @@ impl A2cParams {
         plugin_api::config::check(self.rmsp_alpha > 0.0 && self.rmsp_alpha < 1.0, || {
             format!("rmsp_alpha = {} must be in (0, 1)", self.rmsp_alpha)
         })?;
-        plugin_api::config::check(self.rmsp_epsilon > 0.0, || {
+        plugin_api::config::check(self.rmsp_epsilon > 0.0 && self.rmsp_epsilon.is_finite(), || {
             format!("rmsp_epsilon = {} must be positive", self.rmsp_epsilon)
         })?;
         crate::checks::check_loss_weights(self.value_coef, self.entropy_coef)

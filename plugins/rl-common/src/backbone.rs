@@ -77,7 +77,10 @@ impl OptimSettings {
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return bad(&format!("lr must be positive, got {}", self.lr));
         }
-        let (eps_ok, clip_ok) = (self.epsilon > 0.0, self.max_grad_norm > 0.0);
+        let (eps_ok, clip_ok) = (
+            self.epsilon > 0.0 && self.epsilon.is_finite(),
+            self.max_grad_norm > 0.0 && self.max_grad_norm.is_finite(),
+        );
         if !eps_ok {
             return bad(&format!("epsilon must be positive, got {}", self.epsilon));
         }

@@ -13,23 +13,38 @@ pub struct CommonSettings<'a> {
     pub layers: &'a [(&'a str, usize)],
 }
 
+/// The largest layer width, epoch count, minibatch count or update count a config may give:
+/// far above the authors' values (64–128), low enough that nothing absurd is allocated.
+pub const MAX_SIZE: usize = 4096;
+/// The most intra-op threads a plugin may ask libtorch for.
+pub const MAX_THREADS: usize = 64;
+
+/// A positive, finite number.
+pub fn check_positive(name: &str, x: f64) -> Result<(), PluginError> {
+    check(x > 0.0 && x.is_finite(), || format!("{name} = {x} must be a positive finite number"))
+}
+
 pub fn check_common(c: &CommonSettings) -> Result<(), PluginError> {
     check(c.gamma > 0.0 && c.gamma <= 1.0, || format!("gamma = {} must be in (0, 1]", c.gamma))?;
-    check(c.lr > 0.0 && c.lr.is_finite(), || format!("lr = {} must be positive", c.lr))?;
-    check(c.max_grad_norm > 0.0, || format!("max_grad_norm = {} must be positive", c.max_grad_norm))?;
-    check(c.reward_norm > 0.0, || format!("reward_norm = {} must be positive", c.reward_norm))?;
-    check(c.reward_clip > 0.0, || format!("reward_clip = {} must be positive", c.reward_clip))?;
-    check(c.threads > 0, || "threads must be at least 1".into())?;
+    check_positive("lr", c.lr)?;
+    check_positive("max_grad_norm", c.max_grad_norm)?;
+    check_positive("reward_norm", f64::from(c.reward_norm))?;
+    check_positive("reward_clip", f64::from(c.reward_clip))?;
+    check((1..=MAX_THREADS).contains(&c.threads), || format!("threads = {} must be in 1..={MAX_THREADS}", c.threads))?;
     for (name, size) in c.layers {
-        check(*size > 0, || format!("{name} must be positive"))?;
+        check((1..=MAX_SIZE).contains(size), || format!("{name} = {size} must be in 1..={MAX_SIZE}"))?;
     }
     Ok(())
 }
 
 /// The loss weights of the actor-critics.
 pub fn check_loss_weights(value_coef: f64, entropy_coef: f64) -> Result<(), PluginError> {
-    check(value_coef >= 0.0, || format!("value_coef = {value_coef} must be >= 0"))?;
-    check(entropy_coef >= 0.0, || format!("entropy_coef = {entropy_coef} must be >= 0"))
+    check(value_coef >= 0.0 && value_coef.is_finite(), || {
+        format!("value_coef = {value_coef} must be finite and >= 0")
+    })?;
+    check(entropy_coef >= 0.0 && entropy_coef.is_finite(), || {
+        format!("entropy_coef = {entropy_coef} must be finite and >= 0")
+    })
 }
 
 #[cfg(test)]
@@ -53,5 +68,10 @@ mod tests {
         let e = check_common(&CommonSettings { layers: &[("fc_wave", 0)], ..ok }).unwrap_err();
         assert!(e.message.contains("fc_wave"));
         assert!(check_loss_weights(-1.0, 0.0).unwrap_err().message.contains("value_coef"));
+        assert!(check_loss_weights(0.5, f64::INFINITY).unwrap_err().message.contains("entropy_coef"));
+        let e = check_common(&CommonSettings { layers: &[("lstm", 100_000_000)], ..ok }).unwrap_err();
+        assert!(e.message.contains("lstm = 100000000") && e.message.contains("4096"), "{e}");
+        assert!(check_common(&CommonSettings { lr: f64::NAN, ..ok }).unwrap_err().message.contains("lr"));
+        assert!(check_common(&CommonSettings { reward_norm: f32::INFINITY, ..ok }).is_err());
     }
 }

@@ -37,9 +37,18 @@ impl DemandGroup {
 
     /// Reads a group from a CSV file; the group is named after the file stem.
     pub fn read_csv(path: &Path) -> Result<DemandGroup, NetworkError> {
+        let bytes = std::fs::read(path).map_err(|e| NetworkError::Demand {
+            path: path.to_path_buf(),
+            line: 0,
+            msg: e.to_string(),
+        })?;
+        Self::parse_csv(&bytes, path)
+    }
+
+    /// Parses the bytes of a demand CSV; `path` names it (and the group) in errors.
+    pub fn parse_csv(bytes: &[u8], path: &Path) -> Result<DemandGroup, NetworkError> {
         let bad = |line: u64, msg: String| NetworkError::Demand { path: path.to_path_buf(), line, msg };
-        let mut reader =
-            csv::ReaderBuilder::new().trim(csv::Trim::All).from_path(path).map_err(|e| bad(0, e.to_string()))?;
+        let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(bytes);
         let headers = reader.headers().map_err(|e| bad(1, e.to_string()))?.clone();
         let expected = ["origin_edge", "dest_edge", "veh_per_hour"];
         if headers.iter().collect::<Vec<_>>() != expected {

@@ -98,9 +98,15 @@ fn admits_passenger(allow: Option<&str>, disallow: Option<&str>) -> bool {
 impl NetFile {
     /// Reads `path`. Errors name the file and, for malformed XML, the byte position.
     pub fn read(path: &Path) -> Result<NetFile, NetFileError> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| NetFileError { path: path.to_path_buf(), msg: e.to_string() })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses the text of a network file; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<NetFile, NetFileError> {
         let bad = |msg: String| NetFileError { path: path.to_path_buf(), msg };
-        let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
-        let mut reader = quick_xml::Reader::from_str(&text);
+        let mut reader = quick_xml::Reader::from_str(text);
         let mut net = NetFile { path: path.to_path_buf(), ..Default::default() };
         // The edge whose lanes follow, or `None` inside a non-road edge.
         let mut edge: Option<Edge> = None;

@@ -257,3 +257,63 @@ fn a_plugin_name_is_never_taken_for_a_folder_of_the_same_name() {
     assert_eq!(code, 1);
     assert!(stderr.contains("./ppo"), "{stderr}");
 }
+
+/// One failing controller does not take the others with it: `host compare` writes the report of
+/// those that finished, names the failure, ends with exit code 1; rerunning after the fix keeps
+/// every finished group and gives the bytes of a run that never failed, in this process and in
+/// workers.
+#[test]
+fn a_failing_controller_leaves_the_others_report_and_a_rerun_resumes() {
+    let work = tempfile::tempdir().unwrap();
+    let w = work.path();
+    let lib = build_outside_crate(&workspace_root().join("tests/fixtures/misbehaving-plugin"), w, None);
+    let cfg = w.join("mode.toml");
+    let spec = format!("bad={}@{}", lib.display(), cfg.display());
+    for workers in ["1", "2"] {
+        let (out, fresh) = (w.join(format!("resumed-{workers}")), w.join(format!("fresh-{workers}")));
+        let args = |o: &Path| {
+            vec![
+                "compare".to_string(),
+                "--plugin".into(),
+                "fixed-time".into(),
+                "--plugin".into(),
+                spec.clone(),
+                "--plugin".into(),
+                "max-pressure".into(),
+                "--budget".into(),
+                "smoke".into(),
+                "--workers".into(),
+                workers.into(),
+                "--out".into(),
+                o.display().to_string(),
+            ]
+        };
+        let run = |o: &Path| {
+            let a = args(o);
+            run_host(&a.iter().map(String::as_str).collect::<Vec<_>>())
+        };
+        std::fs::write(&cfg, "panic-act").unwrap();
+        let (code, _, stderr) = run(&out);
+        assert_eq!(code, 1, "{stderr}");
+        assert!(
+            stderr.contains("1 of 3 controller(s) failed") && stderr.contains("deliberate panic in act"),
+            "{stderr}"
+        );
+        let r = read_json(&out.join("report.json"));
+        let labels: Vec<&str> =
+            r["controllers"].as_array().unwrap().iter().map(|c| c["label"].as_str().unwrap()).collect();
+        assert_eq!(labels, ["fixed-time", "max-pressure"]);
+        assert_eq!(r["failed"][0]["label"], "bad");
+        assert!(std::fs::read_to_string(out.join("report.md")).unwrap().contains("`bad` failed"));
+        // Fixed: only the failed controller runs again, and the bytes are a clean run's.
+        std::fs::write(&cfg, "").unwrap();
+        let (code, _, stderr) = run(&out);
+        assert_eq!(code, 0, "{stderr}");
+        assert!(stderr.contains("24 finished group result(s) kept"), "{stderr}");
+        let (code, _, stderr) = run(&fresh);
+        assert_eq!(code, 0, "{stderr}");
+        for f in ["report.json", "groups.csv", "timeseries.csv"] {
+            assert!(std::fs::read(out.join(f)).unwrap() == std::fs::read(fresh.join(f)).unwrap(), "{f} differs");
+        }
+    }
+}

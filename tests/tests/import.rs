@@ -216,3 +216,37 @@ fn a_learner_runs_the_pipeline_on_an_imported_network_with_an_import_table() {
     assert_eq!(code, 0, "{stderr}");
     assert_eq!(integration_tests::csv_column(&out.join("phase1/curve.csv"), "episode"), [1.0, 2.0, 3.0]);
 }
+
+/// A traffic-light program SUMO refuses (a phase of zero seconds) ends in an error that carries
+/// SUMO's own words, not only libsumo's "Process Error".
+#[test]
+fn sumos_own_message_reaches_the_error_when_it_refuses_a_network() {
+    let dir = tempfile::tempdir().unwrap();
+    let net = netgenerate(
+        dir.path(),
+        "g.net.xml",
+        &[
+            "--grid",
+            "--grid.number",
+            "3",
+            "--grid.length",
+            "200",
+            "--grid.attach-length",
+            "150",
+            "--tls.guess",
+            "true",
+            "--tls.guess.threshold",
+            "0",
+        ],
+    );
+    let text = std::fs::read_to_string(&net).unwrap();
+    let at = text.find("<phase duration=\"").expect("a program");
+    let start = at + "<phase duration=\"".len();
+    let end = start + text[start..].find('"').unwrap();
+    let bad = dir.path().join("zero.net.xml");
+    std::fs::write(&bad, format!("{}0{}", &text[..start], &text[end..])).unwrap();
+    let (code, _, stderr) = integration_tests::run_host(&["networks", &bad.display().to_string()]);
+    assert_eq!(code, 1, "{stderr}");
+    let error = stderr.lines().find(|l| l.starts_with("error:")).unwrap_or_default();
+    assert!(error.contains("zero.net.xml") && error.contains("is zero"), "{stderr}");
+}

@@ -206,3 +206,58 @@ fn ppo_learns_on_one_group_of_the_real_grid() {
         );
     }
 }
+
+/// A run whose loss becomes non-finite stops at that episode, names it, and writes no
+/// checkpoint of it; `--resume` takes the seed, network and interval from the run; a resumed
+/// run marks the resume in events.jsonl and leaves no temporary checkpoint folders.
+#[test]
+fn non_finite_losses_stop_the_run_and_resume_takes_the_runs_settings() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cfg = d.join("lr.toml");
+    std::fs::write(&cfg, "lr = 1e30\n").unwrap();
+    let nan = d.join("nan").display().to_string();
+    let plugin = format!("ppo@{}", cfg.display());
+    let (code, _, stderr) = run_host(&[
+        "train",
+        "--plugin",
+        &plugin,
+        "--windows",
+        "1,2",
+        "--episodes",
+        "3",
+        "--checkpoint-every",
+        "1",
+        "--out",
+        &nan,
+    ]);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("episode 1") && stderr.contains("NaN") && stderr.contains("stopped"), "{stderr}");
+    assert!(!d.join("nan/checkpoints").exists(), "no checkpoint of a NaN episode");
+
+    let run = d.join("seven");
+    let r = run.display().to_string();
+    train(&[
+        "--plugin",
+        "ppo",
+        "--windows",
+        "1",
+        "--episodes",
+        "1",
+        "--seed",
+        "7",
+        "--checkpoint-every",
+        "1",
+        "--out",
+        &r,
+    ]);
+    std::fs::create_dir_all(run.join("checkpoints/.ep000002.tmp999")).unwrap();
+    // docs/training.md: `host train --resume DIR --episodes N`, nothing else repeated.
+    train(&["--resume", &r, "--episodes", "2"]);
+    let spec: Value = serde_json::from_str(&std::fs::read_to_string(run.join("phase.json")).unwrap()).unwrap();
+    assert_eq!((spec["seed"].as_u64(), spec["checkpoint_every"].as_u64()), (Some(7), Some(1)));
+    assert!(!run.join("checkpoints/.ep000002.tmp999").exists(), "stale temporary folder removed");
+    let events = std::fs::read_to_string(run.join("events.jsonl")).unwrap();
+    assert_eq!(events.lines().filter(|l| l.contains("\"kind\":\"resume\"")).count(), 1, "{events}");
+    assert_eq!(curve(&run).len(), 3);
+}

@@ -27,6 +27,7 @@ use crate::seeds::{derive, Stream};
 
 #[derive(Args, Clone, Debug)]
 pub struct BenchArgs {
+    /// Network: a built-in name or a .net.xml file (as for `run`).
     #[arg(long, default_value = "grid5x5")]
     pub network: String,
     /// Demand group (1-based).
@@ -38,6 +39,7 @@ pub struct BenchArgs {
     /// Timed repetitions of each side.
     #[arg(long, default_value_t = 5)]
     pub repeat: u32,
+    /// Master seed of the episodes' streams.
     #[arg(long, default_value_t = 42)]
     pub seed: u64,
     /// Further episodes run after the timings, recording resident memory after each (nothing is

@@ -271,6 +271,11 @@ fn bad_plugins_configs_numbers_and_files_are_refused_clearly() {
         case(&["run", "--plugin", "fixed-time", "--horizon", "700", "--out", "o"], &["multiple of the 600 s"]),
         case(&["run", "--plugin", "fixed-time", "--horizon", "0", "--out", "o"], &["--horizon 0"]),
         case(&["run", "--plugin", "fixed-time", "--rollouts", "0", "--out", "o"], &["--rollouts"]),
+        case(&["run", "--plugin", "fixed-time", "--rollouts", "100000", "--out", "o"], &["--rollouts 100000"]),
+        case(
+            &["run", "--plugin", "fixed-time", "--horizon", "3600000", "--out", "o"],
+            &["--horizon 3600000", "a week"],
+        ),
         usage(&["run", "--plugin", "fixed-time", "--seed", "-1"], &["-1"]),
         usage(&["run", "--plugin", "fixed-time", "--seed", "forty-two"], &["--seed"]),
         usage(&["run", "--plugin", "fixed-time", "--rollouts", "1e3"], &["--rollouts"]),

@@ -317,3 +317,38 @@ fn a_failing_controller_leaves_the_others_report_and_a_rerun_resumes() {
         }
     }
 }
+
+/// Every option of every command is described in its `--help` (a line that is only a default
+/// does not count), and `eval --help` lists only what `eval` accepts.
+#[test]
+fn every_option_of_every_command_has_a_description() {
+    for cmd in ["run", "eval", "train", "compare", "plugins", "networks", "bench"] {
+        let (code, stdout, stderr) = run_host(&[cmd, "--help"]);
+        assert_eq!(code, 0, "{cmd}: {stderr}");
+        let lines: Vec<&str> = stdout.lines().collect();
+        let mut options = 0;
+        for (i, l) in lines.iter().enumerate() {
+            let t = l.trim_start();
+            let indent = l.len() - t.len();
+            let is_option = (t.starts_with("--") || t.starts_with("-h") || t.starts_with('<') || t.starts_with('['))
+                && indent > 0
+                && indent < 8;
+            if !is_option {
+                continue;
+            }
+            options += 1;
+            // clap puts the description on the same line (short help) or on the next, indented.
+            let same_line = t.split_once("  ").map(|(_, d)| d.trim()).unwrap_or_default();
+            let next = lines.get(i + 1).copied().unwrap_or_default();
+            let below = if next.len() - next.trim_start().len() >= 8 { next.trim() } else { "" };
+            let text = if same_line.is_empty() { below } else { same_line };
+            let described = !text.is_empty() && !text.starts_with("[default");
+            assert!(described, "{cmd}: {t:?} has no description:\n{stdout}");
+        }
+        assert!(options >= 2, "{cmd}: no options found in:\n{stdout}");
+    }
+    let (_, eval, _) = run_host(&["eval", "--help"]);
+    for run_only in ["--estimator", "--ablation", "--envs"] {
+        assert!(!eval.contains(run_only), "eval --help lists {run_only}");
+    }
+}

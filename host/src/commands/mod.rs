@@ -15,18 +15,22 @@ use host::phases::Budget;
 use host::worker::protocol::ScenarioSource;
 use host::worker::WorkerOptions;
 
+/// The most rollouts per group and the longest horizon an evaluation may ask for.
+pub const MAX_ROLLOUTS: u32 = 1000;
+pub const MAX_HORIZON_S: u32 = 7 * 24 * 3600;
+
 /// The named budget with `--rollouts` and `--horizon` applied.
 pub fn budget(o: &EvalBudgetArgs) -> Result<Budget> {
     let mut b = Budget::parse(&o.budget)?;
     if let Some(r) = o.rollouts {
-        if r == 0 {
-            bail!("--rollouts must be at least 1");
+        if r == 0 || r > MAX_ROLLOUTS {
+            bail!("--rollouts {r} must be in 1..={MAX_ROLLOUTS}");
         }
         b.eval.rollouts = r;
     }
     if let Some(h) = o.horizon {
-        if h == 0 || h % 600 != 0 {
-            bail!("--horizon {h} must be a positive multiple of the 600 s demand window");
+        if h == 0 || h % 600 != 0 || h > MAX_HORIZON_S {
+            bail!("--horizon {h} must be a positive multiple of the 600 s demand window, at most {MAX_HORIZON_S} (a week)");
         }
         b.eval.horizon_s = h;
     }

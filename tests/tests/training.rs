@@ -87,7 +87,32 @@ fn training_writes_checkpoints_curve_and_events() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let o = out.display().to_string();
-    train(&["--plugin", "ia2c", "--windows", "1,2", "--episodes", "2", "--out", &o, "--checkpoint-every", "1"]);
+    let (code, _, log) = run_host(&[
+        "train",
+        "--plugin",
+        "ia2c",
+        "--windows",
+        "1,2",
+        "--episodes",
+        "2",
+        "--out",
+        &o,
+        "--checkpoint-every",
+        "1",
+    ]);
+    assert_eq!(code, 0, "{log}");
+    // stderr is a pipe here, as under nohup: one plain line per episode, each with the stage,
+    // the episode's queue and reward, elapsed and ETA.
+    let lines: Vec<&str> =
+        log.lines().filter(|l| l.starts_with("[stage 1/1 · Phase I (baseline) of `ia2c`] episode ")).collect();
+    assert_eq!(lines.len(), 2, "{log}");
+    for (i, l) in lines.iter().enumerate() {
+        assert!(l.contains(&format!("episode {}/2:", i + 1)), "{l}");
+        for field in ["queue ", "reward ", "elapsed ", "eta "] {
+            assert!(l.contains(field), "{field:?} missing in {l}");
+        }
+    }
+    assert!(lines[1].contains("eta 0s"), "the last episode leaves nothing: {}", lines[1]);
     let latest = std::fs::read_to_string(out.join("checkpoints/latest")).unwrap();
     assert_eq!(latest.trim(), "ep000002");
     let state: Value =

@@ -9,7 +9,7 @@ use host::phases::prepare::DEFAULT_SEED;
 use host::phases::Budget;
 use host::plugin::LoadedPlugin;
 
-use super::progress::EvalProgress;
+use super::progress::{EvalProgress, Stage};
 use crate::{EvalBudgetArgs, ParallelArgs, ScenarioArgs};
 
 /// An evaluation, resolved: plugins opened, checkpoints attached, budget parsed.
@@ -66,7 +66,9 @@ pub fn run(r: EvalRequest) -> Result<()> {
         workers: super::workers(&r.parallel, episodes(&env, &r.entries, &r.budget))?,
         source: Some(super::scenario_source(&r.scenario)?),
     };
-    let report = compare::run(&mut env, &r.entries, evaluation, &mut EvalProgress::default())?;
+    let groups = (r.entries.len() * env.scenario().evaluation_groups().count()) as u64;
+    let mut progress = EvalProgress::new(Stage::only(format!("evaluation ({})", r.command)), groups);
+    let report = compare::run(&mut env, &r.entries, evaluation, &mut progress)?;
     print!("{}", report.markdown());
     eprintln!("report written to {}", out.join("report.md").display());
     Ok(())

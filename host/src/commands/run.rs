@@ -15,7 +15,7 @@ use host::phases::{prepare, Budget, Phase, PhaseRequest};
 use host::plugin::LoadedPlugin;
 
 use super::evaluate::EvalRequest;
-use super::progress::EvalProgress;
+use super::progress::{EvalProgress, Stage};
 use crate::{LearnArgs, ParallelArgs, RunArgs, ScenarioArgs};
 
 /// `host run`, resolved.
@@ -122,7 +122,8 @@ pub fn run(r: RunRequest) -> Result<()> {
 
 fn run_pipeline(p: &Pipeline) -> Result<()> {
     let s = &p.scenario;
-    let phase = |phase: Phase, dir: &str, controller_from: Option<&Path>, estimator_from: Option<&Path>| {
+    let stages = if p.ablation { 5 } else { 4 };
+    let phase = |k: usize, phase: Phase, dir: &str, controller_from: Option<&Path>, estimator_from: Option<&Path>| {
         let request = PhaseRequest {
             plugin: Some(&p.plugin),
             backbone: phase.uses_estimator().then_some(&p.backbone),
@@ -141,14 +142,15 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
             ..PhaseRequest::new(phase)
         };
         let mut prepared = prepare(&request)?;
-        super::train::run_prepared(&mut prepared)?;
+        let stage = Stage { k, n: stages, what: super::train::what(&prepared) };
+        super::train::run_prepared(&mut prepared, stage)?;
         Ok::<PathBuf, anyhow::Error>(prepared.dir)
     };
-    let dir1 = phase(Phase::Baseline, "phase1", None, None)?;
-    let dir2 = phase(Phase::Estimator, "phase2", Some(&dir1), None)?;
-    let dir3 = phase(Phase::Robust, "phase3", Some(&dir1), Some(&dir2))?;
+    let dir1 = phase(1, Phase::Baseline, "phase1", None, None)?;
+    let dir2 = phase(2, Phase::Estimator, "phase2", Some(&dir1), None)?;
+    let dir3 = phase(3, Phase::Robust, "phase3", Some(&dir1), Some(&dir2))?;
     let dir_ab = if p.ablation {
-        Some(phase(Phase::RandomMixture, "ablation-random-mixture", Some(&dir1), None)?)
+        Some(phase(4, Phase::RandomMixture, "ablation-random-mixture", Some(&dir1), None)?)
     } else {
         None
     };
@@ -182,7 +184,9 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
         workers: super::workers(&p.parallel, super::evaluate::episodes(&env, &entries, &p.budget))?,
         source: Some(super::scenario_source(s)?),
     };
-    let report = compare::run(&mut env, &entries, evaluation, &mut EvalProgress::default())?;
+    let groups = (entries.len() * env.scenario().evaluation_groups().count()) as u64;
+    let stage = Stage { k: stages, n: stages, what: "evaluation of Phase I and DR".into() };
+    let report = compare::run(&mut env, &entries, evaluation, &mut EvalProgress::new(stage, groups))?;
     print!("{}", report.markdown());
     eprintln!("report written to {}", p.out.join("report.md").display());
     Ok(())

@@ -6,7 +6,7 @@ use host::phases::prepare::{PreparedPhase, Resume, Target};
 use host::phases::{prepare, Budget, Phase, PhaseRequest, PhaseSpec};
 use host::plugin::LoadedPlugin;
 
-use super::progress::{bar, PhaseProgress};
+use super::progress::{PhaseProgress, Stage};
 use crate::{EstimatorArgs, LearnArgs, ScenarioArgs};
 
 /// What `host train` was asked for.
@@ -89,12 +89,18 @@ pub fn run(r: &TrainRequest) -> Result<PathBuf> {
         ..PhaseRequest::new(phase)
     };
     let mut p = prepare(&request)?;
-    run_prepared(&mut p)?;
+    let stage = Stage::only(what(&p));
+    run_prepared(&mut p, stage)?;
     Ok(p.dir)
 }
 
-/// Runs a prepared phase with a progress bar, then says what it did.
-pub fn run_prepared(p: &mut PreparedPhase) -> Result<()> {
+/// "Phase II (estimator) of `ppo`".
+pub fn what(p: &PreparedPhase) -> String {
+    format!("{} ({}) of `{}`", p.spec.phase.title(), p.spec.phase.name(), p.spec.plugin)
+}
+
+/// Runs a prepared phase with its progress, then says what it did.
+pub fn run_prepared(p: &mut PreparedPhase, stage: Stage) -> Result<()> {
     let (phase, start, target) = (p.spec.phase, p.start, p.spec.episodes);
     if p.finished() {
         if phase == Phase::Baseline {
@@ -104,10 +110,10 @@ pub fn run_prepared(p: &mut PreparedPhase) -> Result<()> {
         }
         return Ok(());
     }
-    let label = format!("{} {}", p.spec.plugin, phase.title());
-    let mut progress = PhaseProgress { bar: bar(p.decisions_left(), &label) };
-    let rows = p.run(&mut progress)?;
-    progress.bar.finish_and_clear();
+    let mut progress = PhaseProgress::new(stage, p.decisions_left(), start, target);
+    let rows = p.run(&mut progress);
+    progress.finish();
+    let rows = rows?;
     if let (Some(first), Some(last)) = (rows.first(), rows.last()) {
         let estimator = if phase.uses_estimator() {
             format!(", estimator reward {:.4e} -> {:.4e}", first.estimator_reward, last.estimator_reward)

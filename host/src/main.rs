@@ -44,6 +44,10 @@ enum Command {
     Networks(NetworksArgs),
     /// Measure the host against bare `sumo` running the same vehicles.
     Bench(host::bench::BenchArgs),
+    /// Create a plugin crate of your own outside this repository: a working controller (or
+    /// estimator backbone) to edit, its documented config, a README and unit tests, depending
+    /// on this checkout's plugin-api; it builds and loads as created.
+    NewPlugin(NewPluginArgs),
     /// A worker process, started by the host itself (it speaks the worker protocol on stdin
     /// and stdout).
     #[command(hide = true)]
@@ -271,6 +275,24 @@ struct PluginsArgs {
     paths: Vec<String>,
 }
 
+#[derive(Args)]
+struct NewPluginArgs {
+    /// Folder of the new crate; its last component is the plugin's name (lower case, digits,
+    /// '-'), e.g. ../my-controller. It must not exist yet (or be empty).
+    path: PathBuf,
+    /// What the plugin is.
+    #[arg(long, value_enum, default_value = "controller")]
+    role: commands::new_plugin::Role,
+    /// The plugin-api crate to depend on [default: the one of the checkout this host was built
+    /// from].
+    #[arg(long)]
+    plugin_api: Option<PathBuf>,
+    /// Cargo target folder of the crate, shared with the other plugins so abi_stable compiles
+    /// once [default: ~/.cache/drmarl/plugin-target, or under $XDG_CACHE_HOME].
+    #[arg(long)]
+    target_dir: Option<PathBuf>,
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
     use commands::{evaluate, run, train};
     match cli.command {
@@ -330,6 +352,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Some(n) => commands::networks::describe(n, a.demand_dir.as_deref(), a.env_config.as_deref()),
         },
         Command::Bench(a) => host::bench::run(&a),
+        Command::NewPlugin(a) => commands::new_plugin::run(&commands::new_plugin::NewPlugin {
+            path: a.path,
+            role: a.role,
+            plugin_api: a.plugin_api,
+            target_dir: a.target_dir,
+        })
+        .map(|_| ()),
         Command::Worker => host::worker::server::serve(),
     }
 }

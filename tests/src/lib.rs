@@ -71,7 +71,8 @@ pub fn build_outside_crate(src: &Path, work: &Path, plugin_api: Option<&Path>) -
         })
         .collect::<Vec<_>>()
         .join("\n");
-    std::fs::write(&manifest, text + "\n[workspace]\n").expect("write manifest");
+    let text = if text.lines().any(|l| l.trim() == "[workspace]") { text + "\n" } else { text + "\n[workspace]\n" };
+    std::fs::write(&manifest, text).expect("write manifest");
     std::fs::copy(workspace_root().join("Cargo.lock"), dst.join("Cargo.lock")).expect("copy Cargo.lock");
     // One target folder for every outside build keeps abi_stable compiled once.
     let target = workspace_root().join("target/outside");

@@ -11,6 +11,8 @@ fn the_documented_example_plugin_builds_loads_and_runs() {
     for line in lib_rs.lines().filter(|l| l.contains("fn ") || l.contains("export_controller!")) {
         assert!(doc.contains(line.trim()), "docs/writing-a-plugin.md lacks the line {line:?} of src/lib.rs");
     }
+    let cargo_toml = std::fs::read_to_string(src.join("Cargo.toml")).unwrap();
+    assert!(doc.contains(cargo_toml.trim()), "the guide shows the example's Cargo.toml verbatim");
     let work = tempfile::tempdir().unwrap();
     let lib = build_outside_crate(&src, work.path(), None);
     test_outside_crate(&src, work.path());

@@ -2,6 +2,7 @@
 //! opened once, budget parsed, defaults applied) and calls the library; main prints the error.
 pub mod evaluate;
 pub mod networks;
+pub mod new_plugin;
 pub mod plugins;
 pub mod progress;
 pub mod run;

@@ -142,6 +142,10 @@ pub struct RunArgs {
     pub controller: ControllerArgs,
     #[command(flatten)]
     pub estimator: EstimatorArgs,
+    /// Controllers that do not learn, evaluated beside the others on the same seeds, separated
+    /// by commas: each [LABEL=]NAME_OR_PATH[@CONFIG.toml], e.g. fixed-time,max-pressure.
+    #[arg(long, value_delimiter = ',')]
+    pub baselines: Vec<String>,
     /// Also run an ablation: `random-mixture` retrains for Phase III's episodes on uniformly
     /// random mixtures instead of the estimator's, and is evaluated beside the others.
     #[arg(long)]

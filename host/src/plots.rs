@@ -1,6 +1,8 @@
 //! The report's figures, each as SVG and PNG: heatmaps of queue and speed (groups × controllers,
-//! unseen groups marked), box plots over groups, and the worst-case group's queue and speed over
-//! time (mean over rollouts with the min–max band).
+//! unseen groups marked, with a colour bar), box plots over groups, the worst-case group's queue
+//! and speed over time (mean over rollouts with the min–max band, or a note that one rollout has
+//! none), and for a DR run the learning curves of every phase and the estimator's weights per
+//! group. Legends sit beside the data, never on it.
 //!
 //! Text needs a TrueType font: DejaVu Sans from the usual system folders, or the file named by
 //! `DRMARL_FONT`. Without one the figures are skipped and the report says so.
@@ -10,7 +12,7 @@ use plotters::prelude::*;
 use std::path::Path;
 use std::sync::OnceLock;
 
-use crate::report::{Figure, Report};
+use crate::report::{Figure, Learning, LearningCurve, Report};
 
 const FONT_PATHS: [&str; 4] = [
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
@@ -86,11 +88,59 @@ impl Metric {
     }
 }
 
+/// Light for good, dark for bad: a high queue, a low speed.
+const HEAT_LIGHT: RGBColor = RGBColor(255, 247, 236);
+const HEAT_DARK: RGBColor = RGBColor(179, 0, 0);
+
+/// Where `v` falls between `lo` and `hi`, 0 = good, 1 = bad.
+fn badness(metric: Metric, v: f64, lo: f64, hi: f64) -> f64 {
+    let t = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
+    match metric {
+        Metric::Queue => t,
+        Metric::Speed => 1.0 - t,
+    }
+}
+
+/// The heatmap's scale: a vertical strip from `lo` to `hi` in the cells' colours, labelled.
+fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, metric: Metric, lo: f64, hi: f64) -> Result<()> {
+    let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 0.5, hi + 0.5) };
+    let mut chart = ChartBuilder::on(area)
+        .margin_top(40)
+        .margin_bottom(50)
+        .margin_right(8)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_desc(metric.unit())
+        .y_labels(6)
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(err)?;
+    const STEPS: usize = 64;
+    let step = (hi - lo) / STEPS as f64;
+    chart
+        .draw_series((0..STEPS).map(|i| {
+            let (a, b) = (lo + step * i as f64, lo + step * (i + 1) as f64);
+            let colour = blend(HEAT_LIGHT, HEAT_DARK, badness(metric, (a + b) / 2.0, lo, hi));
+            Rectangle::new([(0.0, a), (1.0, b)], colour.filled())
+        }))
+        .map_err(err)?;
+    Ok(())
+}
+
 fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, metric: Metric) -> Result<()> {
     root.fill(&WHITE).map_err(err)?;
     let (nc, ng) = (report.controllers.len() as i32, report.groups.len() as i32);
     let values: Vec<f64> = report.controllers.iter().flat_map(|c| c.groups.iter().map(|g| metric.value(g))).collect();
     let (lo, hi) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
+    let width = root.dim_in_pixel().0;
+    let (cells, scale) = root.split_horizontally(width.saturating_sub(COLOUR_BAR_W));
+    colour_bar(&scale, metric, lo, hi)?;
+    let root = &cells;
     let mut chart = ChartBuilder::on(root)
         .caption(format!("{} per group and controller ({})", metric.unit(), report.network), ("sans-serif", 20))
         .margin(12)
@@ -121,16 +171,10 @@ fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, m
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(err)?;
-    // Bad is dark: high queue, low speed.
-    let (light, dark) = (RGBColor(255, 247, 236), RGBColor(179, 0, 0));
     for (ci, c) in controllers.iter().enumerate() {
         for (gi, g) in c.groups.iter().enumerate() {
             let v = metric.value(g);
-            let t = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
-            let t = match metric {
-                Metric::Queue => t,
-                Metric::Speed => 1.0 - t,
-            };
+            let t = badness(metric, v, lo, hi);
             let (x, y) = (ci as i32, ng - 1 - gi as i32);
             chart
                 .draw_series(std::iter::once(Rectangle::new(
@@ -138,7 +182,7 @@ fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, m
                         (SegmentValue::Exact(x), SegmentValue::Exact(y)),
                         (SegmentValue::Exact(x + 1), SegmentValue::Exact(y + 1)),
                     ],
-                    blend(light, dark, t).filled(),
+                    blend(HEAT_LIGHT, HEAT_DARK, t).filled(),
                 )))
                 .map_err(err)?;
             let text_colour = if t > 0.55 { WHITE } else { BLACK };
@@ -154,7 +198,7 @@ fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, m
                 .map_err(err)?;
         }
     }
-    root.present().map_err(err)?;
+    cells.present().map_err(err)?;
     Ok(())
 }
 
@@ -238,7 +282,14 @@ fn timeseries<DB: DrawingBackend>(
     gi: usize,
 ) -> Result<()> {
     root.fill(&WHITE).map_err(err)?;
+    let width = root.dim_in_pixel().0;
+    let (plot, side) = root.split_horizontally(width.saturating_sub(LEGEND_W));
+    let colours: Vec<RGBColor> = (0..report.controllers.len()).map(|i| PALETTE[i % PALETTE.len()]).collect();
+    legend(&side, report.controllers.iter().map(|c| c.label.as_str()).zip(colours.iter().copied()))?;
+    let root = &plot;
     let g = &report.groups[gi];
+    // With one rollout min = max = mean: there is no band to draw, and the caption says so.
+    let band = report.budget.rollouts > 1;
     let pick = |p: &crate::eval::SeriesPoint| match metric {
         Metric::Queue => (p.queue_mean, p.queue_min, p.queue_max),
         Metric::Speed => (p.speed_mean, p.speed_min, p.speed_max),
@@ -252,11 +303,16 @@ fn timeseries<DB: DrawingBackend>(
     let mut chart = ChartBuilder::on(root)
         .caption(
             format!(
-                "{} over time, group {} {} (worst for {}), mean and min-max over rollouts",
+                "{} over time, group {} {} (worst for {}), {}",
                 metric.name(),
                 g.index,
                 g.name,
-                report.controllers[0].label
+                report.controllers[0].label,
+                if band {
+                    format!("mean and min-max band over {} rollouts", report.budget.rollouts)
+                } else {
+                    "one rollout, so no min-max band".to_string()
+                }
             ),
             ("sans-serif", 17),
         )
@@ -276,22 +332,132 @@ fn timeseries<DB: DrawingBackend>(
         let colour = PALETTE[i % PALETTE.len()];
         // Every 10th second keeps the files small; the band still shows the spread.
         let pts: Vec<&crate::eval::SeriesPoint> = c.groups[gi].series.iter().step_by(10).collect();
-        let mut band: Vec<(f64, f64)> = pts.iter().map(|p| (f64::from(p.t), pick(p).2)).collect();
-        band.extend(pts.iter().rev().map(|p| (f64::from(p.t), pick(p).1)));
-        chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.18).filled()))).map_err(err)?;
+        if band {
+            let mut poly: Vec<(f64, f64)> = pts.iter().map(|p| (f64::from(p.t), pick(p).2)).collect();
+            poly.extend(pts.iter().rev().map(|p| (f64::from(p.t), pick(p).1)));
+            chart.draw_series(std::iter::once(Polygon::new(poly, colour.mix(0.18).filled()))).map_err(err)?;
+        }
         chart
             .draw_series(LineSeries::new(pts.iter().map(|p| (f64::from(p.t), pick(p).0)), colour.stroke_width(2)))
-            .map_err(err)?
-            .label(c.label.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+            .map_err(err)?;
     }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// Width of the legend beside a line chart, and of a heatmap's colour bar.
+const LEGEND_W: u32 = 220;
+const COLOUR_BAR_W: u32 = 110;
+
+/// A legend in its own area beside the chart, so it never covers a line: a short line in each
+/// series' colour and its label, top to bottom.
+fn legend<'a, DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: impl Iterator<Item = (&'a str, RGBColor)>,
+) -> Result<()> {
+    for (i, (label, colour)) in entries.enumerate() {
+        let y = 50 + 22 * i as i32;
+        area.draw(&PathElement::new(vec![(8, y), (30, y)], colour.stroke_width(3))).map_err(err)?;
+        area.draw(&Text::new(label.to_string(), (36, y - 7), ("sans-serif", 13))).map_err(err)?;
+    }
+    Ok(())
+}
+
+/// `n` distinct colours: the palette, then evenly spaced hues.
+fn colours(n: usize) -> Vec<RGBColor> {
+    if n <= PALETTE.len() {
+        return PALETTE[..n].to_vec();
+    }
+    (0..n)
+        .map(|i| {
+            let (r, g, b) = HSLColor(i as f64 / n as f64, 0.65, 0.45).rgb();
+            RGBColor(r, g, b)
+        })
+        .collect()
+}
+
+/// One panel of a learning curve: `ys` per episode `xs`.
+fn curve_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    caption: &str,
+    y_desc: &str,
+    xs: &[u64],
+    series: &[(Vec<f64>, RGBColor)],
+) -> Result<()> {
+    let finite = || series.iter().flat_map(|(ys, _)| ys.iter().copied()).filter(|v| v.is_finite());
+    let (lo, hi) = finite().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = if lo.is_finite() && hi > lo {
+        let pad = (hi - lo) * 0.05;
+        (lo - pad, hi + pad)
+    } else if lo.is_finite() {
+        (lo - 0.5, lo + 0.5)
+    } else {
+        (0.0, 1.0)
+    };
+    let x_lo = xs.first().copied().unwrap_or(1) as f64;
+    let x_hi = (xs.last().copied().unwrap_or(1) as f64).max(x_lo + 1.0);
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 15))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x_lo..x_hi, lo..hi)
+        .map_err(err)?;
+    let episodes = xs.len().clamp(2, 10);
     chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
+        .configure_mesh()
+        .x_labels(episodes)
+        // Episodes are whole numbers: no tick between two.
+        .x_label_formatter(&|x| if (x - x.round()).abs() < 1e-9 { format!("{x:.0}") } else { String::new() })
+        .x_desc("episode")
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 12))
         .draw()
         .map_err(err)?;
+    for (ys, colour) in series {
+        let pts: Vec<(f64, f64)> =
+            xs.iter().zip(ys).filter(|(_, y)| y.is_finite()).map(|(x, y)| (*x as f64, *y)).collect();
+        if pts.len() == 1 {
+            // One episode: a dot, as a line of one point draws nothing.
+            chart.draw_series(pts.iter().map(|p| Circle::new(*p, 3, colour.filled()))).map_err(err)?;
+        } else {
+            chart.draw_series(LineSeries::new(pts, colour.stroke_width(2))).map_err(err)?;
+        }
+    }
+    Ok(())
+}
+
+/// Queue and reward per episode, one row of panels per phase.
+fn learning<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, l: &Learning) -> Result<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let panels = root.split_evenly((l.phases.len(), 2));
+    for (i, p) in l.phases.iter().enumerate() {
+        let colour = PALETTE[i % PALETTE.len()];
+        let q = format!("{}: mean queue per episode", p.phase);
+        curve_panel(&panels[2 * i], &q, "queue (vehicles)", &p.episode, &[(p.queue.clone(), colour)])?;
+        let r = format!("{}: mean reward per episode", p.phase);
+        curve_panel(&panels[2 * i + 1], &r, "reward per agent and step", &p.episode, &[(p.reward.clone(), colour)])?;
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// The mean weight of every group per episode, one panel per phase whose estimator mixes them.
+fn weights<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, l: &Learning) -> Result<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let width = root.dim_in_pixel().0;
+    let (plots, side) = root.split_horizontally(width.saturating_sub(LEGEND_W));
+    let cs = colours(l.groups.len());
+    legend(&side, l.groups.iter().map(String::as_str).zip(cs.iter().copied()))?;
+    let mixing: Vec<&LearningCurve> = l.phases.iter().filter(|p| p.mixes).collect();
+    let panels = plots.split_evenly((mixing.len(), 1));
+    for (p, area) in mixing.iter().zip(&panels) {
+        let series: Vec<(Vec<f64>, RGBColor)> = (0..l.groups.len())
+            .map(|k| (p.weights.iter().map(|w| w.get(k).copied().unwrap_or(f64::NAN)).collect(), cs[k]))
+            .collect();
+        let caption = format!("{}: mean weight of each group per episode", p.phase);
+        curve_panel(area, &caption, "weight", &p.episode, &series)?;
+    }
     root.present().map_err(err)?;
     Ok(())
 }
@@ -351,7 +517,7 @@ pub fn write_figures(report: &Report, dir: &Path) -> Result<Vec<Figure>> {
     let mut out = Vec::new();
     let rows = report.groups.len() as u32;
     let cols = report.controllers.len() as u32;
-    let hm = (320 + 150 * cols, 90 + 34 * rows);
+    let hm = (320 + 150 * cols + COLOUR_BAR_W, (90 + 34 * rows).max(300));
     for m in [Metric::Queue, Metric::Speed] {
         out.push(figure(
             dir,
@@ -380,11 +546,34 @@ pub fn write_figures(report: &Report, dir: &Path) -> Result<Vec<Figure>> {
                     dir,
                     &format!("worst_{}", m.name()),
                     format!("{} over time in the worst group ({})", m.name(), report.groups[gi].name),
-                    (900, 420),
+                    (900 + LEGEND_W, 420),
                     |r| timeseries(r, report, m, gi),
                     |r| timeseries(r, report, m, gi),
                 )?);
             }
+        }
+    }
+    if let Some(l) = report.learning.as_ref().filter(|l| !l.phases.is_empty()) {
+        let size = (1100, 260 * l.phases.len() as u32);
+        out.push(figure(
+            dir,
+            "learning",
+            "learning curves per phase".into(),
+            size,
+            |r| learning(r, l),
+            |r| learning(r, l),
+        )?);
+        let mixing = l.phases.iter().filter(|p| p.mixes).count() as u32;
+        if mixing > 0 && !l.groups.is_empty() {
+            let size = (900 + LEGEND_W, 280 * mixing);
+            out.push(figure(
+                dir,
+                "estimator_weights",
+                "the estimator's mean weight per group over episodes".into(),
+                size,
+                |r| weights(r, l),
+                |r| weights(r, l),
+            )?);
         }
     }
     Ok(out)
@@ -456,9 +645,22 @@ mod tests {
             controllers: vec![a, b],
             failed: Vec::new(),
             estimator: None,
+            learning: None,
             figures: Vec::new(),
             figures_note: None,
         }
+    }
+
+    /// Every `<text x="…" …>content</text>` of an SVG: (x, trimmed content).
+    fn texts(svg: &str) -> Vec<(f64, String)> {
+        svg.split("<text ")
+            .skip(1)
+            .filter_map(|t| {
+                let x = t.split("x=\"").nth(1)?.split('"').next()?.parse().ok()?;
+                let body = t.split_once('>')?.1.split("</text>").next()?;
+                Some((x, body.trim().to_string()))
+            })
+            .collect()
     }
 
     #[test]
@@ -495,5 +697,56 @@ mod tests {
         // Worst-case queue 40 (G2) -> 12 (G2): -70 %.
         assert!(md.contains("worst-case queue 40.00 (G2) → 12.00 (G2) (-70.0 %)"), "{md}");
         assert!(!dir.path().join("plots/.heatmap_queue.svg.tmp").exists());
+        // The heatmap carries its colour bar: 64 strips besides the 6 cells.
+        assert!(heat.matches("<rect").count() >= 6 + 64, "no colour bar");
+        // One rollout: the caption says there is no band, and none is drawn.
+        let worst = std::fs::read_to_string(dir.path().join("plots/worst_queue.svg")).unwrap();
+        assert!(worst.contains("one rollout, so no min-max band") && !worst.contains("<polygon"), "{worst}");
+        // The legend is right of the plot area (900 px wide), not on the lines.
+        let texts = texts(&worst);
+        let (x, _) = texts.iter().find(|(_, t)| t == "base").expect("a legend entry");
+        assert!(*x > 900.0, "legend at x = {x}");
+        assert!(
+            md.starts_with("**Smoke budget: these numbers only show that the pipeline runs; they are not results**")
+        );
+    }
+
+    #[test]
+    fn several_rollouts_draw_a_band_and_a_dr_run_draws_its_learning_curves() {
+        if font().is_err() {
+            return;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = report();
+        r.budget = crate::eval::EvalBudget { rollouts: 3, horizon_s: 60 };
+        r.budget_name = "quick".into();
+        let curve = |phase: &str, mixes: bool, n: u64| LearningCurve {
+            phase: phase.into(),
+            mixes,
+            episode: (1..=n).collect(),
+            queue: (1..=n).map(|e| 50.0 / e as f64).collect(),
+            reward: (1..=n).map(|e| -5.0 / e as f64).collect(),
+            weights: (1..=n).map(|e| vec![0.5 + 0.01 * e as f64, 0.5 - 0.01 * e as f64]).collect(),
+        };
+        r.learning = Some(Learning {
+            groups: vec!["G1".into(), "G2".into()],
+            phases: vec![curve("Phase I (baseline)", false, 4), curve("Phase II (estimator)", true, 1)],
+        });
+        write_report(&mut r, dir.path()).unwrap();
+        let names: Vec<&str> = r.figures.iter().map(|f| f.svg.as_str()).collect();
+        assert!(names.contains(&"plots/learning.svg") && names.contains(&"plots/estimator_weights.svg"), "{names:?}");
+        let worst = std::fs::read_to_string(dir.path().join("plots/worst_queue.svg")).unwrap();
+        assert!(worst.contains("band over 3 rollouts") && worst.contains("<polygon"));
+        let learning = std::fs::read_to_string(dir.path().join("plots/learning.svg")).unwrap();
+        for caption in ["Phase I (baseline): mean queue per episode", "Phase II (estimator): mean reward per episode"] {
+            assert!(learning.contains(caption), "{caption}");
+        }
+        let weights = std::fs::read_to_string(dir.path().join("plots/estimator_weights.svg")).unwrap();
+        // Only the phase whose estimator mixes, one legend entry per group.
+        assert!(weights.contains("Phase II (estimator): mean weight") && !weights.contains("Phase I (baseline)"));
+        let legend: Vec<String> = texts(&weights).into_iter().filter(|(x, _)| *x > 900.0).map(|(_, t)| t).collect();
+        assert_eq!(legend, ["G1", "G2"], "one legend entry per group, beside the panels");
+        let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+        assert!(md.starts_with("# Evaluation on net"), "not a smoke budget: {md}");
     }
 }

@@ -76,10 +76,40 @@ pub struct Report {
     /// What the CB-WCE learnt (runs with Phases II and III).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub estimator: Option<EstimatorSection>,
+    /// Learning curves of the phases a DR run trained (figures only; curve.csv has the numbers).
+    #[serde(skip)]
+    pub learning: Option<Learning>,
     /// Figures written beside the report, or why there are none.
     pub figures: Vec<Figure>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub figures_note: Option<String>,
+}
+
+/// The learning curves of a DR run's phases, from their curve.csv.
+#[derive(Debug, Clone, Default)]
+pub struct Learning {
+    /// Training groups, in weight order.
+    pub groups: Vec<String>,
+    pub phases: Vec<LearningCurve>,
+}
+
+/// One phase's curve: per episode, the mean queue and reward, and the mean weight per group.
+#[derive(Debug, Clone, Default)]
+pub struct LearningCurve {
+    /// "Phase I (baseline)", …
+    pub phase: String,
+    /// Whether the weights come from an estimator (Phase I's are the fixed schedule's shares).
+    pub mixes: bool,
+    pub episode: Vec<u64>,
+    pub queue: Vec<f64>,
+    pub reward: Vec<f64>,
+    /// Per episode, one weight per group.
+    pub weights: Vec<Vec<f64>>,
+}
+
+/// Whether a budget only checks that the pipeline runs.
+pub fn is_smoke(budget_name: &str) -> bool {
+    budget_name == "smoke"
 }
 
 /// A controller whose evaluation did not finish, and why.
@@ -121,6 +151,12 @@ fn pct(new: f64, base: f64) -> String {
 impl Report {
     pub fn markdown(&self) -> String {
         let mut s = String::new();
+        if is_smoke(&self.budget_name) {
+            let _ = writeln!(
+                s,
+                "**Smoke budget: these numbers only show that the pipeline runs; they are not results** (use `--budget quick` or `paper`).\n"
+            );
+        }
         let _ = writeln!(s, "# Evaluation on {}\n", self.network);
         let _ = writeln!(
             s,

@@ -44,7 +44,19 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let o = out.display().to_string();
-    let args = ["run", "--plugin", "ppo", "--budget", "smoke", "--ablation", "random-mixture", "--out", &o];
+    let args = [
+        "run",
+        "--plugin",
+        "ppo",
+        "--budget",
+        "smoke",
+        "--ablation",
+        "random-mixture",
+        "--baselines",
+        "fixed-time,mp=max-pressure",
+        "--out",
+        &o,
+    ];
     let (code, stdout, stderr) = run_host(&args);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("ppo (DR) Δqueue"), "{stdout}");
@@ -73,7 +85,7 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
     // The report: three controllers on 12 groups, the estimator's weights, the figures.
     let r = json(&out.join("report.json"));
     let labels: Vec<&str> = r["controllers"].as_array().unwrap().iter().map(|c| c["label"].as_str().unwrap()).collect();
-    assert_eq!(labels, ["ppo (Phase I)", "ppo (DR)", "ppo (random mixture)"]);
+    assert_eq!(labels, ["ppo (Phase I)", "ppo (DR)", "ppo (random mixture)", "fixed-time", "mp"]);
     for c in r["controllers"].as_array().unwrap() {
         assert_eq!(c["groups"].as_array().unwrap().len(), 12);
     }
@@ -84,8 +96,30 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
         assert_eq!(w.len(), 11);
         assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-9);
     }
+    // The baselines ran on the same seeds as a compare of them alone.
+    let alone = dir.path().join("alone");
+    ok(&[
+        "compare",
+        "--plugin",
+        "fixed-time",
+        "--plugin",
+        "mp=max-pressure",
+        "--budget",
+        "smoke",
+        "--out",
+        &alone.display().to_string(),
+    ]);
+    let alone = json(&alone.join("report.json"));
+    assert_eq!(alone["controllers"][0]["groups"], r["controllers"][3]["groups"]);
+    assert_eq!(alone["controllers"][1]["groups"], r["controllers"][4]["groups"]);
     let figures = r["figures"].as_array().unwrap();
-    assert_eq!(figures.len(), 6, "{r}");
+    let names: Vec<&str> = figures.iter().map(|f| f["svg"].as_str().unwrap()).collect();
+    assert_eq!(names.len(), 8, "{names:?}");
+    assert!(names.contains(&"plots/learning.svg") && names.contains(&"plots/estimator_weights.svg"), "{names:?}");
+    let learning = std::fs::read_to_string(out.join("plots/learning.svg")).unwrap();
+    for phase in ["Phase I (baseline)", "Phase II (estimator)", "Phase III (robust)", "ablation (random mixture)"] {
+        assert!(learning.contains(&format!("{phase}: mean queue per episode")), "{phase}");
+    }
     for f in figures {
         for key in ["svg", "png"] {
             let p = out.join(f[key].as_str().unwrap());
@@ -94,6 +128,7 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
     }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("](plots/heatmap_queue.svg)") && md.contains("unseen_sparse_hotspots*"), "{md}");
+    assert!(md.lines().next().unwrap().starts_with("**Smoke budget"), "the first line warns: {md}");
 
     // The same command again: every phase is finished, only the evaluation reruns, identically.
     let again = ok(&args);
@@ -259,6 +294,10 @@ fn phase_three_resumes_exactly_and_bad_phase_input_is_refused() {
         &["cannot resume", "robust"],
     );
     fails_with(&["run", "--plugin", "fixed-time", "--ablation", "random-mixture"], &["--ablation"]);
+    fails_with(&["run", "--plugin", "fixed-time", "--baselines", "ppo"], &["--baselines ppo", "learns"]);
+    fails_with(&["run", "--plugin", "fixed-time", "--baselines", "cnn"], &["--baselines cnn", "estimator backbone"]);
+    fails_with(&["run", "--plugin", "ppo", "--baselines", "max-pressure,max-pressure"], &["twice"]);
+    fails_with(&["run", "--plugin", "fixed-time", "--baselines", "no-such-plugin"], &["--baselines no-such-plugin"]);
     fails_with(
         &["run", "--plugin", "ppo", "--ablation", "no-estimator", "--out", &s(&d.join("z"))],
         &["unknown --ablation"],

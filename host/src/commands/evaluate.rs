@@ -63,6 +63,7 @@ pub fn run(r: EvalRequest) -> Result<()> {
         budget_name: &r.budget.name,
         out: &out,
         estimator: None,
+        learning: None,
         workers: super::workers(&r.parallel, episodes(&env, &r.entries, &r.budget))?,
         source: Some(super::scenario_source(&r.scenario)?),
     };

@@ -9,7 +9,7 @@ use host::checkpoint;
 use host::compare::{self, Entry, Evaluation};
 use host::env::TrafficEnv;
 use host::estimator::EstimatorConfig;
-use host::phases::files::learned_section;
+use host::phases::files::{learned_section, learning_curves};
 use host::phases::prepare::{default_backbone, Resume, Target, DEFAULT_NETWORK, DEFAULT_SEED};
 use host::phases::{prepare, Budget, Phase, PhaseRequest};
 use host::plugin::LoadedPlugin;
@@ -32,6 +32,8 @@ pub struct Pipeline {
     pub backbone: LoadedPlugin,
     pub estimator_config: Option<PathBuf>,
     pub ablation: bool,
+    /// Controllers evaluated beside Phase I and DR, as they are (`--baselines`).
+    pub baselines: Vec<LoadedPlugin>,
     pub budget: Budget,
     pub scenario: ScenarioArgs,
     pub parallel: ParallelArgs,
@@ -54,6 +56,7 @@ impl RunRequest {
             );
         }
         let checkpoint = controller.checkpoint.as_deref();
+        let baselines = open_baselines(&a.baselines)?;
         let ablation = match ablation {
             None => false,
             Some("random-mixture") => true,
@@ -69,7 +72,7 @@ impl RunRequest {
             let ck: Vec<String> = checkpoint.iter().map(|p| p.display().to_string()).collect();
             return Ok(RunRequest::Evaluate(Box::new(EvalRequest::resolve(
                 "run",
-                vec![plugin],
+                std::iter::once(plugin).chain(baselines).collect(),
                 ck,
                 budget,
                 scenario,
@@ -103,6 +106,7 @@ impl RunRequest {
             backbone,
             estimator_config: est.estimator_config.clone(),
             ablation,
+            baselines,
             budget,
             scenario: scenario.clone(),
             parallel: parallel.clone(),
@@ -111,6 +115,28 @@ impl RunRequest {
             out,
         })))
     }
+}
+
+/// `--baselines a,b`: controllers that do not learn, evaluated as they are on the same seeds.
+fn open_baselines(args: &[String]) -> Result<Vec<LoadedPlugin>> {
+    let mut out: Vec<LoadedPlugin> = Vec::new();
+    for arg in args {
+        let b = LoadedPlugin::open(arg).with_context(|| format!("--baselines {arg}"))?;
+        if b.lib.manifest.kind != plugin_api::PluginKind::Controller {
+            bail!("--baselines {arg}: `{}` is an estimator backbone, not a controller", b.name());
+        }
+        if b.lib.manifest.learns {
+            bail!(
+                "--baselines {arg}: `{}` learns, and a baseline is evaluated as it is; compare trained controllers with `host compare --plugin ... --checkpoint ...`",
+                b.name()
+            );
+        }
+        if out.iter().any(|o| o.label() == b.label()) {
+            bail!("--baselines names `{}` twice; give one a label (LABEL=NAME)", b.label());
+        }
+        out.push(b);
+    }
+    Ok(out)
 }
 
 pub fn run(r: RunRequest) -> Result<()> {
@@ -172,8 +198,25 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
     if let Some(d) = &dir_ab {
         entries.push(entry(format!("{name} (random mixture)"), d)?);
     }
+    for b in &p.baselines {
+        entries.push(Entry {
+            label: b.label(),
+            lib: b.lib.clone(),
+            config: b.config.clone().unwrap_or_default(),
+            checkpoint: None,
+        });
+    }
     let groups: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();
     let section = learned_section(&groups, &[("II (estimator)", &dir2), ("III (robust)", &dir3)])?;
+    let mut trained = vec![
+        ("Phase I (baseline)", dir1.as_path(), false),
+        ("Phase II (estimator)", dir2.as_path(), true),
+        ("Phase III (robust)", dir3.as_path(), true),
+    ];
+    if let Some(d) = &dir_ab {
+        trained.push(("ablation (random mixture)", d.as_path(), true));
+    }
+    let learning = learning_curves(&groups, &trained)?;
     let evaluation = Evaluation {
         command: "run",
         seed: p.seed,
@@ -181,11 +224,17 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
         budget_name: &p.budget.name,
         out: &p.out,
         estimator: section,
+        learning: Some(learning),
         workers: super::workers(&p.parallel, super::evaluate::episodes(&env, &entries, &p.budget))?,
         source: Some(super::scenario_source(s)?),
     };
     let groups = (entries.len() * env.scenario().evaluation_groups().count()) as u64;
-    let stage = Stage { k: stages, n: stages, what: "evaluation of Phase I and DR".into() };
+    let what = if p.baselines.is_empty() {
+        "evaluation of Phase I and DR"
+    } else {
+        "evaluation of Phase I, DR and the baselines"
+    };
+    let stage = Stage { k: stages, n: stages, what: what.into() };
     let report = compare::run(&mut env, &entries, evaluation, &mut EvalProgress::new(stage, groups))?;
     print!("{}", report.markdown());
     eprintln!("report written to {}", p.out.join("report.md").display());

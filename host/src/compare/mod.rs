@@ -15,7 +15,9 @@ use crate::eval::{EvalBudget, EvalObserver, GroupResult};
 use crate::phases::spec::of_checkpoint;
 use crate::plugin::{make_controller, LoadedPlugin, PluginLibrary};
 use crate::records::{JsonlSink, Record, RecordSink};
-use crate::report::{ControllerReport, EstimatorSection, FailedController, GroupInfo, PluginInfo, Report, SCHEMA};
+use crate::report::{
+    ControllerReport, EstimatorSection, FailedController, GroupInfo, Learning, PluginInfo, Report, SCHEMA,
+};
 use crate::worker::protocol::ScenarioSource;
 use crate::worker::WorkerOptions;
 
@@ -147,6 +149,8 @@ pub struct Evaluation<'a> {
     pub out: &'a Path,
     /// The estimator's section of a DR run.
     pub estimator: Option<EstimatorSection>,
+    /// The learning curves of a DR run's phases, for the figures.
+    pub learning: Option<Learning>,
     /// Worker processes, and the scenario they rebuild (required when there is more than one).
     pub workers: WorkerOptions,
     pub source: Option<ScenarioSource>,
@@ -311,6 +315,7 @@ pub fn run(env: &mut TrafficEnv, entries: &[Entry], e: Evaluation, observer: &mu
         controllers,
         failed,
         estimator: e.estimator,
+        learning: e.learning,
         figures: Vec::new(),
         figures_note: None,
     };

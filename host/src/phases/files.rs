@@ -7,7 +7,7 @@ use anyhow::{bail, Context, Result};
 use std::collections::HashMap;
 use std::path::Path;
 
-use crate::report::{EstimatorSection, LearnedWeights};
+use crate::report::{EstimatorSection, LearnedWeights, Learning, LearningCurve};
 
 /// One episode of a phase, as curve.csv has it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -243,6 +243,24 @@ pub fn learned_section(groups: &[String], phases: &[(&str, &Path)]) -> Result<Op
         }
     }
     Ok((!out.is_empty()).then_some(EstimatorSection { backbone, groups: groups.to_vec(), phases: out }))
+}
+
+/// The learning curves of the phases in `dirs` (title, folder, whether an estimator mixes its
+/// groups), read from their curve.csv.
+pub fn learning_curves(groups: &[String], phases: &[(&str, &Path, bool)]) -> Result<Learning> {
+    let mut out = Vec::new();
+    for (phase, dir, mixes) in phases {
+        let rows = read_curve(&dir.join("curve.csv"))?;
+        out.push(LearningCurve {
+            phase: phase.to_string(),
+            mixes: *mixes,
+            episode: rows.iter().map(|r| r.episode).collect(),
+            queue: rows.iter().map(|r| r.mean_queue).collect(),
+            reward: rows.iter().map(|r| r.mean_reward).collect(),
+            weights: rows.into_iter().map(|r| r.weights).collect(),
+        });
+    }
+    Ok(Learning { groups: groups.to_vec(), phases: out })
 }
 
 #[cfg(test)]

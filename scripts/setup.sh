@@ -3,6 +3,8 @@
 #   SUMO 1.28.0 (eclipse-sumo wheel): sumo, netconvert, libsumo's headers and libsumocpp.so
 #   torch 2.13.0 (the PyPI wheel): libtorch for tch 0.26, which needs exactly this version
 # Each component is installed once and marked done by version; a second run takes seconds.
+# `--video` also installs xvfb and ffmpeg (apt), which `host replay --video` renders with; without
+# root or sudo it warns and goes on (the video test then skips, except under CI=true).
 # Prints only `export` lines on stdout, so `eval "$(scripts/setup.sh)"` prepares a shell for cargo:
 # SUMO_HOME for the libsumo binding, and LIBTORCH_USE_PYTORCH=1 with the environment's python
 # first on PATH for torch-sys. `DRMARL_NO_TORCH=1` skips torch (the baselines do not need it).
@@ -13,6 +15,13 @@ TORCH_VERSION=2.13.0
 CACHE="${DRMARL_CACHE:-$HOME/.cache/drmarl}"
 VENV="$CACHE/env"
 log() { echo "setup: $*" >&2; }
+VIDEO=0
+for arg in "$@"; do
+  case "$arg" in
+    --video) VIDEO=1 ;;
+    *) log "error: unknown argument $arg (the one option is --video)"; exit 2 ;;
+  esac
+done
 
 # SUMO's binaries need a few X/GL libraries even headless (toolchain.md §A).
 # (ldconfig's list is read once: `ldconfig -p | grep -q` under pipefail fails at random when grep
@@ -30,6 +39,17 @@ if ((${#missing[@]} + ${#font[@]})); then
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   $SUDO apt-get update -qq >&2
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libgl1 libx11-6 libxext6 libxrender1 "${font[@]}" >&2
+fi
+
+if ((VIDEO)) && ! { command -v xvfb-run && command -v xauth && command -v ffmpeg; } >/dev/null; then
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  if [ -z "$SUDO" ] || sudo -n true 2>/dev/null; then
+    log "installing xvfb and ffmpeg for host replay --video"
+    $SUDO apt-get update -qq >&2
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq xvfb xauth ffmpeg >&2
+  else
+    log "warning: cannot install xvfb and ffmpeg without root or sudo; host replay --video will not work"
+  fi
 fi
 
 if [ ! -x "$VENV/bin/python" ]; then

@@ -13,6 +13,7 @@ pub mod phases;
 pub mod plots;
 pub mod plugin;
 pub mod records;
+pub mod replay;
 pub mod report;
 pub mod rollout;
 pub mod scenario;

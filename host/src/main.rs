@@ -48,6 +48,10 @@ enum Command {
     /// estimator backbone) to edit, its documented config, a README and unit tests, depending
     /// on this checkout's plugin-api; it builds and loads as created.
     NewPlugin(NewPluginArgs),
+    /// Write one evaluation episode of a controller as plain SUMO files (network, vehicles,
+    /// its signal states as a program, a .sumocfg) that reproduce it without drmarl, checked
+    /// second by second against the episode; optionally open it in sumo-gui or render a video.
+    Replay(ReplayArgs),
     /// A worker process, started by the host itself (it speaks the worker protocol on stdin
     /// and stdout).
     #[command(hide = true)]
@@ -262,6 +266,42 @@ struct TrainArgs {
 }
 
 #[derive(Args)]
+struct ReplayArgs {
+    #[command(flatten)]
+    controller: ControllerArgs,
+    /// The demand group: its number in the report (1-based) or its name.
+    #[arg(long)]
+    group: String,
+    /// Which of the evaluation's rollouts of that group (1-based), with the same seeds as in
+    /// the report.
+    #[arg(long, default_value_t = 1)]
+    rollout: u32,
+    #[command(flatten)]
+    budget: EvalBudgetArgs,
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// Output folder [default: out/replay-<label>-<network>-group<G>-rollout<R>-seed<seed>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Then open the replay in sumo-gui (needs a display).
+    #[arg(long)]
+    gui: bool,
+    /// Also render it to this MP4 file: sumo-gui on a virtual display (xvfb-run) and ffmpeg,
+    /// both installed by `scripts/setup.sh --video`.
+    #[arg(long)]
+    video: Option<PathBuf>,
+    /// Simulated seconds between video frames.
+    #[arg(long, default_value_t = 2, requires = "video")]
+    video_step: u32,
+    /// Frames per second of the video (with --video-step 2, 30 fps plays 60x real time).
+    #[arg(long, default_value_t = 30, requires = "video")]
+    video_fps: u32,
+    /// Keep the PNG frames (in the replay folder's frames/) after encoding.
+    #[arg(long, requires = "video")]
+    keep_frames: bool,
+}
+
+#[derive(Args)]
 struct NetworksArgs {
     /// A built-in name or a .net.xml file to describe.
     network: Option<String>,
@@ -363,6 +403,22 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             target_dir: a.target_dir,
         })
         .map(|_| ()),
+        Command::Replay(a) => commands::replay::run(commands::replay::ReplayRequest {
+            plugin: host::plugin::LoadedPlugin::open(&a.controller.plugin)?,
+            checkpoint: a.controller.checkpoint.as_deref(),
+            group: &a.group,
+            rollout: a.rollout,
+            budget: &a.budget,
+            scenario: &a.scenario,
+            out: a.out,
+            gui: a.gui,
+            video: a.video.map(|path| commands::replay::Video {
+                path,
+                step_s: a.video_step,
+                fps: a.video_fps,
+                keep_frames: a.keep_frames,
+            }),
+        }),
         Command::Worker => host::worker::server::serve(),
     }
 }

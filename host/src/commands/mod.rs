@@ -5,6 +5,7 @@ pub mod networks;
 pub mod new_plugin;
 pub mod plugins;
 pub mod progress;
+pub mod replay;
 pub mod run;
 pub mod train;
 

@@ -193,6 +193,7 @@ impl TrafficEnv {
             stats: EpisodeStats::default(),
             trace_agent: None,
             trace: Vec::new(),
+            recording: None,
             all_lanes,
             audit: None,
             trip_statistics: true,

@@ -197,12 +197,33 @@ pub struct TrafficEnv {
     /// Agent whose signal state is recorded every second (debugging, tests).
     trace_agent: Option<usize>,
     trace: Vec<String>,
+    /// Every vehicle inserted and every signal state of the episode, when replays are recorded.
+    recording: Option<EpisodeRecording>,
     /// Every lane of the network (internal ones included), and which are internal.
     all_lanes: Vec<String>,
     /// Checks the per-second mean speed against the per-vehicle one (tests).
     audit: Option<SpeedAudit>,
     /// Whether SUMO's tripinfo device records every trip (travel time and delay at `finish`).
     trip_statistics: bool,
+}
+
+/// What an episode did, for a replay outside drmarl: the vehicles the host inserted and the
+/// signal state every agent ran in every second.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EpisodeRecording {
+    pub vehicles: Vec<InsertedVehicle>,
+    /// Per simulated second t (the step from t to t + 1), one state per agent, in agent order.
+    pub signals: Vec<Vec<String>>,
+}
+
+/// A vehicle as the host added it to SUMO.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InsertedVehicle {
+    pub id: String,
+    pub depart: f64,
+    pub speed_factor: f64,
+    /// Index of its demand pair, whose route is [`TrafficEnv::routes`]`[pair]`.
+    pub pair: usize,
 }
 
 /// Names of the per-lane features, in storage order, for a scenario.
@@ -271,6 +292,22 @@ impl TrafficEnv {
     /// What the audit found so far.
     pub fn speed_audit(&self) -> Option<&SpeedAudit> {
         self.audit.as_ref()
+    }
+
+    /// Records, from the next `reset`, every inserted vehicle and every agent's signal state in
+    /// every second (for `host replay`; one read per agent and second); `false` stops.
+    pub fn record_episodes(&mut self, on: bool) {
+        self.recording = on.then(EpisodeRecording::default);
+    }
+
+    /// What the current (or last) episode recorded, when recording.
+    pub fn recording(&self) -> Option<&EpisodeRecording> {
+        self.recording.as_ref()
+    }
+
+    /// The incoming lanes whose halting vehicles make the network queue, each once.
+    pub fn queue_lanes(&self) -> Vec<&str> {
+        self.in_lanes.iter().zip(&self.first_occurrence).filter(|(_, f)| **f).map(|(l, _)| l.as_str()).collect()
     }
 
     /// The recorded signal states, one per simulated second of the current episode.
@@ -352,6 +389,9 @@ impl TrafficEnv {
         });
         self.seconds.clear();
         self.trace.clear();
+        if let Some(r) = self.recording.as_mut() {
+            *r = EpisodeRecording::default();
+        }
         self.stats = EpisodeStats::default();
         if let Some(a) = self.audit.as_mut() {
             a.teleporting = 0;
@@ -380,6 +420,9 @@ impl TrafficEnv {
             run.sim
                 .add_vehicle(&id, &route, vtype, v.depart, Some(v.speed_factor))
                 .doing(|| format!("adding vehicle {id}"))?;
+            if let Some(r) = self.recording.as_mut() {
+                r.vehicles.push(InsertedVehicle { id, depart: v.depart, speed_factor: v.speed_factor, pair: v.pair });
+            }
             self.stats.inserted += 1;
         }
         Ok(())
@@ -448,6 +491,14 @@ impl TrafficEnv {
 
     fn advance_second(&mut self) -> Result<(), EnvError> {
         let run = self.running.as_mut().ok_or(EnvError::NotRunning)?;
+        if let Some(r) = self.recording.as_mut() {
+            let states = self
+                .agents
+                .iter()
+                .map(|a| run.sim.tls_state(&a.id).doing(|| format!("reading the state of {}", a.id)))
+                .collect::<Result<Vec<_>, _>>()?;
+            r.signals.push(states);
+        }
         run.sim.step().doing(|| "advancing the simulation".into())?;
         run.sim.read_halting(&run.in_set, &mut run.in_halting).doing(|| "reading lane queues".into())?;
         let queue: i32 = run.in_halting.iter().zip(&self.first_occurrence).filter(|(_, f)| **f).map(|(h, _)| *h).sum();

@@ -1,0 +1,194 @@
+//! `host replay`: the files it writes reproduce the evaluation episode in bare `sumo`, and its
+//! video shows the network.
+use integration_tests::{csv_column, run_host};
+use std::path::Path;
+
+/// Values of attribute `attr` of every `<step>` in a SUMO summary output.
+fn summary_column(path: &Path, attr: &str) -> Vec<f64> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut out = Vec::new();
+    let mut reader = quick_xml::Reader::from_str(&text);
+    loop {
+        match reader.read_event().unwrap() {
+            quick_xml::events::Event::Empty(e) | quick_xml::events::Event::Start(e) if e.name().as_ref() == b"step" => {
+                let v = e.try_get_attribute(attr).unwrap().unwrap_or_else(|| panic!("step without {attr}"));
+                out.push(v.unescape_value().unwrap().parse::<f64>().unwrap());
+            }
+            quick_xml::events::Event::Eof => break,
+            _ => {}
+        }
+    }
+    out
+}
+
+#[test]
+fn a_replay_reproduces_the_evaluation_episode_in_bare_sumo() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |p: &str| dir.path().join(p).display().to_string();
+    // The evaluation the replay must agree with: group 4 of max-pressure, one 600 s rollout.
+    let (code, _, stderr) =
+        run_host(&["eval", "--plugin", "max-pressure", "--budget", "smoke", "--workers", "1", "--out", &d("eval")]);
+    assert_eq!(code, 0, "{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("eval/report.json")).unwrap()).unwrap();
+    let groups = report["controllers"][0]["groups"].as_array().unwrap();
+    let g4 = &groups[3];
+
+    // By name, as a user copies it from the report.
+    let name = g4["name"].as_str().unwrap();
+    let (code, stdout, stderr) =
+        run_host(&["replay", "--plugin", "max-pressure", "--group", name, "--budget", "smoke", "--out", &d("replay")]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("matches the episode in all 600 seconds"), "{stdout}");
+    let r = dir.path().join("replay");
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(r.join("replay.json")).unwrap()).unwrap();
+    assert_eq!(info["group"], 4);
+    let q = info["mean_queue"].as_f64().unwrap();
+    let report_q = g4["queue"].as_f64().unwrap();
+    assert!((q - report_q).abs() < 1e-9, "replay queue {q} vs report {report_q}");
+
+    // Every agent's program covers the 600 s, and max-pressure changed phases.
+    let signals = std::fs::read_to_string(r.join("signals.add.xml")).unwrap();
+    let programs: Vec<&str> = signals.split("<tlLogic ").skip(1).collect();
+    assert_eq!(programs.len(), 25, "one program per grid agent");
+    for p in &programs {
+        let total: u32 =
+            p.split("duration=\"").skip(1).map(|s| s.split('"').next().unwrap().parse::<u32>().unwrap()).sum();
+        assert_eq!(total, 600, "{p}");
+    }
+    assert!(programs.iter().any(|p| p.matches("<phase ").count() > 3), "max-pressure switches phases");
+
+    // Bare sumo, in the folder, with nothing of drmarl: same vehicles in the network and halted
+    // in every second as the host's episode.
+    let sumo = libsumo::sumo_binary("sumo");
+    let out = std::process::Command::new(&sumo)
+        .args(["-c", "replay.sumocfg", "--summary-output", "summary.xml", "--no-warnings", "true"])
+        .current_dir(&r)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let running = summary_column(&r.join("summary.xml"), "running");
+    let halting = summary_column(&r.join("summary.xml"), "halting");
+    let vehicles = csv_column(&r.join("episode.csv"), "vehicles");
+    let halted = csv_column(&r.join("episode.csv"), "halted");
+    assert_eq!(vehicles.len(), 600);
+    assert!(vehicles.iter().sum::<f64>() > 1000.0, "traffic in the episode");
+    // The summary's step t is written after the step from t to t + 1; episode.csv's t is the time
+    // at the end of the step.
+    assert_eq!(&running[..600], &vehicles[..], "vehicles per second");
+    assert_eq!(&halting[..600], &halted[..], "halted vehicles per second");
+
+    // An imported network (random, every junction signalised by a guess) replays
+    // exactly too.
+    let net = dir.path().join("rand.net.xml");
+    let gen = std::process::Command::new(libsumo::sumo_binary("netgenerate"))
+        .args([
+            "--rand",
+            "--rand.iterations",
+            "60",
+            "--seed",
+            "7",
+            "--tls.guess",
+            "true",
+            "--tls.guess.threshold",
+            "0",
+            "--no-warnings",
+            "true",
+            "-o",
+        ])
+        .arg(&net)
+        .output()
+        .unwrap();
+    assert!(gen.status.success(), "{}", String::from_utf8_lossy(&gen.stderr));
+    let (code, stdout, stderr) = run_host(&[
+        "replay",
+        "--plugin",
+        "max-pressure",
+        "--network",
+        &net.display().to_string(),
+        "--group",
+        "2",
+        "--budget",
+        "smoke",
+        "--out",
+        &d("imported"),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("matches the episode in all 600 seconds"), "{stdout}");
+
+    // Bad requests name what is wrong.
+    let bad = d("bad");
+    for (args, says) in [
+        (vec!["--group", "13"], "out of range 1..=12"),
+        (vec!["--group", "rush-hour"], "no demand group of that name"),
+        (vec!["--group", "1", "--rollout", "2"], "--rollout 2"),
+    ] {
+        let mut a = vec!["replay", "--plugin", "max-pressure", "--budget", "smoke", "--out", &bad];
+        a.extend(args);
+        let (code, _, stderr) = run_host(&a);
+        assert_eq!(code, 1, "{a:?}: {stderr}");
+        assert!(stderr.contains(says), "{a:?}: {stderr}");
+    }
+    let (code, _, stderr) = run_host(&["replay", "--plugin", "ppo", "--group", "1", "--out", &bad]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("--checkpoint"), "{stderr}");
+}
+
+/// Distinct colours and the share of pixels unlike the corner's (the background) in an RGB(A) PNG.
+fn picture_stats(path: &Path) -> (usize, f64) {
+    let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let channels = info.color_type.samples();
+    assert!(channels >= 3, "colour frame");
+    let px: Vec<&[u8]> = buf[..info.buffer_size()].chunks(channels).map(|c| &c[..3]).collect();
+    let background = px[0];
+    let mut colours: Vec<&[u8]> = px.clone();
+    colours.sort();
+    colours.dedup();
+    let other = px.iter().filter(|p| **p != background).count();
+    (colours.len(), other as f64 / px.len() as f64)
+}
+
+#[test]
+fn a_replay_video_shows_the_network() {
+    let have = |tool: &str| {
+        std::process::Command::new("sh").args(["-c", &format!("command -v {tool}")]).output().unwrap().status.success()
+    };
+    if !(have("xvfb-run") && have("ffmpeg")) {
+        assert!(std::env::var_os("CI").is_none(), "CI must have xvfb-run and ffmpeg (scripts/setup.sh --video)");
+        eprintln!("skipped: no xvfb-run or ffmpeg here (scripts/setup.sh --video installs them)");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let r = dir.path().join("replay");
+    let video = dir.path().join("fixed.mp4");
+    let (code, stdout, stderr) = run_host(&[
+        "replay",
+        "--plugin",
+        "fixed-time",
+        "--group",
+        "1",
+        "--budget",
+        "smoke",
+        "--out",
+        &r.display().to_string(),
+        "--video",
+        &video.display().to_string(),
+        "--video-step",
+        "60",
+        "--keep-frames",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("video written"), "{stdout}");
+    let frames: Vec<_> = std::fs::read_dir(r.join("frames")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(frames.len(), 10, "one frame a minute for 600 s");
+    let bytes = std::fs::read(&video).unwrap();
+    assert!(bytes.len() > 1000 && &bytes[4..8] == b"ftyp", "an MP4 file");
+    // The last frame shows a network with traffic, not an empty or black window.
+    let (colours, drawn) = picture_stats(&r.join("frames/000009.png"));
+    assert!(colours > 50, "{colours} colours");
+    assert!(drawn > 0.02, "{drawn} of the pixels differ from the background");
+}

@@ -21,6 +21,35 @@ fn summary_column(path: &Path, attr: &str) -> Vec<f64> {
     out
 }
 
+/// Per timestep of a SUMO raw dump (`--netstate-dump`), the vehicles slower than 0.1 m/s on
+/// `lanes`: SUMO's halting count, the host's queue.
+fn halting_on(path: &Path, lanes: &[&str]) -> Vec<f64> {
+    use quick_xml::events::Event;
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut reader = quick_xml::Reader::from_str(&text);
+    let (mut out, mut lane_counts) = (Vec::new(), false);
+    loop {
+        match reader.read_event().unwrap() {
+            Event::Start(e) if e.name().as_ref() == b"timestep" => out.push(0.0),
+            Event::Empty(e) if e.name().as_ref() == b"timestep" => out.push(0.0),
+            Event::Start(e) if e.name().as_ref() == b"lane" => {
+                let id = e.try_get_attribute("id").unwrap().unwrap().unescape_value().unwrap().into_owned();
+                lane_counts = lanes.contains(&id.as_str());
+            }
+            Event::Empty(e) if e.name().as_ref() == b"vehicle" && lane_counts => {
+                let v =
+                    e.try_get_attribute("speed").unwrap().unwrap().unescape_value().unwrap().parse::<f64>().unwrap();
+                if v < 0.1 {
+                    *out.last_mut().unwrap() += 1.0;
+                }
+            }
+            Event::Eof => break,
+            _ => {}
+        }
+    }
+    out
+}
+
 #[test]
 fn a_replay_reproduces_the_evaluation_episode_in_bare_sumo() {
     let dir = tempfile::tempdir().unwrap();
@@ -63,7 +92,9 @@ fn a_replay_reproduces_the_evaluation_episode_in_bare_sumo() {
     // in every second as the host's episode.
     let sumo = libsumo::sumo_binary("sumo");
     let out = std::process::Command::new(&sumo)
-        .args(["-c", "replay.sumocfg", "--summary-output", "summary.xml", "--no-warnings", "true"])
+        .args(["-c", "replay.sumocfg", "--summary-output", "summary.xml", "--netstate-dump", "raw.xml"])
+        // Speeds with six decimals: at the default two, 0.096 m/s reads 0.10 and is not halting.
+        .args(["--precision", "6", "--no-warnings", "true"])
         .current_dir(&r)
         .output()
         .unwrap();
@@ -78,6 +109,14 @@ fn a_replay_reproduces_the_evaluation_episode_in_bare_sumo() {
     // at the end of the step.
     assert_eq!(&running[..600], &vehicles[..], "vehicles per second");
     assert_eq!(&halting[..600], &halted[..], "halted vehicles per second");
+    // The queue itself: halting vehicles on the incoming lanes of the agents.
+    let lanes_text = std::fs::read_to_string(r.join("queue-lanes.txt")).unwrap();
+    let lanes: Vec<&str> = lanes_text.lines().collect();
+    assert!(lanes.len() >= 4 * 25, "every agent's incoming lanes");
+    let queue = halting_on(&r.join("raw.xml"), &lanes);
+    let host_queue = csv_column(&r.join("episode.csv"), "queue");
+    assert_eq!(&queue[..600], &host_queue[..], "network queue per second");
+    assert!(host_queue.iter().any(|q| *q > 10.0), "queues form in the episode");
 
     // An imported network (random, every junction signalised by a guess) replays
     // exactly too.

@@ -642,6 +642,7 @@ mod tests {
             host_version: "0",
             groups: (1..=3).map(|i| GroupInfo { index: i, name: format!("G{i}"), unseen: i == 3 }).collect(),
             unroutable_pairs: Vec::new(),
+            dropped_groups: Vec::new(),
             controllers: vec![a, b],
             failed: Vec::new(),
             estimator: None,

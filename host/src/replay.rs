@@ -71,8 +71,9 @@ pub fn write(env: &TrafficEnv, rec: &Recorded, info: &ReplayInfo, out: &Path) ->
         networks::write_atomic(&p, text.as_bytes()).with_context(|| format!("writing {}", p.display()))
     };
     let net = &env.scenario().net_file;
-    let net_text = std::fs::read(net).with_context(|| format!("reading {}", net.display()))?;
-    networks::write_atomic(&out.join(NETWORK), &net_text).with_context(|| format!("writing {NETWORK}"))?;
+    // Uncompressed, whatever the original was, so the folder's names say what the files are.
+    let net_text = networks::net_file::read_text(net)?;
+    networks::write_atomic(&out.join(NETWORK), net_text.as_bytes()).with_context(|| format!("writing {NETWORK}"))?;
     put(VEHICLES, &routes_xml(env, &rec.recording)?)?;
     put(SIGNALS, &signals_xml(env, &rec.recording)?)?;
     put(CONFIG, &config_xml(env, info))?;

@@ -69,6 +69,9 @@ pub struct Report {
     pub groups: Vec<GroupInfo>,
     /// Demand pairs SUMO could not route, skipped at insertion (origin, destination).
     pub unroutable_pairs: Vec<(String, String)>,
+    /// Generated demand groups the network cannot carry, left out (name, reason).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub dropped_groups: Vec<(String, String)>,
     pub controllers: Vec<ControllerReport>,
     /// Controllers whose evaluation failed (not in the tables).
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -163,6 +166,13 @@ impl Report {
             "Master seed {}, budget `{}`: {} rollout(s) x {} s per group; identical seeds for every controller.\n",
             self.seed, self.budget_name, self.budget.rollouts, self.budget.horizon_s
         );
+        if !self.dropped_groups.is_empty() {
+            let _ = writeln!(s, "Demand groups left out, because this network cannot carry them:\n");
+            for (name, why) in &self.dropped_groups {
+                let _ = writeln!(s, "- {name}: {why}");
+            }
+            s.push('\n');
+        }
         for f in &self.failed {
             let _ = writeln!(s, "**`{}` failed and is not in the tables:** {}\n", f.label, f.error);
         }

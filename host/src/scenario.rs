@@ -34,7 +34,7 @@ pub fn load(network: &str, demand_dir: Option<&Path>) -> Result<Scenario> {
 
 /// Whether `--network` names a file to import rather than a built-in network.
 pub fn is_file(network: &str) -> bool {
-    network.ends_with(".xml") || network.contains('/')
+    network.ends_with(".xml") || network.ends_with(".xml.gz") || network.contains('/')
 }
 
 /// [`load`], then the overrides of an `--env-config` file: `[observation]` and `[reward]` for
@@ -89,10 +89,14 @@ fn load_plain(network: &str, demand_dir: Option<&Path>, import: &ImportConfig) -
         if !path.exists() {
             bail!("network file {network} does not exist");
         }
-        networks::import::scenario(path, import).with_context(|| format!("importing {network}"))?
+        networks::import::scenario(path, import, demand_dir.is_none())
+            .with_context(|| format!("importing {network}"))?
     };
     if let Some(dir) = demand_dir {
         scenario.load_demand_dir(dir)?;
+    }
+    for (name, why) in &scenario.dropped_groups {
+        eprintln!("warning: {network}: demand group {name} left out: {why}");
     }
     Ok(scenario)
 }

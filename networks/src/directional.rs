@@ -189,13 +189,28 @@ fn successors(imp: &Imported) -> HashMap<&str, Vec<&str>> {
     next
 }
 
-/// The eleven groups of an imported network.
-pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Vec<DemandGroup>, DemandRuleError> {
+/// The groups generated for a network, and those left out with the reason.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Generated {
+    pub groups: Vec<DemandGroup>,
+    pub dropped: Vec<(String, String)>,
+}
+
+/// The fewest groups a network must keep: the estimator mixes groups, and one is no mixture.
+pub const MIN_GROUPS: usize = 2;
+
+/// The eleven groups of an imported network, less those with no routable pair (a one-way
+/// network has no S_to_N, say), which are left out with the reason while [`MIN_GROUPS`] remain.
+pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, DemandRuleError> {
     let bad = DemandRuleError;
     rules.check().map_err(bad)?;
     let sets = sets(imp, rules);
     if sets.fringe_in.iter().all(BTreeSet::is_empty) || sets.fringe_out.iter().all(BTreeSet::is_empty) {
-        return Err(bad("no fringe edges (dead ends) where vehicles could enter and leave".into()));
+        return Err(bad(
+            "no fringe edges (dead ends) where vehicles could enter and leave, so no demand can be generated; give it \
+             with --demand-dir"
+                .into(),
+        ));
     }
     let ends: HashMap<&str, (&str, &str)> =
         imp.net.edges.iter().map(|e| (e.id.as_str(), (e.from.as_str(), e.to.as_str()))).collect();
@@ -222,6 +237,8 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Vec<DemandGrou
         }
     }
     let mut out = Vec::new();
+    let mut dropped = Vec::new();
+    let no_centre = sets.centre_in.is_empty() && sets.centre_out.is_empty();
     for g in &sets.groups {
         let main: HashSet<usize> = keys
             .iter()
@@ -230,12 +247,23 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Vec<DemandGrou
             .map(|(i, _)| i)
             .collect();
         if main.is_empty() {
-            return Err(bad(format!(
-                "demand group {} has no routable pair ({} origin and {} destination edges, none joined by the lane connections)",
-                g.name,
-                g.origins.len(),
-                g.dests.len()
-            )));
+            let centre_group = g.name.contains("Center");
+            let why = if centre_group && no_centre {
+                format!(
+                    "no centre: no agent lies within [import.demand] centre_fraction = {} of the farthest agent's \
+                     distance from the centroid (agents equally far out, as in a 2x2 layout); centre_fraction = 1.0 \
+                     takes every agent",
+                    rules.centre_fraction
+                )
+            } else {
+                format!(
+                    "no routable pair ({} origin and {} destination edges, none joined by the lane connections)",
+                    g.origins.len(),
+                    g.dests.len()
+                )
+            };
+            dropped.push((g.name.to_string(), why));
+            continue;
         }
         let main_rate = rules.total_veh_per_hour * rules.main_share / main.len() as f64;
         let rest = keys.len() - main.len();
@@ -252,7 +280,17 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Vec<DemandGrou
             .collect();
         out.push(DemandGroup { name: g.name.to_string(), pairs });
     }
-    Ok(out)
+    if out.len() < MIN_GROUPS {
+        let list: Vec<String> = dropped.iter().map(|(n, why)| format!("{n}: {why}")).collect();
+        return Err(bad(format!(
+            "only {} of the {} demand groups can be generated (at least {MIN_GROUPS} are needed); left out: {}. \
+             Give the demand yourself with --demand-dir",
+            out.len(),
+            sets.groups.len(),
+            list.join("; ")
+        )));
+    }
+    Ok(Generated { groups: out, dropped })
 }
 
 #[cfg(test)]

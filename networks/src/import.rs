@@ -18,7 +18,7 @@ use crate::directional::DirectionalRules;
 use crate::net_file::{NetFile, NetFileError};
 use crate::topology::junction_graph;
 pub use crate::topology::{bearing, is_green_phase, Imported, ImportedSignal};
-use crate::{Layout, ObservationConfig, RewardConfig, Scenario, VehicleTypeSpec};
+use crate::{DemandGroup, Layout, ObservationConfig, RewardConfig, Scenario, VehicleTypeSpec};
 
 /// Settings of the import, the `[import]` table of an `--env-config` file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -191,13 +191,22 @@ pub fn real_network_settings() -> (ObservationConfig, RewardConfig, VehicleTypeS
 
 /// `path` as a scenario named after the file: imported agents, [`real_network_settings`] and
 /// the eleven directional demand groups (no unseen group; supply one with `--demand-dir`).
-pub fn scenario(path: &Path, config: &ImportConfig) -> Result<Scenario, ImportError> {
+/// With `generate_demand` false the groups are only named, for demand read from elsewhere
+/// (`--demand-dir`), so a network the rules cannot serve (no dead ends, one-way) still imports.
+pub fn scenario(path: &Path, config: &ImportConfig, generate_demand: bool) -> Result<Scenario, ImportError> {
     let imp = import(path, config)?;
-    let training_groups = crate::directional::groups(&imp, &config.demand)
-        .map_err(|e| ImportError::Demand { path: path.to_path_buf(), msg: e.to_string() })?;
+    let generated = if generate_demand {
+        crate::directional::groups(&imp, &config.demand)
+            .map_err(|e| ImportError::Demand { path: path.to_path_buf(), msg: e.to_string() })?
+    } else {
+        let named =
+            crate::directional::GROUP_NAMES.iter().map(|n| DemandGroup { name: n.to_string(), pairs: Vec::new() });
+        crate::directional::Generated { groups: named.collect(), dropped: Vec::new() }
+    };
     let (observation, reward, vehicle_type, time_to_teleport) = real_network_settings();
-    let name =
-        path.file_name().map(|n| n.to_string_lossy().trim_end_matches(".xml").trim_end_matches(".net").to_string());
+    let name = path.file_name().map(|n| {
+        n.to_string_lossy().trim_end_matches(".gz").trim_end_matches(".xml").trim_end_matches(".net").to_string()
+    });
     Ok(Scenario {
         name: name.unwrap_or_else(|| "imported".into()),
         net_file: path.to_path_buf(),
@@ -208,8 +217,9 @@ pub fn scenario(path: &Path, config: &ImportConfig) -> Result<Scenario, ImportEr
         reward,
         vehicle_type,
         time_to_teleport,
-        training_groups,
+        training_groups: generated.groups,
         unseen_groups: Vec::new(),
+        dropped_groups: generated.dropped,
     })
 }
 

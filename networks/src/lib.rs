@@ -149,6 +149,9 @@ pub struct Scenario {
     pub training_groups: Vec<DemandGroup>,
     /// Groups seen only at evaluation (the paper's group 12).
     pub unseen_groups: Vec<DemandGroup>,
+    /// Generated demand groups the network cannot carry, left out with the reason (an
+    /// imported one-way network has no S_to_N, say).
+    pub dropped_groups: Vec<(String, String)>,
 }
 
 /// The environment settings a user may override with `--env-config` (TOML with the tables
@@ -304,6 +307,7 @@ mod tests {
             layout: Layout::General,
             signals: Vec::new(),
             left_alone: Vec::new(),
+            dropped_groups: Vec::new(),
             observation: ObservationConfig::default(),
             reward: RewardConfig::default(),
             vehicle_type: VehicleTypeSpec { id: "v".into(), length: 5.0, accel: 5.0, decel: 10.0, speed_dev: None },

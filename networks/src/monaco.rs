@@ -123,6 +123,7 @@ pub fn build_from(dir: &Path) -> Result<Scenario, NetworkError> {
         time_to_teleport,
         training_groups: GROUP_NAMES.iter().map(|n| DemandGroup { name: n.to_string(), pairs: Vec::new() }).collect(),
         unseen_groups: Vec::new(),
+        dropped_groups: Vec::new(),
     };
     scenario.load_demand_dir(&dir.join(DEMAND_DIR))?;
     Ok(scenario)

@@ -95,12 +95,32 @@ fn admits_passenger(allow: Option<&str>, disallow: Option<&str>) -> bool {
     }
 }
 
+/// The text of a network file, gunzipped when it is gzip-compressed (SUMO reads both;
+/// `.net.xml.gz` is common).
+pub fn read_text(path: &Path) -> Result<String, NetFileError> {
+    let bad = |msg: String| NetFileError { path: path.to_path_buf(), msg };
+    let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
+    let bytes = if bytes.starts_with(&[0x1f, 0x8b]) {
+        let mut out = Vec::new();
+        std::io::Read::read_to_end(&mut flate2::read::MultiGzDecoder::new(&bytes[..]), &mut out)
+            .map_err(|e| bad(format!("gzip-compressed, but it does not decompress: {e}")))?;
+        out
+    } else {
+        bytes
+    };
+    String::from_utf8(bytes).map_err(|e| {
+        bad(format!(
+            "not UTF-8 text at byte {} (a SUMO network is XML, plain or gzip-compressed)",
+            e.utf8_error().valid_up_to()
+        ))
+    })
+}
+
 impl NetFile {
-    /// Reads `path`. Errors name the file and, for malformed XML, the byte position.
+    /// Reads `path` ([`read_text`]). Errors name the file and, for malformed XML, the byte
+    /// position.
     pub fn read(path: &Path) -> Result<NetFile, NetFileError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| NetFileError { path: path.to_path_buf(), msg: e.to_string() })?;
-        Self::parse(&text, path)
+        Self::parse(&read_text(path)?, path)
     }
 
     /// Parses the text of a network file; `path` names it in errors.
@@ -173,12 +193,20 @@ impl NetFile {
                                 let v = need(name)?;
                                 v.parse().map_err(|_| bad(format!("connection from {from}: {v:?} is not a lane index")))
                             };
+                            // linkIndex -1 (valid SUMO): the link is not controlled by the signal.
                             let tl = match (attr(&e, b"tl"), attr(&e, b"linkIndex")) {
-                                (Some(tl), Some(i)) => Some((
-                                    tl,
-                                    i.parse()
-                                        .map_err(|_| bad(format!("connection from {from}: bad linkIndex {i:?}")))?,
-                                )),
+                                (Some(tl), Some(i)) => {
+                                    let k: i64 = i
+                                        .parse()
+                                        .map_err(|_| bad(format!("connection from {from}: bad linkIndex {i:?}")))?;
+                                    match usize::try_from(k) {
+                                        Ok(k) => Some((tl, k)),
+                                        Err(_) if k == -1 => None,
+                                        Err(_) => {
+                                            return Err(bad(format!("connection from {from}: bad linkIndex {i:?}")))
+                                        }
+                                    }
+                                }
                                 _ => None,
                             };
                             net.connections.push(Connection {
@@ -289,5 +317,36 @@ mod tests {
         assert!(NetFile::read(&p).unwrap_err().to_string().contains("\"one\" is not a number"));
         let err = NetFile::read(Path::new("/nonexistent/x.net.xml")).unwrap_err().to_string();
         assert!(err.contains("/nonexistent/x.net.xml"), "{err}");
+    }
+
+    #[test]
+    fn gzip_compressed_files_read_as_the_plain_ones() {
+        use std::io::Write;
+        let (d, plain) = write(NET);
+        let gz = d.path().join("t.net.xml.gz");
+        let mut enc =
+            flate2::write::GzEncoder::new(std::fs::File::create(&gz).unwrap(), flate2::Compression::default());
+        enc.write_all(NET.as_bytes()).unwrap();
+        enc.finish().unwrap();
+        let (a, b) = (NetFile::read(&plain).unwrap(), NetFile::read(&gz).unwrap());
+        assert_eq!(
+            (a.edges.len(), a.connections.len(), a.tl_logics.len()),
+            (b.edges.len(), b.connections.len(), b.tl_logics.len())
+        );
+        assert_eq!(read_text(&gz).unwrap(), NET);
+        // A gzip header over damaged data, and bytes that are not text, say which.
+        std::fs::write(&gz, [0x1f, 0x8b, 8, 0, 0, 0, 0, 0, 0, 3, 0xff, 0xff]).unwrap();
+        assert!(NetFile::read(&gz).unwrap_err().to_string().contains("does not decompress"));
+        std::fs::write(&plain, [b'<', 0xff, 0xfe, b'>']).unwrap();
+        assert!(NetFile::read(&plain).unwrap_err().to_string().contains("not UTF-8 text at byte 1"));
+    }
+
+    #[test]
+    fn link_index_minus_one_is_an_uncontrolled_link() {
+        let text = NET.replace(r#"tl="c" linkIndex="1""#, r#"tl="c" linkIndex="-1""#);
+        let (_d, p) = write(&text);
+        assert_eq!(NetFile::read(&p).unwrap().connections[0].tl, None);
+        let (_d, p) = write(&NET.replace(r#"linkIndex="1""#, r#"linkIndex="-2""#));
+        assert!(NetFile::read(&p).unwrap_err().to_string().contains("bad linkIndex \"-2\""));
     }
 }

@@ -45,7 +45,7 @@ fn random_net(dir: &Path) -> PathBuf {
 fn a_netgenerate_network_becomes_an_environment_and_runs() {
     let dir = tempfile::tempdir().unwrap();
     let net = random_net(dir.path());
-    let scenario = import::scenario(&net, &ImportConfig::default()).unwrap();
+    let scenario = import::scenario(&net, &ImportConfig::default(), true).unwrap();
     let env = TrafficEnv::new(scenario).unwrap();
     let spec = env.spec().clone();
     // Count the programs and their distinct greens straight from SUMO.
@@ -97,7 +97,10 @@ fn the_grid_goes_through_the_import_and_its_directional_sets_are_the_papers() {
     let scenario = host::scenario::load("grid5x5", None).unwrap();
     let imp = import::import(&scenario.net_file, &ImportConfig::default()).unwrap();
     assert_eq!(imp.signals.len(), 25);
-    let groups = directional::groups(&imp, &DirectionalRules::default()).unwrap();
+    let generated = directional::groups(&imp, &DirectionalRules::default()).unwrap();
+    assert!(generated.dropped.is_empty(), "the grid carries all eleven: {:?}", generated.dropped);
+    let groups = generated.groups;
+    assert_eq!(groups.len(), 11);
     let keys: BTreeSet<(String, String)> = networks::grid5x5::demand::universal_pairs().into_iter().collect();
     for (g, name) in groups.iter().zip(GROUP_NAMES) {
         assert_eq!(g.name, name);

@@ -30,6 +30,9 @@ pub fn describe(network: &str, demand_dir: Option<&Path>, env_config: Option<&Pa
         let active = g.pairs.iter().filter(|p| p.veh_per_hour > 0.0).count();
         println!("{:4} {:24} {active:>6} {:>10.1}{unseen}", k + 1, g.name, g.total());
     }
+    for (name, why) in &sc.dropped_groups {
+        println!("{:4} {name:24} left out: {why}", "-");
+    }
     let unroutable = env.unroutable_pairs();
     if !unroutable.is_empty() {
         println!("\n{} demand pair(s) have no route and will be skipped:", unroutable.len());

@@ -318,6 +318,7 @@ pub fn build(ctx: &BuildContext) -> Result<Scenario, NetworkError> {
         time_to_teleport: 600.0,
         training_groups: demand::training_groups(),
         unseen_groups: vec![demand::unseen_group()],
+        dropped_groups: Vec::new(),
     })
 }
 

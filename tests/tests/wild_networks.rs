@@ -1,0 +1,222 @@
+//! Networks as they come from the wild, one per class that used to stop the import: a single
+//! junction with two entering approaches (one-way roads, so most generated groups have no pair),
+//! a gzip-compressed copy, a network without dead ends given its demand with --demand-dir, and
+//! connections SUMO marks uncontrolled with linkIndex -1. Each imports and evaluates fixed-time
+//! and max-pressure on real SUMO.
+use integration_tests::run_host;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn sumo_tool(name: &str, dir: &Path, args: &[&str]) {
+    let out = Command::new(libsumo::sumo_binary(name)).args(args).current_dir(dir).output().unwrap();
+    assert!(out.status.success(), "{name} {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// Junction C with a traffic light; two-lane road W→C→E, one-lane road S→C→N, all one-way.
+/// The right turn S→E is uncontrolled; netconvert writes it without a link index, so the test
+/// adds `linkIndex="-1"`, which other tools write and SUMO accepts.
+fn single_junction(dir: &Path) -> PathBuf {
+    std::fs::write(
+        dir.join("j.nod.xml"),
+        r#"<nodes>
+  <node id="C" x="0" y="0" type="traffic_light"/>
+  <node id="W" x="-300" y="0"/> <node id="E" x="300" y="0"/>
+  <node id="S" x="0" y="-300"/> <node id="N" x="0" y="300"/>
+</nodes>"#,
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("j.edg.xml"),
+        r#"<edges>
+  <edge id="W2C" from="W" to="C" numLanes="2" speed="13.9"/> <edge id="C2E" from="C" to="E" numLanes="2" speed="13.9"/>
+  <edge id="S2C" from="S" to="C" numLanes="1" speed="13.9"/> <edge id="C2N" from="C" to="N" numLanes="1" speed="13.9"/>
+</edges>"#,
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("j.con.xml"),
+        r#"<connections>
+  <connection from="S2C" to="C2E" fromLane="0" toLane="0" uncontrolled="true"/>
+  <connection from="S2C" to="C2N" fromLane="0" toLane="0"/>
+  <connection from="W2C" to="C2E" fromLane="0" toLane="0"/>
+  <connection from="W2C" to="C2E" fromLane="1" toLane="1"/>
+  <connection from="W2C" to="C2N" fromLane="1" toLane="0"/>
+</connections>"#,
+    )
+    .unwrap();
+    sumo_tool(
+        "netconvert",
+        dir,
+        &["-n", "j.nod.xml", "-e", "j.edg.xml", "-x", "j.con.xml", "-o", "plain.net.xml", "--no-warnings", "true"],
+    );
+    let text = std::fs::read_to_string(dir.join("plain.net.xml")).unwrap();
+    assert!(text.contains(r#"uncontrolled="1" via=":C_0_0""#), "netconvert wrote the uncontrolled turn");
+    let text = text.replace(r#"uncontrolled="1" via=":C_0_0""#, r#"linkIndex="-1" uncontrolled="1" via=":C_0_0""#);
+    let net = dir.join("junction.net.xml");
+    std::fs::write(&net, text).unwrap();
+    net
+}
+
+fn eval_both(net: &Path, out: &Path, extra: &[&str]) -> String {
+    let mut all = String::new();
+    for plugin in ["fixed-time", "max-pressure"] {
+        let o = out.join(plugin).display().to_string();
+        let n = net.display().to_string();
+        let mut args =
+            vec!["eval", "--plugin", plugin, "--budget", "smoke", "--workers", "1", "--network", &n, "--out", &o];
+        args.extend(extra);
+        let (code, stdout, stderr) = run_host(&args);
+        assert_eq!(code, 0, "{plugin} on {n}: {stderr}");
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join(plugin).join("report.json")).unwrap()).unwrap();
+        let groups = report["controllers"][0]["groups"].as_array().unwrap();
+        assert!(groups.iter().all(|g| g["queue"].as_f64().unwrap().is_finite()));
+        all.push_str(&stdout);
+        all.push_str(&stderr);
+    }
+    all
+}
+
+#[test]
+fn a_one_way_junction_keeps_the_groups_it_can_carry() {
+    let dir = tempfile::tempdir().unwrap();
+    let net = single_junction(dir.path());
+    let (code, stdout, stderr) = run_host(&["networks", &net.display().to_string()]);
+    assert_eq!(code, 0, "{stderr}");
+    // Vehicles enter only from W and S and leave only to E and N: by hand, the groups from N or
+    // E, or into S or W, have no pair.
+    for gone in ["N_to_S", "E_to_W", "NE_to_SW"] {
+        let line = stdout.lines().find(|l| l.contains(gone)).unwrap_or_else(|| panic!("{gone}: {stdout}"));
+        assert!(line.contains("left out") && line.contains("no routable pair"), "{line}");
+    }
+    for kept in ["S_to_N", "W_to_E", "SW_to_NE", "Uniform"] {
+        let line = stdout.lines().find(|l| l.contains(kept)).unwrap_or_else(|| panic!("{kept}: {stdout}"));
+        assert!(!line.contains("left out"), "{line}");
+    }
+    assert!(stderr.contains("warning") && stderr.contains("N_to_S left out"), "{stderr}");
+    let log = eval_both(&net, &dir.path().join("eval"), &[]);
+    let rows = |name: &str| log.lines().filter(|l| l.starts_with('|') && l.contains(name)).count();
+    assert!(rows("W_to_E") > 0 && rows("N_to_S") == 0, "the report has the kept groups only:\n{log}");
+    let md = std::fs::read_to_string(dir.path().join("eval/fixed-time/report.md")).unwrap();
+    assert!(md.contains("Demand groups left out") && md.contains("- N_to_S: no routable pair"), "{md}");
+
+    // The same network compressed, as networks are often published: the same environment.
+    let gz = dir.path().join("junction.net.xml.gz");
+    let status = Command::new("gzip").arg("-k").arg(&net).status().unwrap();
+    assert!(status.success());
+    let (code, gz_out, stderr) = run_host(&["networks", &gz.display().to_string()]);
+    assert_eq!(code, 0, "{stderr}");
+    let body = |s: &str| s.lines().skip(1).collect::<Vec<_>>().join("\n");
+    assert_eq!(body(&gz_out), body(&stdout), "same agents and groups from the .gz");
+    eval_both(&gz, &dir.path().join("eval-gz"), &[]);
+    // A replay of the compressed network writes it plain, and matches.
+    let r = dir.path().join("replay").display().to_string();
+    let (code, stdout, stderr) = run_host(&[
+        "replay",
+        "--plugin",
+        "max-pressure",
+        "--network",
+        &gz.display().to_string(),
+        "--group",
+        "W_to_E",
+        "--budget",
+        "smoke",
+        "--out",
+        &r,
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("matches the episode"), "{stdout}");
+    assert!(std::fs::read_to_string(dir.path().join("replay/network.net.xml")).unwrap().starts_with("<?xml"));
+}
+
+#[test]
+fn a_network_without_dead_ends_runs_on_demand_from_files() {
+    let dir = tempfile::tempdir().unwrap();
+    sumo_tool(
+        "netgenerate",
+        dir.path(),
+        &[
+            "--spider",
+            "--spider.arm-number",
+            "4",
+            "--spider.circle-number",
+            "2",
+            "--spider.omit-center",
+            "true",
+            "--tls.guess",
+            "true",
+            "--tls.guess.threshold",
+            "0",
+            "--no-warnings",
+            "true",
+            "-o",
+            "ring.net.xml",
+        ],
+    );
+    let net = dir.path().join("ring.net.xml");
+    // The rules find no fringe: the generated groups are impossible, and say so.
+    let (code, _, stderr) = run_host(&["networks", &net.display().to_string()]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("no fringe edges") && stderr.contains("--demand-dir"), "{stderr}");
+    // Demand between two edges of the ring, one file per training group name.
+    let text = std::fs::read_to_string(&net).unwrap();
+    let edges: Vec<&str> = text
+        .split("<edge id=\"")
+        .skip(1)
+        .map(|s| s.split('"').next().unwrap())
+        .filter(|id| !id.starts_with(':'))
+        .collect();
+    assert!(edges.len() >= 8, "{edges:?}");
+    let demand = dir.path().join("demand");
+    std::fs::create_dir(&demand).unwrap();
+    for (k, name) in networks::directional::GROUP_NAMES.iter().enumerate() {
+        let (o, d) = (edges[k % edges.len()], edges[(k + 3) % edges.len()]);
+        std::fs::write(
+            demand.join(format!("{name}.csv")),
+            format!("origin_edge,dest_edge,veh_per_hour\n{o},{d},300\n"),
+        )
+        .unwrap();
+    }
+    let dd = demand.display().to_string();
+    let (code, stdout, stderr) = run_host(&["networks", &net.display().to_string(), "--demand-dir", &dd]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("N_to_S") && !stdout.contains("left out"), "{stdout}");
+    eval_both(&net, &dir.path().join("eval"), &["--demand-dir", &dd]);
+}
+
+#[test]
+fn a_symmetric_two_by_two_grid_says_which_setting_finds_its_centre() {
+    let dir = tempfile::tempdir().unwrap();
+    sumo_tool(
+        "netgenerate",
+        dir.path(),
+        &[
+            "--grid",
+            "--grid.number",
+            "2",
+            "--grid.attach-length",
+            "200",
+            "--tls.guess",
+            "true",
+            "--tls.guess.threshold",
+            "0",
+            "--no-warnings",
+            "true",
+            "-o",
+            "g2.net.xml",
+        ],
+    );
+    let net = dir.path().join("g2.net.xml").display().to_string();
+    let (code, stdout, stderr) = run_host(&["networks", &net]);
+    assert_eq!(code, 0, "{stderr}");
+    // Four agents at the same distance from the centroid: none lies within half of it.
+    let line = stdout.lines().find(|l| l.contains("Periphery_to_Center")).unwrap();
+    assert!(line.contains("left out") && line.contains("centre_fraction = 1.0"), "{line}");
+    // With every agent as the centre, the group is there.
+    let cfg = dir.path().join("env.toml");
+    std::fs::write(&cfg, "[import.demand]\ncentre_fraction = 1.0\n").unwrap();
+    let (code, stdout, stderr) = run_host(&["networks", &net, "--env-config", &cfg.display().to_string()]);
+    assert_eq!(code, 0, "{stderr}");
+    let line = stdout.lines().find(|l| l.contains("Periphery_to_Center")).unwrap();
+    assert!(!line.contains("left out"), "{line}");
+}

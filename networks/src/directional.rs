@@ -17,8 +17,10 @@
 //!   ∪ centre in), without pairs that end at the junction they start from and without pairs the
 //!   lane connections cannot join (a centre edge may be origin and destination of one pair, as in
 //!   the authors' grid key set).
-//! - Rates: `main_share` of `total_veh_per_hour` split evenly over a group's own pairs, the
-//!   rest evenly over every other pair of the key set (the Monaco files' rule, §3.3).
+//! - Rates: a group's total is `veh_per_hour_per_entering_lane` times the passenger lanes of the
+//!   fringe origin edges (or `total_veh_per_hour` when given); `main_share` of it is split
+//!   evenly over a group's own pairs, the rest evenly over every other pair of the key set (the
+//!   Monaco files' rule, §3.3).
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeSet, HashMap, HashSet, VecDeque};
 
@@ -53,24 +55,42 @@ pub struct DemandRuleError(pub String);
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DirectionalRules {
-    /// Total rate of each group, veh/h.
-    pub total_veh_per_hour: f64,
+    /// Rate of each group per entering lane (passenger lanes of the fringe origin edges), veh/h:
+    /// demand grows with the network. 80 keeps the 5x5 grid's 30 entering lanes at 2400 veh/h.
+    pub veh_per_hour_per_entering_lane: f64,
+    /// Total rate of each group, veh/h, instead of the per-lane rate.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub total_veh_per_hour: Option<f64>,
     /// Share of it on the group's own pairs; the rest is background on all other pairs.
     pub main_share: f64,
     /// Agents within this fraction of the largest agent distance from the centroid are the centre.
     pub centre_fraction: f64,
 }
 
+/// veh/h per entering lane by default: 2400 veh/h over the 5x5 grid's 30 entering lanes.
+pub const DEFAULT_VEH_PER_ENTERING_LANE: f64 = 80.0;
+
 impl Default for DirectionalRules {
     fn default() -> Self {
-        DirectionalRules { total_veh_per_hour: 2400.0, main_share: 0.9, centre_fraction: 0.5 }
+        DirectionalRules {
+            veh_per_hour_per_entering_lane: DEFAULT_VEH_PER_ENTERING_LANE,
+            total_veh_per_hour: None,
+            main_share: 0.9,
+            centre_fraction: 0.5,
+        }
     }
 }
 
 impl DirectionalRules {
     pub fn check(&self) -> Result<(), String> {
-        if !(self.total_veh_per_hour.is_finite() && self.total_veh_per_hour > 0.0) {
-            return Err("import.demand.total_veh_per_hour must be positive".into());
+        if let Some(t) = self.total_veh_per_hour {
+            if !(t.is_finite() && t > 0.0) {
+                return Err("import.demand.total_veh_per_hour must be positive".into());
+            }
+        }
+        let l = self.veh_per_hour_per_entering_lane;
+        if !(l.is_finite() && l > 0.0) {
+            return Err("import.demand.veh_per_hour_per_entering_lane must be positive".into());
         }
         if !(0.0..=1.0).contains(&self.main_share) {
             return Err("import.demand.main_share must lie in [0, 1]".into());
@@ -236,6 +256,14 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
             }
         }
     }
+    let entering_lanes: usize = imp
+        .net
+        .edges
+        .iter()
+        .filter(|e| sets.fringe_in.iter().any(|s| s.contains(&e.id)))
+        .map(|e| e.lanes.iter().filter(|l| l.passenger).count())
+        .sum();
+    let total = rules.total_veh_per_hour.unwrap_or(rules.veh_per_hour_per_entering_lane * entering_lanes as f64);
     let mut out = Vec::new();
     let mut dropped = Vec::new();
     let no_centre = sets.centre_in.is_empty() && sets.centre_out.is_empty();
@@ -265,10 +293,9 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
             dropped.push((g.name.to_string(), why));
             continue;
         }
-        let main_rate = rules.total_veh_per_hour * rules.main_share / main.len() as f64;
+        let main_rate = total * rules.main_share / main.len() as f64;
         let rest = keys.len() - main.len();
-        let background =
-            if rest == 0 { 0.0 } else { rules.total_veh_per_hour * (1.0 - rules.main_share) / rest as f64 };
+        let background = if rest == 0 { 0.0 } else { total * (1.0 - rules.main_share) / rest as f64 };
         let pairs = keys
             .iter()
             .enumerate()
@@ -307,7 +334,8 @@ mod tests {
     #[test]
     fn rules_are_checked() {
         assert!(DirectionalRules { main_share: 1.5, ..Default::default() }.check().is_err());
-        assert!(DirectionalRules { total_veh_per_hour: 0.0, ..Default::default() }.check().is_err());
+        assert!(DirectionalRules { total_veh_per_hour: Some(0.0), ..Default::default() }.check().is_err());
+        assert!(DirectionalRules { veh_per_hour_per_entering_lane: f64::NAN, ..Default::default() }.check().is_err());
         assert!(DirectionalRules { centre_fraction: 0.0, ..Default::default() }.check().is_err());
         assert!(DirectionalRules::default().check().is_ok());
     }

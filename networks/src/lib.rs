@@ -214,8 +214,10 @@ impl Scenario {
         self.training_groups.iter().chain(self.unseen_groups.iter())
     }
 
-    /// Replaces the demand groups with CSV files from `dir`: `<name>.csv` for each training group
-    /// name (in the scenario's order) and every other `*.csv` as an unseen group, sorted by name.
+    /// Replaces the demand groups with CSV files from `dir` ([`DEMAND_MANIFEST`] says how):
+    /// the files a `groups.toml` names as `training` (in that order), else `<name>.csv` for each
+    /// of the scenario's training group names (the authors' layout), else, when the folder has
+    /// none of those names, every CSV, sorted by name; every other CSV is an unseen group.
     pub fn load_demand_dir(&mut self, dir: &Path) -> Result<(), NetworkError> {
         let bad = |msg: String| NetworkError::DemandDir { dir: dir.to_path_buf(), msg };
         let entries = std::fs::read_dir(dir).map_err(|e| bad(e.to_string()))?;
@@ -224,17 +226,47 @@ impl Scenario {
             .filter(|p| p.extension().is_some_and(|x| x == "csv"))
             .collect();
         csvs.sort();
+        let stem = |p: &PathBuf| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let manifest = dir.join(DEMAND_MANIFEST);
+        let names: Vec<String> = if manifest.exists() {
+            #[derive(Deserialize)]
+            #[serde(deny_unknown_fields)]
+            struct Manifest {
+                training: Vec<String>,
+            }
+            let text = std::fs::read_to_string(&manifest).map_err(|e| bad(format!("{DEMAND_MANIFEST}: {e}")))?;
+            let m: Manifest = toml::from_str(&text).map_err(|e| bad(format!("{DEMAND_MANIFEST}: {}", e.message())))?;
+            if m.training.is_empty() {
+                return Err(bad(format!("{DEMAND_MANIFEST} names no training group")));
+            }
+            for (i, n) in m.training.iter().enumerate() {
+                if m.training[..i].contains(n) {
+                    return Err(bad(format!("{DEMAND_MANIFEST} names training group {n:?} twice")));
+                }
+            }
+            m.training
+        } else if self.training_groups.iter().any(|g| csvs.iter().any(|p| stem(p) == g.name)) {
+            self.training_groups.iter().map(|g| g.name.clone()).collect()
+        } else {
+            csvs.iter().map(stem).collect()
+        };
+        if names.is_empty() {
+            return Err(bad("no demand group: the folder has no .csv file".into()));
+        }
         let mut training = Vec::new();
-        for g in &self.training_groups {
-            let path = dir.join(format!("{}.csv", g.name));
+        for name in &names {
+            let path = dir.join(format!("{name}.csv"));
             if !path.exists() {
-                return Err(bad(format!("missing {}.csv (needed for training group {:?})", g.name, g.name)));
+                return Err(bad(format!(
+                    "missing {name}.csv (needed for training group {name:?}; a {DEMAND_MANIFEST} with \
+                     training = [\"a\", \"b\"] names other training groups)"
+                )));
             }
             training.push(DemandGroup::read_csv(&path)?);
         }
         let unseen = csvs
             .iter()
-            .filter(|p| !self.training_groups.iter().any(|g| p.file_stem().is_some_and(|s| s == g.name.as_str())))
+            .filter(|p| !names.contains(&stem(p)))
             .map(|p| DemandGroup::read_csv(p))
             .collect::<Result<Vec<_>, _>>()?;
         self.training_groups = training;
@@ -242,6 +274,10 @@ impl Scenario {
         Ok(())
     }
 }
+
+/// The optional file of a `--demand-dir` folder naming its training groups:
+/// `training = ["peak", "offpeak"]` (file stems, in window order).
+pub const DEMAND_MANIFEST: &str = "groups.toml";
 
 /// What building a scenario may use.
 #[derive(Debug, Clone)]

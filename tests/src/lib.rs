@@ -107,6 +107,31 @@ pub fn test_outside_crate(src: &Path, work: &Path) {
     );
 }
 
+/// Runs SUMO's `tool` (netgenerate, netconvert) with `args` in `dir` and asserts it succeeded.
+pub fn sumo_tool(tool: &str, dir: &Path, args: &[&str]) {
+    let out = std::process::Command::new(libsumo::sumo_binary(tool))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap_or_else(|e| panic!("{tool} does not run: {e}"));
+    assert!(out.status.success(), "{tool} {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// `dir/name`: a random netgenerate network (seed 7) with every junction signalised, the tests'
+/// stand-in for a network from the wild.
+pub fn random_signalised_net(dir: &Path, name: &str) -> PathBuf {
+    sumo_tool(
+        "netgenerate",
+        dir,
+        &["--rand", "--rand.iterations", "60", "--seed", "7", "--tls.guess", "true", "--tls.guess.threshold", "0"]
+            .iter()
+            .copied()
+            .chain(["--no-warnings", "true", "-o", name])
+            .collect::<Vec<_>>(),
+    );
+    dir.join(name)
+}
+
 /// Runs the host binary with `args` in a fresh scratch folder (so a command without `--out`
 /// writes nothing into the checkout); returns (exit code, stdout, stderr).
 pub fn run_host(args: &[&str]) -> (i32, String, String) {

@@ -34,11 +34,7 @@ fn netgenerate(dir: &Path, name: &str, args: &[&str]) -> PathBuf {
 }
 
 fn random_net(dir: &Path) -> PathBuf {
-    netgenerate(
-        dir,
-        "rand.net.xml",
-        &["--rand", "--rand.iterations", "60", "--seed", "7", "--tls.guess", "true", "--tls.guess.threshold", "0"],
-    )
+    integration_tests::random_signalised_net(dir, "rand.net.xml")
 }
 
 #[test]
@@ -89,7 +85,11 @@ fn a_netgenerate_network_becomes_an_environment_and_runs() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains(&format!("{} agents, ", spec.agents.len())), "{text}");
-    assert!(text.contains("Periphery_to_Center") && text.contains("2400.0"), "{text}");
+    assert!(text.contains("Periphery_to_Center"), "{text}");
+    // Demand scales with the network: 80 veh/h per entering lane, so a whole multiple of 80.
+    let uniform = text.lines().find(|l| l.contains("Uniform")).unwrap();
+    let total: f64 = uniform.split_whitespace().last().unwrap().parse().unwrap();
+    assert!(total >= 80.0 && (total / 80.0 - (total / 80.0).round()).abs() < 1e-9, "{uniform}");
 }
 
 #[test]

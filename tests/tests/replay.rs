@@ -1,6 +1,6 @@
 //! `host replay`: the files it writes reproduce the evaluation episode in bare `sumo`, and its
 //! video shows the network.
-use integration_tests::{csv_column, run_host};
+use integration_tests::{csv_column, random_signalised_net, run_host};
 use std::path::Path;
 
 /// Values of attribute `attr` of every `<step>` in a SUMO summary output.
@@ -120,26 +120,7 @@ fn a_replay_reproduces_the_evaluation_episode_in_bare_sumo() {
 
     // An imported network (random, every junction signalised by a guess) replays
     // exactly too.
-    let net = dir.path().join("rand.net.xml");
-    let gen = std::process::Command::new(libsumo::sumo_binary("netgenerate"))
-        .args([
-            "--rand",
-            "--rand.iterations",
-            "60",
-            "--seed",
-            "7",
-            "--tls.guess",
-            "true",
-            "--tls.guess.threshold",
-            "0",
-            "--no-warnings",
-            "true",
-            "-o",
-        ])
-        .arg(&net)
-        .output()
-        .unwrap();
-    assert!(gen.status.success(), "{}", String::from_utf8_lossy(&gen.stderr));
+    let net = random_signalised_net(dir.path(), "rand.net.xml");
     let (code, stdout, stderr) = run_host(&[
         "replay",
         "--plugin",

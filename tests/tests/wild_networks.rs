@@ -3,14 +3,9 @@
 //! a gzip-compressed copy, a network without dead ends given its demand with --demand-dir, and
 //! connections SUMO marks uncontrolled with linkIndex -1. Each imports and evaluates fixed-time
 //! and max-pressure on real SUMO.
-use integration_tests::run_host;
+use integration_tests::{run_host, sumo_tool};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn sumo_tool(name: &str, dir: &Path, args: &[&str]) {
-    let out = Command::new(libsumo::sumo_binary(name)).args(args).current_dir(dir).output().unwrap();
-    assert!(out.status.success(), "{name} {args:?}: {}", String::from_utf8_lossy(&out.stderr));
-}
 
 /// Junction C with a traffic light; two-lane road W→C→E, one-lane road S→C→N, all one-way.
 /// The right turn S→E is uncontrolled; netconvert writes it without a link index, so the test
@@ -94,6 +89,10 @@ fn a_one_way_junction_keeps_the_groups_it_can_carry() {
         assert!(!line.contains("left out"), "{line}");
     }
     assert!(stderr.contains("warning") && stderr.contains("N_to_S left out"), "{stderr}");
+    // Demand scales with the network: 3 entering lanes (W 2, S 1) at 80 veh/h each. Worked by
+    // hand from the default rate, the grid's 2400 veh/h over its 30 entering lanes.
+    let w_to_e = stdout.lines().find(|l| l.contains("W_to_E")).unwrap();
+    assert!(w_to_e.trim_end().ends_with("240.0"), "{w_to_e}");
     let log = eval_both(&net, &dir.path().join("eval"), &[]);
     let rows = |name: &str| log.lines().filter(|l| l.starts_with('|') && l.contains(name)).count();
     assert!(rows("W_to_E") > 0 && rows("N_to_S") == 0, "the report has the kept groups only:\n{log}");
@@ -158,7 +157,8 @@ fn a_network_without_dead_ends_runs_on_demand_from_files() {
     let (code, _, stderr) = run_host(&["networks", &net.display().to_string()]);
     assert_eq!(code, 1);
     assert!(stderr.contains("no fringe edges") && stderr.contains("--demand-dir"), "{stderr}");
-    // Demand between two edges of the ring, one file per training group name.
+    // Demand between edges of the ring in three files of the user's own names; a manifest says
+    // which two are training groups (in window order), the third is unseen.
     let text = std::fs::read_to_string(&net).unwrap();
     let edges: Vec<&str> = text
         .split("<edge id=\"")
@@ -169,7 +169,7 @@ fn a_network_without_dead_ends_runs_on_demand_from_files() {
     assert!(edges.len() >= 8, "{edges:?}");
     let demand = dir.path().join("demand");
     std::fs::create_dir(&demand).unwrap();
-    for (k, name) in networks::directional::GROUP_NAMES.iter().enumerate() {
+    for (k, name) in ["peak", "offpeak", "night"].iter().enumerate() {
         let (o, d) = (edges[k % edges.len()], edges[(k + 3) % edges.len()]);
         std::fs::write(
             demand.join(format!("{name}.csv")),
@@ -177,11 +177,42 @@ fn a_network_without_dead_ends_runs_on_demand_from_files() {
         )
         .unwrap();
     }
+    std::fs::write(demand.join("groups.toml"), "training = [\"offpeak\", \"peak\"]\n").unwrap();
     let dd = demand.display().to_string();
+    let groups = |stdout: &str| -> Vec<String> {
+        let table = stdout.split("demand group").nth(1).unwrap_or_default();
+        table
+            .lines()
+            .skip(1)
+            .filter(|l| !l.trim().is_empty())
+            .map(|l| l.split_whitespace().skip(1).collect::<Vec<_>>().join(" "))
+            .collect()
+    };
     let (code, stdout, stderr) = run_host(&["networks", &net.display().to_string(), "--demand-dir", &dd]);
     assert_eq!(code, 0, "{stderr}");
-    assert!(stdout.contains("N_to_S") && !stdout.contains("left out"), "{stdout}");
+    assert_eq!(groups(&stdout), ["offpeak 1 300.0", "peak 1 300.0", "night 1 300.0 (unseen)"], "{stdout}");
     eval_both(&net, &dir.path().join("eval"), &["--demand-dir", &dd]);
+    let report = std::fs::read_to_string(dir.path().join("eval/max-pressure/report.json")).unwrap();
+    let report: serde_json::Value = serde_json::from_str(&report).unwrap();
+    assert_eq!(report["controllers"][0]["groups"].as_array().unwrap().len(), 3);
+    // Without the manifest and with none of the eleven names, every file is a training group.
+    std::fs::remove_file(demand.join("groups.toml")).unwrap();
+    let (code, stdout, stderr) = run_host(&["networks", &net.display().to_string(), "--demand-dir", &dd]);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(groups(&stdout), ["night 1 300.0", "offpeak 1 300.0", "peak 1 300.0"], "{stdout}");
+    // A manifest naming a file that is not there says so.
+    std::fs::write(demand.join("groups.toml"), "training = [\"peak\", \"rush\"]\n").unwrap();
+    let (code, _, stderr) = run_host(&["networks", &net.display().to_string(), "--demand-dir", &dd]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("missing rush.csv"), "{stderr}");
+    // One training group evaluates, but the estimator has nothing to mix: the DR run says so
+    // before Phase I.
+    std::fs::write(demand.join("groups.toml"), "training = [\"peak\"]\n").unwrap();
+    let n = net.display().to_string();
+    let (code, _, stderr) =
+        run_host(&["run", "--plugin", "ppo", "--budget", "smoke", "--network", &n, "--demand-dir", &dd]);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("has 1: it needs at least 2") && !stderr.contains("episode 1"), "{stderr}");
 }
 
 #[test]

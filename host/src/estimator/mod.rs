@@ -173,6 +173,12 @@ impl EstimatorConfig {
     /// The backbone's input for this network.
     pub fn backbone_input(&self, spec: &EnvSpec) -> Result<BackboneSpec> {
         let outputs = spec.n_groups;
+        if outputs < 2 {
+            bail!(
+                "the estimator mixes training demand groups, and this scenario has {outputs}: it needs at least 2 \
+                 (with --demand-dir, more CSV files or a groups.toml naming two training groups)"
+            );
+        }
         match self.observation {
             ObservationKind::SpeedDensity => Ok(BackboneSpec {
                 features_per_node: 2,

@@ -217,7 +217,8 @@ fn write_routes(env: &TrafficEnv, plan: &crate::rollout::EpisodePlan, path: &Pat
     let mut vehicles = Vec::new();
     for (w, (demand, seed)) in plan.windows.iter().enumerate() {
         let WindowDemand::Group(k) = demand else { continue };
-        vehicles.extend(sample_window(&env.demand().rates[*k], w as f64 * WINDOW_S, WINDOW_S, *seed));
+        let rates = env.demand().rates_at(*k, w).unwrap_or_default();
+        vehicles.extend(sample_window(rates, w as f64 * WINDOW_S, WINDOW_S, *seed));
     }
     let routes = env.routes();
     let mut order: Vec<usize> = (0..vehicles.len()).filter(|&i| routes[vehicles[i].pair].is_some()).collect();

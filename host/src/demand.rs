@@ -20,8 +20,11 @@ pub const SPEED_FACTOR_STD: f64 = 0.1;
 pub struct DemandTable {
     pub pairs: Vec<(String, String)>,
     pub group_names: Vec<String>,
-    /// `rates[k][p]`: veh/h of group k on pair p.
+    /// `rates[k][p]`: veh/h of group k on pair p (its mean when it has a time profile).
     pub rates: Vec<Vec<f64>>,
+    /// `profiles[k][w][p]`: veh/h of group k on pair p in window w of an episode (cycling);
+    /// empty for a constant group.
+    pub profiles: Vec<Vec<Vec<f64>>>,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -46,26 +49,38 @@ impl DemandTable {
                 }
             }
         }
-        let rates = groups
+        let spread = |g: &DemandGroup, value: &dyn Fn(usize) -> f64| {
+            let mut r = vec![0.0; pairs.len()];
+            for (i, p) in g.pairs.iter().enumerate() {
+                // Duplicate rows for one pair add up.
+                r[index[&(p.origin.clone(), p.dest.clone())]] += value(i);
+            }
+            r
+        };
+        let rates = groups.iter().map(|g| spread(g, &|i| g.pairs[i].veh_per_hour)).collect();
+        let profiles = groups
             .iter()
-            .map(|g| {
-                let mut r = vec![0.0; pairs.len()];
-                for p in &g.pairs {
-                    // Duplicate rows for one pair add up.
-                    r[index[&(p.origin.clone(), p.dest.clone())]] += p.veh_per_hour;
-                }
-                r
-            })
+            .map(|g| g.profile.iter().map(|w| spread(g, &|i| w.get(i).copied().unwrap_or(0.0))).collect::<Vec<_>>())
             .collect();
-        DemandTable { pairs, group_names: groups.iter().map(|g| g.name.clone()).collect(), rates }
+        DemandTable { pairs, group_names: groups.iter().map(|g| g.name.clone()).collect(), rates, profiles }
+    }
+
+    /// Group k's rates in window `w` of an episode: its profile's window (cycling), or its
+    /// constant rates.
+    pub fn rates_at(&self, k: usize, w: usize) -> Option<&[f64]> {
+        match self.profiles.get(k) {
+            Some(p) if !p.is_empty() => Some(&p[w % p.len()]),
+            _ => self.rates.get(k).map(Vec::as_slice),
+        }
     }
 
     pub fn n_groups(&self) -> usize {
         self.rates.len()
     }
 
-    /// λ_mix = Σ_k w_k λ^(k) over the first `w.len()` groups; `w` must lie on the simplex.
-    pub fn mix(&self, w: &[f64]) -> Result<Vec<f64>, MixError> {
+    /// λ_mix = Σ_k w_k λ^(k) over the first `w.len()` groups, each at window `window` of the
+    /// episode ([`DemandTable::rates_at`]); `w` must lie on the simplex.
+    pub fn mix(&self, w: &[f64], window: usize) -> Result<Vec<f64>, MixError> {
         if w.len() > self.rates.len() || w.is_empty() {
             return Err(MixError::Length { expected: self.rates.len(), got: w.len() });
         }
@@ -74,7 +89,8 @@ impl DemandTable {
             return Err(MixError::NotSimplex { sum });
         }
         let mut out = vec![0.0; self.pairs.len()];
-        for (wk, rk) in w.iter().zip(&self.rates) {
+        for (k, wk) in w.iter().enumerate() {
+            let Some(rk) = self.rates_at(k, window) else { continue };
             if *wk > 0.0 {
                 out.iter_mut().zip(rk).for_each(|(o, r)| *o += wk * r);
             }
@@ -137,6 +153,7 @@ mod tests {
                 .iter()
                 .map(|(o, d, r)| OdRate { origin: (*o).into(), dest: (*d).into(), veh_per_hour: *r })
                 .collect(),
+            profile: Vec::new(),
         }
     }
 
@@ -147,12 +164,12 @@ mod tests {
         let t = DemandTable::new([&a, &b]);
         assert_eq!(t.pairs.len(), 3);
         // 0.25 * (100, 40, 0) + 0.75 * (0, 10, 60) = (25, 17.5, 45)
-        assert_eq!(t.mix(&[0.25, 0.75]).unwrap(), [25.0, 17.5, 45.0]);
-        assert_eq!(t.mix(&[1.0, 0.0]).unwrap(), t.rates[0]);
-        assert!(matches!(t.mix(&[0.5, 0.6]), Err(MixError::NotSimplex { .. })));
-        assert!(matches!(t.mix(&[-0.5, 1.5]), Err(MixError::NotSimplex { .. })));
-        assert!(matches!(t.mix(&[0.2, 0.3, 0.5]), Err(MixError::Length { .. })));
-        assert!(matches!(t.mix(&[f64::NAN, 1.0]), Err(MixError::NotSimplex { .. })));
+        assert_eq!(t.mix(&[0.25, 0.75], 0).unwrap(), [25.0, 17.5, 45.0]);
+        assert_eq!(t.mix(&[1.0, 0.0], 0).unwrap(), t.rates[0]);
+        assert!(matches!(t.mix(&[0.5, 0.6], 0), Err(MixError::NotSimplex { .. })));
+        assert!(matches!(t.mix(&[-0.5, 1.5], 0), Err(MixError::NotSimplex { .. })));
+        assert!(matches!(t.mix(&[0.2, 0.3, 0.5], 0), Err(MixError::Length { .. })));
+        assert!(matches!(t.mix(&[f64::NAN, 1.0], 0), Err(MixError::NotSimplex { .. })));
     }
 
     #[test]

@@ -1,5 +1,6 @@
-//! Demand groups: constant Poisson rates λ(o, d) in vehicles per hour per origin–destination
-//! edge pair, read from and written to the CSV format `origin_edge,dest_edge,veh_per_hour`.
+//! Demand groups: Poisson rates λ(o, d) in vehicles per hour per origin–destination edge pair,
+//! constant (the CSV format `origin_edge,dest_edge,veh_per_hour`) or per 600 s window (from a
+//! SUMO route file, `route_file`).
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -23,10 +24,14 @@ pub struct OdRate {
 }
 
 /// A named demand group.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct DemandGroup {
     pub name: String,
+    /// Each pair with its rate: constant, or the mean of `profile`.
     pub pairs: Vec<OdRate>,
+    /// A time profile, when the demand varies: `profile[w][i]` is the rate (veh/h) of `pairs[i]`
+    /// in the w-th 600 s window of an episode, repeating after the last. Empty: constant rates.
+    pub profile: Vec<Vec<f64>>,
 }
 
 impl DemandGroup {
@@ -88,7 +93,7 @@ impl DemandGroup {
             pairs.push(od);
         }
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        Ok(DemandGroup { name, pairs })
+        Ok(DemandGroup { name, pairs, profile: Vec::new() })
     }
 
     /// Writes the group as CSV (rates with four decimals, like the authors' files).

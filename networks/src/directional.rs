@@ -305,7 +305,7 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
                 veh_per_hour: if main.contains(&i) { main_rate } else { background },
             })
             .collect();
-        out.push(DemandGroup { name: g.name.to_string(), pairs });
+        out.push(DemandGroup { name: g.name.to_string(), pairs, profile: Vec::new() });
     }
     if out.len() < MIN_GROUPS {
         let list: Vec<String> = dropped.iter().map(|(n, why)| format!("{n}: {why}")).collect();

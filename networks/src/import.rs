@@ -200,7 +200,7 @@ pub fn scenario(path: &Path, config: &ImportConfig, generate_demand: bool) -> Re
             .map_err(|e| ImportError::Demand { path: path.to_path_buf(), msg: e.to_string() })?
     } else {
         let named =
-            crate::directional::GROUP_NAMES.iter().map(|n| DemandGroup { name: n.to_string(), pairs: Vec::new() });
+            crate::directional::GROUP_NAMES.iter().map(|n| DemandGroup { name: n.to_string(), ..Default::default() });
         crate::directional::Generated { groups: named.collect(), dropped: Vec::new() }
     };
     let (observation, reward, vehicle_type, time_to_teleport) = real_network_settings();

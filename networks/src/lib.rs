@@ -13,6 +13,7 @@ pub mod grid5x5;
 pub mod import;
 pub mod monaco;
 pub mod net_file;
+pub mod route_file;
 pub mod topology;
 
 pub use demand::{DemandGroup, OdRate};
@@ -214,19 +215,33 @@ impl Scenario {
         self.training_groups.iter().chain(self.unseen_groups.iter())
     }
 
-    /// Replaces the demand groups with CSV files from `dir` ([`DEMAND_MANIFEST`] says how):
-    /// the files a `groups.toml` names as `training` (in that order), else `<name>.csv` for each
-    /// of the scenario's training group names (the authors' layout), else, when the folder has
-    /// none of those names, every CSV, sorted by name; every other CSV is an unseen group.
+    /// Replaces the demand groups with the files of `dir`: CSVs of constant rates and SUMO route
+    /// files (`<name>.rou.xml`, `<name>.trips.xml`: rates per window, [`route_file`]). The
+    /// training groups are those a `groups.toml` names (in that order, [`DEMAND_MANIFEST`]),
+    /// else one per training group name of the scenario (the authors' layout), else, when the
+    /// folder has none of those names, every file, sorted by name; every other file is an unseen
+    /// group.
     pub fn load_demand_dir(&mut self, dir: &Path) -> Result<(), NetworkError> {
         let bad = |msg: String| NetworkError::DemandDir { dir: dir.to_path_buf(), msg };
         let entries = std::fs::read_dir(dir).map_err(|e| bad(e.to_string()))?;
-        let mut csvs: Vec<PathBuf> = entries
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "csv"))
-            .collect();
+        let mut csvs: Vec<PathBuf> =
+            entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| route_file::group_name(p).is_some()).collect();
         csvs.sort();
-        let stem = |p: &PathBuf| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let stem = |p: &PathBuf| route_file::group_name(p).unwrap_or_default();
+        for (i, p) in csvs.iter().enumerate() {
+            if let Some(q) = csvs[..i].iter().find(|q| stem(q) == stem(p)) {
+                return Err(bad(format!("{} and {} are both group {:?}", q.display(), p.display(), stem(p))));
+            }
+        }
+        let read = |p: &Path| -> Result<DemandGroup, NetworkError> {
+            if p.extension().is_some_and(|x| x == "csv") {
+                DemandGroup::read_csv(p)
+            } else {
+                let mut g = route_file::read(p)?;
+                g.name = route_file::group_name(p).unwrap_or(g.name);
+                Ok(g)
+            }
+        };
         let manifest = dir.join(DEMAND_MANIFEST);
         let names: Vec<String> = if manifest.exists() {
             #[derive(Deserialize)]
@@ -251,24 +266,20 @@ impl Scenario {
             csvs.iter().map(stem).collect()
         };
         if names.is_empty() {
-            return Err(bad("no demand group: the folder has no .csv file".into()));
+            return Err(bad("no demand group: the folder has no .csv, .rou.xml or .trips.xml file".into()));
         }
         let mut training = Vec::new();
         for name in &names {
-            let path = dir.join(format!("{name}.csv"));
-            if !path.exists() {
+            let Some(path) = csvs.iter().find(|p| stem(p) == *name) else {
                 return Err(bad(format!(
-                    "missing {name}.csv (needed for training group {name:?}; a {DEMAND_MANIFEST} with \
-                     training = [\"a\", \"b\"] names other training groups)"
+                    "missing {name}.csv (or {name}.rou.xml; needed for training group {name:?}; a {DEMAND_MANIFEST} \
+                     with training = [\"a\", \"b\"] names other training groups)"
                 )));
-            }
-            training.push(DemandGroup::read_csv(&path)?);
+            };
+            training.push(read(path)?);
         }
-        let unseen = csvs
-            .iter()
-            .filter(|p| !names.contains(&stem(p)))
-            .map(|p| DemandGroup::read_csv(p))
-            .collect::<Result<Vec<_>, _>>()?;
+        let unseen =
+            csvs.iter().filter(|p| !names.contains(&stem(p))).map(|p| read(p)).collect::<Result<Vec<_>, _>>()?;
         self.training_groups = training;
         self.unseen_groups = unseen;
         Ok(())

@@ -121,7 +121,10 @@ pub fn build_from(dir: &Path) -> Result<Scenario, NetworkError> {
         reward,
         vehicle_type,
         time_to_teleport,
-        training_groups: GROUP_NAMES.iter().map(|n| DemandGroup { name: n.to_string(), pairs: Vec::new() }).collect(),
+        training_groups: GROUP_NAMES
+            .iter()
+            .map(|n| DemandGroup { name: n.to_string(), ..Default::default() })
+            .collect(),
         unseen_groups: Vec::new(),
         dropped_groups: Vec::new(),
     };

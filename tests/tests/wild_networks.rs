@@ -251,3 +251,76 @@ fn a_symmetric_two_by_two_grid_says_which_setting_finds_its_centre() {
     let line = stdout.lines().find(|l| l.contains("Periphery_to_Center")).unwrap();
     assert!(!line.contains("left out"), "{line}");
 }
+
+#[test]
+fn a_route_file_keeps_its_time_profile() {
+    let dir = tempfile::tempdir().unwrap();
+    let net = single_junction(dir.path());
+    let demand = dir.path().join("demand");
+    std::fs::create_dir(&demand).unwrap();
+    // A peak in the second 600 s window on W→E, a steady S→N flow, and a few single vehicles.
+    std::fs::write(
+        demand.join("peak.rou.xml"),
+        r#"<routes>
+  <route id="we" edges="W2C C2E"/>
+  <flow id="early" begin="0" end="600" vehsPerHour="200" route="we"/>
+  <flow id="late" begin="600" end="1200" vehsPerHour="800" from="W2C" to="C2E"/>
+  <flow id="sn" begin="0" end="1200" period="36" from="S2C" to="C2N"/>
+  <vehicle id="v0" depart="30" route="we"/>
+  <trip id="t0" depart="700" from="S2C" to="C2N"/>
+</routes>"#,
+    )
+    .unwrap();
+    std::fs::write(demand.join("steady.csv"), "origin_edge,dest_edge,veh_per_hour\nW2C,C2E,300\nS2C,C2N,100\n")
+        .unwrap();
+    std::fs::write(demand.join("groups.toml"), "training = [\"peak\", \"steady\"]\n").unwrap();
+    let (n, dd) = (net.display().to_string(), demand.display().to_string());
+    let (code, stdout, stderr) = run_host(&["networks", &n, "--demand-dir", &dd]);
+    assert_eq!(code, 0, "{stderr}");
+    // By hand: W→E (1 + 200/6 + 800/6 = 173.3 vehicles) and S→N (1200/36 + 1 = 34.3) over two
+    // windows = 1200 s: a mean of 520 + 103 = 623 veh/h.
+    let peak = stdout.lines().find(|l| l.contains("peak")).unwrap();
+    let total: f64 = peak.split_whitespace().last().unwrap().parse().unwrap();
+    assert!((total - (1.0 + 200.0 / 6.0 + 800.0 / 6.0 + 1200.0 / 36.0 + 1.0) * 3.0).abs() < 0.1, "{peak}");
+
+    // The replay of group `peak` over 1200 s lists what the host inserted: the W→E vehicles of
+    // the second window are about four times those of the first.
+    let r = dir.path().join("replay");
+    let (code, stdout, stderr) = run_host(&[
+        "replay",
+        "--plugin",
+        "max-pressure",
+        "--network",
+        &n,
+        "--demand-dir",
+        &dd,
+        "--group",
+        "peak",
+        "--budget",
+        "smoke",
+        "--horizon",
+        "1200",
+        "--out",
+        &r.display().to_string(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("matches the episode in all 1200 seconds"), "{stdout}");
+    let routes = std::fs::read_to_string(r.join("vehicles.rou.xml")).unwrap();
+    let we_route = routes
+        .lines()
+        .find(|l| l.contains("<route ") && l.contains(r#"edges="W2C C2E""#))
+        .and_then(|l| l.split("id=\"").nth(1))
+        .map(|s| s.split('"').next().unwrap().to_string())
+        .unwrap();
+    let departs: Vec<f64> = routes
+        .lines()
+        .filter(|l| l.contains(&format!("route=\"{we_route}\"")))
+        .map(|l| l.split("depart=\"").nth(1).unwrap().split('"').next().unwrap().parse().unwrap())
+        .collect();
+    let (first, second) =
+        (departs.iter().filter(|d| **d < 600.0).count(), departs.iter().filter(|d| **d >= 600.0).count());
+    // Poisson means 34.3 and 133.3: far apart at any seed.
+    assert!((15..=60).contains(&first) && (95..=175).contains(&second), "{first} then {second}");
+    // Both groups evaluate.
+    eval_both(&net, &dir.path().join("eval"), &["--demand-dir", &dd]);
+}

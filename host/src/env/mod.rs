@@ -428,11 +428,13 @@ impl TrafficEnv {
         Ok(())
     }
 
-    /// Samples the vehicles of a 600 s window starting now (seeded by `seed`) and inserts them.
+    /// Samples the vehicles of a 600 s window starting now (seeded by `seed`) and inserts them;
+    /// a group with a time profile gives the rates of the window that starts now.
     pub fn insert_window(&mut self, demand: &WindowDemand, seed: u64) -> Result<(), EnvError> {
         let t0 = self.time()?;
+        let window = (t0 / WINDOW_S).round().max(0.0) as usize;
         let rates = match demand {
-            WindowDemand::Group(k) => self.demand.rates.get(*k).ok_or(EnvError::Demand(format!(
+            WindowDemand::Group(k) => self.demand.rates_at(*k, window).ok_or(EnvError::Demand(format!(
                 "group {} does not exist (there are {})",
                 k + 1,
                 self.demand.rates.len()

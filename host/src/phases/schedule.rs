@@ -113,12 +113,12 @@ impl<'a> ScheduleHook<'a> {
             }
             Schedule::Estimator(est) => {
                 let (sample, mean_w) = est.act(&s, &mut slot.rng)?;
-                let rates = self.table.mix(&sample.weights).context("mixing demand")?;
+                let rates = self.table.mix(&sample.weights, w).context("mixing demand")?;
                 (sample, mean_w, Some(WindowDemand::Rates(rates)))
             }
             Schedule::Uniform => {
                 let u = policy::uniform_simplex(self.k, &mut slot.rng);
-                let rates = self.table.mix(&u).context("mixing demand")?;
+                let rates = self.table.mix(&u, w).context("mixing demand")?;
                 (Sample { action: u.clone(), weights: u.clone() }, u, Some(WindowDemand::Rates(rates)))
             }
         };

@@ -201,7 +201,7 @@ pub fn training_group(k: usize) -> DemandGroup {
             OdRate { origin: key.0, dest: key.1, veh_per_hour: rate }
         })
         .collect();
-    DemandGroup { name: name.to_string(), pairs }
+    DemandGroup { name: name.to_string(), pairs, profile: Vec::new() }
 }
 
 pub fn training_groups() -> Vec<DemandGroup> {
@@ -243,7 +243,7 @@ pub fn unseen_group() -> DemandGroup {
             }
         }
     }
-    DemandGroup { name: "unseen_sparse_hotspots".into(), pairs }
+    DemandGroup { name: "unseen_sparse_hotspots".into(), pairs, profile: Vec::new() }
 }
 
 #[cfg(test)]

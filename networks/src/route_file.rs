@@ -1,0 +1,327 @@
+//! Demand groups from SUMO route files: `<vehicle>`s (with a route), `<trip>`s (from/to) and
+//! `<flow>`s (from/to or a route; vehsPerHour, period, number or probability over begin..end),
+//! read as origin–destination rates per 600 s window, so a file's time profile (a peak inside
+//! the hour) survives. The host routes every vehicle itself between the origin and destination
+//! edges; a file's own routes, via points and vehicle types are not kept.
+use quick_xml::events::Event;
+use std::collections::HashMap;
+use std::path::Path;
+
+use crate::demand::{MAX_GROUP_VEH_PER_HOUR, MAX_PAIR_VEH_PER_HOUR};
+use crate::{DemandGroup, NetworkError, OdRate};
+
+/// Seconds per demand window (the host's window).
+pub const WINDOW_S: f64 = 600.0;
+
+/// The most windows a route file may span (a week).
+const MAX_WINDOWS: usize = 7 * 24 * 6;
+
+/// Counts of vehicles per (pair, window).
+#[derive(Default)]
+struct Counts {
+    index: HashMap<(String, String), usize>,
+    pairs: Vec<(String, String)>,
+    /// `per_window[w][p]`: vehicles of pair p departing in window w (fractional for flows).
+    per_window: Vec<Vec<f64>>,
+}
+
+impl Counts {
+    fn add(&mut self, origin: &str, dest: &str, from_s: f64, to_s: f64, vehicles: f64) -> Result<(), String> {
+        let key = (origin.to_string(), dest.to_string());
+        let p = match self.index.get(&key) {
+            Some(&p) => p,
+            None => {
+                self.pairs.push(key.clone());
+                self.index.insert(key, self.pairs.len() - 1);
+                self.pairs.len() - 1
+            }
+        };
+        if to_s <= from_s {
+            // One departure time.
+            let w = (from_s / WINDOW_S).floor() as usize;
+            self.bump(w, p, vehicles)?;
+            return Ok(());
+        }
+        // Spread evenly over [from, to) by overlap with each window.
+        let rate = vehicles / (to_s - from_s);
+        let mut w = (from_s / WINDOW_S).floor() as usize;
+        while (w as f64) * WINDOW_S < to_s {
+            let (a, b) = ((w as f64 * WINDOW_S).max(from_s), ((w + 1) as f64 * WINDOW_S).min(to_s));
+            if b > a {
+                self.bump(w, p, rate * (b - a))?;
+            }
+            w += 1;
+        }
+        Ok(())
+    }
+
+    fn bump(&mut self, w: usize, p: usize, v: f64) -> Result<(), String> {
+        if w >= MAX_WINDOWS {
+            return Err(format!("departures after {} s (a week) are not supported", MAX_WINDOWS as f64 * WINDOW_S));
+        }
+        if self.per_window.len() <= w {
+            self.per_window.resize(w + 1, Vec::new());
+        }
+        let row = &mut self.per_window[w];
+        if row.len() <= p {
+            row.resize(p + 1, 0.0);
+        }
+        row[p] += v;
+        Ok(())
+    }
+}
+
+fn attr(e: &quick_xml::events::BytesStart, name: &str) -> Option<String> {
+    e.try_get_attribute(name).ok().flatten().and_then(|a| a.unescape_value().ok().map(|v| v.into_owned()))
+}
+
+/// Reads a route file as a demand group named after the file (`peak.rou.xml` → `peak`).
+pub fn read(path: &Path) -> Result<DemandGroup, NetworkError> {
+    let text = crate::net_file::read_text(path).map_err(|e| NetworkError::Demand {
+        path: path.to_path_buf(),
+        line: 0,
+        msg: e.msg,
+    })?;
+    parse(&text, path)
+}
+
+/// The group name of a demand file: `.csv`, `.rou.xml` or `.trips.xml` stripped (`None` for
+/// other files).
+pub fn group_name(path: &Path) -> Option<String> {
+    let name = path.file_name()?.to_str()?;
+    [".csv", ".rou.xml", ".trips.xml", ".rou.xml.gz"]
+        .iter()
+        .find_map(|ext| name.strip_suffix(ext))
+        .filter(|s| !s.is_empty())
+        .map(str::to_string)
+}
+
+/// Parses route-file text; `path` names it in errors.
+pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
+    let line_of = |pos: usize| text[..pos.min(text.len())].bytes().filter(|&b| b == b'\n').count() as u64 + 1;
+    let bad = |pos: usize, msg: String| NetworkError::Demand { path: path.to_path_buf(), line: line_of(pos), msg };
+    let mut reader = quick_xml::Reader::from_str(text);
+    let mut routes: HashMap<String, Vec<String>> = HashMap::new();
+    let mut counts = Counts::default();
+    // A <vehicle> or <flow> whose route is given inside it: (origin, dest) filled by the route.
+    let mut open: Option<(String, f64, f64, f64)> = None; // (tag, from_s, to_s, vehicles)
+    let mut open_od: Option<(String, String)> = None;
+    let mut saw_routes = false;
+    loop {
+        let pos = reader.buffer_position() as usize;
+        let event = reader.read_event().map_err(|e| bad(pos, format!("malformed XML: {e}")))?;
+        let (e, empty) = match event {
+            Event::Eof => break,
+            Event::Start(e) => (e, false),
+            Event::Empty(e) => (e, true),
+            Event::End(end) => {
+                let tag = String::from_utf8_lossy(end.name().as_ref()).into_owned();
+                if let Some((open_tag, from, to, n)) = open.take() {
+                    if open_tag == tag {
+                        let (o, d) = open_od
+                            .take()
+                            .ok_or_else(|| bad(pos, format!("<{tag}> has neither a route nor from/to edges")))?;
+                        counts.add(&o, &d, from, to, n).map_err(|m| bad(pos, m))?;
+                    } else {
+                        open = Some((open_tag, from, to, n));
+                    }
+                }
+                continue;
+            }
+            _ => continue,
+        };
+        let tag = String::from_utf8_lossy(e.name().as_ref()).into_owned();
+        let need = |name: &str| attr(&e, name).ok_or_else(|| bad(pos, format!("<{tag}> without a {name} attribute")));
+        let time = |name: &str, v: String| -> Result<f64, NetworkError> {
+            v.parse::<f64>()
+                .ok()
+                .filter(|t| t.is_finite() && *t >= 0.0)
+                .ok_or_else(|| bad(pos, format!("<{tag}> {name} = {v:?} is not a time in seconds (\"triggered\" and the like are not supported)")))
+        };
+        let edges_od = |edges: &str| -> Option<(String, String)> {
+            let mut it = edges.split_whitespace();
+            let first = it.next()?;
+            Some((first.to_string(), it.last().unwrap_or(first).to_string()))
+        };
+        match tag.as_str() {
+            "routes" => saw_routes = true,
+            "route" => {
+                let edges = need("edges")?;
+                let od = edges_od(&edges).ok_or_else(|| bad(pos, "<route> with no edges".into()))?;
+                if open.is_some() {
+                    open_od = Some(od);
+                } else {
+                    let id = need("id")?;
+                    routes.insert(id, edges.split_whitespace().map(str::to_string).collect());
+                }
+            }
+            "vehicle" | "trip" | "flow" => {
+                if attr(&e, "fromTaz").is_some() || attr(&e, "fromJunction").is_some() {
+                    return Err(bad(pos, format!("<{tag}> from a TAZ or junction is not supported; use edges")));
+                }
+                let (from, to, n) = if tag == "flow" {
+                    let begin = time("begin", attr(&e, "begin").unwrap_or_else(|| "0".into()))?;
+                    let end = time("end", need("end")?)?;
+                    if end <= begin {
+                        return Err(bad(pos, format!("<flow> ends at {end} s, not after its begin at {begin} s")));
+                    }
+                    let span_h = (end - begin) / 3600.0;
+                    let number = |x: f64| -> Result<f64, NetworkError> {
+                        if x.is_finite() && x >= 0.0 {
+                            Ok(x)
+                        } else {
+                            Err(bad(pos, "<flow> with a negative or non-finite amount".into()))
+                        }
+                    };
+                    let parse = |name: &str, v: &str| {
+                        v.parse::<f64>().map_err(|_| bad(pos, format!("<flow> {name} = {v:?} is not a number")))
+                    };
+                    let n = if let Some(v) = attr(&e, "vehsPerHour") {
+                        number(parse("vehsPerHour", &v)?)? * span_h
+                    } else if let Some(v) = attr(&e, "period") {
+                        let p = parse("period", v.trim_start_matches("exp(").trim_end_matches(')'))?;
+                        if v.starts_with("exp(") {
+                            number(p)? * (end - begin) // exp(rate): a Poisson rate per second
+                        } else if p > 0.0 {
+                            (end - begin) / p
+                        } else {
+                            return Err(bad(pos, "<flow> period must be positive".into()));
+                        }
+                    } else if let Some(v) = attr(&e, "number") {
+                        number(parse("number", &v)?)?
+                    } else if let Some(v) = attr(&e, "probability") {
+                        number(parse("probability", &v)?)? * (end - begin)
+                    } else {
+                        return Err(bad(pos, "<flow> needs vehsPerHour, period, number or probability".into()));
+                    };
+                    (begin, end, n)
+                } else {
+                    let t = time("depart", need("depart")?)?;
+                    (t, t, 1.0)
+                };
+                let od = match (attr(&e, "from"), attr(&e, "to"), attr(&e, "route")) {
+                    (Some(f), Some(t), _) => Some((f, t)),
+                    (_, _, Some(r)) => {
+                        let edges = routes.get(&r).ok_or_else(|| {
+                            bad(pos, format!("<{tag}> uses route {r:?}, which is not defined before it"))
+                        })?;
+                        Some((edges[0].clone(), edges[edges.len() - 1].clone()))
+                    }
+                    _ => None,
+                };
+                match (od, empty) {
+                    (Some((o, d)), _) => counts.add(&o, &d, from, to, n).map_err(|m| bad(pos, m))?,
+                    (None, false) => {
+                        open = Some((tag.clone(), from, to, n));
+                        open_od = None;
+                    }
+                    (None, true) => return Err(bad(pos, format!("<{tag}> has neither a route nor from/to edges"))),
+                }
+            }
+            _ => {}
+        }
+    }
+    if !saw_routes {
+        return Err(bad(0, "no <routes> element: not a SUMO route file".into()));
+    }
+    if counts.pairs.is_empty() {
+        return Err(bad(0, "no vehicles, trips or flows".into()));
+    }
+    // veh/h per window and pair; pairs' own rates are the means over the file's windows.
+    let windows = counts.per_window.len();
+    let per_hour = 3600.0 / WINDOW_S;
+    let profile: Vec<Vec<f64>> = counts
+        .per_window
+        .iter()
+        .map(|row| (0..counts.pairs.len()).map(|p| row.get(p).copied().unwrap_or(0.0) * per_hour).collect())
+        .collect();
+    let mut pairs = Vec::with_capacity(counts.pairs.len());
+    for (p, (o, d)) in counts.pairs.iter().enumerate() {
+        let mean = profile.iter().map(|r| r[p]).sum::<f64>() / windows as f64;
+        let peak = profile.iter().map(|r| r[p]).fold(0.0, f64::max);
+        if peak > MAX_PAIR_VEH_PER_HOUR {
+            return Err(bad(
+                0,
+                format!("{o} -> {d} reaches {peak:.0} veh/h, above the limit of {MAX_PAIR_VEH_PER_HOUR}"),
+            ));
+        }
+        pairs.push(OdRate { origin: o.clone(), dest: d.clone(), veh_per_hour: mean });
+    }
+    if profile.iter().any(|r| r.iter().sum::<f64>() > MAX_GROUP_VEH_PER_HOUR) {
+        return Err(bad(0, format!("a window's rates add up past {MAX_GROUP_VEH_PER_HOUR} veh/h")));
+    }
+    let name = group_name(path).unwrap_or_else(|| "routes".into());
+    Ok(DemandGroup { name, pairs, profile })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn group(text: &str) -> Result<DemandGroup, String> {
+        parse(text, Path::new("peak.rou.xml")).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn vehicles_trips_and_flows_become_rates_per_window() {
+        let g = group(
+            r#"<routes>
+  <vType id="car"/>
+  <route id="r1" edges="a b c"/>
+  <vehicle id="v1" depart="10" route="r1"/>
+  <vehicle id="v2" depart="650"><route edges="a x"/></vehicle>
+  <trip id="t1" depart="1190.5" from="a" to="c"/>
+  <flow id="f1" begin="300" end="900" vehsPerHour="360" from="d" to="c"/>
+  <flow id="f2" begin="0" end="1200" number="4" route="r1"/>
+</routes>"#,
+        )
+        .unwrap();
+        assert_eq!(g.name, "peak");
+        // By hand, per 600 s window (veh/h = vehicles x 6):
+        //   a->c: v1 (w0) + t1 (w1) + f2 (2 in w0, 2 in w1) = 3, 3  -> 18, 18 veh/h
+        //   a->x: v2 (w1)                                    = 0, 1  -> 0, 6
+        //   d->c: 360 veh/h over 300..900 = 30 in w0, 30 in w1  -> 180, 180
+        let rates = |o: &str, d: &str| -> Vec<f64> {
+            let p = g.pairs.iter().position(|x| x.origin == o && x.dest == d).unwrap();
+            g.profile.iter().map(|w| w[p]).collect()
+        };
+        assert_eq!(g.profile.len(), 2);
+        assert_eq!(rates("a", "c"), [18.0, 18.0]);
+        assert_eq!(rates("a", "x"), [0.0, 6.0]);
+        let dc = rates("d", "c");
+        assert!((dc[0] - 180.0).abs() < 1e-9 && (dc[1] - 180.0).abs() < 1e-9, "{dc:?}");
+        let mean_ax = g.pairs.iter().find(|x| x.dest == "x").unwrap().veh_per_hour;
+        assert_eq!(mean_ax, 3.0, "the mean over the two windows");
+    }
+
+    #[test]
+    fn periods_and_probabilities_are_rates() {
+        let g = group(r#"<routes><flow id="f" begin="0" end="600" period="10" from="a" to="b"/><flow id="g" begin="0" end="600" probability="0.01" from="b" to="a"/></routes>"#).unwrap();
+        assert_eq!(g.profile[0], [360.0, 36.0]);
+    }
+
+    #[test]
+    fn what_it_cannot_read_is_named() {
+        let err = |t: &str| group(t).unwrap_err();
+        assert!(err("<additional/>").contains("not a SUMO route file"));
+        assert!(err("<routes/>").contains("no vehicles"));
+        assert!(err(r#"<routes><vehicle id="v" depart="triggered" route="r"/></routes>"#).contains("triggered"));
+        assert!(err(r#"<routes><vehicle id="v" depart="1" route="r"/></routes>"#).contains("not defined before it"));
+        assert!(err(r#"<routes><trip id="t" depart="1" fromTaz="z" toTaz="y"/></routes>"#).contains("TAZ"));
+        assert!(err(r#"<routes><flow id="f" begin="5" end="5" number="1" from="a" to="b"/></routes>"#)
+            .contains("not after"));
+        assert!(err(r#"<routes><flow id="f" end="60" from="a" to="b"/></routes>"#).contains("vehsPerHour, period"));
+        assert!(err(r#"<routes><flow id="f" end="3600" vehsPerHour="1e9" from="a" to="b"/></routes>"#)
+            .contains("above the limit"));
+        assert!(err("<routes><vehicle id=").contains("malformed XML"));
+    }
+
+    #[test]
+    fn demand_file_names() {
+        assert_eq!(group_name(Path::new("d/peak.rou.xml")).as_deref(), Some("peak"));
+        assert_eq!(group_name(Path::new("d/am.trips.xml")).as_deref(), Some("am"));
+        assert_eq!(group_name(Path::new("d/N_to_S.csv")).as_deref(), Some("N_to_S"));
+        assert_eq!(group_name(Path::new("d/groups.toml")), None);
+        assert_eq!(group_name(Path::new("d/.csv")), None);
+    }
+}

@@ -79,6 +79,16 @@ pub struct GroupResult {
     pub teleports: f64,
     pub waiting_to_enter_at_end: f64,
     pub unroutable_vehicles: f64,
+    /// Arrivals per hour of the horizon.
+    #[serde(default)]
+    pub throughput_veh_per_h: f64,
+    /// Vehicle-hours spent in the network or waiting to enter: every second of every vehicle
+    /// that was due, finished or not (total time spent).
+    #[serde(default)]
+    pub vehicle_hours: f64,
+    /// The same per vehicle that was due by the end (departed or still waiting to enter), in s.
+    #[serde(default)]
+    pub time_in_system_s: f64,
     #[serde(skip)]
     pub series: Vec<SeriesPoint>,
 }
@@ -161,8 +171,32 @@ pub fn aggregate(
         teleports: mean_stat(&|s| s.teleports as f64),
         waiting_to_enter_at_end: mean_stat(&|s| s.waiting_to_enter_at_end as f64),
         unroutable_vehicles: mean_stat(&|s| s.unroutable_vehicles as f64),
+        throughput_veh_per_h: mean_over(rollouts, |sec| {
+            let last = sec.last().copied().unwrap_or_default();
+            f64::from(last.arrived) * 3600.0 / sec.len().max(1) as f64
+        }),
+        vehicle_hours: mean_over(rollouts, |sec| vehicle_seconds(sec) / 3600.0),
+        time_in_system_s: mean_over(rollouts, |sec| {
+            let last = sec.last().copied().unwrap_or_default();
+            let due = f64::from(last.departed + last.waiting_to_enter);
+            if due > 0.0 {
+                vehicle_seconds(sec) / due
+            } else {
+                0.0
+            }
+        }),
         series,
     }
+}
+
+/// Σ over seconds of the vehicles in the network and those waiting to enter.
+fn vehicle_seconds(seconds: &[SecondRecord]) -> f64 {
+    seconds.iter().map(|s| f64::from(s.vehicles) + f64::from(s.waiting_to_enter)).sum()
+}
+
+/// The mean over rollouts of `f` of each rollout's seconds.
+fn mean_over(rollouts: &[(Vec<SecondRecord>, crate::env::EpisodeStats)], f: impl Fn(&[SecondRecord]) -> f64) -> f64 {
+    rollouts.iter().map(|r| f(&r.0)).sum::<f64>() / rollouts.len().max(1) as f64
 }
 
 /// The evaluation's callbacks, for progress displays and logs.
@@ -212,4 +246,27 @@ pub fn evaluate_group(
     let result = aggregate(g + 1, &name, g >= n_train, &rollouts);
     observer.group(&result);
     Ok(result)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::EpisodeStats;
+
+    fn second(t: u32, vehicles: u32, waiting: u32, departed: u32, arrived: u32) -> SecondRecord {
+        SecondRecord { t, vehicles, waiting_to_enter: waiting, departed, arrived, ..Default::default() }
+    }
+
+    #[test]
+    fn trip_metrics_count_unfinished_and_waiting_vehicles() {
+        // By hand. Rollout 1, 3 s: vehicles 1, 2, 1; one waits to enter in second 1; 2 departed,
+        // 1 arrived by the end. Vehicle-seconds 2 + 2 + 1 = 5, due vehicles 2: 2.5 s each;
+        // throughput 1 per 3 s = 1200 veh/h. Rollout 2: nobody due, 0 everywhere.
+        let r1 = vec![second(1, 1, 1, 1, 0), second(2, 2, 0, 2, 0), second(3, 1, 0, 2, 1)];
+        let r2 = vec![second(1, 0, 0, 0, 0), second(2, 0, 0, 0, 0), second(3, 0, 0, 0, 0)];
+        let g = aggregate(1, "g", false, &[(r1, EpisodeStats::default()), (r2, EpisodeStats::default())]);
+        assert_eq!(g.throughput_veh_per_h, 600.0, "mean of 1200 and 0");
+        assert_eq!(g.vehicle_hours, 2.5 / 3600.0, "mean of 5/3600 and 0");
+        assert_eq!(g.time_in_system_s, 1.25, "mean of 2.5 and 0");
+    }
 }

@@ -253,19 +253,21 @@ impl Report {
                 c.worst_training.speed_group
             );
         }
-        let _ = writeln!(s, "\nPer group, mean over rollouts: arrived vehicles, mean travel time and delay (s) of arrived vehicles, teleports, vehicles still waiting to enter at the end.\n");
-        let _ = writeln!(s, "| controller | group | arrived | travel time | delay | teleports | waiting to enter |\n|---|---|---:|---:|---:|---:|---:|");
+        let _ = writeln!(s, "\nPer group, mean over rollouts: arrived vehicles and throughput (veh/h), mean travel time and delay (s) of arrived vehicles, time in the system per due vehicle (s; finished or not, waiting to enter included), teleports, vehicles still waiting to enter at the end.\n");
+        let _ = writeln!(s, "| controller | group | arrived | throughput | travel time | delay | time in system | teleports | waiting to enter |\n|---|---|---:|---:|---:|---:|---:|---:|---:|");
         for c in &self.controllers {
             for g in &c.groups {
                 let _ = writeln!(
                     s,
-                    "| {} | {} {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.0} |",
+                    "| {} | {} {} | {:.0} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} |",
                     c.label,
                     g.index,
                     g.name,
                     g.arrived,
+                    g.throughput_veh_per_h,
                     g.mean_travel_time,
                     g.mean_delay,
+                    g.time_in_system_s,
                     g.teleports,
                     g.waiting_to_enter_at_end
                 );
@@ -352,6 +354,9 @@ impl Report {
             "teleports",
             "waiting_to_enter_at_end",
             "unroutable_vehicles",
+            "throughput_veh_per_h",
+            "vehicle_hours",
+            "time_in_system_s",
         ])?;
         for c in &self.controllers {
             for g in &c.groups {
@@ -368,6 +373,9 @@ impl Report {
                     format!("{:.3}", g.teleports),
                     format!("{:.3}", g.waiting_to_enter_at_end),
                     format!("{:.3}", g.unroutable_vehicles),
+                    format!("{:.3}", g.throughput_veh_per_h),
+                    format!("{:.4}", g.vehicle_hours),
+                    format!("{:.3}", g.time_in_system_s),
                 ])?;
             }
         }

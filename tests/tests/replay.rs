@@ -117,6 +117,12 @@ fn a_replay_reproduces_the_evaluation_episode_in_bare_sumo() {
     let host_queue = csv_column(&r.join("episode.csv"), "queue");
     assert_eq!(&queue[..600], &host_queue[..], "network queue per second");
     assert!(host_queue.iter().any(|q| *q > 10.0), "queues form in the episode");
+    // The report's time spent (vehicles in the network or waiting to enter, every second) is
+    // what SUMO's own summary says of the same episode.
+    let waiting = summary_column(&r.join("summary.xml"), "waiting");
+    let sumo_hours: f64 = running[..600].iter().zip(&waiting[..600]).map(|(a, b)| a + b).sum::<f64>() / 3600.0;
+    let report_hours = g4["vehicle_hours"].as_f64().unwrap();
+    assert!(sumo_hours > 1.0 && (sumo_hours - report_hours).abs() < 1e-9, "{sumo_hours} vs {report_hours}");
 
     // An imported network (random, every junction signalised by a guess) replays
     // exactly too.

@@ -227,6 +227,12 @@ impl Scenario {
         let mut csvs: Vec<PathBuf> =
             entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| route_file::group_name(p).is_some()).collect();
         csvs.sort();
+        // Route files a .sumocfg of the folder names belong to that group, not to one of their own.
+        let mut named = Vec::new();
+        for p in csvs.iter().filter(|p| p.extension().is_some_and(|x| x == "sumocfg")) {
+            named.extend(route_file::sumocfg_route_files(p)?.iter().filter_map(|f| f.canonicalize().ok()));
+        }
+        csvs.retain(|p| !p.canonicalize().is_ok_and(|c| named.contains(&c)));
         let stem = |p: &PathBuf| route_file::group_name(p).unwrap_or_default();
         for (i, p) in csvs.iter().enumerate() {
             if let Some(q) = csvs[..i].iter().find(|q| stem(q) == stem(p)) {
@@ -236,6 +242,8 @@ impl Scenario {
         let read = |p: &Path| -> Result<DemandGroup, NetworkError> {
             if p.extension().is_some_and(|x| x == "csv") {
                 DemandGroup::read_csv(p)
+            } else if p.extension().is_some_and(|x| x == "sumocfg") {
+                route_file::read_sumocfg(p)
             } else {
                 let mut g = route_file::read(p)?;
                 g.name = route_file::group_name(p).unwrap_or(g.name);

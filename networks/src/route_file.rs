@@ -85,11 +85,78 @@ pub fn read(path: &Path) -> Result<DemandGroup, NetworkError> {
     parse(&text, path)
 }
 
-/// The group name of a demand file: `.csv`, `.rou.xml` or `.trips.xml` stripped (`None` for
-/// other files).
+/// Reads the route files a SUMO configuration names (`<route-files value="a.rou.xml,b.rou.xml"/>`,
+/// relative to the configuration's folder) as one group named after the configuration.
+pub fn read_sumocfg(path: &Path) -> Result<DemandGroup, NetworkError> {
+    let groups = sumocfg_route_files(path)?.iter().map(|f| read(f)).collect::<Result<Vec<_>, _>>()?;
+    let mut g = merge(&groups);
+    g.name = group_name(path).unwrap_or_else(|| "routes".into());
+    Ok(g)
+}
+
+/// The route files a SUMO configuration names, relative to its folder.
+pub fn sumocfg_route_files(path: &Path) -> Result<Vec<std::path::PathBuf>, NetworkError> {
+    let bad = |msg: String| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg };
+    let text = crate::net_file::read_text(path).map_err(|e| bad(e.msg))?;
+    let mut reader = quick_xml::Reader::from_str(&text);
+    let mut files = None;
+    loop {
+        match reader.read_event().map_err(|e| bad(format!("malformed XML: {e}")))? {
+            Event::Eof => break,
+            Event::Start(e) | Event::Empty(e) if e.name().as_ref() == b"route-files" => files = attr(&e, "value"),
+            _ => {}
+        }
+    }
+    let files = files.ok_or_else(|| bad("names no <route-files>".into()))?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    Ok(files.split(',').map(str::trim).filter(|f| !f.is_empty()).map(|f| dir.join(f)).collect())
+}
+
+/// One group with the demand of all `groups`, window by window.
+pub fn merge(groups: &[DemandGroup]) -> DemandGroup {
+    let mut index: HashMap<(String, String), usize> = HashMap::new();
+    let mut keys = Vec::new();
+    for g in groups {
+        for p in &g.pairs {
+            let k = (p.origin.clone(), p.dest.clone());
+            if !index.contains_key(&k) {
+                index.insert(k.clone(), keys.len());
+                keys.push(k);
+            }
+        }
+    }
+    let windows = groups.iter().map(|g| g.profile.len().max(1)).max().unwrap_or(1);
+    let mut profile = vec![vec![0.0; keys.len()]; windows];
+    for g in groups {
+        for (i, p) in g.pairs.iter().enumerate() {
+            let at = index[&(p.origin.clone(), p.dest.clone())];
+            for (w, row) in profile.iter_mut().enumerate() {
+                // A shorter file has no demand after its last window.
+                row[at] += match g.profile.len() {
+                    0 => p.veh_per_hour,
+                    n if w < n => g.profile[w].get(i).copied().unwrap_or(0.0),
+                    _ => 0.0,
+                };
+            }
+        }
+    }
+    let pairs = keys
+        .iter()
+        .enumerate()
+        .map(|(i, (o, d))| OdRate {
+            origin: o.clone(),
+            dest: d.clone(),
+            veh_per_hour: profile.iter().map(|r| r[i]).sum::<f64>() / windows as f64,
+        })
+        .collect();
+    DemandGroup { name: String::new(), pairs, profile }
+}
+
+/// The group name of a demand file: `.csv`, `.rou.xml`, `.trips.xml` or `.sumocfg` stripped
+/// (`None` for other files).
 pub fn group_name(path: &Path) -> Option<String> {
     let name = path.file_name()?.to_str()?;
-    [".csv", ".rou.xml", ".trips.xml", ".rou.xml.gz"]
+    [".csv", ".rou.xml", ".trips.xml", ".rou.xml.gz", ".sumocfg"]
         .iter()
         .find_map(|ext| name.strip_suffix(ext))
         .filter(|s| !s.is_empty())
@@ -317,10 +384,36 @@ mod tests {
     }
 
     #[test]
+    fn a_sumocfg_merges_its_route_files_window_by_window() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        std::fs::write(
+            d.join("a.rou.xml"),
+            r#"<routes><flow id="f" begin="0" end="1200" vehsPerHour="60" from="x" to="y"/></routes>"#,
+        )
+        .unwrap();
+        std::fs::write(
+            d.join("b.rou.xml"),
+            r#"<routes><trip id="t" depart="5" from="x" to="y"/><trip id="u" depart="9" from="y" to="x"/></routes>"#,
+        )
+        .unwrap();
+        std::fs::write(d.join("city.sumocfg"), r#"<configuration><input><net-file value="n.net.xml"/><route-files value="a.rou.xml, b.rou.xml"/></input></configuration>"#).unwrap();
+        let g = read_sumocfg(&d.join("city.sumocfg")).unwrap();
+        assert_eq!(g.name, "city");
+        // By hand: x->y 60 veh/h in both windows plus one trip (6 veh/h) in window 0; y->x one
+        // trip in window 0 only (b.rou.xml spans one window).
+        assert_eq!(g.profile, [vec![66.0, 6.0], vec![60.0, 0.0]]);
+        assert_eq!(g.pairs[0].veh_per_hour, 63.0);
+        std::fs::write(d.join("bad.sumocfg"), "<configuration/>").unwrap();
+        assert!(read_sumocfg(&d.join("bad.sumocfg")).unwrap_err().to_string().contains("no <route-files>"));
+    }
+
+    #[test]
     fn demand_file_names() {
         assert_eq!(group_name(Path::new("d/peak.rou.xml")).as_deref(), Some("peak"));
         assert_eq!(group_name(Path::new("d/am.trips.xml")).as_deref(), Some("am"));
         assert_eq!(group_name(Path::new("d/N_to_S.csv")).as_deref(), Some("N_to_S"));
+        assert_eq!(group_name(Path::new("d/city.sumocfg")).as_deref(), Some("city"));
         assert_eq!(group_name(Path::new("d/groups.toml")), None);
         assert_eq!(group_name(Path::new("d/.csv")), None);
     }

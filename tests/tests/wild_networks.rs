@@ -52,6 +52,21 @@ fn single_junction(dir: &Path) -> PathBuf {
     net
 }
 
+/// The paper's pipeline for PPO at the smoke budget: Phase I, II, III and the evaluation of both.
+fn ppo_pipeline(net: &Path, out: &Path, extra: &[&str]) {
+    let (n, o) = (net.display().to_string(), out.display().to_string());
+    let mut args = vec!["run", "--plugin", "ppo", "--budget", "smoke", "--network", &n, "--out", &o];
+    args.extend(extra);
+    let (code, _, stderr) = run_host(&args);
+    assert_eq!(code, 0, "ppo pipeline on {n}: {stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let labels: Vec<&str> =
+        report["controllers"].as_array().unwrap().iter().map(|c| c["label"].as_str().unwrap()).collect();
+    assert_eq!(labels, ["ppo (Phase I)", "ppo (DR)"], "{n}");
+    assert!(out.join("phase3").is_dir(), "{n}: Phase III ran");
+}
+
 fn eval_both(net: &Path, out: &Path, extra: &[&str]) -> String {
     let mut all = String::new();
     for plugin in ["fixed-time", "max-pressure"] {
@@ -94,6 +109,7 @@ fn a_one_way_junction_keeps_the_groups_it_can_carry() {
     let w_to_e = stdout.lines().find(|l| l.contains("W_to_E")).unwrap();
     assert!(w_to_e.trim_end().ends_with("240.0"), "{w_to_e}");
     let log = eval_both(&net, &dir.path().join("eval"), &[]);
+    ppo_pipeline(&net, &dir.path().join("dr"), &[]);
     let rows = |name: &str| log.lines().filter(|l| l.starts_with('|') && l.contains(name)).count();
     assert!(rows("W_to_E") > 0 && rows("N_to_S") == 0, "the report has the kept groups only:\n{log}");
     let md = std::fs::read_to_string(dir.path().join("eval/fixed-time/report.md")).unwrap();
@@ -195,6 +211,7 @@ fn a_network_without_dead_ends_runs_on_demand_from_files() {
     let report = std::fs::read_to_string(dir.path().join("eval/max-pressure/report.json")).unwrap();
     let report: serde_json::Value = serde_json::from_str(&report).unwrap();
     assert_eq!(report["controllers"][0]["groups"].as_array().unwrap().len(), 3);
+    ppo_pipeline(&net, &dir.path().join("dr"), &["--demand-dir", &dd]);
     // Without the manifest and with none of the eleven names, every file is a training group.
     std::fs::remove_file(demand.join("groups.toml")).unwrap();
     let (code, stdout, stderr) = run_host(&["networks", &net.display().to_string(), "--demand-dir", &dd]);
@@ -274,6 +291,22 @@ fn a_route_file_keeps_its_time_profile() {
     std::fs::write(demand.join("steady.csv"), "origin_edge,dest_edge,veh_per_hour\nW2C,C2E,300\nS2C,C2N,100\n")
         .unwrap();
     std::fs::write(demand.join("groups.toml"), "training = [\"peak\", \"steady\"]\n").unwrap();
+    // A scenario as published: a .sumocfg naming its route files, which form one group.
+    std::fs::write(
+        demand.join("am.rou.xml"),
+        r#"<routes><flow id="a" end="600" vehsPerHour="120" from="W2C" to="C2N"/></routes>"#,
+    )
+    .unwrap();
+    std::fs::write(
+        demand.join("pm.rou.xml"),
+        r#"<routes><flow id="p" end="600" vehsPerHour="60" from="S2C" to="C2E"/></routes>"#,
+    )
+    .unwrap();
+    std::fs::write(
+        demand.join("city.sumocfg"),
+        r#"<configuration><input><net-file value="x.net.xml"/><route-files value="am.rou.xml,pm.rou.xml"/></input></configuration>"#,
+    )
+    .unwrap();
     let (n, dd) = (net.display().to_string(), demand.display().to_string());
     let (code, stdout, stderr) = run_host(&["networks", &n, "--demand-dir", &dd]);
     assert_eq!(code, 0, "{stderr}");
@@ -282,6 +315,12 @@ fn a_route_file_keeps_its_time_profile() {
     let peak = stdout.lines().find(|l| l.contains("peak")).unwrap();
     let total: f64 = peak.split_whitespace().last().unwrap().parse().unwrap();
     assert!((total - (1.0 + 200.0 / 6.0 + 800.0 / 6.0 + 1200.0 / 36.0 + 1.0) * 3.0).abs() < 0.1, "{peak}");
+    let city = stdout.lines().find(|l| l.contains("city")).unwrap_or_else(|| panic!("{stdout}"));
+    assert!(city.contains("180.0 (unseen)"), "the configuration's two files, 120 + 60 veh/h: {city}");
+    assert!(
+        !stdout.contains(" am ") && !stdout.contains(" pm "),
+        "its route files are not groups of their own: {stdout}"
+    );
 
     // The replay of group `peak` over 1200 s lists what the host inserted: the W→E vehicles of
     // the second window are about four times those of the first.
@@ -321,6 +360,7 @@ fn a_route_file_keeps_its_time_profile() {
         (departs.iter().filter(|d| **d < 600.0).count(), departs.iter().filter(|d| **d >= 600.0).count());
     // Poisson means 34.3 and 133.3: far apart at any seed.
     assert!((15..=60).contains(&first) && (95..=175).contains(&second), "{first} then {second}");
-    // Both groups evaluate.
+    // Every group evaluates, and the DR pipeline mixes the profiled groups window by window.
     eval_both(&net, &dir.path().join("eval"), &["--demand-dir", &dd]);
+    ppo_pipeline(&net, &dir.path().join("dr"), &["--demand-dir", &dd]);
 }

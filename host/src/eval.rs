@@ -79,6 +79,10 @@ pub struct GroupResult {
     pub teleports: f64,
     pub waiting_to_enter_at_end: f64,
     pub unroutable_vehicles: f64,
+    /// CO₂ emitted by the vehicles in the network over the horizon, kg (with `--co2`; always
+    /// written, as null without it: results are also stored with bincode, which cannot skip).
+    #[serde(default)]
+    pub co2_kg: Option<f64>,
     /// Arrivals per hour of the horizon.
     #[serde(default)]
     pub throughput_veh_per_h: f64,
@@ -171,6 +175,7 @@ pub fn aggregate(
         teleports: mean_stat(&|s| s.teleports as f64),
         waiting_to_enter_at_end: mean_stat(&|s| s.waiting_to_enter_at_end as f64),
         unroutable_vehicles: mean_stat(&|s| s.unroutable_vehicles as f64),
+        co2_kg: rollouts.iter().map(|r| r.1.co2_kg).sum::<Option<f64>>().map(|s| s / n),
         throughput_veh_per_h: mean_over(rollouts, |sec| {
             let last = sec.last().copied().unwrap_or_default();
             f64::from(last.arrived) * 3600.0 / sec.len().max(1) as f64

@@ -138,6 +138,10 @@ pub struct EvalBudgetArgs {
     /// Override the budget's horizon in seconds (a multiple of 600).
     #[arg(long)]
     pub horizon: Option<u32>,
+    /// Also measure the CO₂ the vehicles emit (SUMO's emission model, kg per group in the
+    /// report); costs about a quarter more SUMO time per evaluation episode.
+    #[arg(long)]
+    pub co2: bool,
 }
 
 #[derive(Args)]

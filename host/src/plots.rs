@@ -609,6 +609,7 @@ mod tests {
             teleports: 0.0,
             waiting_to_enter_at_end: 0.0,
             unroutable_vehicles: 0.0,
+            co2_kg: None,
             throughput_veh_per_h: 0.0,
             vehicle_hours: 0.0,
             time_in_system_s: 0.0,

@@ -253,13 +253,13 @@ impl Report {
                 c.worst_training.speed_group
             );
         }
-        let _ = writeln!(s, "\nPer group, mean over rollouts: arrived vehicles and throughput (veh/h), mean travel time and delay (s) of arrived vehicles, time in the system per due vehicle (s; finished or not, waiting to enter included), teleports, vehicles still waiting to enter at the end.\n");
-        let _ = writeln!(s, "| controller | group | arrived | throughput | travel time | delay | time in system | teleports | waiting to enter |\n|---|---|---:|---:|---:|---:|---:|---:|---:|");
+        let _ = writeln!(s, "\nPer group, mean over rollouts: arrived vehicles and throughput (veh/h), mean travel time and delay (s) of arrived vehicles, time in the system per due vehicle (s; finished or not, waiting to enter included), CO₂ emitted (kg, with `--co2`), teleports, vehicles still waiting to enter at the end.\n");
+        let _ = writeln!(s, "| controller | group | arrived | throughput | travel time | delay | time in system | CO₂ | teleports | waiting to enter |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
         for c in &self.controllers {
             for g in &c.groups {
                 let _ = writeln!(
                     s,
-                    "| {} | {} {} | {:.0} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} |",
+                    "| {} | {} {} | {:.0} | {:.0} | {:.1} | {:.1} | {:.1} | {} | {:.1} | {:.0} |",
                     c.label,
                     g.index,
                     g.name,
@@ -268,6 +268,7 @@ impl Report {
                     g.mean_travel_time,
                     g.mean_delay,
                     g.time_in_system_s,
+                    g.co2_kg.map_or("–".to_string(), |c| format!("{c:.1}")),
                     g.teleports,
                     g.waiting_to_enter_at_end
                 );
@@ -357,6 +358,7 @@ impl Report {
             "throughput_veh_per_h",
             "vehicle_hours",
             "time_in_system_s",
+            "co2_kg",
         ])?;
         for c in &self.controllers {
             for g in &c.groups {
@@ -376,6 +378,7 @@ impl Report {
                     format!("{:.3}", g.throughput_veh_per_h),
                     format!("{:.4}", g.vehicle_hours),
                     format!("{:.3}", g.time_in_system_s),
+                    g.co2_kg.map(|c| format!("{c:.4}")).unwrap_or_default(),
                 ])?;
             }
         }

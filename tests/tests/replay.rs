@@ -55,8 +55,18 @@ fn a_replay_reproduces_the_evaluation_episode_in_bare_sumo() {
     let dir = tempfile::tempdir().unwrap();
     let d = |p: &str| dir.path().join(p).display().to_string();
     // The evaluation the replay must agree with: group 4 of max-pressure, one 600 s rollout.
-    let (code, _, stderr) =
-        run_host(&["eval", "--plugin", "max-pressure", "--budget", "smoke", "--workers", "1", "--out", &d("eval")]);
+    let (code, _, stderr) = run_host(&[
+        "eval",
+        "--plugin",
+        "max-pressure",
+        "--budget",
+        "smoke",
+        "--co2",
+        "--workers",
+        "1",
+        "--out",
+        &d("eval"),
+    ]);
     assert_eq!(code, 0, "{stderr}");
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("eval/report.json")).unwrap()).unwrap();
@@ -93,6 +103,7 @@ fn a_replay_reproduces_the_evaluation_episode_in_bare_sumo() {
     let sumo = libsumo::sumo_binary("sumo");
     let out = std::process::Command::new(&sumo)
         .args(["-c", "replay.sumocfg", "--summary-output", "summary.xml", "--netstate-dump", "raw.xml"])
+        .args(["--emission-output", "emissions.xml"])
         // Speeds with six decimals: at the default two, 0.096 m/s reads 0.10 and is not halting.
         .args(["--precision", "6", "--no-warnings", "true"])
         .current_dir(&r)
@@ -123,6 +134,13 @@ fn a_replay_reproduces_the_evaluation_episode_in_bare_sumo() {
     let sumo_hours: f64 = running[..600].iter().zip(&waiting[..600]).map(|(a, b)| a + b).sum::<f64>() / 3600.0;
     let report_hours = g4["vehicle_hours"].as_f64().unwrap();
     assert!(sumo_hours > 1.0 && (sumo_hours - report_hours).abs() < 1e-9, "{sumo_hours} vs {report_hours}");
+    // And its CO₂ is the sum of SUMO's per-vehicle emission output (mg per vehicle and second).
+    let emissions = std::fs::read_to_string(r.join("emissions.xml")).unwrap();
+    let sumo_kg: f64 =
+        emissions.split(" CO2=\"").skip(1).map(|s| s.split('"').next().unwrap().parse::<f64>().unwrap()).sum::<f64>()
+            * 1e-6;
+    let report_kg = g4["co2_kg"].as_f64().unwrap();
+    assert!(sumo_kg > 10.0 && (sumo_kg - report_kg).abs() < 1e-6 * sumo_kg, "{sumo_kg} kg vs {report_kg} kg");
 
     // An imported network (random, every junction signalised by a guess) replays
     // exactly too.

@@ -230,6 +230,17 @@ static const std::vector<std::string>* lane_set(size_t handle) {
     return &g_lane_sets[handle];
 }
 
+// The CO2 the vehicles on the lanes of a set emitted in the last step (mg), by SUMO's emission
+// model for each vehicle's emission class (HBEFA by default). Empty lanes are skipped.
+int drm_lane_set_co2(size_t handle, double* out) {
+    return guarded([&] {
+        double sum = 0;
+        for (const std::string& lane : *lane_set(handle))
+            if (libsumo::Lane::getLastStepVehicleNumber(lane) > 0) sum += libsumo::Lane::getCO2Emission(lane);
+        *out = sum;
+    });
+}
+
 // Halting vehicles (speed < 0.1 m/s) on each lane of a set, whole lane.
 int drm_lane_set_halting(size_t handle, int* out) {
     return guarded([&] {

@@ -46,6 +46,7 @@ extern "C" {
     pub fn drm_lane_set_register(ids: *const *const c_char, n: usize, handle: *mut usize) -> c_int;
     pub fn drm_lane_set_halting(handle: usize, out: *mut c_int) -> c_int;
     pub fn drm_lane_set_traffic(handle: usize, vehicles: *mut f32, speed: *mut f32) -> c_int;
+    pub fn drm_lane_set_co2(handle: usize, out: *mut f64) -> c_int;
     pub fn drm_lane_set_speed_sum(handle: usize, sum: *mut f64, count: *mut c_int, halted: *mut c_int) -> c_int;
     pub fn drm_lane_set_zone(
         handle: usize,

@@ -575,6 +575,16 @@ impl Simulation {
         })
     }
 
+    /// CO₂ emitted in the last step by the vehicles on the set's lanes, in mg (SUMO's emission
+    /// model for each vehicle's class; HBEFA by default).
+    pub fn lane_co2_mg(&self, set: &LaneSet) -> Result<f64> {
+        self.own(set)?;
+        let mut out = 0.0;
+        // SAFETY: writes one double.
+        check(unsafe { ffi::drm_lane_set_co2(set.handle, &mut out) })?;
+        Ok(out)
+    }
+
     /// Per lane of the set, over vehicles within `zone[i]` metres of the stop line: their number,
     /// those slower than `halt_speed`, and the waiting time of the lead vehicle.
     pub fn read_zone(

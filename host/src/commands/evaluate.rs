@@ -21,6 +21,8 @@ pub struct EvalRequest {
     pub budget: Budget,
     pub parallel: ParallelArgs,
     pub out: Option<PathBuf>,
+    /// `--co2`.
+    pub co2: bool,
 }
 
 impl EvalRequest {
@@ -33,6 +35,7 @@ impl EvalRequest {
         parallel: &ParallelArgs,
         out: Option<PathBuf>,
     ) -> Result<EvalRequest> {
+        let co2 = budget.co2;
         let budget = super::budget(budget)?;
         let entries = compare::entries(&plugins, &checkpoints)?;
         Ok(EvalRequest {
@@ -43,6 +46,7 @@ impl EvalRequest {
             budget,
             parallel: parallel.clone(),
             out,
+            co2,
         })
     }
 }
@@ -52,6 +56,7 @@ pub fn run(r: EvalRequest) -> Result<()> {
     let network = s.network.as_deref().unwrap_or(host::phases::prepare::DEFAULT_NETWORK);
     let scenario = host::scenario::load_with(network, s.demand_dir.as_deref(), s.env_config.as_deref())?;
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
+    env.set_co2(r.co2);
     let out = r
         .out
         .clone()
@@ -65,7 +70,7 @@ pub fn run(r: EvalRequest) -> Result<()> {
         estimator: None,
         learning: None,
         workers: super::workers(&r.parallel, episodes(&env, &r.entries, &r.budget))?,
-        source: Some(super::scenario_source(&r.scenario)?),
+        source: Some(super::scenario_source(&r.scenario, r.co2)?),
     };
     let groups = (r.entries.len() * env.scenario().evaluation_groups().count()) as u64;
     let mut progress = EvalProgress::new(Stage::only(format!("evaluation ({})", r.command)), groups);

@@ -52,12 +52,13 @@ pub fn workers(p: &ParallelArgs, tasks: usize) -> Result<WorkerOptions> {
 }
 
 /// What a worker needs to build the same scenario as this command.
-pub fn scenario_source(s: &ScenarioArgs) -> Result<ScenarioSource> {
+pub fn scenario_source(s: &ScenarioArgs, co2: bool) -> Result<ScenarioSource> {
     Ok(ScenarioSource {
         network: s.network.clone().unwrap_or_else(|| DEFAULT_NETWORK.into()),
         demand_dir: s.demand_dir.clone(),
         env_text: host::scenario::read_env_config(s.env_config.as_deref())?,
         trip_statistics: true,
+        co2,
     })
 }
 

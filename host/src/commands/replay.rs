@@ -50,6 +50,7 @@ pub fn run(r: ReplayRequest) -> Result<()> {
     let network = s.network.as_deref().unwrap_or(DEFAULT_NETWORK);
     let scenario = host::scenario::load_with(network, s.demand_dir.as_deref(), s.env_config.as_deref())?;
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
+    env.set_co2(r.budget.co2);
     let groups: Vec<String> = env.scenario().evaluation_groups().map(|g| g.name.clone()).collect();
     let g = group_index(r.group, &groups)?;
     let seed = s.seed.unwrap_or(DEFAULT_SEED);

@@ -40,6 +40,8 @@ pub struct Pipeline {
     pub learn: LearnArgs,
     pub seed: u64,
     pub out: PathBuf,
+    /// `--co2` in the final evaluation.
+    pub co2: bool,
 }
 
 impl RunRequest {
@@ -80,6 +82,7 @@ impl RunRequest {
                 out,
             )?)));
         }
+        let co2 = budget.co2;
         let budget = super::budget(budget)?;
         let seed = scenario.seed.unwrap_or(DEFAULT_SEED);
         let network = scenario.network.as_deref().unwrap_or(DEFAULT_NETWORK);
@@ -113,6 +116,7 @@ impl RunRequest {
             learn: learn.clone(),
             seed,
             out,
+            co2,
         })))
     }
 }
@@ -184,6 +188,7 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
     let network = s.network.as_deref().unwrap_or(DEFAULT_NETWORK);
     let scenario = host::scenario::load_with(network, s.demand_dir.as_deref(), s.env_config.as_deref())?;
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
+    env.set_co2(p.co2);
     let config = host::phases::PhaseSpec::read(&dir1)?.config;
     let name = p.plugin.name();
     let entry = |label: String, dir: &Path| -> Result<Entry> {
@@ -226,7 +231,7 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
         estimator: section,
         learning: Some(learning),
         workers: super::workers(&p.parallel, super::evaluate::episodes(&env, &entries, &p.budget))?,
-        source: Some(super::scenario_source(s)?),
+        source: Some(super::scenario_source(s, p.co2)?),
     };
     let groups = (entries.len() * env.scenario().evaluation_groups().count()) as u64;
     let what = if p.baselines.is_empty() {

@@ -197,6 +197,7 @@ impl TrafficEnv {
             all_lanes,
             audit: None,
             trip_statistics: true,
+            co2: false,
         })
     }
 }

@@ -129,6 +129,9 @@ pub struct EpisodeStats {
     pub mean_travel_time: f64,
     pub mean_delay: f64,
     pub mean_depart_delay: f64,
+    /// CO₂ the vehicles in the network emitted over the episode, kg, when measured
+    /// ([`TrafficEnv::set_co2`]).
+    pub co2_kg: Option<f64>,
 }
 
 #[derive(Debug, Clone)]
@@ -205,6 +208,8 @@ pub struct TrafficEnv {
     audit: Option<SpeedAudit>,
     /// Whether SUMO's tripinfo device records every trip (travel time and delay at `finish`).
     trip_statistics: bool,
+    /// Whether every second's CO₂ is read (a quarter more SUMO time; `--co2`).
+    co2: bool,
 }
 
 /// What an episode did, for a replay outside drmarl: the vehicles the host inserted and the
@@ -279,6 +284,12 @@ impl TrafficEnv {
     /// Whether episodes from the next `reset` record trip statistics (mean travel time and
     /// delay in [`EpisodeStats`]; NaN without). On by default; training, which reports neither,
     /// turns it off.
+    /// Measures the CO₂ of every episode from the next second on (off by default: SUMO's
+    /// emission model costs about a quarter of its stepping time).
+    pub fn set_co2(&mut self, on: bool) {
+        self.co2 = on;
+    }
+
     pub fn set_trip_statistics(&mut self, on: bool) {
         self.trip_statistics = on;
     }
@@ -506,6 +517,10 @@ impl TrafficEnv {
         let queue: i32 = run.in_halting.iter().zip(&self.first_occurrence).filter(|(_, f)| **f).map(|(h, _)| *h).sum();
         let v = run.sim.lane_speeds(&run.all_set).doing(|| "reading lane speeds".into())?;
         let c = run.sim.step_counts().doing(|| "reading step counters".into())?;
+        if self.co2 {
+            let mg = run.sim.lane_co2_mg(&run.all_set).doing(|| "reading CO2 emissions".into())?;
+            *self.stats.co2_kg.get_or_insert(0.0) += mg * 1e-6;
+        }
         if let Some(a) = self.audit.as_mut() {
             let w = run.sim.vehicle_speeds().doing(|| "reading vehicle speeds".into())?;
             a.seconds += 1;

@@ -155,6 +155,7 @@ pub fn run_phase(
         demand_dir: (!spec.demand_dir.is_empty()).then(|| spec.demand_dir.clone().into()),
         env_text: spec.env_config.clone(),
         trip_statistics: false,
+        co2: false,
     };
     // Training reports no travel times: SUMO's tripinfo device stays off.
     env.set_trip_statistics(false);

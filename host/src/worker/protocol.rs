@@ -11,7 +11,7 @@ use crate::env::{EpisodeStats, SecondRecord, StepOutcome, WindowSummary};
 use crate::rollout::{EpisodePlan, WindowDemand};
 
 /// Changes with every change of a message below; a worker of another version is refused.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Largest frame accepted (a step of a city-sized network is kilobytes; an episode's per-second
 /// records of a 3600 s horizon about 150 kB).
@@ -27,6 +27,9 @@ pub struct ScenarioSource {
     pub env_text: String,
     /// Whether episodes record trip statistics (evaluation does; training need not).
     pub trip_statistics: bool,
+    /// Whether episodes measure CO₂ (`--co2`).
+    #[serde(default)]
+    pub co2: bool,
 }
 
 /// A controller for evaluation episodes, built in the worker as the leader would build it.

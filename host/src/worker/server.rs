@@ -78,6 +78,7 @@ impl Worker {
                 let scenario = crate::scenario::load_text(&s.network, s.demand_dir.as_deref(), &s.env_text, "")?;
                 let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
                 env.set_trip_statistics(s.trip_statistics);
+                env.set_co2(s.co2);
                 self.env = Some(env);
                 Response::Done
             }

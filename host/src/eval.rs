@@ -79,6 +79,10 @@ pub struct GroupResult {
     pub teleports: f64,
     pub waiting_to_enter_at_end: f64,
     pub unroutable_vehicles: f64,
+    /// Per agent, in agent order: the mean over rollouts and seconds of the halting vehicles on
+    /// its incoming lanes.
+    #[serde(default)]
+    pub agent_queue: Vec<f64>,
     /// CO₂ emitted by the vehicles in the network over the horizon, kg (with `--co2`; always
     /// written, as null without it: results are also stored with bincode, which cannot skip).
     #[serde(default)]
@@ -175,6 +179,10 @@ pub fn aggregate(
         teleports: mean_stat(&|s| s.teleports as f64),
         waiting_to_enter_at_end: mean_stat(&|s| s.waiting_to_enter_at_end as f64),
         unroutable_vehicles: mean_stat(&|s| s.unroutable_vehicles as f64),
+        agent_queue: {
+            let agents = rollouts.iter().map(|r| r.1.agent_queue.len()).max().unwrap_or(0);
+            (0..agents).map(|a| mean_stat(&|s| s.agent_queue.get(a).copied().unwrap_or(0.0))).collect()
+        },
         co2_kg: rollouts.iter().map(|r| r.1.co2_kg).sum::<Option<f64>>().map(|s| s / n),
         throughput_veh_per_h: mean_over(rollouts, |sec| {
             let last = sec.last().copied().unwrap_or_default();

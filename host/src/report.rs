@@ -69,6 +69,9 @@ pub struct Report {
     pub groups: Vec<GroupInfo>,
     /// Demand pairs SUMO could not route, skipped at insertion (origin, destination).
     pub unroutable_pairs: Vec<(String, String)>,
+    /// The agents (traffic lights), in the order of each group's `agent_queue`.
+    #[serde(default)]
+    pub agents: Vec<String>,
     /// Generated demand groups the network cannot carry, left out (name, reason).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub dropped_groups: Vec<(String, String)>,
@@ -274,6 +277,14 @@ impl Report {
                 );
             }
         }
+        if !self.agents.is_empty() {
+            let _ = writeln!(s, "\nThe longest queues at single intersections (mean halting vehicles on its incoming lanes; every intersection and group in intersections.csv):\n");
+            for c in &self.controllers {
+                let worst: Vec<String> =
+                    self.worst_intersections(c, 3).iter().map(|(a, g, q)| format!("{a} in {g} ({q:.1})")).collect();
+                let _ = writeln!(s, "- {}: {}", c.label, worst.join(", "));
+            }
+        }
         if self.controllers.len() > 1 {
             let b = &self.controllers[0];
             for c in &self.controllers[1..] {
@@ -418,7 +429,39 @@ impl Report {
         w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
     }
 
-    /// Writes report.json, report.md, groups.csv and timeseries.csv into `dir` (the figures
+    /// Per controller, group and intersection: the mean queue on the intersection's incoming lanes.
+    fn intersections_csv(&self) -> Result<Vec<u8>, csv::Error> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.write_record(["controller", "group_index", "group_name", "agent", "queue"])?;
+        for c in &self.controllers {
+            for g in &c.groups {
+                for (agent, q) in self.agents.iter().zip(&g.agent_queue) {
+                    w.write_record([
+                        c.label.clone(),
+                        g.index.to_string(),
+                        g.name.clone(),
+                        agent.clone(),
+                        format!("{q:.6}"),
+                    ])?;
+                }
+            }
+        }
+        w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
+    }
+
+    /// The `n` (intersection, group) pairs of `c` with the longest mean queue.
+    pub fn worst_intersections(&self, c: &ControllerReport, n: usize) -> Vec<(String, String, f64)> {
+        let mut all: Vec<(String, String, f64)> = c
+            .groups
+            .iter()
+            .flat_map(|g| self.agents.iter().zip(&g.agent_queue).map(|(a, q)| (a.clone(), g.name.clone(), *q)))
+            .collect();
+        all.sort_by(|a, b| b.2.total_cmp(&a.2).then_with(|| a.0.cmp(&b.0)).then_with(|| a.1.cmp(&b.1)));
+        all.truncate(n);
+        all
+    }
+
+    /// Writes report.json, report.md, groups.csv, timeseries.csv and intersections.csv into `dir` (the figures
     /// listed in `figures` are drawn beforehand: [`crate::plots::write_report`]).
     pub fn write(&self, dir: &Path) -> anyhow::Result<()> {
         use anyhow::Context;
@@ -431,6 +474,7 @@ impl Report {
         put("report.md", self.markdown().as_bytes())?;
         put("groups.csv", &self.groups_csv()?)?;
         put("timeseries.csv", &self.timeseries_csv()?)?;
+        put("intersections.csv", &self.intersections_csv()?)?;
         Ok(())
     }
 }

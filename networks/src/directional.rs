@@ -65,7 +65,22 @@ pub struct DirectionalRules {
     pub main_share: f64,
     /// Agents within this fraction of the largest agent distance from the centroid are the centre.
     pub centre_fraction: f64,
+    /// A time profile: window w of an episode (600 s each, from t = 0, repeating) carries the
+    /// rates times `profile[w]` (e.g. `[0.5, 1.0, 1.5, 1.0, 0.5, 0.5]` for a peak inside the
+    /// hour). Empty: constant rates.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub profile: Vec<f64>,
+    /// Origin edges to use instead of the fringe's (networks without dead ends, or to pick the
+    /// entries); each belongs to the directions its start lies in, seen from the centroid.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub origins: Vec<String>,
+    /// Destination edges instead of the fringe's; directions by where they end.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub destinations: Vec<String>,
 }
+
+/// The longest time profile, in 600 s windows: a week.
+pub const MAX_PROFILE_WINDOWS: usize = 7 * 24 * 6;
 
 /// veh/h per entering lane by default: 2400 veh/h over the 5x5 grid's 30 entering lanes.
 pub const DEFAULT_VEH_PER_ENTERING_LANE: f64 = 80.0;
@@ -77,6 +92,9 @@ impl Default for DirectionalRules {
             total_veh_per_hour: None,
             main_share: 0.9,
             centre_fraction: 0.5,
+            profile: Vec::new(),
+            origins: Vec::new(),
+            destinations: Vec::new(),
         }
     }
 }
@@ -97,6 +115,15 @@ impl DirectionalRules {
         }
         if !(self.centre_fraction > 0.0 && self.centre_fraction <= 1.0) {
             return Err("import.demand.centre_fraction must lie in (0, 1]".into());
+        }
+        if self.profile.len() > MAX_PROFILE_WINDOWS {
+            return Err(format!("import.demand.profile has more than {MAX_PROFILE_WINDOWS} windows (a week)"));
+        }
+        if self.profile.iter().any(|m| !(m.is_finite() && *m >= 0.0 && *m <= 100.0)) {
+            return Err("import.demand.profile factors must be finite numbers in [0, 100]".into());
+        }
+        if !self.profile.is_empty() && self.profile.iter().all(|m| *m == 0.0) {
+            return Err("import.demand.profile is zero in every window".into());
         }
         Ok(())
     }
@@ -141,15 +168,37 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
         .map(|j| (j.id.as_str(), bearing(j.x - cx, j.y - cy)))
         .collect();
     let roads: Vec<_> = net.edges.iter().filter(|e| e.passenger()).collect();
+    // Given origin or destination edges replace the fringe's: their start (end) junction's
+    // bearing places them in directions.
+    let at: HashMap<&str, f64> = net.junctions.iter().map(|j| (j.id.as_str(), bearing(j.x - cx, j.y - cy))).collect();
+    let given_from = |ids: &[String], end: fn(&crate::net_file::Edge) -> &str| -> HashMap<String, f64> {
+        roads
+            .iter()
+            .filter(|e| ids.contains(&e.id))
+            .filter_map(|e| at.get(end(e)).map(|b| (e.id.clone(), *b)))
+            .collect()
+    };
+    let origin_bearing: HashMap<String, f64> = if rules.origins.is_empty() {
+        roads.iter().filter_map(|e| fringe.get(e.from.as_str()).map(|b| (e.id.clone(), *b))).collect()
+    } else {
+        given_from(&rules.origins, |e| e.from.as_str())
+    };
+    let dest_bearing: HashMap<String, f64> = if rules.destinations.is_empty() {
+        roads.iter().filter_map(|e| fringe.get(e.to.as_str()).map(|b| (e.id.clone(), *b))).collect()
+    } else {
+        given_from(&rules.destinations, |e| e.to.as_str())
+    };
     let mut fringe_in = vec![BTreeSet::new(); DIRECTIONS.len()];
     let mut fringe_out = vec![BTreeSet::new(); DIRECTIONS.len()];
-    for e in &roads {
-        for (k, (_, dir)) in DIRECTIONS.iter().enumerate() {
-            if fringe.get(e.from.as_str()).is_some_and(|b| in_sector(*b, *dir)) {
-                fringe_in[k].insert(e.id.clone());
+    for (k, (_, dir)) in DIRECTIONS.iter().enumerate() {
+        for (e, b) in &origin_bearing {
+            if in_sector(*b, *dir) {
+                fringe_in[k].insert(e.clone());
             }
-            if fringe.get(e.to.as_str()).is_some_and(|b| in_sector(*b, *dir)) {
-                fringe_out[k].insert(e.id.clone());
+        }
+        for (e, b) in &dest_bearing {
+            if in_sector(*b, *dir) {
+                fringe_out[k].insert(e.clone());
             }
         }
     }
@@ -219,16 +268,39 @@ pub struct Generated {
 /// The fewest groups a network must keep: the estimator mixes groups, and one is no mixture.
 pub const MIN_GROUPS: usize = 2;
 
+/// `g` with its rates varying by `factors` per window: the windows' rates are the rates times
+/// the factor, and the pairs' own rates become their mean.
+fn with_profile(mut g: DemandGroup, factors: &[f64]) -> DemandGroup {
+    if factors.is_empty() {
+        return g;
+    }
+    g.profile = factors.iter().map(|m| g.pairs.iter().map(|p| p.veh_per_hour * m).collect()).collect();
+    let mean = factors.iter().sum::<f64>() / factors.len() as f64;
+    for p in &mut g.pairs {
+        p.veh_per_hour *= mean;
+    }
+    g
+}
+
 /// The eleven groups of an imported network, less those with no routable pair (a one-way
 /// network has no S_to_N, say), which are left out with the reason while [`MIN_GROUPS`] remain.
 pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, DemandRuleError> {
     let bad = DemandRuleError;
     rules.check().map_err(bad)?;
+    for (what, ids) in [("origins", &rules.origins), ("destinations", &rules.destinations)] {
+        for id in ids {
+            if !imp.net.edges.iter().any(|e| &e.id == id && e.passenger()) {
+                return Err(bad(format!(
+                    "import.demand.{what}: {id:?} is not a road edge of the network that cars may use"
+                )));
+            }
+        }
+    }
     let sets = sets(imp, rules);
     if sets.fringe_in.iter().all(BTreeSet::is_empty) || sets.fringe_out.iter().all(BTreeSet::is_empty) {
         return Err(bad(
-            "no fringe edges (dead ends) where vehicles could enter and leave, so no demand can be generated; give it \
-             with --demand-dir"
+            "no fringe edges (dead ends) where vehicles could enter and leave, so no demand can be generated; name \
+             them in [import.demand] origins and destinations, or give the demand with --demand-dir"
                 .into(),
         ));
     }
@@ -305,7 +377,7 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
                 veh_per_hour: if main.contains(&i) { main_rate } else { background },
             })
             .collect();
-        out.push(DemandGroup { name: g.name.to_string(), pairs, profile: Vec::new() });
+        out.push(with_profile(DemandGroup { name: g.name.to_string(), pairs, profile: Vec::new() }, &rules.profile));
     }
     if out.len() < MIN_GROUPS {
         let list: Vec<String> = dropped.iter().map(|(n, why)| format!("{n}: {why}")).collect();

@@ -128,7 +128,8 @@ fn smoke_evaluation_of_two_baselines_over_the_12_groups() {
         let queues: Vec<f64> = rows.iter().map(|r| r.split(',').nth(4).unwrap().parse().unwrap()).collect();
         assert!(queues.iter().all(|q| *q > 0.0 && q.is_finite()), "{plugin}: {queues:?}");
         // Group 12 loses its unroutable pair's vehicles, and says so.
-        let unroutable: f64 = rows[11].rsplit(',').next().unwrap().parse().unwrap();
+        let col = csv.lines().next().unwrap().split(',').position(|h| h == "unroutable_vehicles").unwrap();
+        let unroutable: f64 = rows[11].split(',').nth(col).unwrap().parse().unwrap();
         assert!(unroutable > 0.0, "{}", rows[11]);
     }
     let report = std::fs::read_to_string(out.path().join("report.md")).unwrap();

@@ -73,6 +73,16 @@ fn a_replay_reproduces_the_evaluation_episode_in_bare_sumo() {
     let groups = report["controllers"][0]["groups"].as_array().unwrap();
     let g4 = &groups[3];
 
+    // Per intersection: on the grid every incoming lane belongs to one agent, so the agents'
+    // queues add up to the network queue, and intersections.csv has a row per agent and group.
+    let per_agent: f64 = g4["agent_queue"].as_array().unwrap().iter().map(|q| q.as_f64().unwrap()).sum();
+    assert!((per_agent - g4["queue"].as_f64().unwrap()).abs() < 1e-9, "{per_agent} vs {}", g4["queue"]);
+    assert_eq!(report["agents"].as_array().unwrap().len(), 25);
+    let rows = std::fs::read_to_string(dir.path().join("eval/intersections.csv")).unwrap().lines().count();
+    assert_eq!(rows, 1 + 25 * 12);
+    let md = std::fs::read_to_string(dir.path().join("eval/report.md")).unwrap();
+    assert!(md.contains("The longest queues at single intersections"), "{md}");
+
     // By name, as a user copies it from the report.
     let name = g4["name"].as_str().unwrap();
     let (code, stdout, stderr) =

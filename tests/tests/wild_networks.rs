@@ -364,3 +364,74 @@ fn a_route_file_keeps_its_time_profile() {
     eval_both(&net, &dir.path().join("eval"), &["--demand-dir", &dd]);
     ppo_pipeline(&net, &dir.path().join("dr"), &["--demand-dir", &dd]);
 }
+
+#[test]
+fn generated_demand_takes_a_time_profile_and_chosen_entries() {
+    let dir = tempfile::tempdir().unwrap();
+    let net = single_junction(dir.path());
+    let mut config = networks::import::ImportConfig::default();
+    config.demand.profile = vec![0.5, 1.5];
+    let sc = networks::import::scenario(&net, &config, true).unwrap();
+    let g = sc.training_groups.iter().find(|g| g.name == "W_to_E").unwrap();
+    // By hand: 240 veh/h in all (3 entering lanes x 80); the first window carries half of each
+    // pair's rate, the second one and a half, and the listed rate is their mean.
+    assert_eq!(g.profile.len(), 2);
+    for (i, p) in g.pairs.iter().enumerate() {
+        assert!(
+            (g.profile[0][i] - 0.5 * p.veh_per_hour).abs() < 1e-9
+                && (g.profile[1][i] - 1.5 * p.veh_per_hour).abs() < 1e-9
+        );
+    }
+    assert!((g.total() - 240.0).abs() < 1e-9, "{}", g.total());
+
+    // The ring has no dead ends; named entries and exits make the rules work on it.
+    sumo_tool(
+        "netgenerate",
+        dir.path(),
+        &[
+            "--spider",
+            "--spider.arm-number",
+            "4",
+            "--spider.circle-number",
+            "2",
+            "--spider.omit-center",
+            "true",
+            "--tls.guess",
+            "true",
+            "--tls.guess.threshold",
+            "0",
+            "--no-warnings",
+            "true",
+            "-o",
+            "ring.net.xml",
+        ],
+    );
+    let ring = dir.path().join("ring.net.xml");
+    let text = std::fs::read_to_string(&ring).unwrap();
+    let edges: Vec<&str> = text
+        .split("<edge id=\"")
+        .skip(1)
+        .map(|s| s.split('"').next().unwrap())
+        .filter(|id| !id.starts_with(':'))
+        .collect();
+    let list = |v: &[&str]| v.iter().map(|e| format!("\"{e}\"")).collect::<Vec<_>>().join(", ");
+    let cfg = dir.path().join("ring.toml");
+    std::fs::write(
+        &cfg,
+        format!("[import.demand]\norigins = [{}]\ndestinations = [{}]\n", list(&edges[..4]), list(&edges[4..8])),
+    )
+    .unwrap();
+    let (code, stdout, stderr) =
+        run_host(&["networks", &ring.display().to_string(), "--env-config", &cfg.display().to_string()]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains("Uniform") && !stdout.lines().any(|l| l.contains("Uniform") && l.contains("left out")),
+        "{stdout}"
+    );
+    // A name that is no edge is refused by name.
+    std::fs::write(&cfg, "[import.demand]\norigins = [\"nowhere\"]\n").unwrap();
+    let (code, _, stderr) =
+        run_host(&["networks", &ring.display().to_string(), "--env-config", &cfg.display().to_string()]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("\"nowhere\" is not a road edge"), "{stderr}");
+}

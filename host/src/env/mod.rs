@@ -129,6 +129,9 @@ pub struct EpisodeStats {
     pub mean_travel_time: f64,
     pub mean_delay: f64,
     pub mean_depart_delay: f64,
+    /// Per agent (in agent order): the mean over seconds of the halting vehicles on its incoming
+    /// lanes (whole lanes), in evaluation (where trip statistics are read).
+    pub agent_queue: Vec<f64>,
     /// CO₂ the vehicles in the network emitted over the episode, kg, when measured
     /// ([`TrafficEnv::set_co2`]).
     pub co2_kg: Option<f64>,
@@ -515,6 +518,13 @@ impl TrafficEnv {
         run.sim.step().doing(|| "advancing the simulation".into())?;
         run.sim.read_halting(&run.in_set, &mut run.in_halting).doing(|| "reading lane queues".into())?;
         let queue: i32 = run.in_halting.iter().zip(&self.first_occurrence).filter(|(_, f)| **f).map(|(h, _)| *h).sum();
+        if self.trip_statistics {
+            // Summed here, divided by the seconds in `finish`.
+            self.stats.agent_queue.resize(self.agents.len(), 0.0);
+            for (sum, a) in self.stats.agent_queue.iter_mut().zip(&self.agents) {
+                *sum += run.in_halting[a.lanes.clone()].iter().map(|h| f64::from((*h).max(0))).sum::<f64>();
+            }
+        }
         let v = run.sim.lane_speeds(&run.all_set).doing(|| "reading lane speeds".into())?;
         let c = run.sim.step_counts().doing(|| "reading step counters".into())?;
         if self.co2 {
@@ -675,6 +685,8 @@ impl TrafficEnv {
         stats.mean_travel_time = stat("duration");
         stats.mean_delay = stat("timeLoss");
         stats.mean_depart_delay = stat("departDelay");
+        let n = self.seconds.len().max(1) as f64;
+        stats.agent_queue.iter_mut().for_each(|q| *q /= n);
         run.sim.close().doing(|| "closing the episode".into())?;
         self.stats = stats.clone();
         Ok(stats)

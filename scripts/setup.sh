@@ -45,8 +45,8 @@ if ((VIDEO)) && ! { command -v xvfb-run && command -v xauth && command -v ffmpeg
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   if [ -z "$SUDO" ] || sudo -n true 2>/dev/null; then
     log "installing xvfb and ffmpeg for host replay --video"
-    $SUDO apt-get update -qq >&2
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq xvfb xauth ffmpeg >&2
+    { $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq xvfb xauth ffmpeg; } >&2 \
+      || log "warning: apt could not install xvfb and ffmpeg; host replay --video will not work"
   else
     log "warning: cannot install xvfb and ffmpeg without root or sudo; host replay --video will not work"
   fi

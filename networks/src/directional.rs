@@ -1,8 +1,8 @@
 //! The paper's eleven demand families for any imported network, by directional rules.
 //!
 //! - Centroid: the mean position of the agents (the controlled area).
-//! - Fringe: junctions that belong to no agent and either are dead ends or touch a single other
-//!   junction. Fringe origins are the road edges leaving a fringe junction, fringe destinations the
+//! - Fringe: junctions that belong to no agent and either are dead ends, touch a single other
+//!   junction, or are marked `fringe="outer"` by SUMO. Fringe origins are the road edges leaving a fringe junction, fringe destinations the
 //!   road edges entering one (passenger cars allowed on some lane).
 //! - Directions: a fringe junction belongs to direction N, NE, E, …, NW when its bearing from
 //!   the centroid is within 45° (inclusive) of that direction's bearing, so each side overlaps the
@@ -164,7 +164,7 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
         .junctions
         .iter()
         .filter(|j| !owned.contains(j.id.as_str()))
-        .filter(|j| j.kind == "dead_end" || adj.get(j.id.as_str()).is_some_and(|a| a.len() == 1))
+        .filter(|j| j.outer_fringe || j.kind == "dead_end" || adj.get(j.id.as_str()).is_some_and(|a| a.len() == 1))
         .map(|j| (j.id.as_str(), bearing(j.x - cx, j.y - cy)))
         .collect();
     let roads: Vec<_> = net.edges.iter().filter(|e| e.passenger()).collect();

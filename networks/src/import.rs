@@ -247,7 +247,13 @@ mod tests {
     /// unsignalised junction m), signal e one edge east, dead ends elsewhere.
     fn plus_net(n_states: [&str; 3]) -> NetFile {
         use crate::net_file::{Connection, Edge, Junction, Lane, TlLogic};
-        let j = |id: &str, kind: &str, x: f64, y: f64| Junction { id: id.into(), kind: kind.into(), x, y };
+        let j = |id: &str, kind: &str, x: f64, y: f64| Junction {
+            id: id.into(),
+            kind: kind.into(),
+            x,
+            y,
+            outer_fringe: false,
+        };
         let edge = |from: &str, to: &str| Edge {
             id: format!("{from}{to}"),
             from: from.into(),
@@ -318,6 +324,22 @@ mod tests {
         assert_eq!(imp.signals[0].neighbours, ["n", "e"], "clockwise from north");
         assert_eq!(imp.signals[1].neighbours, ["c"], "n is three edges from e, but only through signal c");
         assert_eq!(imp.signals[2].neighbours, ["c"]);
+    }
+
+    #[test]
+    fn junctions_sumo_marks_as_outer_fringe_are_fringe() {
+        let rules = crate::directional::DirectionalRules::default();
+        let origins = |net: NetFile| -> BTreeSet<String> {
+            let imp = import_net(net, &ImportConfig::default()).unwrap();
+            crate::directional::sets(&imp, &rules).fringe_in.into_iter().flatten().collect()
+        };
+        let net = plus_net(["GGr", "yyr", "rrG"]);
+        let plain = origins(net.clone());
+        assert!(!plain.contains("mc") && plain.contains("sc"), "m joins two junctions: {plain:?}");
+        let mut marked = net;
+        marked.junctions.iter_mut().filter(|j| j.id == "m").for_each(|j| j.outer_fringe = true);
+        let marked = origins(marked);
+        assert!(marked.contains("mc") && marked.contains("mn"), "fringe=\"outer\" makes m an entry: {marked:?}");
     }
 
     #[test]

@@ -12,6 +12,8 @@ pub struct Junction {
     pub kind: String,
     pub x: f64,
     pub y: f64,
+    /// SUMO marks it `fringe="outer"`: the network's boundary, where traffic enters and leaves.
+    pub outer_fringe: bool,
 }
 
 /// A lane of a road edge.
@@ -158,7 +160,9 @@ impl NetFile {
                         b"junction" => {
                             let kind = attr(&e, b"type").unwrap_or_default();
                             if kind != "internal" {
+                                let outer_fringe = attr(&e, b"fringe").is_some_and(|f| f == "outer");
                                 net.junctions.push(Junction {
+                                    outer_fringe,
                                     id: need(b"id")?,
                                     kind,
                                     x: number(b"x")?,
@@ -339,6 +343,15 @@ mod tests {
         assert!(NetFile::read(&gz).unwrap_err().to_string().contains("does not decompress"));
         std::fs::write(&plain, [b'<', 0xff, 0xfe, b'>']).unwrap();
         assert!(NetFile::read(&plain).unwrap_err().to_string().contains("not UTF-8 text at byte 1"));
+    }
+
+    #[test]
+    fn the_outer_fringe_mark_is_read() {
+        let (_d, p) = write(
+            &NET.replace(r#"<junction id="w" type="dead_end""#, r#"<junction id="w" type="dead_end" fringe="outer""#),
+        );
+        let net = NetFile::read(&p).unwrap();
+        assert!(net.junction("w").unwrap().outer_fringe && !net.junction("c").unwrap().outer_fringe);
     }
 
     #[test]

@@ -67,6 +67,41 @@ fn ppo_pipeline(net: &Path, out: &Path, extra: &[&str]) {
     assert!(out.join("phase3").is_dir(), "{n}: Phase III ran");
 }
 
+/// A ring without dead ends (netgenerate spider, centre omitted, every junction signalised) and
+/// its road edges.
+fn ring(dir: &Path) -> (PathBuf, Vec<String>) {
+    sumo_tool(
+        "netgenerate",
+        dir,
+        &[
+            "--spider",
+            "--spider.arm-number",
+            "4",
+            "--spider.circle-number",
+            "2",
+            "--spider.omit-center",
+            "true",
+            "--tls.guess",
+            "true",
+            "--tls.guess.threshold",
+            "0",
+            "--no-warnings",
+            "true",
+            "-o",
+            "ring.net.xml",
+        ],
+    );
+    let net = dir.join("ring.net.xml");
+    let text = std::fs::read_to_string(&net).unwrap();
+    let edges = text
+        .split("<edge id=\"")
+        .skip(1)
+        .map(|s| s.split('"').next().unwrap().to_string())
+        .filter(|id| !id.starts_with(':'))
+        .collect();
+    (net, edges)
+}
+
 fn eval_both(net: &Path, out: &Path, extra: &[&str]) -> String {
     let mut all = String::new();
     for plugin in ["fixed-time", "max-pressure"] {
@@ -147,46 +182,18 @@ fn a_one_way_junction_keeps_the_groups_it_can_carry() {
 #[test]
 fn a_network_without_dead_ends_runs_on_demand_from_files() {
     let dir = tempfile::tempdir().unwrap();
-    sumo_tool(
-        "netgenerate",
-        dir.path(),
-        &[
-            "--spider",
-            "--spider.arm-number",
-            "4",
-            "--spider.circle-number",
-            "2",
-            "--spider.omit-center",
-            "true",
-            "--tls.guess",
-            "true",
-            "--tls.guess.threshold",
-            "0",
-            "--no-warnings",
-            "true",
-            "-o",
-            "ring.net.xml",
-        ],
-    );
-    let net = dir.path().join("ring.net.xml");
+    let (net, edges) = ring(dir.path());
     // The rules find no fringe: the generated groups are impossible, and say so.
     let (code, _, stderr) = run_host(&["networks", &net.display().to_string()]);
     assert_eq!(code, 1);
     assert!(stderr.contains("no fringe edges") && stderr.contains("--demand-dir"), "{stderr}");
     // Demand between edges of the ring in three files of the user's own names; a manifest says
     // which two are training groups (in window order), the third is unseen.
-    let text = std::fs::read_to_string(&net).unwrap();
-    let edges: Vec<&str> = text
-        .split("<edge id=\"")
-        .skip(1)
-        .map(|s| s.split('"').next().unwrap())
-        .filter(|id| !id.starts_with(':'))
-        .collect();
     assert!(edges.len() >= 8, "{edges:?}");
     let demand = dir.path().join("demand");
     std::fs::create_dir(&demand).unwrap();
     for (k, name) in ["peak", "offpeak", "night"].iter().enumerate() {
-        let (o, d) = (edges[k % edges.len()], edges[(k + 3) % edges.len()]);
+        let (o, d) = (&edges[k % edges.len()], &edges[(k + 3) % edges.len()]);
         std::fs::write(
             demand.join(format!("{name}.csv")),
             format!("origin_edge,dest_edge,veh_per_hour\n{o},{d},300\n"),
@@ -385,36 +392,8 @@ fn generated_demand_takes_a_time_profile_and_chosen_entries() {
     assert!((g.total() - 240.0).abs() < 1e-9, "{}", g.total());
 
     // The ring has no dead ends; named entries and exits make the rules work on it.
-    sumo_tool(
-        "netgenerate",
-        dir.path(),
-        &[
-            "--spider",
-            "--spider.arm-number",
-            "4",
-            "--spider.circle-number",
-            "2",
-            "--spider.omit-center",
-            "true",
-            "--tls.guess",
-            "true",
-            "--tls.guess.threshold",
-            "0",
-            "--no-warnings",
-            "true",
-            "-o",
-            "ring.net.xml",
-        ],
-    );
-    let ring = dir.path().join("ring.net.xml");
-    let text = std::fs::read_to_string(&ring).unwrap();
-    let edges: Vec<&str> = text
-        .split("<edge id=\"")
-        .skip(1)
-        .map(|s| s.split('"').next().unwrap())
-        .filter(|id| !id.starts_with(':'))
-        .collect();
-    let list = |v: &[&str]| v.iter().map(|e| format!("\"{e}\"")).collect::<Vec<_>>().join(", ");
+    let (ring, edges) = ring(dir.path());
+    let list = |v: &[String]| v.iter().map(|e| format!("\"{e}\"")).collect::<Vec<_>>().join(", ");
     let cfg = dir.path().join("ring.toml");
     std::fs::write(
         &cfg,

@@ -39,14 +39,16 @@ impl Store {
             .map(|d| format!("{}\n{}", d.display(), std::fs::read_to_string(d.join("state.json")).unwrap_or_default()))
             .unwrap_or_default();
         format!(
-            "label {}\nlibrary {}\nversion {}\nconfig {}\ncheckpoint {checkpoint}\nseed {}\nbudget {} x {}\nnetwork {network}\ngroup {group}\n",
+            "label {}\nlibrary {}\nversion {}\nconfig {}\ncheckpoint {checkpoint}\nseed {}\nbudget {} x {}\nnetwork {network}\ngroup {group}\n{}",
             entry.label,
             entry.lib.path.display(),
             entry.lib.manifest.version,
             entry.config,
             e.seed,
             e.budget.rollouts,
-            e.budget.horizon_s
+            e.budget.horizon_s,
+            // Only when on, so results stored before --co2 existed still match.
+            if e.source.as_ref().is_some_and(|s| s.co2) { "co2\n" } else { "" }
         )
     }
 

@@ -67,6 +67,9 @@ pub struct BenchArgs {
     /// what it costs.
     #[arg(long)]
     pub without_tripinfo: bool,
+    /// Measure CO₂ in the host's episodes (as `--co2` does), to measure what it costs.
+    #[arg(long)]
+    pub co2: bool,
 }
 
 /// One phase's episode timing (`host bench --phases`).
@@ -351,6 +354,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let tt = scenario.time_to_teleport;
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
     env.set_trip_statistics(!args.without_tripinfo);
+    env.set_co2(args.co2);
     let n_groups = env.demand().n_groups();
     if args.group == 0 || args.group > n_groups {
         anyhow::bail!("--group {} is out of range 1..={n_groups}", args.group);

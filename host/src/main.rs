@@ -139,7 +139,7 @@ pub struct EvalBudgetArgs {
     #[arg(long)]
     pub horizon: Option<u32>,
     /// Also measure the CO₂ the vehicles emit (SUMO's emission model, kg per group in the
-    /// report); costs about a quarter more SUMO time per evaluation episode.
+    /// report); adds 15-25 % to an evaluation episode (docs/benchmarks.md).
     #[arg(long)]
     pub co2: bool,
 }

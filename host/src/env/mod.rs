@@ -211,7 +211,7 @@ pub struct TrafficEnv {
     audit: Option<SpeedAudit>,
     /// Whether SUMO's tripinfo device records every trip (travel time and delay at `finish`).
     trip_statistics: bool,
-    /// Whether every second's CO₂ is read (a quarter more SUMO time; `--co2`).
+    /// Whether every second's CO₂ is read (15–25 % more episode time; `--co2`).
     co2: bool,
 }
 
@@ -288,7 +288,7 @@ impl TrafficEnv {
     /// delay in [`EpisodeStats`]; NaN without). On by default; training, which reports neither,
     /// turns it off.
     /// Measures the CO₂ of every episode from the next second on (off by default: SUMO's
-    /// emission model costs about a quarter of its stepping time).
+    /// emission model adds 15–25 % to an episode, docs/benchmarks.md).
     pub fn set_co2(&mut self, on: bool) {
         self.co2 = on;
     }

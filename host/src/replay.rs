@@ -97,9 +97,9 @@ fn xml(s: &str) -> String {
 /// departure speed differs).
 fn routes_xml(env: &TrafficEnv, rec: &EpisodeRecording) -> Result<String> {
     let vt = &env.scenario().vehicle_type;
-    let step = departure_step;
     let mut order: Vec<usize> = (0..rec.vehicles.len()).collect();
-    order.sort_by_key(|&i| (step(rec.vehicles[i].depart), i));
+    // The key formats the departure as text: once per vehicle, not per comparison.
+    order.sort_by_cached_key(|&i| (departure_step(rec.vehicles[i].depart), i));
     let mut s = String::from("<routes>\n");
     let _ = write!(
         s,
@@ -130,7 +130,7 @@ fn routes_xml(env: &TrafficEnv, rec: &EpisodeRecording) -> Result<String> {
             xml(&v.id),
             xml(&vt.id),
             v.pair,
-            step(v.depart),
+            departure_step(v.depart),
             v.speed_factor
         );
     }

@@ -224,18 +224,18 @@ impl Scenario {
     pub fn load_demand_dir(&mut self, dir: &Path) -> Result<(), NetworkError> {
         let bad = |msg: String| NetworkError::DemandDir { dir: dir.to_path_buf(), msg };
         let entries = std::fs::read_dir(dir).map_err(|e| bad(e.to_string()))?;
-        let mut csvs: Vec<PathBuf> =
+        let mut files: Vec<PathBuf> =
             entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| route_file::group_name(p).is_some()).collect();
-        csvs.sort();
+        files.sort();
         // Route files a .sumocfg of the folder names belong to that group, not to one of their own.
         let mut named = Vec::new();
-        for p in csvs.iter().filter(|p| p.extension().is_some_and(|x| x == "sumocfg")) {
+        for p in files.iter().filter(|p| p.extension().is_some_and(|x| x == "sumocfg")) {
             named.extend(route_file::sumocfg_route_files(p)?.iter().filter_map(|f| f.canonicalize().ok()));
         }
-        csvs.retain(|p| !p.canonicalize().is_ok_and(|c| named.contains(&c)));
+        files.retain(|p| !p.canonicalize().is_ok_and(|c| named.contains(&c)));
         let stem = |p: &PathBuf| route_file::group_name(p).unwrap_or_default();
-        for (i, p) in csvs.iter().enumerate() {
-            if let Some(q) = csvs[..i].iter().find(|q| stem(q) == stem(p)) {
+        for (i, p) in files.iter().enumerate() {
+            if let Some(q) = files[..i].iter().find(|q| stem(q) == stem(p)) {
                 return Err(bad(format!("{} and {} are both group {:?}", q.display(), p.display(), stem(p))));
             }
         }
@@ -245,9 +245,7 @@ impl Scenario {
             } else if p.extension().is_some_and(|x| x == "sumocfg") {
                 route_file::read_sumocfg(p)
             } else {
-                let mut g = route_file::read(p)?;
-                g.name = route_file::group_name(p).unwrap_or(g.name);
-                Ok(g)
+                route_file::read(p)
             }
         };
         let manifest = dir.join(DEMAND_MANIFEST);
@@ -268,17 +266,17 @@ impl Scenario {
                 }
             }
             m.training
-        } else if self.training_groups.iter().any(|g| csvs.iter().any(|p| stem(p) == g.name)) {
+        } else if self.training_groups.iter().any(|g| files.iter().any(|p| stem(p) == g.name)) {
             self.training_groups.iter().map(|g| g.name.clone()).collect()
         } else {
-            csvs.iter().map(stem).collect()
+            files.iter().map(stem).collect()
         };
         if names.is_empty() {
             return Err(bad("no demand group: the folder has no .csv, .rou.xml or .trips.xml file".into()));
         }
         let mut training = Vec::new();
         for name in &names {
-            let Some(path) = csvs.iter().find(|p| stem(p) == *name) else {
+            let Some(path) = files.iter().find(|p| stem(p) == *name) else {
                 return Err(bad(format!(
                     "missing {name}.csv (or {name}.rou.xml; needed for training group {name:?}; a {DEMAND_MANIFEST} \
                      with training = [\"a\", \"b\"] names other training groups)"
@@ -287,7 +285,7 @@ impl Scenario {
             training.push(read(path)?);
         }
         let unseen =
-            csvs.iter().filter(|p| !names.contains(&stem(p))).map(|p| read(p)).collect::<Result<Vec<_>, _>>()?;
+            files.iter().filter(|p| !names.contains(&stem(p))).map(|p| read(p)).collect::<Result<Vec<_>, _>>()?;
         self.training_groups = training;
         self.unseen_groups = unseen;
         Ok(())

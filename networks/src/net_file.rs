@@ -80,7 +80,8 @@ pub struct NetFileError {
     pub msg: String,
 }
 
-fn attr(e: &BytesStart, name: &[u8]) -> Option<String> {
+/// The unescaped value of attribute `name` (the raw text when it does not unescape).
+pub(crate) fn attr(e: &BytesStart, name: &[u8]) -> Option<String> {
     e.attributes().flatten().find(|a| a.key.as_ref() == name).map(|a| {
         a.unescape_value().map(|v| v.into_owned()).unwrap_or_else(|_| String::from_utf8_lossy(&a.value).into())
     })

@@ -72,7 +72,7 @@ impl Counts {
 }
 
 fn attr(e: &quick_xml::events::BytesStart, name: &str) -> Option<String> {
-    e.try_get_attribute(name).ok().flatten().and_then(|a| a.unescape_value().ok().map(|v| v.into_owned()))
+    crate::net_file::attr(e, name.as_bytes())
 }
 
 /// Reads a route file as a demand group named after the file (`peak.rou.xml` → `peak`).

@@ -76,6 +76,15 @@ impl Clock {
         Some(Duration::from_secs_f64(left))
     }
 
+    /// Whether a running line is due off a terminal (every [`HEARTBEAT`]); restarts the wait.
+    fn heartbeat_due(&mut self) -> bool {
+        let due = self.last_line.elapsed() >= HEARTBEAT;
+        if due {
+            self.last_line = Instant::now();
+        }
+        due
+    }
+
     fn times(&self) -> String {
         let eta = self.eta().map_or("?".into(), duration);
         format!("elapsed {}, eta {eta}", duration(self.started.elapsed()))
@@ -141,8 +150,7 @@ impl PhaseObserver for PhaseProgress {
         match &self.bar {
             Some(b) => b.inc(1),
             None => {
-                if self.clock.last_line.elapsed() >= HEARTBEAT {
-                    self.clock.last_line = Instant::now();
+                if self.clock.heartbeat_due() {
                     let ep = self.first_episode + self.clock.units_done + 1;
                     eprintln!(
                         "[{}] episode {ep}/{} running, decision {}/{}, {}",
@@ -209,8 +217,7 @@ impl EvalObserver for EvalProgress {
         match &self.bar {
             Some(b) => b.inc(1),
             None => {
-                if self.clock.last_line.elapsed() >= HEARTBEAT {
-                    self.clock.last_line = Instant::now();
+                if self.clock.heartbeat_due() {
                     eprintln!(
                         "[{}] {}/{} groups done, {}",
                         self.stage.label(),

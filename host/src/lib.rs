@@ -2,6 +2,7 @@
 //!
 //! `host` (src/main.rs) is a thin command line over this library; the integration tests in
 //! `tests/` use it too.
+pub mod aggregate;
 pub mod bench;
 pub mod checkpoint;
 pub mod compare;
@@ -9,6 +10,7 @@ pub mod demand;
 pub mod env;
 pub mod estimator;
 pub mod eval;
+pub mod experiment;
 pub mod phases;
 pub mod plots;
 pub mod plugin;
@@ -18,6 +20,7 @@ pub mod report;
 pub mod rollout;
 pub mod scenario;
 pub mod seeds;
+pub mod sweep;
 pub mod venv;
 pub mod worker;
 

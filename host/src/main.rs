@@ -13,6 +13,9 @@ mod commands;
 #[command(
     name = "host",
     version,
+    // An option given twice takes its last value, so what is typed after `--experiment FILE`
+    // overrides the file (host/src/experiment.rs puts the file's options first).
+    args_override_self = true,
     about = "drmarl: multi-agent traffic-signal control on SUMO, evaluated on identical seeds"
 )]
 struct Cli {
@@ -52,6 +55,14 @@ enum Command {
     /// its signal states as a program, a .sumocfg) that reproduce it without drmarl, checked
     /// second by second against the episode; optionally open it in sumo-gui or render a video.
     Replay(ReplayArgs),
+    /// Run a grid of experiments (plugins × networks × seeds × settings, from a sweep file) as
+    /// independent resumable jobs, on this machine or as a Slurm job array, then aggregate
+    /// them over seeds; `host sweep status FILE` says where each job stands (docs/experiments.md).
+    Sweep(SweepArgs),
+    /// Results over seeds: per controller and group the mean with a 95 % bootstrap confidence
+    /// interval, the average and worst group likewise, and paired differences on shared seeds,
+    /// from finished run/eval/compare folders or a sweep's folder.
+    Aggregate(AggregateArgs),
     /// A worker process, started by the host itself (it speaks the worker protocol on stdin
     /// and stdout).
     #[command(hide = true)]
@@ -146,6 +157,10 @@ pub struct EvalBudgetArgs {
 
 #[derive(Args)]
 pub struct RunArgs {
+    /// An experiment file standing for this command's options (docs/experiments.md); options
+    /// typed as well override it. Relative paths in it are relative to its folder.
+    #[arg(long, value_name = "FILE.toml")]
+    pub experiment: Option<PathBuf>,
     #[command(flatten)]
     pub controller: ControllerArgs,
     #[command(flatten)]
@@ -173,6 +188,10 @@ pub struct RunArgs {
 
 #[derive(Args)]
 struct EvalArgs {
+    /// An experiment file standing for this command's options (docs/experiments.md); options
+    /// typed as well override it. Relative paths in it are relative to its folder.
+    #[arg(long, value_name = "FILE.toml")]
+    pub experiment: Option<PathBuf>,
     #[command(flatten)]
     controller: ControllerArgs,
     #[command(flatten)]
@@ -188,6 +207,10 @@ struct EvalArgs {
 
 #[derive(Args)]
 struct CompareArgs {
+    /// An experiment file standing for this command's options (docs/experiments.md); options
+    /// typed as well override it. Relative paths in it are relative to its folder.
+    #[arg(long, value_name = "FILE.toml")]
+    pub experiment: Option<PathBuf>,
     /// Repeat for each controller: [LABEL=]NAME_OR_PATH[@CONFIG.toml].
     #[arg(long = "plugin", required = true, num_args = 1)]
     plugins: Vec<String>,
@@ -318,6 +341,73 @@ struct NetworksArgs {
 }
 
 #[derive(Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct SweepArgs {
+    #[command(subcommand)]
+    action: Option<SweepAction>,
+    /// The sweep file: an [experiment] table, a [grid] of values to combine, [resources] and
+    /// [slurm] settings (docs/experiments.md).
+    #[arg(required = true, value_name = "SWEEP.toml")]
+    file: Option<PathBuf>,
+    /// Print the jobs (and whether each is done) and stop.
+    #[arg(long)]
+    plan: bool,
+    /// Where the jobs run: `local` (this machine, as many at once as its cores allow) or
+    /// `slurm` (a job array and an aggregation job after it, through sbatch).
+    #[arg(long, value_enum, default_value = "local")]
+    engine: EngineArg,
+    /// With --engine slurm: write the batch scripts into <out>/slurm and print the sbatch
+    /// commands, without submitting.
+    #[arg(long)]
+    dry_run: bool,
+    /// Local engine: jobs at once [default: the cores / resources.cpus_per_task].
+    #[arg(long)]
+    jobs: Option<usize>,
+    #[command(flatten)]
+    bootstrap: BootstrapArgs,
+}
+
+#[derive(Subcommand)]
+enum SweepAction {
+    /// Each job's state (done, failed with its error, running or queued in Slurm, pending)
+    /// from its folder and, where Slurm is reachable, squeue and sacct.
+    Status {
+        /// The sweep file.
+        #[arg(value_name = "SWEEP.toml")]
+        file: PathBuf,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum EngineArg {
+    Local,
+    Slurm,
+}
+
+/// The bootstrap of the confidence intervals.
+#[derive(Args)]
+struct BootstrapArgs {
+    /// Bootstrap resamples per interval.
+    #[arg(long, default_value_t = 10_000)]
+    resamples: usize,
+    /// Seed of the bootstrap (the same seed gives the same intervals).
+    #[arg(long, default_value_t = 0)]
+    bootstrap_seed: u64,
+}
+
+#[derive(Args)]
+struct AggregateArgs {
+    /// Finished `host run`/`eval`/`compare` folders (one per seed) or sweep folders.
+    #[arg(required = true, value_name = "DIR")]
+    dirs: Vec<PathBuf>,
+    /// Output folder [default: <DIR>/aggregate for one sweep folder, else out/aggregate].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    bootstrap: BootstrapArgs,
+}
+
+#[derive(Args)]
 struct PluginsArgs {
     /// Library files or plugin names to inspect; none lists everything found.
     paths: Vec<String>,
@@ -342,34 +432,42 @@ struct NewPluginArgs {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
-    use commands::{evaluate, run, train};
+    use commands::{evaluate, record, run, train};
     match cli.command {
-        Command::Run(a) => run::run(run::RunRequest::resolve(&a)?),
+        Command::Run(a) => {
+            let mut r = run::RunRequest::resolve(&a)?;
+            r.set_record(record::of_run(&a));
+            run::run(r)
+        }
         Command::Eval(a) => {
             let ck: Vec<String> = a.controller.checkpoint.iter().map(|p| p.display().to_string()).collect();
             let plugins = vec![host::plugin::LoadedPlugin::open(&a.controller.plugin)?];
-            evaluate::run(evaluate::EvalRequest::resolve(
+            let mut r = evaluate::EvalRequest::resolve(
                 "eval",
                 plugins,
                 ck,
                 &a.budget,
                 &a.scenario,
                 &a.parallel,
-                a.out,
-            )?)
+                a.out.clone(),
+            )?;
+            r.record = Some(record::of_eval(&a));
+            evaluate::run(r)
         }
         Command::Compare(a) => {
             let plugins =
                 a.plugins.iter().map(|p| host::plugin::LoadedPlugin::open(p)).collect::<anyhow::Result<Vec<_>>>()?;
-            evaluate::run(evaluate::EvalRequest::resolve(
+            let mut r = evaluate::EvalRequest::resolve(
                 "compare",
                 plugins,
-                a.checkpoints,
+                a.checkpoints.clone(),
                 &a.budget,
                 &a.scenario,
                 &a.parallel,
-                a.out,
-            )?)
+                a.out.clone(),
+            )?;
+            r.record = Some(record::of_compare(&a));
+            evaluate::run(r)
         }
         Command::Train(a) => train::run(&train::TrainRequest {
             plugin: a.plugin.as_deref(),
@@ -423,6 +521,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 keep_frames: a.keep_frames,
             }),
         }),
+        Command::Sweep(a) => commands::sweep::run(a),
+        Command::Aggregate(a) => commands::sweep::aggregate(a),
         Command::Worker => host::worker::server::serve(),
     }
 }
@@ -434,7 +534,19 @@ fn main() {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    let cli = Cli::parse();
+    let raw: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    let args = match raw.iter().map(|a| a.to_str().map(String::from)).collect::<Option<Vec<String>>>() {
+        Some(text) => match host::experiment::expand_args(text) {
+            Ok(a) => a.into_iter().map(Into::into).collect(),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                std::process::exit(1);
+            }
+        },
+        // clap reports an argument that is not UTF-8 itself.
+        None => raw,
+    };
+    let cli = Cli::parse_from(args);
     if let Err(e) = run(cli) {
         eprintln!("error: {e:#}");
         std::process::exit(1);

@@ -22,7 +22,7 @@ const FONT_PATHS: [&str; 4] = [
 ];
 
 /// Registers a font for plotters once; `Err` says why there is none.
-fn font() -> Result<(), String> {
+pub(crate) fn font() -> Result<(), String> {
     static FONT: OnceLock<Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
         let candidates: Vec<String> =
@@ -41,7 +41,7 @@ fn font() -> Result<(), String> {
     .clone()
 }
 
-fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+pub(crate) fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("drawing: {e:?}")
 }
 
@@ -132,48 +132,80 @@ fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, metric: Metric,
     Ok(())
 }
 
+/// A heatmap's cells: one column per controller, one row per group (group 1 at the top).
+pub(crate) struct Heat {
+    pub caption: String,
+    pub columns: Vec<String>,
+    /// Row labels, e.g. "3 S_to_N (unseen)".
+    pub rows: Vec<String>,
+    pub unseen: Vec<bool>,
+    /// `values[column][row]`.
+    pub values: Vec<Vec<f64>>,
+}
+
+impl Heat {
+    fn of(report: &Report, metric: Metric) -> Heat {
+        Heat {
+            caption: format!("{} per group and controller ({})", metric.unit(), report.network),
+            columns: report.controllers.iter().map(|c| c.label.clone()).collect(),
+            rows: report
+                .groups
+                .iter()
+                .map(|g| format!("{} {}{}", g.index, g.name, if g.unseen { " (unseen)" } else { "" }))
+                .collect(),
+            unseen: report.groups.iter().map(|g| g.unseen).collect(),
+            values: report.controllers.iter().map(|c| c.groups.iter().map(|g| metric.value(g)).collect()).collect(),
+        }
+    }
+}
+
 fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, metric: Metric) -> Result<()> {
+    heat_grid(root, &Heat::of(report, metric), metric)
+}
+
+/// A queue (`queue = true`) or speed heatmap of `h` in a figure of its own under `dir/plots`.
+pub(crate) fn heat_figure(dir: &Path, name: &str, title: String, h: &Heat, queue: bool) -> Result<Figure> {
+    let metric = if queue { Metric::Queue } else { Metric::Speed };
+    let size = (320 + 150 * h.columns.len() as u32 + COLOUR_BAR_W, (90 + 34 * h.rows.len() as u32).max(300));
+    figure(dir, name, title, size, |r| heat_grid(r, h, metric), |r| heat_grid(r, h, metric))
+}
+
+fn heat_grid<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heat, metric: Metric) -> Result<()> {
     root.fill(&WHITE).map_err(err)?;
-    let (nc, ng) = (report.controllers.len() as i32, report.groups.len() as i32);
-    let values: Vec<f64> = report.controllers.iter().flat_map(|c| c.groups.iter().map(|g| metric.value(g))).collect();
+    let (nc, ng) = (h.columns.len() as i32, h.rows.len() as i32);
+    let values: Vec<f64> = h.values.iter().flatten().copied().collect();
     let (lo, hi) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
     let width = root.dim_in_pixel().0;
     let (cells, scale) = root.split_horizontally(width.saturating_sub(COLOUR_BAR_W));
     colour_bar(&scale, metric, lo, hi)?;
     let root = &cells;
     let mut chart = ChartBuilder::on(root)
-        .caption(format!("{} per group and controller ({})", metric.unit(), report.network), ("sans-serif", 20))
+        .caption(&h.caption, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(250)
         // A segmented range a..b has b − a + 1 segments.
         .build_cartesian_2d((0..nc - 1).into_segmented(), (0..ng - 1).into_segmented())
         .map_err(err)?;
-    let groups = &report.groups;
-    let controllers = &report.controllers;
     chart
         .configure_mesh()
         .disable_mesh()
         .x_labels(nc as usize)
         .y_labels(ng as usize)
         .x_label_formatter(&|v| match v {
-            SegmentValue::CenterOf(i) => controllers.get(*i as usize).map(|c| c.label.clone()).unwrap_or_default(),
+            SegmentValue::CenterOf(i) => h.columns.get(*i as usize).cloned().unwrap_or_default(),
             _ => String::new(),
         })
         .y_label_formatter(&|v| match v {
             // Group 1 at the top.
-            SegmentValue::CenterOf(i) => groups
-                .get((ng - 1 - *i) as usize)
-                .map(|g| format!("{} {}{}", g.index, g.name, if g.unseen { " (unseen)" } else { "" }))
-                .unwrap_or_default(),
+            SegmentValue::CenterOf(i) => h.rows.get((ng - 1 - *i) as usize).cloned().unwrap_or_default(),
             _ => String::new(),
         })
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(err)?;
-    for (ci, c) in controllers.iter().enumerate() {
-        for (gi, g) in c.groups.iter().enumerate() {
-            let v = metric.value(g);
+    for (ci, column) in h.values.iter().enumerate() {
+        for (gi, &v) in column.iter().enumerate() {
             let t = badness(metric, v, lo, hi);
             let (x, y) = (ci as i32, ng - 1 - gi as i32);
             chart
@@ -186,9 +218,10 @@ fn heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, report: &Report, m
                 )))
                 .map_err(err)?;
             let text_colour = if t > 0.55 { WHITE } else { BLACK };
+            let unseen = h.unseen.get(gi).copied().unwrap_or(false);
             chart
                 .draw_series(std::iter::once(Text::new(
-                    format!("{v:.1}{}", if g.unseen { " *" } else { "" }),
+                    format!("{v:.1}{}", if unseen { " *" } else { "" }),
                     (SegmentValue::CenterOf(x), SegmentValue::CenterOf(y)),
                     ("sans-serif", 14).into_font().color(&text_colour).pos(plotters::style::text_anchor::Pos::new(
                         plotters::style::text_anchor::HPos::Center,
@@ -346,12 +379,12 @@ fn timeseries<DB: DrawingBackend>(
 }
 
 /// Width of the legend beside a line chart, and of a heatmap's colour bar.
-const LEGEND_W: u32 = 220;
+pub(crate) const LEGEND_W: u32 = 220;
 const COLOUR_BAR_W: u32 = 110;
 
 /// A legend in its own area beside the chart, so it never covers a line: a short line in each
 /// series' colour and its label, top to bottom.
-fn legend<'a, DB: DrawingBackend>(
+pub(crate) fn legend<'a, DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     entries: impl Iterator<Item = (&'a str, RGBColor)>,
 ) -> Result<()> {
@@ -364,7 +397,7 @@ fn legend<'a, DB: DrawingBackend>(
 }
 
 /// `n` distinct colours: the palette, then evenly spaced hues.
-fn colours(n: usize) -> Vec<RGBColor> {
+pub(crate) fn colours(n: usize) -> Vec<RGBColor> {
     if n <= PALETTE.len() {
         return PALETTE[..n].to_vec();
     }
@@ -463,7 +496,7 @@ fn weights<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, l: &Learning) -> R
 }
 
 /// Draws one figure to `<dir>/plots/<name>.svg` and `.png`.
-fn figure(
+pub(crate) fn figure(
     dir: &Path,
     name: &str,
     title: String,

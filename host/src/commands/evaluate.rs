@@ -23,6 +23,8 @@ pub struct EvalRequest {
     pub out: Option<PathBuf>,
     /// `--co2`.
     pub co2: bool,
+    /// The command as an experiment, recorded in the output folder.
+    pub record: Option<host::experiment::Experiment>,
 }
 
 impl EvalRequest {
@@ -47,6 +49,7 @@ impl EvalRequest {
             parallel: parallel.clone(),
             out,
             co2,
+            record: None,
         })
     }
 }
@@ -61,6 +64,10 @@ pub fn run(r: EvalRequest) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("out/{}-{}-seed{}", r.command, env.scenario().name, r.seed)));
+    if let Some(e) = &r.record {
+        let libs: Vec<&host::plugin::PluginLibrary> = r.entries.iter().map(|e| &e.lib).collect();
+        super::record::write(e, &out, &libs)?;
+    }
     let evaluation = Evaluation {
         command: r.command,
         seed: r.seed,

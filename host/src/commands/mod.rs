@@ -5,8 +5,10 @@ pub mod networks;
 pub mod new_plugin;
 pub mod plugins;
 pub mod progress;
+pub mod record;
 pub mod replay;
 pub mod run;
+pub mod sweep;
 pub mod train;
 
 use anyhow::{bail, Result};

@@ -42,6 +42,8 @@ pub struct Pipeline {
     pub out: PathBuf,
     /// `--co2` in the final evaluation.
     pub co2: bool,
+    /// The command as an experiment, recorded in the output folder.
+    pub record: Option<host::experiment::Experiment>,
 }
 
 impl RunRequest {
@@ -117,6 +119,7 @@ impl RunRequest {
             seed,
             out,
             co2,
+            record: None,
         })))
     }
 }
@@ -143,6 +146,16 @@ fn open_baselines(args: &[String]) -> Result<Vec<LoadedPlugin>> {
     Ok(out)
 }
 
+impl RunRequest {
+    /// The experiment recorded in the output folder before anything runs.
+    pub fn set_record(&mut self, e: host::experiment::Experiment) {
+        match self {
+            RunRequest::Evaluate(r) => r.record = Some(e),
+            RunRequest::Learn(p) => p.record = Some(e),
+        }
+    }
+}
+
 pub fn run(r: RunRequest) -> Result<()> {
     match r {
         RunRequest::Evaluate(e) => super::evaluate::run(*e),
@@ -152,6 +165,11 @@ pub fn run(r: RunRequest) -> Result<()> {
 
 fn run_pipeline(p: &Pipeline) -> Result<()> {
     let s = &p.scenario;
+    if let Some(e) = &p.record {
+        let mut libs = vec![&p.plugin.lib, &p.backbone.lib];
+        libs.extend(p.baselines.iter().map(|b| &b.lib));
+        super::record::write(e, &p.out, &libs)?;
+    }
     let stages = if p.ablation { 5 } else { 4 };
     let phase = |k: usize, phase: Phase, dir: &str, controller_from: Option<&Path>, estimator_from: Option<&Path>| {
         let request = PhaseRequest {

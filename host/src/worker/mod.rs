@@ -33,7 +33,11 @@ impl WorkerOptions {
 /// episode takes SUMO under a minute on this machine's cores).
 pub const DEFAULT_TIMEOUT_S: u64 = 1800;
 
-/// Worker processes by default: the machine's cores.
+/// Worker processes by default: the cores this process was given (`DRMARL_CPUS`, set by the
+/// local sweep engine for each job; Slurm's `SLURM_CPUS_PER_TASK`), else the machine's.
 pub fn default_workers() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    ["DRMARL_CPUS", "SLURM_CPUS_PER_TASK"]
+        .iter()
+        .find_map(|v| std::env::var(v).ok()?.trim().parse::<usize>().ok().filter(|n| *n > 0))
+        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
 }

@@ -3,6 +3,7 @@
 //! `host` (src/main.rs) is a thin command line over this library; the integration tests in
 //! `tests/` use it too.
 pub mod aggregate;
+pub mod attack;
 pub mod bench;
 pub mod checkpoint;
 pub mod compare;

@@ -63,6 +63,11 @@ enum Command {
     /// interval, the average and worst group likewise, and paired differences on shared seeds,
     /// from finished run/eval/compare folders or a sweep's folder.
     Aggregate(AggregateArgs),
+    /// Adversarial evaluation over the whole simplex of demand mixtures: a black-box search
+    /// (cross-entropy method, or random search) for the mixture of the training groups that
+    /// makes a frozen controller's queue longest, then that mixture beside the uniform one and
+    /// every group on held-out seeds (docs/attack.md).
+    Attack(AttackArgs),
     /// A worker process, started by the host itself (it speaks the worker protocol on stdin
     /// and stdout).
     #[command(hide = true)]
@@ -408,6 +413,52 @@ struct AggregateArgs {
 }
 
 #[derive(Args)]
+struct AttackArgs {
+    /// [LABEL=]NAME_OR_PATH[@CONFIG.toml], repeatable: each controller is attacked on the same
+    /// seeds, and the final stage runs every controller on every worst case found.
+    #[arg(long = "plugin", required = true, num_args = 1)]
+    plugins: Vec<String>,
+    /// A trained controller for the plugin with that label: [LABEL=]DIR (repeatable).
+    #[arg(long = "checkpoint", num_args = 1)]
+    checkpoints: Vec<String>,
+    /// smoke (2 generations × 4 candidates of 600 s, 1 final rollout), quick (6 × 8 of 3600 s,
+    /// 2) or paper (16 × 16 of 3600 s, 10).
+    #[arg(long, default_value = "quick")]
+    budget: String,
+    /// `cem`: the cross-entropy method; `random`: uniform random mixtures, the same episodes.
+    #[arg(long, value_enum, default_value = "cem")]
+    optimiser: OptimiserArg,
+    /// Override the candidates per generation.
+    #[arg(long)]
+    population: Option<usize>,
+    /// Override the generations.
+    #[arg(long)]
+    generations: Option<usize>,
+    /// Override the seconds per episode (a multiple of 600).
+    #[arg(long)]
+    horizon: Option<u32>,
+    /// Override the final stage's rollouts per demand.
+    #[arg(long)]
+    rollouts: Option<u32>,
+    /// Search one mixture per window instead of one held over the episode.
+    #[arg(long)]
+    per_window: bool,
+    #[command(flatten)]
+    parallel: ParallelArgs,
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// Output folder [default: out/attack-<network>-seed<seed>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum OptimiserArg {
+    Cem,
+    Random,
+}
+
+#[derive(Args)]
 struct PluginsArgs {
     /// Library files or plugin names to inspect; none lists everything found.
     paths: Vec<String>,
@@ -522,6 +573,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }),
         }),
         Command::Sweep(a) => commands::sweep::run(a),
+        Command::Attack(a) => commands::attack::run(a),
         Command::Aggregate(a) => commands::sweep::aggregate(a),
         Command::Worker => host::worker::server::serve(),
     }

@@ -19,6 +19,8 @@ pub enum Stream {
     PluginEpisode = 4,
     /// The estimator's sampling (estimator issue).
     Estimator = 5,
+    /// `host attack`: the search's candidates, and its episodes' seeds.
+    Attack = 6,
 }
 
 fn splitmix(mut z: u64) -> u64 {

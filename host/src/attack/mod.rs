@@ -1,0 +1,366 @@
+//! `host attack`: adversarial evaluation over the whole simplex of demand mixtures. For each
+//! frozen controller, a black-box search (the cross-entropy method, or random search with the
+//! same episodes) looks for the mixture of the training groups that makes its queue longest.
+//! Every candidate of one generation runs on the same seeds (common random numbers), so the
+//! search compares mixtures, not demand draws; generations use fresh seeds so it cannot fit
+//! one draw. Then the final stage runs, on held-out seeds shared by every controller: each
+//! controller's three worst candidates, the uniform mixture and every evaluation group, so the
+//! worst mixture found stands beside the 12 groups on equal terms (docs/attack.md).
+pub mod search;
+mod write;
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use std::path::Path;
+
+use crate::compare::Entry;
+use crate::env::{SecondRecord, TrafficEnv};
+use crate::rollout::WindowDemand;
+use crate::seeds::{derive, sumo_seed, Stream};
+use crate::worker::pool::{run_episodes, EpisodeTask, TaskOutcome};
+use crate::worker::protocol::{ControllerSource, PlanData, ScenarioSource};
+use crate::worker::WorkerOptions;
+pub use search::{Mixture, Optimiser, Search};
+
+/// Candidates of each controller re-run in the final stage.
+pub const FINALISTS: usize = 3;
+
+/// How much searching.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct AttackBudget {
+    pub name: String,
+    /// Candidates per generation.
+    pub population: usize,
+    pub generations: usize,
+    /// Seconds per episode (a multiple of the 600 s window).
+    pub horizon_s: u32,
+    /// Rollouts of each candidate in the final stage.
+    pub final_rollouts: u32,
+    /// One mixture per window instead of one held over the episode.
+    pub per_window: bool,
+}
+
+impl AttackBudget {
+    /// smoke: 2 × 4 episodes of 600 s; quick: 6 × 8 of 3600 s; paper: 16 × 16 of 3600 s.
+    pub fn named(name: &str) -> Result<AttackBudget> {
+        let (population, generations, horizon_s, final_rollouts) = match name {
+            "smoke" => (4, 2, 600, 1),
+            "quick" => (8, 6, 3600, 2),
+            "paper" => (16, 16, 3600, 10),
+            other => bail!("unknown --budget {other:?}: smoke, quick or paper"),
+        };
+        Ok(AttackBudget { name: name.into(), population, generations, horizon_s, final_rollouts, per_window: false })
+    }
+
+    /// Search episodes per controller.
+    pub fn episodes(&self) -> usize {
+        self.population * self.generations
+    }
+
+    pub fn windows(&self) -> usize {
+        (self.horizon_s / 600).max(1) as usize
+    }
+}
+
+/// One episode's numbers.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Cost {
+    /// Mean over seconds of the halting vehicles on the controlled lanes (the report's queue).
+    pub queue: f64,
+    pub speed: f64,
+    /// Vehicle-hours halted in the network or waiting to enter it (the estimator's reward,
+    /// unscaled).
+    pub waiting_vh: f64,
+}
+
+impl Cost {
+    fn of(seconds: &[SecondRecord]) -> Cost {
+        let n = seconds.len().max(1) as f64;
+        Cost {
+            queue: seconds.iter().map(|s| f64::from(s.queue)).sum::<f64>() / n,
+            speed: seconds.iter().map(|s| f64::from(s.speed)).sum::<f64>() / n,
+            waiting_vh: seconds.iter().map(|s| f64::from(s.halted) + f64::from(s.waiting_to_enter)).sum::<f64>()
+                / 3600.0,
+        }
+    }
+
+    fn mean(costs: &[Cost]) -> Cost {
+        let n = costs.len().max(1) as f64;
+        Cost {
+            queue: costs.iter().map(|c| c.queue).sum::<f64>() / n,
+            speed: costs.iter().map(|c| c.speed).sum::<f64>() / n,
+            waiting_vh: costs.iter().map(|c| c.waiting_vh).sum::<f64>() / n,
+        }
+    }
+}
+
+/// One evaluated candidate of the search.
+#[derive(Debug, Clone, Serialize)]
+pub struct Trial {
+    pub generation: usize,
+    pub candidate: usize,
+    pub mixture: Mixture,
+    pub cost: Cost,
+}
+
+/// A row of the final stage: one demand, its cost for each controller.
+#[derive(Debug, Clone, Serialize)]
+pub struct FinalRow {
+    /// "worst found for X (#n)", "uniform", or a group's name.
+    pub name: String,
+    /// found | uniform | group
+    pub kind: &'static str,
+    /// Training-group weights per window (groups: one-hot, or empty for an unseen group).
+    pub mixture: Mixture,
+    /// Per controller, in order.
+    pub cost: Vec<Cost>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ControllerAttack {
+    pub label: String,
+    pub trials: Vec<Trial>,
+    /// The final row that hurt this controller most among its own finalists.
+    pub worst_found: usize,
+    /// The single group that hurt it most in the final stage.
+    pub worst_group: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct AttackReport {
+    pub schema: &'static str,
+    pub network: String,
+    pub seed: u64,
+    pub optimiser: Optimiser,
+    pub budget: AttackBudget,
+    /// The training groups, the simplex's vertices.
+    pub groups: Vec<String>,
+    pub controllers: Vec<ControllerAttack>,
+    pub final_rows: Vec<FinalRow>,
+    pub figures: Vec<crate::report::Figure>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub figures_note: Option<String>,
+}
+
+pub const SCHEMA: &str = "drmarl.attack.v1";
+/// Index spaces of the attack's seeds: search generations and the final stage.
+const SEARCH: u64 = 0xA77A;
+const FINAL: u64 = 0xF1A1;
+
+/// What an attack is.
+pub struct AttackRequest<'a> {
+    pub entries: &'a [Entry],
+    pub seed: u64,
+    pub optimiser: Optimiser,
+    pub budget: AttackBudget,
+    pub workers: WorkerOptions,
+    pub source: &'a ScenarioSource,
+    pub out: &'a Path,
+}
+
+fn plan(master: u64, stage: u64, index: u64, windows: &[WindowDemand]) -> PlanData {
+    PlanData {
+        sumo_seed: sumo_seed(derive(master, Stream::Sumo, &[stage, index])),
+        plugin_seed: derive(master, Stream::PluginEpisode, &[stage, index]),
+        windows: windows
+            .iter()
+            .enumerate()
+            .map(|(w, d)| (d.clone(), derive(master, Stream::Demand, &[stage, index, w as u64])))
+            .collect(),
+        train: false,
+    }
+}
+
+/// The demand of each window of a candidate (one mixture repeated when it does not vary).
+fn demands(env: &TrafficEnv, m: &Mixture, windows: usize) -> Result<Vec<WindowDemand>> {
+    (0..windows)
+        .map(|w| {
+            let weights = &m[w.min(m.len() - 1)];
+            Ok(WindowDemand::Rates(env.demand().mix(weights, w).context("mixing demand")?))
+        })
+        .collect()
+}
+
+/// Runs the episodes of `tasks`, failing with the first failure's message.
+fn costs(r: &AttackRequest, sources: &[ControllerSource], tasks: &[EpisodeTask]) -> Result<Vec<Cost>> {
+    let outcomes = run_episodes(&r.workers, r.workers.workers, r.source, sources, tasks, &mut |_, _| {})?;
+    outcomes
+        .into_iter()
+        .zip(tasks)
+        .map(|(o, t)| match o {
+            TaskOutcome::Done(res) => Ok(Cost::of(&res.seconds)),
+            TaskOutcome::Failed(m) => bail!("{m}"),
+            TaskOutcome::Skipped => bail!("{}: skipped after an earlier failure", t.label),
+        })
+        .collect()
+}
+
+pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
+    let b = &r.budget;
+    if b.population < 2 || b.generations == 0 {
+        bail!(
+            "an attack needs at least 2 candidates per generation and 1 generation (got {} × {})",
+            b.population,
+            b.generations
+        );
+    }
+    if b.horizon_s == 0 || !b.horizon_s.is_multiple_of(600) {
+        bail!("--horizon {} must be a positive multiple of the 600 s demand window", b.horizon_s);
+    }
+    if b.final_rollouts == 0 {
+        bail!("--rollouts must be at least 1");
+    }
+    let k = env.scenario().training_groups.len();
+    let groups: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();
+    let windows = b.windows();
+    let varying = if b.per_window { windows } else { 1 };
+    let sources: Vec<ControllerSource> = r
+        .entries
+        .iter()
+        .map(|x| ControllerSource {
+            library: x.lib.path.clone(),
+            config: x.config.clone(),
+            checkpoint: x.checkpoint.clone(),
+            master_seed: r.seed,
+        })
+        .collect();
+    let mut attacks = Vec::new();
+    for (ci, entry) in r.entries.iter().enumerate() {
+        // Every controller searches from the same start on the same seeds.
+        let mut search = Search::new(r.optimiser, k, varying, r.seed);
+        let mut trials = Vec::new();
+        let mut best = f64::NEG_INFINITY;
+        for g in 0..b.generations {
+            let cands = search.propose(b.population);
+            let tasks = cands
+                .iter()
+                .enumerate()
+                .map(|(i, m)| {
+                    Ok(EpisodeTask {
+                        controller: ci,
+                        // Common random numbers: one plan's seeds for the whole generation.
+                        plan: plan(r.seed, SEARCH, g as u64, &demands(env, m, windows)?),
+                        horizon_s: b.horizon_s,
+                        label: format!("attacking `{}`, generation {}, candidate {}", entry.label, g + 1, i + 1),
+                    })
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let c = costs(r, &sources, &tasks)?;
+            let queues: Vec<f64> = c.iter().map(|x| x.queue).collect();
+            search.tell(&queues);
+            let gen_best = queues.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            best = best.max(gen_best);
+            eprintln!(
+                "attack on `{}`: generation {}/{}: queue mean {:.1}, max {:.1} (best so far {best:.1})",
+                entry.label,
+                g + 1,
+                b.generations,
+                queues.iter().sum::<f64>() / queues.len() as f64,
+                gen_best
+            );
+            for (i, (m, cost)) in cands.into_iter().zip(c).enumerate() {
+                trials.push(Trial { generation: g + 1, candidate: i + 1, mixture: m, cost });
+            }
+        }
+        attacks.push((entry.label.clone(), trials));
+    }
+    // The final stage: every controller's finalists, the uniform mixture and every group, on
+    // the same held-out seeds for every controller.
+    let mut rows: Vec<(String, &'static str, Mixture, Vec<WindowDemand>)> = Vec::new();
+    let mut finalists: Vec<Vec<usize>> = Vec::new();
+    for (label, trials) in &attacks {
+        let mut order: Vec<usize> = (0..trials.len()).collect();
+        order.sort_by(|a, b| trials[*b].cost.queue.total_cmp(&trials[*a].cost.queue).then(a.cmp(b)));
+        let mut mine = Vec::new();
+        for (n, &t) in order.iter().take(FINALISTS).enumerate() {
+            let m = trials[t].mixture.clone();
+            let name = format!("worst found for {label} (#{})", n + 1);
+            // Controllers searched from the same start can find the same candidate: one row.
+            if let Some(i) = rows.iter().position(|r| r.2 == m) {
+                rows[i].0.push_str(&format!(", {name}"));
+                mine.push(i);
+                continue;
+            }
+            mine.push(rows.len());
+            rows.push((name, "found", m.clone(), demands(env, &m, windows)?));
+        }
+        finalists.push(mine);
+    }
+    let uniform = vec![vec![1.0 / k as f64; k]; varying];
+    rows.push(("uniform mixture".into(), "uniform", uniform.clone(), demands(env, &uniform, windows)?));
+    let first_group = rows.len();
+    for (gi, g) in env.scenario().evaluation_groups().enumerate() {
+        let one_hot = if gi < k {
+            let mut v = vec![0.0; k];
+            v[gi] = 1.0;
+            vec![v]
+        } else {
+            Vec::new()
+        };
+        rows.push((format!("{} {}", gi + 1, g.name), "group", one_hot, vec![WindowDemand::Group(gi); windows]));
+    }
+    let mut tasks = Vec::new();
+    for ci in 0..r.entries.len() {
+        for row in &rows {
+            for rollout in 0..b.final_rollouts {
+                tasks.push(EpisodeTask {
+                    controller: ci,
+                    plan: plan(r.seed, FINAL, u64::from(rollout), &row.3),
+                    horizon_s: b.horizon_s,
+                    label: format!(
+                        "final stage of the attack: `{}` on {}, rollout {}",
+                        r.entries[ci].label,
+                        row.0,
+                        rollout + 1
+                    ),
+                });
+            }
+        }
+    }
+    eprintln!("attack: final stage, {} episodes on held-out seeds", tasks.len());
+    let c = costs(r, &sources, &tasks)?;
+    let per = b.final_rollouts as usize;
+    let n_rows = rows.len();
+    let cost_of = |ci: usize, ri: usize| Cost::mean(&c[(ci * n_rows + ri) * per..(ci * n_rows + ri + 1) * per]);
+    let final_rows: Vec<FinalRow> = rows
+        .iter()
+        .enumerate()
+        .map(|(ri, (name, kind, m, _))| FinalRow {
+            name: name.clone(),
+            kind,
+            mixture: m.clone(),
+            cost: (0..r.entries.len()).map(|ci| cost_of(ci, ri)).collect(),
+        })
+        .collect();
+    let controllers = attacks
+        .into_iter()
+        .enumerate()
+        .map(|(ci, (label, trials))| {
+            let argmax = |range: &mut dyn Iterator<Item = usize>| {
+                range
+                    .max_by(|a, b| final_rows[*a].cost[ci].queue.total_cmp(&final_rows[*b].cost[ci].queue))
+                    .unwrap_or(0)
+            };
+            ControllerAttack {
+                label,
+                trials,
+                worst_found: argmax(&mut finalists[ci].iter().copied()),
+                worst_group: argmax(&mut (first_group..n_rows)),
+            }
+        })
+        .collect();
+    let mut report = AttackReport {
+        schema: SCHEMA,
+        network: env.scenario().name.clone(),
+        seed: r.seed,
+        optimiser: r.optimiser,
+        budget: r.budget.clone(),
+        groups,
+        controllers,
+        final_rows,
+        figures: Vec::new(),
+        figures_note: None,
+    };
+    write::write(&mut report, r.out)?;
+    Ok(report)
+}

@@ -1,0 +1,258 @@
+//! The attack's files: attack.json, attack.md, search.csv, final.csv and two figures (the
+//! worst mixture found as bars over the groups; the search curve), through temporary files.
+use anyhow::{anyhow, Context, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use super::{AttackReport, FinalRow};
+use crate::plots::{colours, err, figure, font, legend, LEGEND_W};
+use crate::sweep::plan::write_atomic;
+
+pub fn write(r: &mut AttackReport, out: &Path) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    match figures(r, out) {
+        Ok(f) => r.figures = f,
+        Err(e) => r.figures_note = Some(format!("{e:#}")),
+    }
+    write_atomic(&out.join("attack.json"), &(serde_json::to_string_pretty(r)? + "\n"))?;
+    write_atomic(&out.join("search.csv"), &search_csv(r))?;
+    write_atomic(&out.join("final.csv"), &final_csv(r))?;
+    write_atomic(&out.join("attack.md"), &markdown(r))
+}
+
+fn weights_text(m: &[Vec<f64>]) -> String {
+    m.iter().map(|w| w.iter().map(|x| format!("{x:.4}")).collect::<Vec<_>>().join(" ")).collect::<Vec<_>>().join(" | ")
+}
+
+fn search_csv(r: &AttackReport) -> String {
+    let mut out = String::from("controller,generation,candidate,queue,speed,waiting_vh,weights\n");
+    for c in &r.controllers {
+        for t in &c.trials {
+            let _ = writeln!(
+                out,
+                "\"{}\",{},{},{},{},{},{}",
+                c.label.replace('"', "\"\""),
+                t.generation,
+                t.candidate,
+                t.cost.queue,
+                t.cost.speed,
+                t.cost.waiting_vh,
+                weights_text(&t.mixture)
+            );
+        }
+    }
+    out
+}
+
+fn final_csv(r: &AttackReport) -> String {
+    let mut out = String::from("demand,kind,controller,queue,speed,waiting_vh,weights\n");
+    for row in &r.final_rows {
+        for (c, cost) in r.controllers.iter().zip(&row.cost) {
+            let _ = writeln!(
+                out,
+                "\"{}\",{},\"{}\",{},{},{},{}",
+                row.name.replace('"', "\"\""),
+                row.kind,
+                c.label.replace('"', "\"\""),
+                cost.queue,
+                cost.speed,
+                cost.waiting_vh,
+                weights_text(&row.mixture)
+            );
+        }
+    }
+    out
+}
+
+/// The largest weights of a mixture, e.g. "N_to_S 0.62, W_to_E 0.21, …".
+fn top_weights(r: &AttackReport, row: &FinalRow) -> String {
+    if row.mixture.len() != 1 {
+        return format!("{} windows, see attack.json", row.mixture.len());
+    }
+    let mut w: Vec<(usize, f64)> = row.mixture[0].iter().copied().enumerate().collect();
+    w.sort_by(|a, b| b.1.total_cmp(&a.1));
+    w.iter().take(3).map(|(i, x)| format!("{} {x:.2}", r.groups[*i])).collect::<Vec<_>>().join(", ")
+}
+
+fn markdown(r: &AttackReport) -> String {
+    let mut m = String::new();
+    let b = &r.budget;
+    let _ = writeln!(m, "# Attack over the demand simplex: {}\n", r.network);
+    if b.name == "smoke" {
+        let _ = writeln!(m, "The smoke budget checks that things run; its numbers are not results.\n");
+    }
+    let _ = writeln!(
+        m,
+        "Optimiser {:?}: {} generations × {} candidates of {} s per controller ({} search episodes), one mixture {}; \
+         every candidate of a generation on the same seeds. Final stage: {} rollout(s) of each demand below on held-out \
+         seeds shared by every controller. Master seed {}.\n",
+        r.optimiser,
+        b.generations,
+        b.population,
+        b.horizon_s,
+        b.episodes(),
+        if b.per_window { "per window" } else { "held over the episode" },
+        b.final_rollouts,
+        r.seed
+    );
+    let labels: Vec<&str> = r.controllers.iter().map(|c| c.label.as_str()).collect();
+    let _ = writeln!(m, "## Worst cases\n");
+    let _ = writeln!(
+        m,
+        "| controller | worst mixture found: queue | its largest weights | worst single group: queue | found / group |"
+    );
+    let _ = writeln!(m, "|---|---|---|---|---|");
+    for (ci, c) in r.controllers.iter().enumerate() {
+        let (f, g) = (&r.final_rows[c.worst_found], &r.final_rows[c.worst_group]);
+        let _ = writeln!(
+            m,
+            "| {} | {:.2} | {} | {:.2} ({}) | {:.2} |",
+            c.label,
+            f.cost[ci].queue,
+            top_weights(r, f),
+            g.cost[ci].queue,
+            g.name,
+            f.cost[ci].queue / g.cost[ci].queue.max(1e-9)
+        );
+    }
+    let _ = writeln!(m, "\n## Final stage: queue (vehicles), speed (m/s)\n");
+    let _ = writeln!(m, "| demand | {} |", labels.join(" | "));
+    let _ = writeln!(m, "|---|{}", "---|".repeat(labels.len()));
+    for row in &r.final_rows {
+        let cells: Vec<String> = row.cost.iter().map(|c| format!("{:.2} / {:.2}", c.queue, c.speed)).collect();
+        let _ = writeln!(m, "| {} | {} |", row.name, cells.join(" | "));
+    }
+    for f in &r.figures {
+        let _ = writeln!(m, "\n![{}]({})", f.title, f.png);
+    }
+    if let Some(note) = &r.figures_note {
+        let _ = writeln!(m, "\nNo figures: {note}");
+    }
+    m
+}
+
+fn figures(r: &AttackReport, dir: &Path) -> Result<Vec<crate::report::Figure>> {
+    font().map_err(|e| anyhow!("{e}"))?;
+    let k = r.groups.len() as u32;
+    let n = r.controllers.len() as u32;
+    Ok(vec![
+        figure(
+            dir,
+            "attack_worst_mixture",
+            "the worst mixture found, per controller".into(),
+            (200 + (30 + 12 * n) * k + LEGEND_W, 460),
+            |a| mixture_bars(a, r),
+            |a| mixture_bars(a, r),
+        )?,
+        figure(
+            dir,
+            "attack_search",
+            "the search: queue per episode and best so far".into(),
+            (900 + LEGEND_W, 420),
+            |a| search_curve(a, r),
+            |a| search_curve(a, r),
+        )?,
+    ])
+}
+
+fn mixture_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &AttackReport) -> Result<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let width = root.dim_in_pixel().0;
+    let (plot, side) = root.split_horizontally(width.saturating_sub(LEGEND_W));
+    let k = r.groups.len();
+    let n = r.controllers.len().max(1);
+    // A mixture that varies per window is shown as its mean over windows.
+    let mean = |row: &FinalRow| -> Vec<f64> {
+        let w = row.mixture.len().max(1) as f64;
+        (0..k).map(|g| row.mixture.iter().map(|x| x[g]).sum::<f64>() / w).collect()
+    };
+    let groups = &r.groups;
+    let mut chart = ChartBuilder::on(&plot)
+        .caption(format!("worst mixture found ({})", r.network), ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(-0.5..k as f64 - 0.5, 0.0..1.05)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(k)
+        .x_label_formatter(&|x| {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < groups.len() {
+                format!("{}", i as usize + 1)
+            } else {
+                String::new()
+            }
+        })
+        .x_desc("training group")
+        .y_desc("weight")
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    let palette = colours(n);
+    let slot = 0.8 / n as f64;
+    for (ci, c) in r.controllers.iter().enumerate() {
+        let w = mean(&r.final_rows[c.worst_found]);
+        chart
+            .draw_series(w.iter().enumerate().map(|(g, v)| {
+                let x0 = g as f64 - 0.4 + slot * ci as f64;
+                Rectangle::new([(x0 + slot * 0.1, 0.0), (x0 + slot * 0.9, *v)], palette[ci].mix(0.8).filled())
+            }))
+            .map_err(err)?;
+    }
+    legend(&side, r.controllers.iter().zip(&palette).map(|(c, p)| (c.label.as_str(), *p)))?;
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+fn search_curve<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &AttackReport) -> Result<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let width = root.dim_in_pixel().0;
+    let (plot, side) = root.split_horizontally(width.saturating_sub(LEGEND_W));
+    let episodes = r.controllers.iter().map(|c| c.trials.len()).max().unwrap_or(1).max(2);
+    let hi = r.controllers.iter().flat_map(|c| c.trials.iter().map(|t| t.cost.queue)).fold(0.0, f64::max) * 1.1 + 1e-3;
+    let mut chart = ChartBuilder::on(&plot)
+        .caption(format!("search ({:?}, {})", r.optimiser, r.network), ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(1.0..episodes as f64, 0.0..hi)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("search episode")
+        .y_desc("queue (vehicles)")
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    let palette = colours(r.controllers.len().max(1));
+    for (ci, c) in r.controllers.iter().enumerate() {
+        let colour = palette[ci];
+        chart
+            .draw_series(
+                c.trials
+                    .iter()
+                    .enumerate()
+                    .map(|(i, t)| Circle::new(((i + 1) as f64, t.cost.queue), 3, colour.mix(0.5).filled())),
+            )
+            .map_err(err)?;
+        let mut best = f64::NEG_INFINITY;
+        let line: Vec<(f64, f64)> = c
+            .trials
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                best = best.max(t.cost.queue);
+                ((i + 1) as f64, best)
+            })
+            .collect();
+        chart.draw_series(LineSeries::new(line, colour.stroke_width(2))).map_err(err)?;
+    }
+    legend(&side, r.controllers.iter().zip(&palette).map(|(c, p)| (c.label.as_str(), *p)))?;
+    root.present().map_err(err)?;
+    Ok(())
+}

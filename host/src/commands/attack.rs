@@ -1,0 +1,84 @@
+//! `host attack`: resolved (controllers opened and built, checkpoints loaded, settings
+//! checked) before any episode runs.
+use anyhow::{bail, Context, Result};
+use std::path::PathBuf;
+
+use host::attack::{AttackBudget, AttackRequest, Optimiser};
+use host::env::TrafficEnv;
+use host::phases::prepare::{DEFAULT_NETWORK, DEFAULT_SEED};
+use host::plugin::LoadedPlugin;
+
+use crate::{AttackArgs, OptimiserArg};
+
+/// The most candidates or generations an attack may ask for.
+const MAX_SEARCH: usize = 10_000;
+
+pub fn run(a: AttackArgs) -> Result<()> {
+    let mut budget = AttackBudget::named(&a.budget)?;
+    if let Some(p) = a.population {
+        if !(2..=MAX_SEARCH).contains(&p) {
+            bail!("--population {p} must be in 2..={MAX_SEARCH} (the method compares candidates)");
+        }
+        budget.population = p;
+    }
+    if let Some(g) = a.generations {
+        if !(1..=MAX_SEARCH).contains(&g) {
+            bail!("--generations {g} must be in 1..={MAX_SEARCH}");
+        }
+        budget.generations = g;
+    }
+    if let Some(h) = a.horizon {
+        if h == 0 || h % 600 != 0 || h > super::MAX_HORIZON_S {
+            bail!(
+                "--horizon {h} must be a positive multiple of the 600 s demand window, at most {}",
+                super::MAX_HORIZON_S
+            );
+        }
+        budget.horizon_s = h;
+    }
+    if let Some(r) = a.rollouts {
+        if r == 0 || r > super::MAX_ROLLOUTS {
+            bail!("--rollouts {r} must be in 1..={}", super::MAX_ROLLOUTS);
+        }
+        budget.final_rollouts = r;
+    }
+    budget.per_window = a.per_window;
+    let optimiser = match a.optimiser {
+        OptimiserArg::Cem => Optimiser::Cem,
+        OptimiserArg::Random => Optimiser::Random,
+    };
+    let plugins = a.plugins.iter().map(|p| LoadedPlugin::open(p)).collect::<Result<Vec<_>>>()?;
+    let entries = host::compare::entries(&plugins, &a.checkpoints)?;
+    let s = &a.scenario;
+    let seed = s.seed.unwrap_or(DEFAULT_SEED);
+    let network = s.network.as_deref().unwrap_or(DEFAULT_NETWORK);
+    let scenario = host::scenario::load_with(network, s.demand_dir.as_deref(), s.env_config.as_deref())?;
+    let env = TrafficEnv::new(scenario).context("preparing the environment")?;
+    if env.scenario().training_groups.len() < 2 {
+        bail!("an attack searches mixtures of the training groups; this scenario has fewer than 2");
+    }
+    // Build every controller here first: a bad config, or a checkpoint of another plugin or
+    // network, is refused before any episode.
+    for e in &entries {
+        let mut c = host::plugin::make_controller(&e.lib, env.spec(), &e.config, seed)
+            .with_context(|| format!("controller `{}`", e.label))?;
+        if let Some(dir) = &e.checkpoint {
+            host::checkpoint::load_into(&mut c, dir, &env.scenario().name)?;
+        } else if e.lib.manifest.learns {
+            eprintln!("warning: `{}` learns but has no --checkpoint: its untrained policy is attacked", e.label);
+        }
+    }
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/attack-{}-seed{seed}", env.scenario().name)));
+    let tasks =
+        budget.population.max(budget.final_rollouts as usize * (env.scenario().evaluation_groups().count() + 4));
+    let workers = super::workers(&a.parallel, tasks)?;
+    let source = super::scenario_source(s, false)?;
+    let report = host::attack::run(
+        &env,
+        &AttackRequest { entries: &entries, seed, optimiser, budget, workers, source: &source, out: &out },
+    )?;
+    print!("{}", std::fs::read_to_string(out.join("attack.md"))?);
+    let _ = report;
+    eprintln!("attack written to {}", out.join("attack.md").display());
+    Ok(())
+}

@@ -1,0 +1,103 @@
+//! `host attack` on real SUMO: a fixed controller and a trained checkpoint, and the settings
+//! it refuses before any episode.
+use integration_tests::{random_signalised_net, run_host};
+use std::path::Path;
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+#[test]
+fn an_attack_finds_worst_mixtures_and_sets_them_beside_every_group() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("a");
+    let (code, stdout, err) =
+        run_host(&["attack", "--plugin", "fixed-time", "--budget", "smoke", "--out", out.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("## Worst cases"), "{stdout}");
+    let r = json(&out.join("attack.json"));
+    assert_eq!(r["schema"], "drmarl.attack.v1");
+    let trials = r["controllers"][0]["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), 8, "smoke: 2 generations x 4 candidates");
+    let k = r["groups"].as_array().unwrap().len();
+    assert_eq!(k, 11);
+    for t in trials {
+        let w = t["mixture"][0].as_array().unwrap();
+        assert_eq!(w.len(), k);
+        let sum: f64 = w.iter().map(|x| x.as_f64().unwrap()).sum();
+        assert!((sum - 1.0).abs() < 1e-9, "{t}");
+    }
+    // Finalists (3 at most), the uniform mixture and the 12 groups.
+    let rows = r["final_rows"].as_array().unwrap();
+    let groups: Vec<&serde_json::Value> = rows.iter().filter(|x| x["kind"] == "group").collect();
+    assert_eq!(groups.len(), 12);
+    assert_eq!(rows.iter().filter(|x| x["kind"] == "uniform").count(), 1);
+    let found = r["controllers"][0]["worst_found"].as_u64().unwrap() as usize;
+    assert_eq!(rows[found]["kind"], "found");
+    // The worst group is the one with the longest final queue.
+    let worst_group = r["controllers"][0]["worst_group"].as_u64().unwrap() as usize;
+    let q = |x: &serde_json::Value| x["cost"][0]["queue"].as_f64().unwrap();
+    let longest = groups.iter().map(|g| q(g)).fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(q(&rows[worst_group]), longest);
+    // Held-out seeds, not those of `eval`, but the same demand: every group row measured.
+    assert!(groups.iter().all(|g| q(g).is_finite() && q(g) > 0.0));
+    for f in ["search.csv", "final.csv", "attack.md", "plots/attack_worst_mixture.png", "plots/attack_search.svg"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    // Same seed, same bytes.
+    let again = dir.path().join("b");
+    let (code, _, err) =
+        run_host(&["attack", "--plugin", "fixed-time", "--budget", "smoke", "--out", again.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(std::fs::read(out.join("attack.json")).unwrap(), std::fs::read(again.join("attack.json")).unwrap());
+}
+
+#[test]
+fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
+    let dir = tempfile::tempdir().unwrap();
+    let p1 = dir.path().join("p1");
+    // One 600 s Phase I episode of IA2C: a checkpoint to attack.
+    let (code, _, err) =
+        run_host(&["train", "--plugin", "ia2c", "--episodes", "1", "--windows", "3", "--out", p1.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let out = dir.path().join("att");
+    let (code, _, err) = run_host(&[
+        "attack",
+        "--plugin",
+        "ia2c",
+        "--checkpoint",
+        p1.to_str().unwrap(),
+        "--budget",
+        "smoke",
+        "--population",
+        "2",
+        "--generations",
+        "1",
+        "--optimiser",
+        "random",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let r = json(&out.join("attack.json"));
+    assert_eq!(r["optimiser"], "random");
+    assert_eq!(r["controllers"][0]["trials"].as_array().unwrap().len(), 2);
+    let refused = |args: &[&str], want: &str| {
+        let bad = dir.path().join("bad");
+        let mut all = vec!["attack", "--budget", "smoke", "--out", bad.to_str().unwrap()];
+        all.extend_from_slice(args);
+        let (code, _, err) = run_host(&all);
+        assert!(code == 1 || code == 2, "{args:?}: {code} {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(!bad.exists(), "{args:?}: wrote {}", bad.display());
+    };
+    refused(&["--plugin", "fixed-time", "--generations", "0"], "--generations 0 must be in 1..=");
+    refused(&["--plugin", "fixed-time", "--population", "1"], "--population 1 must be in 2..=");
+    refused(&["--plugin", "fixed-time", "--optimiser", "cma"], "invalid value 'cma'");
+    refused(&["--plugin", "fixed-time", "--horizon", "900"], "multiple of the 600 s");
+    let net = random_signalised_net(dir.path(), "r.net.xml");
+    refused(
+        &["--plugin", "ia2c", "--checkpoint", p1.to_str().unwrap(), "--network", net.to_str().unwrap()],
+        "was trained on network grid5x5",
+    );
+}

@@ -44,6 +44,9 @@ pub struct Experiment {
     /// `run`: `random-mixture`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ablation: Option<String>,
+    /// `run`: the closing attack on (true) or off (false) [default: on except at smoke].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub attack: Option<bool>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub estimator: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -185,6 +188,7 @@ impl Experiment {
         let run_only = [
             ("baselines", !self.baselines.is_empty()),
             ("ablation", self.ablation.is_some()),
+            ("attack", self.attack.is_some()),
             ("estimator", self.estimator.is_some()),
             ("estimator_config", self.estimator_config.is_some()),
             ("envs", self.envs.is_some()),
@@ -228,6 +232,11 @@ impl Experiment {
         opt("out", self.out.clone());
         if self.co2 == Some(true) {
             args.push("--co2".into());
+        }
+        match self.attack {
+            Some(true) => args.push("--attack".into()),
+            Some(false) => args.push("--no-attack".into()),
+            None => {}
         }
         Ok(args)
     }

@@ -178,6 +178,14 @@ pub struct RunArgs {
     /// random mixtures instead of the estimator's, and is evaluated beside the others.
     #[arg(long)]
     pub ablation: Option<String>,
+    /// End with `host attack` on the Phase I and the DR controllers, with the budget's search
+    /// and the run's seed, into <out>/attack (docs/attack.md) [default: on, except at the smoke
+    /// budget].
+    #[arg(long, overrides_with = "no_attack")]
+    pub attack: bool,
+    /// Skip the closing attack.
+    #[arg(long)]
+    pub no_attack: bool,
     #[command(flatten)]
     pub learn: LearnArgs,
     #[command(flatten)]

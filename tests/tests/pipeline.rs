@@ -54,6 +54,7 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
         "random-mixture",
         "--baselines",
         "fixed-time,mp=max-pressure",
+        "--attack",
         "--out",
         &o,
     ];
@@ -130,8 +131,20 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
     assert!(md.contains("](plots/heatmap_queue.svg)") && md.contains("unseen_sparse_hotspots*"), "{md}");
     assert!(md.lines().next().unwrap().starts_with("**Smoke budget"), "the first line warns: {md}");
 
+    // The closing attack: Phase I and DR searched on the same seeds, its worst cases in report.md.
+    let attack = json(&out.join("attack/attack.json"));
+    let attacked: Vec<&str> =
+        attack["controllers"].as_array().unwrap().iter().map(|c| c["label"].as_str().unwrap()).collect();
+    assert_eq!(attacked, ["ppo (Phase I)", "ppo (DR)"]);
+    assert_eq!(attack["controllers"][0]["trials"].as_array().unwrap().len(), 8);
+    assert!(md.contains("## Beyond the 12 groups: the attack") && md.contains("| ppo (DR) |"), "{md}");
+    let attacked_at = std::fs::metadata(out.join("attack/attack.json")).unwrap().modified().unwrap();
+
     // The same command again: every phase is finished, only the evaluation reruns, identically.
     let again = ok(&args);
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert_eq!(md.matches("## Beyond the 12 groups").count(), 1, "{md}");
+    assert_eq!(std::fs::metadata(out.join("attack/attack.json")).unwrap().modified().unwrap(), attacked_at);
     assert!(again.contains("already trained for 2 episodes"), "{again}");
     assert_eq!(again.matches("already ran 2 episodes").count(), 3, "{again}");
     let r2 = json(&out.join("report.json"));

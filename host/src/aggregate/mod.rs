@@ -91,7 +91,7 @@ pub struct Missing {
 }
 
 /// Fields of a recorded experiment that do not change results.
-const NOT_CONFIG: [&str; 6] = ["seed", "out", "provenance", "workers", "worker_timeout", "step_timeout"];
+const NOT_CONFIG: [&str; 7] = ["seed", "out", "provenance", "workers", "worker_timeout", "step_timeout", "attack"];
 
 fn tags_of_experiment(dir: &Path) -> Result<BTreeMap<String, String>> {
     let path = dir.join(crate::experiment::RECORD);

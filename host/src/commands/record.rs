@@ -41,6 +41,7 @@ pub fn of_run(a: &RunArgs) -> Experiment {
         estimator: a.estimator.estimator.as_deref().map(absolute_plugin_arg),
         estimator_config: path(&a.estimator.estimator_config),
         envs: a.learn.envs,
+        attack: if a.no_attack { Some(false) } else { a.attack.then_some(true) },
         ..common("run", &a.scenario, &a.budget, &a.parallel)
     }
 }

@@ -44,6 +44,8 @@ pub struct Pipeline {
     pub co2: bool,
     /// The command as an experiment, recorded in the output folder.
     pub record: Option<host::experiment::Experiment>,
+    /// End with an attack on Phase I and DR.
+    pub attack: bool,
 }
 
 impl RunRequest {
@@ -67,6 +69,12 @@ impl RunRequest {
             Some(other) => bail!("unknown --ablation {other:?}; `random-mixture` is available"),
         };
         if !plugin.lib.manifest.learns || checkpoint.is_some() {
+            if a.attack {
+                bail!(
+                    "--attack closes a learning controller's DR run; `host attack --plugin {}` attacks any controller",
+                    plugin.arg
+                );
+            }
             if ablation {
                 bail!("--ablation needs a learning controller trained by `host run` (not --checkpoint or a fixed controller)");
             }
@@ -86,6 +94,11 @@ impl RunRequest {
         }
         let co2 = budget.co2;
         let budget = super::budget(budget)?;
+        let attack = !a.no_attack && (a.attack || budget.name != "smoke");
+        if attack {
+            // A budget without a search of its own (none today) is refused now, not after Phase III.
+            host::attack::AttackBudget::named(&budget.name)?;
+        }
         let seed = scenario.seed.unwrap_or(DEFAULT_SEED);
         let network = scenario.network.as_deref().unwrap_or(DEFAULT_NETWORK);
         // Fail on a bad estimator config or backbone before hours of Phase I: build the backbone
@@ -120,6 +133,7 @@ impl RunRequest {
             out,
             co2,
             record: None,
+            attack,
         })))
     }
 }
@@ -259,7 +273,53 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
     };
     let stage = Stage { k: stages, n: stages, what: what.into() };
     let report = compare::run(&mut env, &entries, evaluation, &mut EvalProgress::new(stage, groups))?;
-    print!("{}", report.markdown());
+    if p.attack {
+        attack(p, &env, &entries[..2])?;
+    }
+    print!("{}", std::fs::read_to_string(p.out.join("report.md")).unwrap_or_else(|_| report.markdown()));
     eprintln!("report written to {}", p.out.join("report.md").display());
+    Ok(())
+}
+
+/// The closing attack on Phase I and DR (same search, same seeds), its worst cases added to
+/// report.md. A finished attack (attack/attack.json) is kept when the run is repeated.
+fn attack(p: &Pipeline, env: &TrafficEnv, entries: &[Entry]) -> Result<()> {
+    let dir = p.out.join("attack");
+    if !dir.join("attack.json").is_file() {
+        let budget = host::attack::AttackBudget::named(&p.budget.name)?;
+        let tasks =
+            budget.population.max(budget.final_rollouts as usize * (env.scenario().evaluation_groups().count() + 7));
+        let source = super::scenario_source(&p.scenario, false)?;
+        eprintln!("attack on Phase I and DR over the demand simplex ({} search episodes each)", budget.episodes());
+        host::attack::run(
+            env,
+            &host::attack::AttackRequest {
+                entries,
+                seed: p.seed,
+                optimiser: host::attack::Optimiser::Cem,
+                budget,
+                workers: super::workers(&p.parallel, tasks)?,
+                source: &source,
+                out: &dir,
+            },
+        )?;
+    }
+    let text = std::fs::read_to_string(dir.join("attack.md")).context("reading attack/attack.md")?;
+    // The "Worst cases" table, under a heading of report.md's own.
+    let table: String = text
+        .split("## Worst cases")
+        .nth(1)
+        .and_then(|rest| rest.split("\n## ").next())
+        .unwrap_or("")
+        .trim()
+        .to_string();
+    let report = p.out.join("report.md");
+    let mut md = std::fs::read_to_string(&report).with_context(|| format!("reading {}", report.display()))?;
+    if !md.contains("## Beyond the 12 groups: the attack") {
+        md.push_str(&format!(
+            "\n## Beyond the 12 groups: the attack\n\nThe worst demand mixture a cross-entropy search found for each controller, on held-out seeds beside its worst single group (attack/attack.md, docs/attack.md).\n\n{table}\n"
+        ));
+        host::sweep::plan::write_atomic(&report, &md)?;
+    }
     Ok(())
 }

@@ -235,6 +235,51 @@ fn heat_grid<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heat, metric
     Ok(())
 }
 
+/// A chart with one slot per group along x (labelled 1, 2, …, n) and 0..`y_max` up, its axes
+/// drawn: the frame of the grouped bar charts of the aggregate and the attack.
+pub(crate) fn group_slots_chart<'a, DB: DrawingBackend + 'a>(
+    area: &'a DrawingArea<DB, Shift>,
+    caption: &str,
+    n: usize,
+    y_max: f64,
+    (x_desc, y_desc): (&str, &str),
+) -> Result<
+    ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(-0.5..n as f64 - 0.5, 0.0..y_max)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n)
+        .x_label_formatter(&|x| {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < n {
+                format!("{}", i as usize + 1)
+            } else {
+                String::new()
+            }
+        })
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    Ok(chart)
+}
+
+/// Bar `i` of `n` side by side in group slot `g`: its left and right x.
+pub(crate) fn bar_span(g: usize, i: usize, n: usize) -> (f64, f64) {
+    let slot = 0.8 / n.max(1) as f64;
+    let x0 = g as f64 - 0.4 + slot * i as f64;
+    (x0 + slot * 0.1, x0 + slot * 0.9)
+}
+
 /// The p-th percentile (0..=100) of sorted values, linearly interpolated.
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {

@@ -95,6 +95,7 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
     refused(&["--plugin", "fixed-time", "--population", "1"], "--population 1 must be in 2..=");
     refused(&["--plugin", "fixed-time", "--optimiser", "cma"], "invalid value 'cma'");
     refused(&["--plugin", "fixed-time", "--horizon", "900"], "multiple of the 600 s");
+    refused(&["--plugin", "fixed-time", "--estimator-from", p1.to_str().unwrap()], "has no CB-WCE");
     let net = random_signalised_net(dir.path(), "r.net.xml");
     refused(
         &["--plugin", "ia2c", "--checkpoint", p1.to_str().unwrap(), "--network", net.to_str().unwrap()],

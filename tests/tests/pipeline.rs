@@ -137,6 +137,14 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
         attack["controllers"].as_array().unwrap().iter().map(|c| c["label"].as_str().unwrap()).collect();
     assert_eq!(attacked, ["ppo (Phase I)", "ppo (DR)"]);
     assert_eq!(attack["controllers"][0]["trials"].as_array().unwrap().len(), 8);
+    let estimator_rows: Vec<&str> = attack["final_rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["kind"] == "estimator")
+        .map(|r| r["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(estimator_rows, ["CB-WCE mean mixture, Phase II", "CB-WCE mean mixture, Phase III"]);
     assert!(md.contains("## Beyond the 12 groups: the attack") && md.contains("| ppo (DR) |"), "{md}");
     let attacked_at = std::fs::metadata(out.join("attack/attack.json")).unwrap().modified().unwrap();
 

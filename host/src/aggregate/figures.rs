@@ -6,7 +6,7 @@ use plotters::prelude::*;
 use std::path::Path;
 
 use super::{Aggregate, Scenario};
-use crate::plots::{colours, err, figure, font, heat_figure, legend, Heat, LEGEND_W};
+use crate::plots::{bar_span, colours, err, figure, font, group_slots_chart, heat_figure, legend, Heat, LEGEND_W};
 use crate::report::Figure;
 
 pub fn write(agg: &Aggregate, dir: &Path) -> Result<Vec<Figure>> {
@@ -57,47 +57,23 @@ fn bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario) -> Resu
     let (ng, na) = (s.groups.len(), s.arms.len());
     let hi = s.arms.iter().flat_map(|a| a.groups.iter().map(|g| g.queue.ci_hi.max(g.queue.mean))).fold(0.0, f64::max);
     let hi = hi * 1.1 + 1e-3;
-    let groups = &s.groups;
-    let mut chart = ChartBuilder::on(&plot)
-        .caption(format!("queue per group ({} · {})", s.network, s.budget_name), ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(-0.5..ng as f64 - 0.5, 0.0..hi)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(ng)
-        .x_label_formatter(&|x| {
-            let i = x.round();
-            if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < groups.len() {
-                format!("{}", i as usize + 1)
-            } else {
-                String::new()
-            }
-        })
-        .x_desc("demand group")
-        .y_desc("queue (vehicles)")
-        .label_style(("sans-serif", 13))
-        .draw()
-        .map_err(err)?;
+    let caption = format!("queue per group ({} · {})", s.network, s.budget_name);
+    let mut chart = group_slots_chart(&plot, &caption, ng, hi, ("demand group", "queue (vehicles)"))?;
     let palette = colours(na);
-    let slot = 0.8 / na as f64;
     for (ai, a) in s.arms.iter().enumerate() {
         let colour = palette[ai];
         for (gi, g) in a.groups.iter().enumerate() {
-            let x0 = gi as f64 - 0.4 + slot * ai as f64;
-            let mid = x0 + slot / 2.0;
+            let (x0, x1) = bar_span(gi, ai, na);
+            let mid = (x0 + x1) / 2.0;
             chart
                 .draw_series(std::iter::once(Rectangle::new(
-                    [(x0 + slot * 0.1, 0.0), (x0 + slot * 0.9, g.queue.mean)],
+                    [(x0, 0.0), (x1, g.queue.mean)],
                     colour.mix(0.75).filled(),
                 )))
                 .map_err(err)?;
             if g.queue.n > 1 {
                 let (lo, up) = (g.queue.ci_lo, g.queue.ci_hi);
-                let w = slot * 0.25;
+                let w = (x1 - x0) * 0.3;
                 chart
                     .draw_series([
                         PathElement::new(vec![(mid, lo), (mid, up)], BLACK.stroke_width(1)),

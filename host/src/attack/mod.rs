@@ -106,9 +106,9 @@ pub struct Trial {
 /// A row of the final stage: one demand, its cost for each controller.
 #[derive(Debug, Clone, Serialize)]
 pub struct FinalRow {
-    /// "worst found for X (#n)", "uniform", or a group's name.
+    /// "worst found for X (#n)", "uniform mixture", a CB-WCE's mean mixture, or a group's name.
     pub name: String,
-    /// found | uniform | group
+    /// found | uniform | estimator | group
     pub kind: &'static str,
     /// Training-group weights per window (groups: one-hot, or empty for an unseen group).
     pub mixture: Mixture,
@@ -156,6 +156,9 @@ pub struct AttackRequest<'a> {
     pub workers: WorkerOptions,
     pub source: &'a ScenarioSource,
     pub out: &'a Path,
+    /// Mixtures to measure beside the search's (name, weights over the training groups): the
+    /// CB-WCE's mean mixture after Phase II, say.
+    pub extra: Vec<(String, Vec<f64>)>,
 }
 
 fn plan(master: u64, stage: u64, index: u64, windows: &[WindowDemand]) -> PlanData {
@@ -214,16 +217,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
     let groups: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();
     let windows = b.windows();
     let varying = if b.per_window { windows } else { 1 };
-    let sources: Vec<ControllerSource> = r
-        .entries
-        .iter()
-        .map(|x| ControllerSource {
-            library: x.lib.path.clone(),
-            config: x.config.clone(),
-            checkpoint: x.checkpoint.clone(),
-            master_seed: r.seed,
-        })
-        .collect();
+    let sources: Vec<ControllerSource> = r.entries.iter().map(|x| x.source(r.seed)).collect();
     let mut attacks = Vec::new();
     for (ci, entry) in r.entries.iter().enumerate() {
         // Every controller searches from the same start on the same seeds.
@@ -288,6 +282,17 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
     }
     let uniform = vec![vec![1.0 / k as f64; k]; varying];
     rows.push(("uniform mixture".into(), "uniform", uniform.clone(), demands(env, &uniform, windows)?));
+    for (name, w) in &r.extra {
+        if w.len() != k || (w.iter().sum::<f64>() - 1.0).abs() > 1e-6 || w.iter().any(|x| x.is_nan() || *x < 0.0) {
+            bail!(
+                "{name}: {} weights summing to {}, not a point of the {k}-group simplex",
+                w.len(),
+                w.iter().sum::<f64>()
+            );
+        }
+        let m = vec![w.clone()];
+        rows.push((name.clone(), "estimator", m.clone(), demands(env, &m, windows)?));
+    }
     let first_group = rows.len();
     for (gi, g) in env.scenario().evaluation_groups().enumerate() {
         let one_hot = if gi < k {

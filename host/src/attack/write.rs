@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::{AttackReport, FinalRow};
-use crate::plots::{colours, err, figure, font, legend, LEGEND_W};
+use crate::plots::{bar_span, colours, err, figure, font, group_slots_chart, legend, LEGEND_W};
 use crate::sweep::plan::write_atomic;
 
 pub fn write(r: &mut AttackReport, out: &Path) -> Result<()> {
@@ -98,20 +98,25 @@ fn markdown(r: &AttackReport) -> String {
         r.seed
     );
     let labels: Vec<&str> = r.controllers.iter().map(|c| c.label.as_str()).collect();
+    let estimators: Vec<&FinalRow> = r.final_rows.iter().filter(|x| x.kind == "estimator").collect();
+    let uniform = r.final_rows.iter().find(|x| x.kind == "uniform");
     let _ = writeln!(m, "## Worst cases\n");
+    let est_head: String = estimators.iter().map(|e| format!(" {}: queue |", e.name)).collect();
     let _ = writeln!(
         m,
-        "| controller | worst mixture found: queue | its largest weights | worst single group: queue | found / group |"
+        "| controller | worst mixture found: queue | its largest weights | uniform mixture: queue |{est_head} worst single group: queue | found / group |"
     );
-    let _ = writeln!(m, "|---|---|---|---|---|");
+    let _ = writeln!(m, "|---|---|---|---|{}---|---|", "---|".repeat(estimators.len()));
     for (ci, c) in r.controllers.iter().enumerate() {
         let (f, g) = (&r.final_rows[c.worst_found], &r.final_rows[c.worst_group]);
+        let est: String = estimators.iter().map(|e| format!(" {:.2} |", e.cost[ci].queue)).collect();
         let _ = writeln!(
             m,
-            "| {} | {:.2} | {} | {:.2} ({}) | {:.2} |",
+            "| {} | {:.2} | {} | {:.2} |{est} {:.2} ({}) | {:.2} |",
             c.label,
             f.cost[ci].queue,
             top_weights(r, f),
+            uniform.map_or(f64::NAN, |u| u.cost[ci].queue),
             g.cost[ci].queue,
             g.name,
             f.cost[ci].queue / g.cost[ci].queue.max(1e-9)
@@ -168,39 +173,15 @@ fn mixture_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &AttackRep
         let w = row.mixture.len().max(1) as f64;
         (0..k).map(|g| row.mixture.iter().map(|x| x[g]).sum::<f64>() / w).collect()
     };
-    let groups = &r.groups;
-    let mut chart = ChartBuilder::on(&plot)
-        .caption(format!("worst mixture found ({})", r.network), ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(-0.5..k as f64 - 0.5, 0.0..1.05)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(k)
-        .x_label_formatter(&|x| {
-            let i = x.round();
-            if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < groups.len() {
-                format!("{}", i as usize + 1)
-            } else {
-                String::new()
-            }
-        })
-        .x_desc("training group")
-        .y_desc("weight")
-        .label_style(("sans-serif", 13))
-        .draw()
-        .map_err(err)?;
+    let caption = format!("worst mixture found ({})", r.network);
+    let mut chart = group_slots_chart(&plot, &caption, k, 1.05, ("training group", "weight"))?;
     let palette = colours(n);
-    let slot = 0.8 / n as f64;
     for (ci, c) in r.controllers.iter().enumerate() {
         let w = mean(&r.final_rows[c.worst_found]);
         chart
             .draw_series(w.iter().enumerate().map(|(g, v)| {
-                let x0 = g as f64 - 0.4 + slot * ci as f64;
-                Rectangle::new([(x0 + slot * 0.1, 0.0), (x0 + slot * 0.9, *v)], palette[ci].mix(0.8).filled())
+                let (x0, x1) = bar_span(g, ci, n);
+                Rectangle::new([(x0, 0.0), (x1, *v)], palette[ci].mix(0.8).filled())
             }))
             .map_err(err)?;
     }

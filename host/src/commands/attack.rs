@@ -68,6 +68,11 @@ pub fn run(a: AttackArgs) -> Result<()> {
             eprintln!("warning: `{}` learns but has no --checkpoint: its untrained policy is attacked", e.label);
         }
     }
+    let groups: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();
+    let mut extra = Vec::new();
+    for dir in &a.estimator_from {
+        extra.push(estimator_mixture(&groups, dir, &format!("CB-WCE mean mixture ({})", dir.display()))?);
+    }
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/attack-{}-seed{seed}", env.scenario().name)));
     let tasks =
         budget.population.max(budget.final_rollouts as usize * (env.scenario().evaluation_groups().count() + 4));
@@ -75,10 +80,32 @@ pub fn run(a: AttackArgs) -> Result<()> {
     let source = super::scenario_source(s, false)?;
     let report = host::attack::run(
         &env,
-        &AttackRequest { entries: &entries, seed, optimiser, budget, workers, source: &source, out: &out },
+        &AttackRequest { entries: &entries, seed, optimiser, budget, workers, source: &source, out: &out, extra },
     )?;
     print!("{}", std::fs::read_to_string(out.join("attack.md"))?);
     let _ = report;
     eprintln!("attack written to {}", out.join("attack.md").display());
     Ok(())
+}
+
+/// The mean mixture a phase's CB-WCE chose over its last episodes (its windows.csv), named.
+pub fn estimator_mixture(groups: &[String], dir: &std::path::Path, name: &str) -> Result<(String, Vec<f64>)> {
+    let spec = host::phases::PhaseSpec::read(dir).with_context(|| format!("--estimator-from {}", dir.display()))?;
+    if !spec.phase.uses_estimator() {
+        bail!(
+            "--estimator-from {}: a {:?} phase has no CB-WCE; give a Phase II or III folder",
+            dir.display(),
+            spec.phase
+        );
+    }
+    let section = host::phases::files::learned_section(groups, &[(name, dir)])
+        .with_context(|| format!("--estimator-from {}", dir.display()))?;
+    match section.and_then(|s| s.phases.into_iter().next()) {
+        Some(w) if w.mean_action.len() == groups.len() => Ok((name.to_string(), w.mean_action)),
+        _ => bail!(
+            "--estimator-from {}: no estimator windows of these {} groups there (a Phase II or III folder of this network)",
+            dir.display(),
+            groups.len()
+        ),
+    }
 }

@@ -274,7 +274,12 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
     let stage = Stage { k: stages, n: stages, what: what.into() };
     let report = compare::run(&mut env, &entries, evaluation, &mut EvalProgress::new(stage, groups))?;
     if p.attack {
-        attack(p, &env, &entries[..2])?;
+        let names: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();
+        let extra = vec![
+            super::attack::estimator_mixture(&names, &dir2, "CB-WCE mean mixture, Phase II")?,
+            super::attack::estimator_mixture(&names, &dir3, "CB-WCE mean mixture, Phase III")?,
+        ];
+        attack(p, &env, &entries[..2], extra)?;
     }
     print!("{}", std::fs::read_to_string(p.out.join("report.md")).unwrap_or_else(|_| report.markdown()));
     eprintln!("report written to {}", p.out.join("report.md").display());
@@ -283,7 +288,7 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
 
 /// The closing attack on Phase I and DR (same search, same seeds), its worst cases added to
 /// report.md. A finished attack (attack/attack.json) is kept when the run is repeated.
-fn attack(p: &Pipeline, env: &TrafficEnv, entries: &[Entry]) -> Result<()> {
+fn attack(p: &Pipeline, env: &TrafficEnv, entries: &[Entry], extra: Vec<(String, Vec<f64>)>) -> Result<()> {
     let dir = p.out.join("attack");
     if !dir.join("attack.json").is_file() {
         let budget = host::attack::AttackBudget::named(&p.budget.name)?;
@@ -301,6 +306,7 @@ fn attack(p: &Pipeline, env: &TrafficEnv, entries: &[Entry]) -> Result<()> {
                 workers: super::workers(&p.parallel, tasks)?,
                 source: &source,
                 out: &dir,
+                extra,
             },
         )?;
     }

@@ -37,6 +37,18 @@ pub struct Entry {
     pub checkpoint: Option<PathBuf>,
 }
 
+impl Entry {
+    /// What a worker needs to build this controller as the leader would.
+    pub fn source(&self, master_seed: u64) -> crate::worker::protocol::ControllerSource {
+        crate::worker::protocol::ControllerSource {
+            library: self.lib.path.clone(),
+            config: self.config.clone(),
+            checkpoint: self.checkpoint.clone(),
+            master_seed,
+        }
+    }
+}
+
 /// The entries of `--plugin` arguments, with `--checkpoint [LABEL=]DIR` arguments attached by
 /// label (or to the only plugin). A checkpoint brings its run's config unless the plugin
 /// argument names one. Labels are made unique.

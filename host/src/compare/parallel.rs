@@ -20,16 +20,7 @@ pub(super) fn run(
     let names: Vec<String> = env.scenario().evaluation_groups().map(|g| g.name.clone()).collect();
     let n_train = env.scenario().training_groups.len();
     let rollouts = e.budget.rollouts as usize;
-    let sources: Vec<ControllerSource> = progress
-        .entries
-        .iter()
-        .map(|x| ControllerSource {
-            library: x.lib.path.clone(),
-            config: x.config.clone(),
-            checkpoint: x.checkpoint.clone(),
-            master_seed: e.seed,
-        })
-        .collect();
+    let sources: Vec<ControllerSource> = progress.entries.iter().map(|x| x.source(e.seed)).collect();
     let missing = progress.missing();
     let mut tasks = Vec::new();
     for &(i, g) in &missing {

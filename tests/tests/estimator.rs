@@ -139,3 +139,19 @@ fn backbone_errors_are_clear() {
     let e = format!("{:#}", est.act(&[0.0; 50], &mut host::estimator::rng(1)).unwrap_err());
     assert!(e.contains("5 logits") && e.contains("K = 11"), "{e}");
 }
+
+#[test]
+fn the_pull_to_uniform_keeps_a_fast_estimator_off_the_vertex() {
+    // The fast setting of docs/results.md (Adam 1e-3, 8 steps an episode) collapses onto the hard
+    // group; with kl_to_uniform it still leans towards that group but keeps weight elsewhere.
+    let spec = grid();
+    let adam = "optimizer = \"adam\"\nlr = 1e-3\n";
+    let mut plain = estimator("cnn", adam, "updates_per_episode = 8", &spec);
+    let (before, collapsed) = train_bandit(&mut plain, &spec, 4, 40);
+    let mut held = estimator("cnn", adam, "updates_per_episode = 8\nkl_to_uniform = 40.0", &spec);
+    let (_, kept) = train_bandit(&mut held, &spec, 4, 40);
+    eprintln!("fast: {before:.3} -> {collapsed:.3} without the pull to uniform, {kept:.3} with kl_to_uniform = 40");
+    assert!(collapsed > 0.9, "without the term the fast estimator collapses: {collapsed}");
+    assert!(kept > 1.5 * before, "with it, it still learns the direction: {before:.3} -> {kept:.3}");
+    assert!(kept < collapsed - 0.2, "with it, it stays off the vertex: {kept:.3} vs {collapsed:.3}");
+}

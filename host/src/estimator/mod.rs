@@ -71,6 +71,8 @@ pub struct EstimatorConfig {
     pub updates_per_episode: usize,
     pub baseline: BaselineKind,
     pub baseline_decay: f64,
+    /// Weight of KL(uniform ‖ mean mixture) in the loss (0: the paper's plain REINFORCE).
+    pub kl_to_uniform: f64,
 }
 
 impl Default for EstimatorConfig {
@@ -90,6 +92,7 @@ impl Default for EstimatorConfig {
             updates_per_episode: 1,
             baseline: BaselineKind::PerWindow,
             baseline_decay: 0.95,
+            kl_to_uniform: 0.0,
         }
     }
 }
@@ -149,6 +152,9 @@ impl EstimatorConfig {
         }
         if self.updates_per_episode == 0 {
             bail!("updates_per_episode must be at least 1");
+        }
+        if !(self.kl_to_uniform >= 0.0 && self.kl_to_uniform.is_finite()) {
+            bail!("kl_to_uniform must be a finite number >= 0, got {}", self.kl_to_uniform);
         }
         if !(0.0..1.0).contains(&self.baseline_decay) {
             bail!("baseline_decay must be in [0, 1), got {}", self.baseline_decay);
@@ -437,9 +443,11 @@ impl Estimator {
                 let l = &logits[b * k..(b + 1) * k];
                 objective += adv * policy::log_prob(kind, l, &self.state.log_std, &t.sample.action) / batch as f64;
                 let (g_mu, g_ls) = policy::grad_log_prob(kind, l, &self.state.log_std, &t.sample.action);
-                // Loss = −J: its gradient is −r̂ ∇ log μ / B.
+                // Loss = −J + β KL(u ‖ p̄): its gradient is (−r̂ ∇ log μ + β ∇KL) / B.
+                let beta = self.state.config.kl_to_uniform;
+                let g_kl = if beta > 0.0 { policy::kl_to_uniform_grad(kind, l).1 } else { vec![0.0; k] };
                 for j in 0..k {
-                    grad_logits[b * k + j] = (-adv * g_mu[j] / batch as f64) as f32;
+                    grad_logits[b * k + j] = ((-adv * g_mu[j] + beta * g_kl[j]) / batch as f64) as f32;
                     grad_ls[j] -= adv * g_ls[j] / batch as f64;
                 }
             }

@@ -188,6 +188,26 @@ pub fn grad_log_prob(kind: PolicyKind, logits: &[f64], log_std: &[f64], action: 
     }
 }
 
+/// KL(u ‖ p) from the uniform mixture u to the mean weights p = [`mean_weights`], and its
+/// gradient in the logits: p_j − 1/K for the logistic-normal, (1/Σα − 1/(K α_j)) · sigmoid(l_j)
+/// for the Dirichlet. Unlike the entropy of p, whose gradient vanishes as p reaches a vertex,
+/// this pull towards uniform stays finite there, so it can hold a bandit off a vertex
+/// (`kl_to_uniform`).
+pub fn kl_to_uniform_grad(kind: PolicyKind, logits: &[f64]) -> (f64, Vec<f64>) {
+    let p = mean_weights(kind, logits);
+    let k = p.len() as f64;
+    let kl = p.iter().map(|x| -(k * x.max(1e-300)).ln() / k).sum::<f64>();
+    let g = match kind {
+        PolicyKind::LogisticNormal => p.iter().map(|x| x - 1.0 / k).collect(),
+        PolicyKind::Dirichlet => {
+            let a = concentrations(logits);
+            let s: f64 = a.iter().sum();
+            a.iter().zip(logits).map(|(aj, l)| (1.0 / s - 1.0 / (k * aj)) * sigmoid(*l)).collect()
+        }
+    };
+    (kl, g)
+}
+
 /// Uniformly random weights on the simplex (Dirichlet(1, …, 1)): the random-mixture ablation.
 pub fn uniform_simplex(k: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
     let e: Vec<f64> = (0..k).map(|_| -(1.0 - rng.random::<f64>()).ln()).collect();
@@ -289,5 +309,27 @@ mod tests {
         assert!((u.iter().sum::<f64>() - 1.0).abs() < 1e-12);
         assert_eq!(softmax(&[f64::NAN, 1.0]).len(), 2);
         close(&softmax(&[0.0, 2f64.ln()]), &[1.0 / 3.0, 2.0 / 3.0], 1e-12);
+    }
+
+    #[test]
+    fn the_pull_to_uniform_matches_finite_differences_and_stays_at_a_vertex() {
+        let logits = [0.3, -1.2, 2.0, 0.0, 0.7];
+        for kind in [PolicyKind::LogisticNormal, PolicyKind::Dirichlet] {
+            let (kl, g) = kl_to_uniform_grad(kind, &logits);
+            assert!(kl > 0.0);
+            for j in 0..logits.len() {
+                let mut up = logits;
+                let mut down = logits;
+                up[j] += 1e-6;
+                down[j] -= 1e-6;
+                let fd = (kl_to_uniform_grad(kind, &up).0 - kl_to_uniform_grad(kind, &down).0) / 2e-6;
+                assert!((fd - g[j]).abs() < 1e-6, "{kind:?} logit {j}: {fd} vs {}", g[j]);
+            }
+        }
+        // Zero at uniform; near a vertex the gradient is about p − u, not 0.
+        let (kl, g) = kl_to_uniform_grad(PolicyKind::LogisticNormal, &[0.5; 4]);
+        assert!(kl.abs() < 1e-12 && g.iter().all(|x| x.abs() < 1e-12));
+        let (_, g) = kl_to_uniform_grad(PolicyKind::LogisticNormal, &[20.0, 0.0, 0.0, 0.0]);
+        assert!((g[0] - 0.75).abs() < 1e-6 && (g[1] + 0.25).abs() < 1e-6, "{g:?}");
     }
 }

@@ -136,6 +136,10 @@ impl Fleet {
         }
         let exe = std::env::current_exe().unwrap_or_else(|_| "host".into());
         let spawn_err = |cause| WorkerError::Spawn { exe: exe.display().to_string(), cause };
+        // /proc/self/exe is this very binary even after a rebuild replaced the file at its path,
+        // so a long run keeps starting workers of its own version.
+        let proc_exe = std::path::Path::new("/proc/self/exe");
+        let exe = if proc_exe.exists() { proc_exe.to_path_buf() } else { exe.clone() };
         // One socket is the worker's stdin and stdout; the leader keeps the other end.
         let (ours, theirs) = UnixStream::pair().map_err(spawn_err)?;
         let theirs_out = theirs.try_clone().map_err(spawn_err)?;

@@ -556,6 +556,11 @@ mod tests {
             EstimatorConfig::parse("policy = \"dirichlet\"\nobservation = \"controller-state\"\nreward = \"queue\"")
                 .unwrap();
         assert_eq!(c.policy, PolicyKind::Dirichlet);
+        for bad in ["kl_to_uniform = -1.0", "kl_to_uniform = nan", "kl_to_uniform = inf"] {
+            let e = EstimatorConfig::parse(bad).unwrap_err().to_string();
+            assert!(e.contains("kl_to_uniform must be a finite number >= 0"), "{bad}: {e}");
+        }
+        assert_eq!(EstimatorConfig::parse("kl_to_uniform = 40.0").unwrap().kl_to_uniform, 40.0);
         // The shipped schema parses to the defaults.
         assert_eq!(EstimatorConfig::parse(CONFIG_SCHEMA).unwrap(), EstimatorConfig::default());
     }

@@ -256,10 +256,7 @@ impl Experiment {
             e.command(),
             e.to_toml()?
         );
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let tmp = dir.join(format!(".{RECORD}.tmp{}", std::process::id()));
-        std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-        std::fs::rename(&tmp, dir.join(RECORD)).with_context(|| format!("writing {}", dir.join(RECORD).display()))
+        crate::checkpoint::write_text(&dir.join(RECORD), &text)
     }
 }
 
@@ -291,7 +288,9 @@ pub fn provenance(plugins: &[&PluginLibrary]) -> Provenance {
             version: p.manifest.version.clone(),
             abi_version: p.abi_version.clone(),
             path: p.path.display().to_string(),
-            sha256: std::fs::read(&p.path).map(|b| sha256_hex(&b)).unwrap_or_else(|e| format!("unreadable: {e}")),
+            sha256: std::fs::read(&p.path)
+                .map(|b| crate::checkpoint::sha256_hex(&b))
+                .unwrap_or_else(|e| format!("unreadable: {e}")),
         })
         .collect();
     Provenance {
@@ -301,11 +300,6 @@ pub fn provenance(plugins: &[&PluginLibrary]) -> Provenance {
         sumo_version: sumo_version(),
         plugins,
     }
-}
-
-fn sha256_hex(bytes: &[u8]) -> String {
-    use sha2::Digest;
-    sha2::Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// `sumo --version`'s version number (the binary beside the libsumo the host links).

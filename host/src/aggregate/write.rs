@@ -6,7 +6,7 @@ use std::path::Path;
 
 use super::stats::{Diff, Stat};
 use super::{Aggregate, JSON, MARKDOWN};
-use crate::sweep::plan::write_atomic;
+use crate::checkpoint::write_text;
 
 pub fn write(agg: &mut Aggregate, out: &Path) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -14,10 +14,10 @@ pub fn write(agg: &mut Aggregate, out: &Path) -> Result<()> {
         Ok(f) => agg.figures = f,
         Err(e) => agg.figures_note = Some(format!("{e:#}")),
     }
-    write_atomic(&out.join(JSON), &(serde_json::to_string_pretty(agg)? + "\n"))?;
-    write_atomic(&out.join("arms.csv"), &arms_csv(agg))?;
-    write_atomic(&out.join("paired.csv"), &paired_csv(agg))?;
-    write_atomic(&out.join(MARKDOWN), &markdown(agg))
+    write_text(&out.join(JSON), &(serde_json::to_string_pretty(agg)? + "\n"))?;
+    write_text(&out.join("arms.csv"), &arms_csv(agg))?;
+    write_text(&out.join("paired.csv"), &paired_csv(agg))?;
+    write_text(&out.join(MARKDOWN), &markdown(agg))
 }
 
 fn csv_field(s: &str) -> String {

@@ -7,8 +7,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::{AttackReport, FinalRow};
+use crate::checkpoint::write_text;
 use crate::plots::{bar_span, colours, err, figure, font, group_slots_chart, legend, LEGEND_W};
-use crate::sweep::plan::write_atomic;
 
 pub fn write(r: &mut AttackReport, out: &Path) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -16,10 +16,10 @@ pub fn write(r: &mut AttackReport, out: &Path) -> Result<()> {
         Ok(f) => r.figures = f,
         Err(e) => r.figures_note = Some(format!("{e:#}")),
     }
-    write_atomic(&out.join("attack.json"), &(serde_json::to_string_pretty(r)? + "\n"))?;
-    write_atomic(&out.join("search.csv"), &search_csv(r))?;
-    write_atomic(&out.join("final.csv"), &final_csv(r))?;
-    write_atomic(&out.join("attack.md"), &markdown(r))
+    write_text(&out.join("attack.json"), &(serde_json::to_string_pretty(r)? + "\n"))?;
+    write_text(&out.join("search.csv"), &search_csv(r))?;
+    write_text(&out.join("final.csv"), &final_csv(r))?;
+    write_text(&out.join("attack.md"), &markdown(r))
 }
 
 fn weights_text(m: &[Vec<f64>]) -> String {

@@ -325,7 +325,7 @@ fn attack(p: &Pipeline, env: &TrafficEnv, entries: &[Entry], extra: Vec<(String,
         md.push_str(&format!(
             "\n## Beyond the 12 groups: the attack\n\nThe worst demand mixture a cross-entropy search found for each controller, on held-out seeds beside its worst single group (attack/attack.md, docs/attack.md).\n\n{table}\n"
         ));
-        host::sweep::plan::write_atomic(&report, &md)?;
+        host::checkpoint::write_text(&report, &md)?;
     }
     Ok(())
 }

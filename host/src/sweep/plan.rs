@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 pub use super::grid::fnv1a;
 use super::grid::{axes, expand_job};
+use crate::checkpoint::write_text;
 use crate::experiment::Experiment;
 
 /// More jobs than this in one sweep is a mistake in the grid, not an experiment.
@@ -243,13 +244,13 @@ impl Sweep {
     pub fn write(&self, host: &Path) -> Result<()> {
         std::fs::create_dir_all(self.out.join("jobs")).with_context(|| format!("creating {}", self.out.display()))?;
         let plan = serde_json::to_string_pretty(&self.plan_file())? + "\n";
-        write_atomic(&self.out.join(PLAN), &plan)?;
+        write_text(&self.out.join(PLAN), &plan)?;
         for job in &self.jobs {
             for (path, text) in &job.configs {
                 if let Some(dir) = path.parent() {
                     std::fs::create_dir_all(dir)?;
                 }
-                write_atomic(path, text)?;
+                write_text(path, text)?;
             }
             std::fs::create_dir_all(&job.dir).with_context(|| format!("creating {}", job.dir.display()))?;
             let mut e = job.experiment.clone();
@@ -262,8 +263,8 @@ impl Sweep {
                 self.command,
                 e.to_toml()?
             );
-            write_atomic(&job.dir.join("job.toml"), &toml)?;
-            write_atomic(&job.dir.join("job.sh"), &job_script(job, &self.command, host))?;
+            write_text(&job.dir.join("job.toml"), &toml)?;
+            write_text(&job.dir.join("job.sh"), &job_script(job, &self.command, host))?;
         }
         Ok(())
     }
@@ -289,13 +290,6 @@ fn job_script(job: &Job, command: &str, host: &Path) -> String {
 /// `s` as one word for bash.
 pub fn shell_quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', "'\\''"))
-}
-
-pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
 }
 
 #[cfg(test)]

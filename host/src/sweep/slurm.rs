@@ -5,7 +5,8 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use super::plan::{shell_quote, write_atomic, Job, Sweep};
+use super::plan::{shell_quote, Job, Sweep};
+use crate::checkpoint::write_text;
 
 /// What was submitted, in `slurm/submitted.json`: `host sweep status` asks Slurm about it.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -52,7 +53,7 @@ pub fn write_scripts(sweep: &Sweep, todo: &[&Job], host: &Path) -> Result<Script
         None
     } else {
         let list: String = todo.iter().map(|j| format!("{}\n", j.dir.display())).collect();
-        write_atomic(&dir.join("tasks.txt"), &list)?;
+        write_text(&dir.join("tasks.txt"), &list)?;
         let mut lines = header(&format!("drmarl-{}", sweep.name), "task-%a.out", sweep.resources.cpus_per_task);
         let throttle = sweep.slurm.max_parallel.map(|m| format!("%{m}")).unwrap_or_default();
         lines.insert(2, format!("#SBATCH --array=0-{}{throttle}", todo.len() - 1));
@@ -67,14 +68,14 @@ pub fn write_scripts(sweep: &Sweep, todo: &[&Job], host: &Path) -> Result<Script
         lines.push("[ -n \"$dir\" ] || { echo \"no job for array task $SLURM_ARRAY_TASK_ID\" >&2; exit 1; }".into());
         lines.push("exec bash \"$dir/job.sh\"".into());
         let path = dir.join("array.sh");
-        write_atomic(&path, &(lines.join("\n") + "\n"))?;
+        write_text(&path, &(lines.join("\n") + "\n"))?;
         Some(path)
     };
     let mut lines = header(&format!("drmarl-{}-aggregate", sweep.name), "aggregate.out", 1);
     lines.push(format!("# drmarl sweep {}: the aggregate over every job that finished.", sweep.name));
     lines.push(format!("exec {} aggregate {} --out {}", q(host), q(&sweep.out), q(&sweep.out.join("aggregate"))));
     let aggregate = dir.join("aggregate.sh");
-    write_atomic(&aggregate, &(lines.join("\n") + "\n"))?;
+    write_text(&aggregate, &(lines.join("\n") + "\n"))?;
     Ok(Scripts { dir, array, aggregate, tasks })
 }
 
@@ -120,7 +121,7 @@ pub fn submit(s: &Scripts) -> Result<Submitted> {
     let deps: Vec<String> = array_job.iter().map(|id| format!("--dependency=afterany:{id}")).collect();
     let aggregate_job = sbatch(&deps, &s.aggregate)?;
     let sub = Submitted { array_job, aggregate_job, tasks: s.tasks.clone() };
-    write_atomic(&s.dir.join(SUBMITTED), &(serde_json::to_string_pretty(&sub)? + "\n"))?;
+    write_text(&s.dir.join(SUBMITTED), &(serde_json::to_string_pretty(&sub)? + "\n"))?;
     Ok(sub)
 }
 

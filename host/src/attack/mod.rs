@@ -57,6 +57,12 @@ impl AttackBudget {
         self.population * self.generations
     }
 
+    /// The most episodes that can run at once (a cap on worker processes): a generation, or
+    /// the final stage's rollouts of its rows of one controller (finalists, uniform, groups).
+    pub fn most_at_once(&self, evaluation_groups: usize) -> usize {
+        self.population.max(self.final_rollouts as usize * (evaluation_groups + FINALISTS + 1))
+    }
+
     pub fn windows(&self) -> usize {
         (self.horizon_s / 600).max(1) as usize
     }

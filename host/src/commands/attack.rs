@@ -28,19 +28,10 @@ pub fn run(a: AttackArgs) -> Result<()> {
         budget.generations = g;
     }
     if let Some(h) = a.horizon {
-        if h == 0 || h % 600 != 0 || h > super::MAX_HORIZON_S {
-            bail!(
-                "--horizon {h} must be a positive multiple of the 600 s demand window, at most {}",
-                super::MAX_HORIZON_S
-            );
-        }
-        budget.horizon_s = h;
+        budget.horizon_s = super::check_horizon(h)?;
     }
     if let Some(r) = a.rollouts {
-        if r == 0 || r > super::MAX_ROLLOUTS {
-            bail!("--rollouts {r} must be in 1..={}", super::MAX_ROLLOUTS);
-        }
-        budget.final_rollouts = r;
+        budget.final_rollouts = super::check_rollouts(r)?;
     }
     budget.per_window = a.per_window;
     let optimiser = match a.optimiser {
@@ -74,16 +65,13 @@ pub fn run(a: AttackArgs) -> Result<()> {
         extra.push(estimator_mixture(&groups, dir, &format!("CB-WCE mean mixture ({})", dir.display()))?);
     }
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/attack-{}-seed{seed}", env.scenario().name)));
-    let tasks =
-        budget.population.max(budget.final_rollouts as usize * (env.scenario().evaluation_groups().count() + 4));
-    let workers = super::workers(&a.parallel, tasks)?;
+    let workers = super::workers(&a.parallel, budget.most_at_once(env.scenario().evaluation_groups().count()))?;
     let source = super::scenario_source(s, false)?;
-    let report = host::attack::run(
+    host::attack::run(
         &env,
         &AttackRequest { entries: &entries, seed, optimiser, budget, workers, source: &source, out: &out, extra },
     )?;
     print!("{}", std::fs::read_to_string(out.join("attack.md"))?);
-    let _ = report;
     eprintln!("attack written to {}", out.join("attack.md").display());
     Ok(())
 }

@@ -28,18 +28,28 @@ pub const MAX_HORIZON_S: u32 = 7 * 24 * 3600;
 pub fn budget(o: &EvalBudgetArgs) -> Result<Budget> {
     let mut b = Budget::parse(&o.budget)?;
     if let Some(r) = o.rollouts {
-        if r == 0 || r > MAX_ROLLOUTS {
-            bail!("--rollouts {r} must be in 1..={MAX_ROLLOUTS}");
-        }
-        b.eval.rollouts = r;
+        b.eval.rollouts = check_rollouts(r)?;
     }
     if let Some(h) = o.horizon {
-        if h == 0 || h % 600 != 0 || h > MAX_HORIZON_S {
-            bail!("--horizon {h} must be a positive multiple of the 600 s demand window, at most {MAX_HORIZON_S} (a week)");
-        }
-        b.eval.horizon_s = h;
+        b.eval.horizon_s = check_horizon(h)?;
     }
     Ok(b)
+}
+
+/// `--rollouts`, within its bounds.
+pub fn check_rollouts(r: u32) -> Result<u32> {
+    if r == 0 || r > MAX_ROLLOUTS {
+        bail!("--rollouts {r} must be in 1..={MAX_ROLLOUTS}");
+    }
+    Ok(r)
+}
+
+/// `--horizon`: whole demand windows, at most a week.
+pub fn check_horizon(h: u32) -> Result<u32> {
+    if h == 0 || !h.is_multiple_of(600) || h > MAX_HORIZON_S {
+        bail!("--horizon {h} must be a positive multiple of the 600 s demand window, at most {MAX_HORIZON_S} (a week)");
+    }
+    Ok(h)
 }
 
 /// `--workers` and `--worker-timeout`, for `tasks` episodes at most at once.

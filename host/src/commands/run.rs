@@ -292,8 +292,7 @@ fn attack(p: &Pipeline, env: &TrafficEnv, entries: &[Entry], extra: Vec<(String,
     let dir = p.out.join("attack");
     if !dir.join("attack.json").is_file() {
         let budget = host::attack::AttackBudget::named(&p.budget.name)?;
-        let tasks =
-            budget.population.max(budget.final_rollouts as usize * (env.scenario().evaluation_groups().count() + 7));
+        let tasks = budget.most_at_once(env.scenario().evaluation_groups().count());
         let source = super::scenario_source(&p.scenario, false)?;
         eprintln!("attack on Phase I and DR over the demand simplex ({} search episodes each)", budget.episodes());
         host::attack::run(

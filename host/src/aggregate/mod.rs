@@ -99,8 +99,9 @@ fn tags_of_experiment(dir: &Path) -> Result<BTreeMap<String, String>> {
         return Ok(BTreeMap::new());
     }
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let _: Experiment = toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
-    let table: toml::Table = toml::from_str(&text)?;
+    let table: toml::Table = toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    // Read as an experiment too, so a damaged or foreign file is an error, not odd arms.
+    let _: Experiment = table.clone().try_into().with_context(|| format!("{}", path.display()))?;
     Ok(table
         .into_iter()
         .filter(|(k, _)| !NOT_CONFIG.contains(&k.as_str()))
@@ -170,8 +171,8 @@ fn collect(dirs: &[PathBuf]) -> Result<(Vec<JobIn>, Vec<Missing>)> {
 struct ArmData {
     controller: String,
     tags: BTreeMap<String, String>,
-    /// seed → (job, controller result)
-    seeds: BTreeMap<u64, (String, usize, usize)>,
+    /// seed → (job index, controller index in its report)
+    seeds: BTreeMap<u64, (usize, usize)>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -305,7 +306,8 @@ fn scenario(jobs: &[JobIn], members: &[usize], o: &Options) -> Result<Scenario> 
                     arms.len() - 1
                 }
             };
-            if let Some((other, _, _)) = arms[k].seeds.insert(j.report.seed, (j.name.clone(), i, ci)) {
+            if let Some((other, _)) = arms[k].seeds.insert(j.report.seed, (i, ci)) {
+                let other = &jobs[other].name;
                 bail!(
                     "jobs {other} and {} both hold `{}` with the same settings and seed {}: aggregate one of them",
                     j.name,
@@ -318,7 +320,7 @@ fn scenario(jobs: &[JobIn], members: &[usize], o: &Options) -> Result<Scenario> 
     let names = arm_names(&arms);
     let groups: Vec<String> = first.groups.iter().map(|g| g.name.clone()).collect();
     let value = |a: &ArmData, f: &dyn Fn(&ControllerIn) -> f64| -> Vec<f64> {
-        a.seeds.values().map(|&(_, j, c)| f(&jobs[j].report.controllers[c])).collect()
+        a.seeds.values().map(|&(j, c)| f(&jobs[j].report.controllers[c])).collect()
     };
     let group_value = |c: &ControllerIn, g: usize, queue: bool| {
         c.groups.get(g).map(|r| if queue { r.queue } else { r.speed }).unwrap_or(f64::NAN)
@@ -331,7 +333,7 @@ fn scenario(jobs: &[JobIn], members: &[usize], o: &Options) -> Result<Scenario> 
             controller: a.controller.clone(),
             differs_by: differing(&arms, a),
             seeds: a.seeds.keys().copied().collect(),
-            jobs: a.seeds.values().map(|(j, _, _)| j.clone()).collect(),
+            jobs: a.seeds.values().map(|&(j, _)| jobs[j].name.clone()).collect(),
             average_queue: s("average_queue", value(a, &|c| c.average.queue)),
             worst_queue: s("worst_queue", value(a, &|c| c.worst.queue)),
             average_speed: s("average_speed", value(a, &|c| c.average.speed)),
@@ -360,7 +362,7 @@ fn scenario(jobs: &[JobIn], members: &[usize], o: &Options) -> Result<Scenario> 
                 shared
                     .iter()
                     .map(|s| {
-                        let (_, j, c) = &a.seeds[s];
+                        let (j, c) = &a.seeds[s];
                         f(&jobs[*j].report.controllers[*c])
                     })
                     .collect()

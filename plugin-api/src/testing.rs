@@ -125,3 +125,52 @@ pub fn varied_observation(spec: &EnvSpec, seed: u64) -> Observation {
     }
     obs
 }
+
+/// What [`time_controller`] measured: mean wall time of one decision (act + observe, all
+/// environments) and of one window's update, and their sum over a 6600 s grid episode
+/// (11 windows of 120 decisions), per environment.
+#[derive(Debug, Clone, Copy)]
+pub struct ControllerTiming {
+    pub decision_us: f64,
+    pub update_ms: f64,
+    pub episode_s: f64,
+}
+
+/// Times `c` alone (no simulator) on `spec` with `envs` environments in training mode: `windows`
+/// windows of 120 decisions on varied observations, then an update each. For the plugins'
+/// `examples/<plugin>_speed.rs`; the first window is a warm-up and is not counted.
+pub fn time_controller(
+    c: &mut dyn crate::Controller,
+    spec: &EnvSpec,
+    envs: usize,
+    windows: usize,
+) -> Result<ControllerTiming, crate::PluginError> {
+    use std::time::Instant;
+    let seeds: Vec<u64> = (1..=envs as u64).collect();
+    c.start_episodes(&seeds)?;
+    let obs: Vec<Observation> = (0..envs as u64).map(|e| varied_observation(spec, e + 1)).collect();
+    let rewards = vec![-1.0f32; spec.agents.len()];
+    let rewards: Vec<&[f32]> = (0..envs).map(|_| rewards.as_slice()).collect();
+    let (mut act, mut update) = (0.0, 0.0);
+    for w in 0..=windows {
+        let t = Instant::now();
+        for _ in 0..120 {
+            c.act_batch(&obs, crate::ActMode::Train)?;
+            c.observe_batch(&rewards, &obs, false)?;
+        }
+        let a = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        c.end_window()?;
+        let u = t.elapsed().as_secs_f64();
+        if w > 0 {
+            act += a;
+            update += u;
+        }
+    }
+    let n = windows.max(1) as f64;
+    Ok(ControllerTiming {
+        decision_us: act / (120.0 * n) * 1e6,
+        update_ms: update / n * 1e3,
+        episode_s: (act + update) / n * 11.0 / envs as f64,
+    })
+}

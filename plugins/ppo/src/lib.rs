@@ -16,12 +16,12 @@
 use plugin_api::{config, parse_config, EnvSpec, Manifest, PluginError, PluginKind, Stat, UpdateReport};
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
-use rl_common::actor_critic::{agent_time, agent_time_actions, ActorCritic, Rollout};
+use rl_common::actor_critic::{agent_time, agent_time_actions, ActorCritic, Rollout, StepInputs};
 use rl_common::agent::{ActorCriticAgent, AgentSettings, EvalPolicy, Learner, RewardMode, Shaping};
 use rl_common::checks::{check_common, check_loss_weights, CommonSettings};
 use rl_common::device::{self, DeviceChoice};
-use rl_common::nn::NetSizes;
-use rl_common::optim::{clip_grad_norm_per_agent, mean_gradients, AdamTf1};
+use rl_common::nn::{LstmState, NetSizes};
+use rl_common::optim::{clip_grad_norm_per_agent, AdamTf1};
 use rl_common::returns::{gae, n_step_returns, normalize};
 use serde::Deserialize;
 use tch::{Kind, Tensor};
@@ -208,24 +208,44 @@ impl PpoLearner {
         })
     }
 
-    /// Gradients of one rollout's loss on its chunk [a, b), and the diagnostics.
-    fn chunk_gradients(&self, model: &ActorCritic, p: &Prepared, (a, b): (usize, usize)) -> (Vec<Tensor>, [Tensor; 5]) {
+    /// Gradients of the mean of the rollouts' losses on their chunk [a, b), and the diagnostics,
+    /// in one pass: N rollouts (`--envs`) are unrolled side by side, so the loss's means over
+    /// axis 1 run over all N·(b − a) steps, which is the mean of the N rollouts' losses.
+    fn chunk_gradients(
+        &self,
+        model: &ActorCritic,
+        prepared: &[Prepared],
+        (a, b): (usize, usize),
+    ) -> (Vec<Tensor>, [Tensor; 5]) {
         let c = &self.cfg;
-        let r = p.rollout;
-        let (sp, sv) = match (a, &r.start_pi, &r.start_v) {
-            (0, Some(sp), Some(sv)) => (sp, sv),
-            _ => (&r.step_states[a].0, &r.step_states[a].1),
+        fn start(r: &Rollout, a: usize) -> (&LstmState, &LstmState) {
+            match (a, &r.start_pi, &r.start_v) {
+                (0, Some(sp), Some(sv)) => (sp, sv),
+                _ => (&r.step_states[a].0, &r.step_states[a].1),
+            }
+        }
+        let (logits, values, tape_pi, tape_v) = if let [p] = prepared {
+            // One environment: the sequence alone (the paper's protocol, unchanged).
+            let (sp, sv) = start(p.rollout, a);
+            let xs: Vec<_> = p.rollout.inputs[a..b].iter().collect();
+            model.unroll_taped(&xs, sp, sv)
+        } else {
+            let seqs: Vec<&[StepInputs]> = prepared.iter().map(|p| &p.rollout.inputs[a..b]).collect();
+            let (sp, sv): (Vec<_>, Vec<_>) = prepared.iter().map(|p| start(p.rollout, a)).unzip();
+            model.unroll_taped_batch(&seqs, &sp, &sv)
         };
-        let xs: Vec<_> = r.inputs[a..b].iter().collect();
-        let (logits, values, tape_pi, tape_v) = model.unroll_taped(&xs, sp, sv);
-        let sl = |x: &Tensor| x.narrow(1, a as i64, (b - a) as i64);
+        // The chunk of every rollout's [A, T] tensor, side by side.
+        let sl = |whole: Vec<&Tensor>| {
+            let parts: Vec<Tensor> = whole.iter().map(|t| t.narrow(1, a as i64, (b - a) as i64)).collect();
+            Tensor::cat(&parts, 1)
+        };
         let (policy, value, bonus, kl, cf) = ppo_terms(
             &logits,
             &values,
-            &sl(&p.actions),
-            &sl(&p.old_logp),
-            &sl(&p.returns),
-            &sl(&p.adv),
+            &sl(prepared.iter().map(|p| &p.actions).collect()),
+            &sl(prepared.iter().map(|p| &p.old_logp).collect()),
+            &sl(prepared.iter().map(|p| &p.returns).collect()),
+            &sl(prepared.iter().map(|p| &p.adv).collect()),
             c.clip_ratio,
             c.value_coef,
             c.entropy_coef,
@@ -261,15 +281,11 @@ impl PpoLearner {
                 order.shuffle(rng);
             }
             for &k in &order {
-                let (all, terms): (Vec<_>, Vec<_>) =
-                    prepared.iter().map(|p| self.chunk_gradients(model, p, chunks[k])).unzip();
-                let mut grads = mean_gradients(all);
+                let (mut grads, terms) = self.chunk_gradients(model, prepared, chunks[k]);
                 let norms = clip_grad_norm_per_agent(&mut grads, self.cfg.max_grad_norm);
                 self.opt.step(&model.params.tensors, &grads);
-                let mean = |i: usize| {
-                    terms.iter().map(|t: &[Tensor; 5]| t[i].double_value(&[])).sum::<f64>() / terms.len() as f64
-                };
-                last = vec![mean(0), mean(1), mean(2), mean(3), mean(4), norms.mean(Kind::Float).double_value(&[])];
+                last = terms.iter().map(|t| t.double_value(&[])).collect();
+                last.push(norms.mean(Kind::Float).double_value(&[]));
             }
         }
         let names = [

@@ -15,9 +15,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 use tch::{Kind, Tensor};
 
-use crate::actor_critic::{agent_time, agent_time_actions, ActorCritic, Rollout};
+use crate::actor_critic::{agent_time, agent_time_actions, ActorCritic, Rollout, StepInputs};
 use crate::agent::Learner;
-use crate::optim::{clip_grad_norm_per_agent, mean_gradients, RmsPropTf1};
+use crate::optim::{clip_grad_norm_per_agent, RmsPropTf1};
 use crate::returns::n_step_returns;
 
 /// The A2C hyperparameters (the authors' ia2c/ma2c configs).
@@ -88,22 +88,43 @@ pub fn a2c_terms(
 }
 
 impl A2cLearner {
-    /// The gradients of one rollout's loss, and its (policy, value, entropy bonus) terms.
+    /// The gradients of the mean of the rollouts' losses (one per environment, `--envs`), and
+    /// the (policy, value, entropy bonus) terms. N rollouts of equal length are unrolled side by
+    /// side, so the terms' means over axis 1 cover all N·T steps: the mean of the N losses.
     fn gradients(
         &self,
         model: &ActorCritic,
-        rollout: &Rollout,
-        bootstrap: &[f32],
+        rollouts: &[Rollout],
+        bootstraps: &[Vec<f32>],
     ) -> Result<(Vec<Tensor>, [Tensor; 3]), PluginError> {
-        let (Some(s_pi), Some(s_v)) = (&rollout.start_pi, &rollout.start_v) else {
-            return Err(PluginError::other("rollout without its starting LSTM state"));
-        };
+        let mut starts = Vec::with_capacity(rollouts.len());
+        for r in rollouts {
+            let (Some(s_pi), Some(s_v)) = (&r.start_pi, &r.start_v) else {
+                return Err(PluginError::other("rollout without its starting LSTM state"));
+            };
+            starts.push((s_pi, s_v));
+        }
+        if rollouts.iter().any(|r| r.len() != rollouts[0].len()) {
+            return Err(PluginError::other("the rollouts of one update differ in length"));
+        }
         let device = model.device;
-        let returns = returns_tensor(rollout, bootstrap, self.p.gamma, device);
-        let adv = &returns - agent_time(&rollout.values, device);
-        let actions = agent_time_actions(&rollout.actions, device);
-        let xs: Vec<_> = rollout.inputs.iter().collect();
-        let (logits, values, tape_pi, tape_v) = model.unroll_taped(&xs, s_pi, s_v);
+        let (mut returns, mut adv, mut actions) = (Vec::new(), Vec::new(), Vec::new());
+        for (r, b) in rollouts.iter().zip(bootstraps) {
+            let ret = returns_tensor(r, b, self.p.gamma, device);
+            adv.push(&ret - agent_time(&r.values, device));
+            returns.push(ret);
+            actions.push(agent_time_actions(&r.actions, device));
+        }
+        let (logits, values, tape_pi, tape_v) = if let [r] = rollouts {
+            // One environment: the sequence alone (the paper's protocol, unchanged).
+            let xs: Vec<_> = r.inputs.iter().collect();
+            model.unroll_taped(&xs, starts[0].0, starts[0].1)
+        } else {
+            let seqs: Vec<&[StepInputs]> = rollouts.iter().map(|r| r.inputs.as_slice()).collect();
+            let (sp, sv): (Vec<_>, Vec<_>) = starts.into_iter().unzip();
+            model.unroll_taped_batch(&seqs, &sp, &sv)
+        };
+        let (returns, adv, actions) = (Tensor::cat(&returns, 1), Tensor::cat(&adv, 1), Tensor::cat(&actions, 1));
         let (policy, value, bonus) = a2c_terms(&logits, &values, &actions, &returns, &adv, &self.p);
         let loss = (&policy + &value + &bonus).sum(Kind::Float);
         let grads = model.gradients(&loss, &tape_pi, &tape_v);
@@ -111,11 +132,10 @@ impl A2cLearner {
     }
 
     /// Clips and applies `grads`; the report from the loss terms.
-    fn step(&mut self, model: &mut ActorCritic, mut grads: Vec<Tensor>, terms: &[[Tensor; 3]]) -> UpdateReport {
+    fn step(&mut self, model: &mut ActorCritic, mut grads: Vec<Tensor>, terms: &[Tensor; 3]) -> UpdateReport {
         let norms = clip_grad_norm_per_agent(&mut grads, self.p.max_grad_norm);
         self.opt.step(&model.params.tensors, &grads);
-        let mean =
-            |i: usize| terms.iter().map(|t| t[i].mean(Kind::Float).double_value(&[])).sum::<f64>() / terms.len() as f64;
+        let mean = |i: usize| terms[i].mean(Kind::Float).double_value(&[]);
         UpdateReport {
             updated: true,
             stats: vec![
@@ -137,8 +157,8 @@ impl Learner for A2cLearner {
         bootstrap: &[f32],
         _rng: &mut ChaCha8Rng,
     ) -> Result<UpdateReport, PluginError> {
-        let (grads, terms) = self.gradients(model, rollout, bootstrap)?;
-        Ok(self.step(model, grads, &[terms]))
+        let (grads, terms) = self.gradients(model, std::slice::from_ref(rollout), &[bootstrap.to_vec()])?;
+        Ok(self.step(model, grads, &terms))
     }
 
     fn update_batch(
@@ -148,13 +168,8 @@ impl Learner for A2cLearner {
         bootstraps: &[Vec<f32>],
         _rng: &mut ChaCha8Rng,
     ) -> Result<UpdateReport, PluginError> {
-        let (mut all, mut terms) = (Vec::new(), Vec::new());
-        for (r, b) in rollouts.iter().zip(bootstraps) {
-            let (g, t) = self.gradients(model, r, b)?;
-            all.push(g);
-            terms.push(t);
-        }
-        Ok(self.step(model, mean_gradients(all), &terms))
+        let (grads, terms) = self.gradients(model, rollouts, bootstraps)?;
+        Ok(self.step(model, grads, &terms))
     }
 
     fn state(&self) -> Vec<(String, Tensor)> {

@@ -195,6 +195,55 @@ impl ActorCritic {
         (logits + &self.mask, values.squeeze_dim(2), tape_pi, tape_v)
     }
 
+    /// [`ActorCritic::unroll_taped`] for N sequences of equal length side by side (the N
+    /// environments' rollouts of one window): logits `[A, N·T, K]` and values `[A, N·T]`,
+    /// sequence by sequence, from each sequence's own starting states. A loss that averages over
+    /// axis 1 is then the mean of the N sequences' losses, in one pass.
+    pub fn unroll_taped_batch(
+        &self,
+        seqs: &[&[StepInputs]],
+        s_pi: &[&LstmState],
+        s_v: &[&LstmState],
+    ) -> (Tensor, Tensor, Tape, Tape) {
+        let flat: Vec<&StepInputs> = seqs.iter().flat_map(|s| s.iter()).collect();
+        let (wave, fp, wait) = self.tensors(&flat);
+        let x = NetInput { wave: &wave, fp: fp.as_ref(), wait: wait.as_ref() };
+        let n = seqs.len() as i64;
+        let (logits, _, tape_pi) = self.pi.unroll_batch(&x, &stack_states(s_pi), n);
+        let (values, _, tape_v) = self.v.unroll_batch(&x, &stack_states(s_v), n);
+        (logits + &self.mask, values.squeeze_dim(2), tape_pi, tape_v)
+    }
+
+    /// One decision for N environments in one forward pass (`--envs`): `runtimes[e]` is
+    /// environment e's recurrent state, advanced here; `xs[e]` its inputs.
+    pub fn act_batch(&self, xs: &[StepInputs], runtimes: &mut [&mut Runtime]) -> Vec<ActOutput> {
+        let n = xs.len() as i64;
+        let (probs, values, s_pi, s_v) = tch::no_grad(|| {
+            let refs: Vec<&StepInputs> = xs.iter().collect();
+            let (wave, fp, wait) = self.tensors(&refs);
+            let x = NetInput { wave: &wave, fp: fp.as_ref(), wait: wait.as_ref() };
+            let pi: Vec<&LstmState> = runtimes.iter().map(|r| &r.state_pi).collect();
+            let v: Vec<&LstmState> = runtimes.iter().map(|r| &r.state_v).collect();
+            let (logits, s_pi, _) = self.pi.unroll_batch(&x, &stack_states(&pi), n);
+            let (values, s_v, _) = self.v.unroll_batch(&x, &stack_states(&v), n);
+            ((logits + &self.mask).softmax(2, Kind::Float), values.squeeze_dim(2), s_pi, s_v)
+        });
+        let column = |s: &LstmState, e: i64| LstmState { c: s.c.select(1, e).copy(), h: s.h.select(1, e).copy() };
+        runtimes
+            .iter_mut()
+            .enumerate()
+            .map(|(e, rt)| {
+                let e = e as i64;
+                rt.state_pi = column(&s_pi, e);
+                rt.state_v = column(&s_v, e);
+                let probs = self.rows(&probs.select(1, e));
+                rt.policies = probs.clone();
+                let values = Vec::<f32>::try_from(values.select(1, e).to_device(Device::Cpu)).unwrap_or_default();
+                ActOutput { probs, values }
+            })
+            .collect()
+    }
+
     /// Gradients of `loss` for every parameter, in `params` order.
     pub fn gradients(&self, loss: &Tensor, tape_pi: &Tape, tape_v: &Tape) -> Vec<Tensor> {
         gradients(&self.params, loss, &[("pi.lstm.wh", tape_pi), ("v.lstm.wh", tape_v)])
@@ -229,6 +278,13 @@ impl ActorCritic {
     }
 }
 
+/// N states `[A, n]` as one `[A, N, n]`.
+fn stack_states(states: &[&LstmState]) -> LstmState {
+    let c: Vec<&Tensor> = states.iter().map(|s| &s.c).collect();
+    let h: Vec<&Tensor> = states.iter().map(|s| &s.h).collect();
+    LstmState { c: Tensor::stack(&c, 1), h: Tensor::stack(&h, 1) }
+}
+
 /// `[A, T]` tensor from `[T][A]` rows.
 pub fn agent_time(rows: &[Vec<f32>], device: Device) -> Tensor {
     let t = rows.len() as i64;
@@ -243,4 +299,131 @@ pub fn agent_time_actions(rows: &[Vec<u32>], device: Device) -> Tensor {
     let a = rows.first().map_or(0, Vec::len) as i64;
     let flat: Vec<i64> = rows.iter().flatten().map(|&x| i64::from(x)).collect();
     Tensor::from_slice(&flat).reshape([t, a]).transpose(0, 1).contiguous().to_device(device)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plugin_api::testing::{grid_spec, varied_observation};
+
+    fn model(use_fp: bool) -> ActorCritic {
+        let sizes = NetSizes { fc_wave: 8, fc_fp: if use_fp { 4 } else { 0 }, fc_wait: 4, lstm: 6 };
+        ActorCritic::new(&grid_spec(2, 3), sizes, 1.0, use_fp, 7, Device::Cpu).unwrap()
+    }
+
+    /// A state with every entry drawn from `seed`, so the sequences start apart.
+    fn state(m: &ActorCritic, seed: i64) -> LstmState {
+        tch::manual_seed(seed);
+        let shape = [m.layout.n_agents as i64, m.pi.lstm.n];
+        LstmState {
+            c: Tensor::randn(shape, (Kind::Float, Device::Cpu)),
+            h: Tensor::randn(shape, (Kind::Float, Device::Cpu)) * 0.5,
+        }
+    }
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
+        (a - b).abs().max().double_value(&[])
+    }
+
+    #[test]
+    fn batched_rollouts_give_each_sequence_its_outputs_and_the_mean_gradient() {
+        for use_fp in [false, true] {
+            let m = model(use_fp);
+            let seqs: Vec<Vec<StepInputs>> = (0..3u64)
+                .map(|e| (0..4).map(|t| m.inputs(&varied_observation(&grid_spec(2, 3), 10 * e + t))).collect())
+                .collect();
+            let starts: Vec<(LstmState, LstmState)> =
+                (0..3).map(|e| (state(&m, 2 * e), state(&m, 2 * e + 1))).collect();
+            // Per sequence: mean over its steps of Σ_agents (log π(a=0) + V²).
+            let loss = |logits: &Tensor, values: &Tensor| {
+                let lp = logits.log_softmax(2, Kind::Float).select(2, 0);
+                (lp + values.square()).mean_dim(1, false, Kind::Float).sum(Kind::Float)
+            };
+            let mut each_grads = Vec::new();
+            let mut each_logits = Vec::new();
+            for (seq, (sp, sv)) in seqs.iter().zip(&starts) {
+                let xs: Vec<&StepInputs> = seq.iter().collect();
+                let (logits, values, tp, tv) = m.unroll_taped(&xs, sp, sv);
+                each_grads.push(m.gradients(&loss(&logits, &values), &tp, &tv));
+                each_logits.push(logits.detach());
+            }
+            let refs: Vec<&[StepInputs]> = seqs.iter().map(Vec::as_slice).collect();
+            let sp: Vec<&LstmState> = starts.iter().map(|s| &s.0).collect();
+            let sv: Vec<&LstmState> = starts.iter().map(|s| &s.1).collect();
+            let (logits, values, tp, tv) = m.unroll_taped_batch(&refs, &sp, &sv);
+            assert_eq!(logits.size()[1], 12, "3 sequences × 4 steps");
+            for (e, l) in each_logits.iter().enumerate() {
+                assert!(max_diff(&logits.narrow(1, 4 * e as i64, 4), l) < 1e-5, "sequence {e}'s logits (fp {use_fp})");
+            }
+            let batched = m.gradients(&loss(&logits, &values), &tp, &tv);
+            for (i, name) in m.params.names.iter().enumerate() {
+                let mean = tch::no_grad(|| {
+                    each_grads.iter().map(|g| g[i].shallow_clone()).reduce(|a, b| a + b).unwrap() / 3.0
+                });
+                let scale = mean.abs().max().double_value(&[]).max(1e-3);
+                let d = max_diff(&batched[i], &mean) / scale;
+                assert!(d < 1e-4, "{name} (fp {use_fp}): relative difference {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn one_batched_decision_equals_each_environment_acting_alone() {
+        let mut m = model(true);
+        let obs: Vec<_> = (0..3u64).map(|e| varied_observation(&grid_spec(2, 3), e)).collect();
+        let mut alone: Vec<Runtime> = (0..3)
+            .map(|e| Runtime {
+                state_pi: state(&m, e),
+                state_v: state(&m, 9 + e),
+                policies: m.layout.uniform_policies(),
+            })
+            .collect();
+        let mut together: Vec<Runtime> = (0..3)
+            .map(|e| Runtime {
+                state_pi: state(&m, e),
+                state_v: state(&m, 9 + e),
+                policies: m.layout.uniform_policies(),
+            })
+            .collect();
+        for step in 0..2 {
+            let mut expected = Vec::new();
+            let mut xs = Vec::new();
+            for (rt, o) in alone.iter_mut().zip(&obs) {
+                m.swap_runtime(rt);
+                let x = m.inputs(o);
+                expected.push(m.act(&x));
+                xs.push(x);
+                m.swap_runtime(rt);
+            }
+            let xs_together: Vec<StepInputs> = together
+                .iter_mut()
+                .zip(&obs)
+                .map(|(rt, o)| {
+                    m.swap_runtime(rt);
+                    let x = m.inputs(o);
+                    m.swap_runtime(rt);
+                    x
+                })
+                .collect();
+            for (a, b) in xs_together.iter().zip(&xs) {
+                assert_eq!(a.fp.len(), b.fp.len());
+                for (p, q) in a.fp.iter().zip(&b.fp) {
+                    assert!((p - q).abs() < 1e-6, "fingerprints follow each environment's policies: {p} vs {q}");
+                }
+            }
+            let mut refs: Vec<&mut Runtime> = together.iter_mut().collect();
+            let got = m.act_batch(&xs_together, &mut refs);
+            for e in 0..3 {
+                for (p, q) in got[e].probs.iter().flatten().zip(expected[e].probs.iter().flatten()) {
+                    assert!((p - q).abs() < 1e-6, "step {step} env {e}: {p} vs {q}");
+                }
+                for (p, q) in got[e].values.iter().zip(&expected[e].values) {
+                    assert!((p - q).abs() < 1e-5, "step {step} env {e}: value {p} vs {q}");
+                }
+                assert!(max_diff(&together[e].state_pi.h, &alone[e].state_pi.h) < 1e-6);
+                assert!(max_diff(&together[e].state_v.c, &alone[e].state_v.c) < 1e-6);
+                assert_eq!(together[e].policies.len(), alone[e].policies.len());
+            }
+        }
+    }
 }

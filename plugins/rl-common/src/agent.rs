@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 use tch::Tensor;
 
-use crate::actor_critic::{ActorCritic, Rollout, Runtime, StepInputs};
+use crate::actor_critic::{ActOutput, ActorCritic, Rollout, Runtime, StepInputs};
 use crate::checkpoint;
 use crate::returns::scale_reward;
 use crate::sampling;
@@ -160,6 +160,24 @@ impl<L: Learner> ActorCriticAgent<L> {
 
 impl<L: Learner> ActorCriticAgent<L> {
     fn act_env(&mut self, i: usize, obs: &Observation, mode: ActMode) -> Result<Vec<u32>, PluginError> {
+        let x = self.before_act(i, obs, mode)?;
+        let slot = &mut self.envs[i];
+        self.model.swap_runtime(&mut slot.runtime);
+        let out = self.model.act(&x);
+        self.model.swap_runtime(&mut slot.runtime);
+        Ok(self.after_act(i, x, out, mode))
+    }
+
+    /// Every environment's decision in one forward pass (`--envs` > 1).
+    fn act_all(&mut self, obs: &[Observation], mode: ActMode) -> Result<Vec<Vec<u32>>, PluginError> {
+        let xs = (0..obs.len()).map(|i| self.before_act(i, &obs[i], mode)).collect::<Result<Vec<_>, _>>()?;
+        let mut runtimes: Vec<&mut Runtime> = self.envs.iter_mut().map(|s| &mut s.runtime).collect();
+        let outs = self.model.act_batch(&xs, &mut runtimes);
+        Ok(xs.into_iter().zip(outs).enumerate().map(|(i, (x, out))| self.after_act(i, x, out, mode)).collect())
+    }
+
+    /// Checks the observation, builds environment i's inputs and records where its rollout starts.
+    fn before_act(&mut self, i: usize, obs: &Observation, mode: ActMode) -> Result<StepInputs, PluginError> {
         if obs.n_agents() != self.model.layout.n_agents {
             return Err(PluginError::incompatible(format!(
                 "observation has {} agents, the controller was built for {}",
@@ -178,8 +196,13 @@ impl<L: Learner> ActorCriticAgent<L> {
         if self.recording && self.settings.record_states {
             slot.rollout.step_states.push((self.model.state_pi.detached(), self.model.state_v.detached()));
         }
-        let out = self.model.act(&x);
         self.model.swap_runtime(&mut slot.runtime);
+        Ok(x)
+    }
+
+    /// Samples environment i's actions from what acting produced, and records the transition.
+    fn after_act(&mut self, i: usize, x: StepInputs, out: ActOutput, mode: ActMode) -> Vec<u32> {
+        let slot = &mut self.envs[i];
         let greedy = mode == ActMode::Eval && self.settings.eval_policy == EvalPolicy::Greedy;
         let actions: Vec<u32> = out
             .probs
@@ -193,7 +216,7 @@ impl<L: Learner> ActorCriticAgent<L> {
             slot.rollout.values.push(out.values);
             slot.rollout.logp.push(logp);
         }
-        Ok(actions)
+        actions
     }
 
     fn observe_env(&mut self, i: usize, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
@@ -256,7 +279,10 @@ impl<L: Learner> Controller for ActorCriticAgent<L> {
                 self.envs.len()
             )));
         }
-        (0..obs.len()).map(|i| self.act_env(i, &obs[i], mode)).collect()
+        match obs {
+            [o] => Ok(vec![self.act_env(0, o, mode)?]),
+            _ => self.act_all(obs, mode),
+        }
     }
 
     fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {

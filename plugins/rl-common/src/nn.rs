@@ -222,6 +222,33 @@ impl AgentLstm {
         }
         (Tensor::stack(&hs, 1), s, tape)
     }
+
+    /// [`AgentLstm::unroll_taped`] over `n_seq` sequences of equal length side by side (one per
+    /// environment, `--envs`): `xs` is `[A, N·T, in]`, sequence by sequence; `s0` holds
+    /// `[A, N, n]` states. Returns every h (`[A, N·T, n]`, the same order), the final states
+    /// (`[A, N, n]`) and the tape, each of whose steps covers all N sequences. One product per
+    /// step serves every environment, so the weights are read once, not N times.
+    pub fn unroll_batch(&self, xs: &Tensor, s0: &LstmState, n_seq: i64) -> (Tensor, LstmState, Tape) {
+        let (a, rows) = (xs.size()[0], xs.size()[1]);
+        let steps = rows / n_seq.max(1);
+        let xw = (xs.matmul(&self.wx) + self.b.unsqueeze(1)).reshape([a, n_seq, steps, 4 * self.n]).unbind(2);
+        let wh = self.wh.detach();
+        let mut s = LstmState { c: s0.c.shallow_clone(), h: s0.h.shallow_clone() };
+        let mut hs = Vec::with_capacity(xw.len());
+        let mut tape = Tape { z: Vec::with_capacity(xw.len()), h_prev: Vec::with_capacity(xw.len()) };
+        for x in &xw {
+            let z = x + s.h.bmm(&wh);
+            tape.h_prev.push(s.h.detach());
+            let g = z.chunk(4, 2);
+            let (i, f, o, u) = (g[0].sigmoid(), g[1].sigmoid(), g[2].sigmoid(), g[3].tanh());
+            let c = f * &s.c + i * u;
+            let h = o * c.tanh();
+            tape.z.push(z);
+            s = LstmState { c, h };
+            hs.push(s.h.shallow_clone());
+        }
+        (Tensor::stack(&hs, 2).reshape([a, rows, self.n]), s, tape)
+    }
 }
 
 /// What [`AgentLstm::unroll_taped`] keeps per step: the pre-activations (whose gradients autograd
@@ -233,11 +260,13 @@ pub struct Tape {
 }
 
 impl Tape {
-    /// dL/dWh = Σ_t h_{t−1}ᵀ dz_t as one `[A, n, T] × [A, T, 4n]` product.
+    /// dL/dWh = Σ_t h_{t−1}ᵀ dz_t as one `[A, n, T] × [A, T, 4n]` product (`T·N` rows for the
+    /// N sequences of [`AgentLstm::unroll_batch`]).
     pub fn recurrent_grad(&self, dz: &[Tensor]) -> Tensor {
-        let h = Tensor::stack(&self.h_prev, 1); // [A, T, n]
-        let d = Tensor::stack(dz, 1); // [A, T, 4n]
-        h.transpose(1, 2).bmm(&d)
+        let h = Tensor::stack(&self.h_prev, 1); // [A, T, n] or [A, T, N, n]
+        let d = Tensor::stack(dz, 1);
+        let (a, n, four_n) = (h.size()[0], h.size()[h.dim() - 1], d.size()[d.dim() - 1]);
+        h.reshape([a, -1, n]).transpose(1, 2).bmm(&d.reshape([a, -1, four_n]))
     }
 }
 
@@ -340,6 +369,13 @@ impl LstmNet {
     pub fn unroll_taped(&self, x: &NetInput, s0: &LstmState) -> (Tensor, Tape) {
         let (hs, _, tape) = self.lstm.unroll_taped(&self.features(x), s0);
         (self.head.forward(&hs), tape)
+    }
+
+    /// Outputs `[A, N·T, out_max]` of N sequences side by side, their final states `[A, N, n]`
+    /// and the tape ([`AgentLstm::unroll_batch`]).
+    pub fn unroll_batch(&self, x: &NetInput, s0: &LstmState, n_seq: i64) -> (Tensor, LstmState, Tape) {
+        let (hs, s, tape) = self.lstm.unroll_batch(&self.features(x), s0, n_seq);
+        (self.head.forward(&hs), s, tape)
     }
 }
 

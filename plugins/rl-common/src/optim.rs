@@ -4,29 +4,6 @@
 //! Every parameter tensor has the agent axis first, so "per agent" means "per slice along dim 0".
 use tch::{Kind, Tensor};
 
-/// The element-wise mean of several gradient lists (one per rollout, in `params` order): the
-/// gradient of the mean of their losses. Undefined entries (parameters a loss does not touch)
-/// stay undefined only when undefined in every list.
-pub fn mean_gradients(mut all: Vec<Vec<Tensor>>) -> Vec<Tensor> {
-    if all.len() == 1 {
-        return all.remove(0);
-    }
-    let n = all.len().max(1) as f64;
-    let mut iter = all.into_iter();
-    let Some(mut acc) = iter.next() else { return Vec::new() };
-    tch::no_grad(|| {
-        for grads in iter {
-            for (a, g) in acc.iter_mut().zip(grads) {
-                if !g.defined() {
-                    continue;
-                }
-                *a = if a.defined() { &*a + g } else { g };
-            }
-        }
-        acc.into_iter().map(|a| if a.defined() { a / n } else { a }).collect()
-    })
-}
-
 /// Scales each agent's gradients so their joint L2 norm is at most `max_norm`
 /// (TF `clip_by_global_norm`, taken over one agent's variables). Returns the norms `[A]` before clipping.
 pub fn clip_grad_norm_per_agent(grads: &mut [Tensor], max_norm: f64) -> Tensor {

@@ -224,7 +224,7 @@ impl PpoLearner {
                 _ => (&r.step_states[a].0, &r.step_states[a].1),
             }
         }
-        let (logits, values, tape_pi, tape_v) = if let [p] = prepared {
+        let (logits, values, tape) = if let [p] = prepared {
             // One environment: the sequence alone (the paper's protocol, unchanged).
             let (sp, sv) = start(p.rollout, a);
             let xs: Vec<_> = p.rollout.inputs[a..b].iter().collect();
@@ -251,7 +251,7 @@ impl PpoLearner {
             c.entropy_coef,
         );
         let loss = (&policy + &value + &bonus).sum(Kind::Float);
-        let grads = model.gradients(&loss, &tape_pi, &tape_v);
+        let grads = model.gradients(&loss, &tape);
         (grads, [policy.mean(Kind::Float), value.mean(Kind::Float), bonus.mean(Kind::Float), kl, cf])
     }
 

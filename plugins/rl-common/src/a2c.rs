@@ -115,7 +115,7 @@ impl A2cLearner {
             returns.push(ret);
             actions.push(agent_time_actions(&r.actions, device));
         }
-        let (logits, values, tape_pi, tape_v) = if let [r] = rollouts {
+        let (logits, values, tape) = if let [r] = rollouts {
             // One environment: the sequence alone (the paper's protocol, unchanged).
             let xs: Vec<_> = r.inputs.iter().collect();
             model.unroll_taped(&xs, starts[0].0, starts[0].1)
@@ -127,7 +127,7 @@ impl A2cLearner {
         let (returns, adv, actions) = (Tensor::cat(&returns, 1), Tensor::cat(&adv, 1), Tensor::cat(&actions, 1));
         let (policy, value, bonus) = a2c_terms(&logits, &values, &actions, &returns, &adv, &self.p);
         let loss = (&policy + &value + &bonus).sum(Kind::Float);
-        let grads = model.gradients(&loss, &tape_pi, &tape_v);
+        let grads = model.gradients(&loss, &tape);
         Ok((grads, [policy.detach(), value.detach(), bonus.detach()]))
     }
 

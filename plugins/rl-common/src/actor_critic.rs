@@ -5,7 +5,9 @@ use plugin_api::{EnvSpec, Observation, PluginError};
 use tch::{Device, Kind, Tensor};
 
 use crate::inputs::InputLayout;
-use crate::nn::{action_mask, batch1, gradients, init_rng, LstmNet, LstmState, NetInput, NetSizes, Params, Tape};
+use crate::nn::{
+    action_mask, batch1, gradients, init_rng, AgentLstm, LstmNet, LstmState, NetInput, NetSizes, Params, Tape,
+};
 
 /// One decision's network inputs, as flat row-major buffers `[A × width]`.
 #[derive(Debug, Clone, Default)]
@@ -185,33 +187,42 @@ impl ActorCritic {
         (logits + &self.mask, values.squeeze_dim(2), s_pi, s_v)
     }
 
-    /// [`ActorCritic::unroll`] for learning: logits, values and the two LSTM tapes, whose
-    /// recurrent-weight gradients [`ActorCritic::gradients`] forms in one product each.
-    pub fn unroll_taped(&self, xs: &[&StepInputs], s_pi: &LstmState, s_v: &LstmState) -> (Tensor, Tensor, Tape, Tape) {
-        let (wave, fp, wait) = self.tensors(xs);
-        let x = NetInput { wave: &wave, fp: fp.as_ref(), wait: wait.as_ref() };
-        let (logits, tape_pi) = self.pi.unroll_taped(&x, s_pi);
-        let (values, tape_v) = self.v.unroll_taped(&x, s_v);
-        (logits + &self.mask, values.squeeze_dim(2), tape_pi, tape_v)
+    /// [`ActorCritic::unroll`] for learning: logits, values and the LSTMs' tape, from which
+    /// [`ActorCritic::gradients`] forms the recurrent weights' gradients in one product. The
+    /// policy's and the value's LSTMs run as one ([`AgentLstm::stacked`]): half the per-step
+    /// operations of two, forward and backward.
+    pub fn unroll_taped(&self, xs: &[&StepInputs], s_pi: &LstmState, s_v: &LstmState) -> (Tensor, Tensor, Tape) {
+        self.unroll_taped_batch(&[xs], &[s_pi], &[s_v])
     }
 
     /// [`ActorCritic::unroll_taped`] for N sequences of equal length side by side (the N
     /// environments' rollouts of one window): logits `[A, N·T, K]` and values `[A, N·T]`,
     /// sequence by sequence, from each sequence's own starting states. A loss that averages over
     /// axis 1 is then the mean of the N sequences' losses, in one pass.
-    pub fn unroll_taped_batch(
+    pub fn unroll_taped_batch<S: AsRef<[X]>, X: std::borrow::Borrow<StepInputs>>(
         &self,
-        seqs: &[&[StepInputs]],
+        seqs: &[S],
         s_pi: &[&LstmState],
         s_v: &[&LstmState],
-    ) -> (Tensor, Tensor, Tape, Tape) {
-        let flat: Vec<&StepInputs> = seqs.iter().flat_map(|s| s.iter()).collect();
+    ) -> (Tensor, Tensor, Tape) {
+        let flat: Vec<&StepInputs> = seqs.iter().flat_map(|s| s.as_ref().iter().map(|x| x.borrow())).collect();
         let (wave, fp, wait) = self.tensors(&flat);
         let x = NetInput { wave: &wave, fp: fp.as_ref(), wait: wait.as_ref() };
-        let n = seqs.len() as i64;
-        let (logits, _, tape_pi) = self.pi.unroll_batch(&x, &stack_states(s_pi), n);
-        let (values, _, tape_v) = self.v.unroll_batch(&x, &stack_states(s_v), n);
-        (logits + &self.mask, values.squeeze_dim(2), tape_pi, tape_v)
+        let a = self.layout.n_agents as i64;
+        // Policy agents first, then value agents, along the agent axis.
+        let features = Tensor::cat(&[self.pi.features(&x), self.v.features(&x)], 0);
+        let (pi, v) = (stack_states(s_pi), stack_states(s_v));
+        let s0 = LstmState { c: Tensor::cat(&[&pi.c, &v.c], 0), h: Tensor::cat(&[&pi.h, &v.h], 0) };
+        let s0 = if seqs.len() == 1 { LstmState { c: s0.c.squeeze_dim(1), h: s0.h.squeeze_dim(1) } } else { s0 };
+        let lstm = AgentLstm::stacked(&self.pi.lstm, &self.v.lstm);
+        let (hs, _, tape) = if seqs.len() == 1 {
+            lstm.unroll_taped(&features, &s0)
+        } else {
+            lstm.unroll_batch(&features, &s0, seqs.len() as i64)
+        };
+        let logits = self.pi.head(&hs.narrow(0, 0, a)) + &self.mask;
+        let values = self.v.head(&hs.narrow(0, a, a)).squeeze_dim(2);
+        (logits, values, tape)
     }
 
     /// One decision for N environments in one forward pass (`--envs`): `runtimes[e]` is
@@ -245,8 +256,8 @@ impl ActorCritic {
     }
 
     /// Gradients of `loss` for every parameter, in `params` order.
-    pub fn gradients(&self, loss: &Tensor, tape_pi: &Tape, tape_v: &Tape) -> Vec<Tensor> {
-        gradients(&self.params, loss, &[("pi.lstm.wh", tape_pi), ("v.lstm.wh", tape_v)])
+    pub fn gradients(&self, loss: &Tensor, tape: &Tape) -> Vec<Tensor> {
+        gradients(&self.params, loss, &[(tape, &["pi.lstm.wh", "v.lstm.wh"])])
     }
 
     /// One decision: advances both LSTM states, records the policies (fingerprints).
@@ -343,25 +354,53 @@ mod tests {
             let mut each_logits = Vec::new();
             for (seq, (sp, sv)) in seqs.iter().zip(&starts) {
                 let xs: Vec<&StepInputs> = seq.iter().collect();
-                let (logits, values, tp, tv) = m.unroll_taped(&xs, sp, sv);
-                each_grads.push(m.gradients(&loss(&logits, &values), &tp, &tv));
+                let (logits, values, tape) = m.unroll_taped(&xs, sp, sv);
+                each_grads.push(m.gradients(&loss(&logits, &values), &tape));
                 each_logits.push(logits.detach());
             }
             let refs: Vec<&[StepInputs]> = seqs.iter().map(Vec::as_slice).collect();
             let sp: Vec<&LstmState> = starts.iter().map(|s| &s.0).collect();
             let sv: Vec<&LstmState> = starts.iter().map(|s| &s.1).collect();
-            let (logits, values, tp, tv) = m.unroll_taped_batch(&refs, &sp, &sv);
+            let (logits, values, tape) = m.unroll_taped_batch(&refs, &sp, &sv);
             assert_eq!(logits.size()[1], 12, "3 sequences × 4 steps");
             for (e, l) in each_logits.iter().enumerate() {
                 assert!(max_diff(&logits.narrow(1, 4 * e as i64, 4), l) < 1e-5, "sequence {e}'s logits (fp {use_fp})");
             }
-            let batched = m.gradients(&loss(&logits, &values), &tp, &tv);
+            let batched = m.gradients(&loss(&logits, &values), &tape);
             for (i, name) in m.params.names.iter().enumerate() {
                 let mean = tch::no_grad(|| {
                     each_grads.iter().map(|g| g[i].shallow_clone()).reduce(|a, b| a + b).unwrap() / 3.0
                 });
                 let scale = mean.abs().max().double_value(&[]).max(1e-3);
                 let d = max_diff(&batched[i], &mean) / scale;
+                assert!(d < 1e-4, "{name} (fp {use_fp}): relative difference {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn fused_taped_gradients_equal_plain_autograd_through_both_networks() {
+        // The policy's and value's LSTMs stacked into one, with the recurrent gradients from the
+        // tape, against autograd through two separate, untaped unrolls.
+        for use_fp in [false, true] {
+            let mut m = model(use_fp);
+            let seq: Vec<StepInputs> = (0..5).map(|t| m.inputs(&varied_observation(&grid_spec(2, 3), t))).collect();
+            let xs: Vec<&StepInputs> = seq.iter().collect();
+            let (sp, sv) = (state(&m, 1), state(&m, 2));
+            let loss = |logits: &Tensor, values: &Tensor| {
+                (logits.log_softmax(2, Kind::Float).select(2, 1) * 0.7 + values.square()).sum(Kind::Float)
+            };
+            let (logits, values, _, _) = m.unroll(&xs, &sp, &sv);
+            loss(&logits, &values).backward();
+            let plain: Vec<Tensor> = m.params.tensors.iter().map(|t| t.grad().copy()).collect();
+            m.params.zero_grad();
+            let (logits2, values2, tape) = m.unroll_taped(&xs, &sp, &sv);
+            assert!(max_diff(&logits.detach(), &logits2.detach()) < 1e-5);
+            let taped = m.gradients(&loss(&logits2, &values2), &tape);
+            for ((name, a), b) in m.params.names.iter().zip(&plain).zip(&taped) {
+                assert_eq!(a.size(), b.size(), "{name}");
+                let scale = a.abs().max().double_value(&[]).max(1e-3);
+                let d = max_diff(a, b) / scale;
                 assert!(d < 1e-4, "{name} (fp {use_fp}): relative difference {d}");
             }
         }

@@ -174,6 +174,18 @@ impl AgentLstm {
         AgentLstm { wx, wh, b, n: n as i64 }
     }
 
+    /// Two LSTMs of equal sizes as one over `A₁ + A₂` agents (their weights concatenated along
+    /// the agent axis, gradients flowing back to each): the policy's and the value's LSTM then
+    /// take one product per step instead of two.
+    pub fn stacked(first: &AgentLstm, second: &AgentLstm) -> AgentLstm {
+        AgentLstm {
+            wx: Tensor::cat(&[&first.wx, &second.wx], 0),
+            wh: Tensor::cat(&[&first.wh, &second.wh], 0),
+            b: Tensor::cat(&[&first.b, &second.b], 0),
+            n: first.n,
+        }
+    }
+
     /// One step from the input projection `xw = x Wx` (`[A, 4n]`).
     fn cell(&self, xw: &Tensor, s: &LstmState) -> LstmState {
         let z = xw + s.h.unsqueeze(1).bmm(&self.wh).squeeze_dim(1) + &self.b;
@@ -348,7 +360,8 @@ impl LstmNet {
         LstmNet { fc_wave, fc_fp, fc_wait, lstm, head }
     }
 
-    fn features(&self, x: &NetInput) -> Tensor {
+    /// The inputs of the LSTM, `[A, B, n_in]`: the ReLU layers' outputs side by side.
+    pub fn features(&self, x: &NetInput) -> Tensor {
         let mut parts = vec![self.fc_wave.forward(x.wave).relu()];
         if let (Some(fc), Some(fp)) = (&self.fc_fp, x.fp) {
             parts.push(fc.forward(fp).relu());
@@ -365,10 +378,9 @@ impl LstmNet {
         (self.head.forward(&hs), s)
     }
 
-    /// [`LstmNet::unroll`] for learning, with the LSTM's tape (see [`AgentLstm::unroll_taped`]).
-    pub fn unroll_taped(&self, x: &NetInput, s0: &LstmState) -> (Tensor, Tape) {
-        let (hs, _, tape) = self.lstm.unroll_taped(&self.features(x), s0);
-        (self.head.forward(&hs), tape)
+    /// The linear head on LSTM outputs `[A, B, n]`.
+    pub fn head(&self, hs: &Tensor) -> Tensor {
+        self.head.forward(hs)
     }
 
     /// Outputs `[A, N·T, out_max]` of N sequences side by side, their final states `[A, N, n]`
@@ -415,11 +427,15 @@ pub fn batch1(data: &[f32], agents: usize, width: usize, device: Device) -> Tens
     Tensor::from_slice(data).reshape([agents as i64, 1, width as i64]).to_device(device)
 }
 
-/// Gradients of `loss` for every tensor of `params`, in order. Each `(name, tape)` says that the
-/// parameter `name` is an LSTM recurrent weight applied through `tape`; its gradient is formed
-/// from the tape, every other one comes from autograd. Parameters the loss does not reach get 0.
-pub fn gradients(params: &Params, loss: &Tensor, tapes: &[(&str, &Tape)]) -> Vec<Tensor> {
-    let taped = |name: &str| tapes.iter().position(|(n, _)| *n == name);
+/// Gradients of `loss` for every tensor of `params`, in order. Each `(tape, names)` says that
+/// the parameters `names` are LSTM recurrent weights applied through `tape`, stacked in that
+/// order along its agent axis (one name for one LSTM, two for [`AgentLstm::stacked`]); their
+/// gradients are formed from the tape, every other one comes from autograd. Parameters the loss
+/// does not reach get 0.
+pub fn gradients(params: &Params, loss: &Tensor, tapes: &[(&Tape, &[&str])]) -> Vec<Tensor> {
+    let taped = |name: &str| {
+        tapes.iter().enumerate().find_map(|(k, (_, names))| names.iter().position(|n| *n == name).map(|j| (k, j)))
+    };
     let mut inputs: Vec<Tensor> = Vec::new();
     let mut slot: Vec<Option<usize>> = Vec::new();
     for (name, t) in params.names.iter().zip(&params.tensors) {
@@ -430,17 +446,23 @@ pub fn gradients(params: &Params, loss: &Tensor, tapes: &[(&str, &Tape)]) -> Vec
             inputs.push(t.shallow_clone());
         }
     }
-    let z_start = inputs.len();
-    for (_, tape) in tapes {
+    let mut offsets = Vec::new();
+    for (tape, _) in tapes {
+        offsets.push(inputs.len());
         inputs.extend(tape.z.iter().map(|z| z.shallow_clone()));
     }
     let grads = Tensor::run_backward(&[loss], &inputs, false, false);
-    let mut offsets = Vec::new();
-    let mut at = z_start;
-    for (_, tape) in tapes {
-        offsets.push(at);
-        at += tape.z.len();
-    }
+    // Per tape, the recurrent gradient of its stacked weights, split back by name.
+    let recurrent: Vec<Vec<Tensor>> = tapes
+        .iter()
+        .zip(&offsets)
+        .map(|((tape, names), &at)| {
+            let dz: Vec<Tensor> = (0..tape.z.len())
+                .map(|j| if grads[at + j].defined() { grads[at + j].shallow_clone() } else { tape.z[j].zeros_like() })
+                .collect();
+            tape.recurrent_grad(&dz).chunk(names.len() as i64, 0)
+        })
+        .collect();
     params
         .names
         .iter()
@@ -450,19 +472,8 @@ pub fn gradients(params: &Params, loss: &Tensor, tapes: &[(&str, &Tape)]) -> Vec
             Some(i) if grads[i].defined() => grads[i].shallow_clone(),
             Some(_) => t.zeros_like(),
             None => {
-                let k = taped(name).unwrap_or(0);
-                let (_, tape) = tapes[k];
-                let dz: Vec<Tensor> = (0..tape.z.len())
-                    .map(|j| {
-                        let g = &grads[offsets[k] + j];
-                        if g.defined() {
-                            g.shallow_clone()
-                        } else {
-                            tape.z[j].zeros_like()
-                        }
-                    })
-                    .collect();
-                tape.recurrent_grad(&dz)
+                let (k, j) = taped(name).unwrap_or((0, 0));
+                recurrent[k][j].shallow_clone()
             }
         })
         .collect()
@@ -488,7 +499,7 @@ mod tests {
         p.zero_grad();
         let (hs, _, tape) = lstm.unroll_taped(&xs, &s0);
         let loss = (&hs - &target).square().sum(Kind::Float);
-        let taped = gradients(&p, &loss, &[("l.wh", &tape)]);
+        let taped = gradients(&p, &loss, &[(&tape, &["l.wh"])]);
         for ((name, a), b) in p.names.iter().zip(&plain).zip(&taped) {
             let diff = (a - b).abs().max().double_value(&[]);
             assert!(diff < 1e-5, "{name}: max difference {diff}");

@@ -436,6 +436,10 @@ struct AttackArgs {
     /// `cem`: the cross-entropy method; `random`: uniform random mixtures, the same episodes.
     #[arg(long, value_enum, default_value = "cem")]
     optimiser: OptimiserArg,
+    /// What the search maximises: `queue` (the report's metric) or `waiting` (vehicle-hours
+    /// halted or waiting to enter: the CB-WCE's reward).
+    #[arg(long, value_enum, default_value = "queue")]
+    objective: ObjectiveArg,
     /// Override the candidates per generation.
     #[arg(long)]
     population: Option<usize>,
@@ -468,6 +472,12 @@ struct AttackArgs {
 enum OptimiserArg {
     Cem,
     Random,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ObjectiveArg {
+    Queue,
+    Waiting,
 }
 
 #[derive(Args)]

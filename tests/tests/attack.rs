@@ -17,6 +17,7 @@ fn an_attack_finds_worst_mixtures_and_sets_them_beside_every_group() {
     assert!(stdout.contains("## Worst cases"), "{stdout}");
     let r = json(&out.join("attack.json"));
     assert_eq!(r["schema"], "drmarl.attack.v1");
+    assert_eq!(r["objective"], "queue");
     let trials = r["controllers"][0]["trials"].as_array().unwrap();
     assert_eq!(trials.len(), 8, "smoke: 2 generations x 4 candidates");
     let k = r["groups"].as_array().unwrap().len();
@@ -75,13 +76,25 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
         "1",
         "--optimiser",
         "random",
+        "--objective",
+        "waiting",
         "--out",
         out.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
     let r = json(&out.join("attack.json"));
     assert_eq!(r["optimiser"], "random");
+    assert_eq!(r["objective"], "waiting");
     assert_eq!(r["controllers"][0]["trials"].as_array().unwrap().len(), 2);
+    // Ranked by the estimator's reward: the worst group and the worst found are those of the
+    // most waiting, whatever their queues.
+    let rows = r["final_rows"].as_array().unwrap();
+    let wait = |i: usize| rows[i]["cost"][0]["waiting_vh"].as_f64().unwrap();
+    let most = |kind: &str| {
+        (0..rows.len()).filter(|&i| rows[i]["kind"] == kind).map(wait).fold(f64::NEG_INFINITY, f64::max)
+    };
+    assert_eq!(wait(r["controllers"][0]["worst_group"].as_u64().unwrap() as usize), most("group"));
+    assert_eq!(wait(r["controllers"][0]["worst_found"].as_u64().unwrap() as usize), most("found"));
     let refused = |args: &[&str], want: &str| {
         let bad = dir.path().join("bad");
         let mut all = vec!["attack", "--budget", "smoke", "--out", bad.to_str().unwrap()];
@@ -94,6 +107,7 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
     refused(&["--plugin", "fixed-time", "--generations", "0"], "--generations 0 must be in 1..=");
     refused(&["--plugin", "fixed-time", "--population", "1"], "--population 1 must be in 2..=");
     refused(&["--plugin", "fixed-time", "--optimiser", "cma"], "invalid value 'cma'");
+    refused(&["--plugin", "fixed-time", "--objective", "speed"], "invalid value 'speed'");
     refused(&["--plugin", "fixed-time", "--horizon", "900"], "multiple of the 600 s");
     refused(&["--plugin", "fixed-time", "--estimator-from", p1.to_str().unwrap()], "has no CB-WCE");
     let net = random_signalised_net(dir.path(), "r.net.xml");

@@ -1,6 +1,7 @@
 //! `host attack`: adversarial evaluation over the whole simplex of demand mixtures. For each
 //! frozen controller, a black-box search (the cross-entropy method, or random search with the
-//! same episodes) looks for the mixture of the training groups that makes its queue longest.
+//! same episodes) looks for the mixture of the training groups that makes its queue longest (or,
+//! with `--objective waiting`, its waiting time: the CB-WCE's reward).
 //! Every candidate of one generation runs on the same seeds (common random numbers), so the
 //! search compares mixtures, not demand draws; generations use fresh seeds so it cannot fit
 //! one draw. Then the final stage runs, on held-out seeds shared by every controller: each
@@ -100,6 +101,41 @@ impl Cost {
     }
 }
 
+/// What the search maximises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Objective {
+    /// The mean queue (the report's metric).
+    Queue,
+    /// Vehicle-hours halted or waiting to enter: the CB-WCE's reward, so the search and the
+    /// estimator can be compared on what the estimator maximises.
+    Waiting,
+}
+
+impl Objective {
+    pub fn of(self, c: &Cost) -> f64 {
+        match self {
+            Objective::Queue => c.queue,
+            Objective::Waiting => c.waiting_vh,
+        }
+    }
+
+    /// The quantity and its unit, for tables and axes.
+    pub fn label(self) -> &'static str {
+        match self {
+            Objective::Queue => "queue (vehicles)",
+            Objective::Waiting => "waiting (vehicle-hours)",
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Objective::Queue => "queue",
+            Objective::Waiting => "waiting",
+        }
+    }
+}
+
 /// One evaluated candidate of the search.
 #[derive(Debug, Clone, Serialize)]
 pub struct Trial {
@@ -138,6 +174,7 @@ pub struct AttackReport {
     pub network: String,
     pub seed: u64,
     pub optimiser: Optimiser,
+    pub objective: Objective,
     pub budget: AttackBudget,
     /// The training groups, the simplex's vertices.
     pub groups: Vec<String>,
@@ -158,6 +195,7 @@ pub struct AttackRequest<'a> {
     pub entries: &'a [Entry],
     pub seed: u64,
     pub optimiser: Optimiser,
+    pub objective: Objective,
     pub budget: AttackBudget,
     pub workers: WorkerOptions,
     pub source: &'a ScenarioSource,
@@ -246,16 +284,17 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
                 })
                 .collect::<Result<Vec<_>>>()?;
             let c = costs(r, &sources, &tasks)?;
-            let queues: Vec<f64> = c.iter().map(|x| x.queue).collect();
-            search.tell(&queues);
-            let gen_best = queues.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let scores: Vec<f64> = c.iter().map(|x| r.objective.of(x)).collect();
+            search.tell(&scores);
+            let gen_best = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             best = best.max(gen_best);
             eprintln!(
-                "attack on `{}`: generation {}/{}: queue mean {:.1}, max {:.1} (best so far {best:.1})",
+                "attack on `{}`: generation {}/{}: {} mean {:.1}, max {:.1} (best so far {best:.1})",
                 entry.label,
                 g + 1,
                 b.generations,
-                queues.iter().sum::<f64>() / queues.len() as f64,
+                r.objective.name(),
+                scores.iter().sum::<f64>() / scores.len() as f64,
                 gen_best
             );
             for (i, (m, cost)) in cands.into_iter().zip(c).enumerate() {
@@ -270,7 +309,8 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
     let mut finalists: Vec<Vec<usize>> = Vec::new();
     for (label, trials) in &attacks {
         let mut order: Vec<usize> = (0..trials.len()).collect();
-        order.sort_by(|a, b| trials[*b].cost.queue.total_cmp(&trials[*a].cost.queue).then(a.cmp(b)));
+        let score = |t: usize| r.objective.of(&trials[t].cost);
+        order.sort_by(|a, b| score(*b).total_cmp(&score(*a)).then(a.cmp(b)));
         let mut mine = Vec::new();
         for (n, &t) in order.iter().take(FINALISTS).enumerate() {
             let m = trials[t].mixture.clone();
@@ -349,7 +389,9 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
         .map(|(ci, (label, trials))| {
             let argmax = |range: &mut dyn Iterator<Item = usize>| {
                 range
-                    .max_by(|a, b| final_rows[*a].cost[ci].queue.total_cmp(&final_rows[*b].cost[ci].queue))
+                    .max_by(|a, b| {
+                        r.objective.of(&final_rows[*a].cost[ci]).total_cmp(&r.objective.of(&final_rows[*b].cost[ci]))
+                    })
                     .unwrap_or(0)
             };
             ControllerAttack {
@@ -365,6 +407,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
         network: env.scenario().name.clone(),
         seed: r.seed,
         optimiser: r.optimiser,
+        objective: r.objective,
         budget: r.budget.clone(),
         groups,
         controllers,

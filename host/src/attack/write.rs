@@ -85,10 +85,11 @@ fn markdown(r: &AttackReport) -> String {
     }
     let _ = writeln!(
         m,
-        "Optimiser {:?}: {} generations × {} candidates of {} s per controller ({} search episodes), one mixture {}; \
+        "Optimiser {:?}, maximising {}: {} generations × {} candidates of {} s per controller ({} search episodes), one mixture {}; \
          every candidate of a generation on the same seeds. Final stage: {} rollout(s) of each demand below on held-out \
          seeds shared by every controller. Master seed {}.\n",
         r.optimiser,
+        r.objective.label(),
         b.generations,
         b.population,
         b.horizon_s,
@@ -100,33 +101,35 @@ fn markdown(r: &AttackReport) -> String {
     let labels: Vec<&str> = r.controllers.iter().map(|c| c.label.as_str()).collect();
     let estimators: Vec<&FinalRow> = r.final_rows.iter().filter(|x| x.kind == "estimator").collect();
     let uniform = r.final_rows.iter().find(|x| x.kind == "uniform");
-    let _ = writeln!(m, "## Worst cases\n");
-    let est_head: String = estimators.iter().map(|e| format!(" {}: queue |", e.name)).collect();
+    let (o, what) = (r.objective, r.objective.name());
+    let _ = writeln!(m, "## Worst cases\n\nRanked by {}.\n", o.label());
+    let est_head: String = estimators.iter().map(|e| format!(" {}: {what} |", e.name)).collect();
     let _ = writeln!(
         m,
-        "| controller | worst mixture found: queue | its largest weights | uniform mixture: queue |{est_head} worst single group: queue | found / group |"
+        "| controller | worst mixture found: {what} | its largest weights | uniform mixture: {what} |{est_head} worst single group: {what} | found / group |"
     );
     let _ = writeln!(m, "|---|---|---|---|{}---|---|", "---|".repeat(estimators.len()));
     for (ci, c) in r.controllers.iter().enumerate() {
         let (f, g) = (&r.final_rows[c.worst_found], &r.final_rows[c.worst_group]);
-        let est: String = estimators.iter().map(|e| format!(" {:.2} |", e.cost[ci].queue)).collect();
+        let est: String = estimators.iter().map(|e| format!(" {:.2} |", o.of(&e.cost[ci]))).collect();
         let _ = writeln!(
             m,
             "| {} | {:.2} | {} | {:.2} |{est} {:.2} ({}) | {:.2} |",
             c.label,
-            f.cost[ci].queue,
+            o.of(&f.cost[ci]),
             top_weights(r, f),
-            uniform.map_or(f64::NAN, |u| u.cost[ci].queue),
-            g.cost[ci].queue,
+            uniform.map_or(f64::NAN, |u| o.of(&u.cost[ci])),
+            o.of(&g.cost[ci]),
             g.name,
-            f.cost[ci].queue / g.cost[ci].queue.max(1e-9)
+            o.of(&f.cost[ci]) / o.of(&g.cost[ci]).max(1e-9)
         );
     }
-    let _ = writeln!(m, "\n## Final stage: queue (vehicles), speed (m/s)\n");
+    let _ = writeln!(m, "\n## Final stage: queue (vehicles) / speed (m/s) / waiting (vehicle-hours)\n");
     let _ = writeln!(m, "| demand | {} |", labels.join(" | "));
     let _ = writeln!(m, "|---|{}", "---|".repeat(labels.len()));
     for row in &r.final_rows {
-        let cells: Vec<String> = row.cost.iter().map(|c| format!("{:.2} / {:.2}", c.queue, c.speed)).collect();
+        let cells: Vec<String> =
+            row.cost.iter().map(|c| format!("{:.2} / {:.2} / {:.1}", c.queue, c.speed, c.waiting_vh)).collect();
         let _ = writeln!(m, "| {} | {} |", row.name, cells.join(" | "));
     }
     for f in &r.figures {
@@ -154,7 +157,7 @@ fn figures(r: &AttackReport, dir: &Path) -> Result<Vec<crate::report::Figure>> {
         figure(
             dir,
             "attack_search",
-            "the search: queue per episode and best so far".into(),
+            format!("the search: {} per episode and best so far", r.objective.name()),
             (900 + LEGEND_W, 420),
             |a| search_curve(a, r),
             |a| search_curve(a, r),
@@ -195,7 +198,8 @@ fn search_curve<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &AttackRep
     let width = root.dim_in_pixel().0;
     let (plot, side) = root.split_horizontally(width.saturating_sub(LEGEND_W));
     let episodes = r.controllers.iter().map(|c| c.trials.len()).max().unwrap_or(1).max(2);
-    let hi = r.controllers.iter().flat_map(|c| c.trials.iter().map(|t| t.cost.queue)).fold(0.0, f64::max) * 1.1 + 1e-3;
+    let o = r.objective;
+    let hi = r.controllers.iter().flat_map(|c| c.trials.iter().map(|t| o.of(&t.cost))).fold(0.0, f64::max) * 1.1 + 1e-3;
     let mut chart = ChartBuilder::on(&plot)
         .caption(format!("search ({:?}, {})", r.optimiser, r.network), ("sans-serif", 20))
         .margin(12)
@@ -206,7 +210,7 @@ fn search_curve<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &AttackRep
     chart
         .configure_mesh()
         .x_desc("search episode")
-        .y_desc("queue (vehicles)")
+        .y_desc(o.label())
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(err)?;
@@ -218,7 +222,7 @@ fn search_curve<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &AttackRep
                 c.trials
                     .iter()
                     .enumerate()
-                    .map(|(i, t)| Circle::new(((i + 1) as f64, t.cost.queue), 3, colour.mix(0.5).filled())),
+                    .map(|(i, t)| Circle::new(((i + 1) as f64, o.of(&t.cost)), 3, colour.mix(0.5).filled())),
             )
             .map_err(err)?;
         let mut best = f64::NEG_INFINITY;
@@ -227,7 +231,7 @@ fn search_curve<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &AttackRep
             .iter()
             .enumerate()
             .map(|(i, t)| {
-                best = best.max(t.cost.queue);
+                best = best.max(o.of(&t.cost));
                 ((i + 1) as f64, best)
             })
             .collect();

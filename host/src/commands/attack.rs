@@ -3,12 +3,12 @@
 use anyhow::{bail, Context, Result};
 use std::path::PathBuf;
 
-use host::attack::{AttackBudget, AttackRequest, Optimiser};
+use host::attack::{AttackBudget, AttackRequest, Objective, Optimiser};
 use host::env::TrafficEnv;
 use host::phases::prepare::{DEFAULT_NETWORK, DEFAULT_SEED};
 use host::plugin::LoadedPlugin;
 
-use crate::{AttackArgs, OptimiserArg};
+use crate::{AttackArgs, ObjectiveArg, OptimiserArg};
 
 /// The most candidates or generations an attack may ask for.
 const MAX_SEARCH: usize = 10_000;
@@ -34,6 +34,10 @@ pub fn run(a: AttackArgs) -> Result<()> {
         budget.final_rollouts = super::check_rollouts(r)?;
     }
     budget.per_window = a.per_window;
+    let objective = match a.objective {
+        ObjectiveArg::Queue => Objective::Queue,
+        ObjectiveArg::Waiting => Objective::Waiting,
+    };
     let optimiser = match a.optimiser {
         OptimiserArg::Cem => Optimiser::Cem,
         OptimiserArg::Random => Optimiser::Random,
@@ -69,7 +73,7 @@ pub fn run(a: AttackArgs) -> Result<()> {
     let source = super::scenario_source(s, false)?;
     host::attack::run(
         &env,
-        &AttackRequest { entries: &entries, seed, optimiser, budget, workers, source: &source, out: &out, extra },
+        &AttackRequest { entries: &entries, seed, optimiser, objective, budget, workers, source: &source, out: &out, extra },
     )?;
     print!("{}", std::fs::read_to_string(out.join("attack.md"))?);
     eprintln!("attack written to {}", out.join("attack.md").display());

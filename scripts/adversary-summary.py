@@ -1,0 +1,74 @@
+#!/usr/bin/env python3
+"""Tables of scripts/adversary.sh's run folder, in Markdown (docs/results.md, "The CB-WCE as an
+adversary"): the search (every adversary's episodes against the frozen Phase I controller) and
+the final stage on held-out seeds (the worst mixture each adversary found, the estimators' mean
+mixtures, the uniform mixture and the 12 groups).
+
+    scripts/adversary-summary.py [RUN_DIR]
+"""
+import csv
+import json
+import os
+import sys
+
+run = sys.argv[1] if len(sys.argv) > 1 else os.path.expanduser("~/.cache/drmarl/runs/adversary-ppo-grid")
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def top_weights(weights, names, k=3):
+    pairs = sorted(zip(weights, names), reverse=True)[:k]
+    return ", ".join(f"{n} {w:.2f}" for w, n in pairs)
+
+
+SEARCHES = [("cem", "attack-cem"), ("random", "attack-random"), ("cem by waiting", "attack-cem-waiting"),
+            ("random by waiting", "attack-random-waiting")]
+done = [d for _, d in SEARCHES if os.path.exists(os.path.join(run, d, "attack.json"))]
+if not done:
+    sys.exit(f"no finished attack under {run} (attack-*/attack.json)")
+attack = json.load(open(os.path.join(run, done[0], "attack.json")))
+groups = [g["name"] if isinstance(g, dict) else g for g in attack["groups"]]
+training = groups[:11]
+
+print("| adversary | episodes | mean queue of its episodes | last quarter | worst episode | mean waiting veh·h per episode | most waiting in an episode |")
+print("|---|---:|---:|---:|---:|---:|---:|")
+variants = sorted(d[len("phase2-"):] for d in os.listdir(run) if d.startswith("phase2-") and os.path.isdir(os.path.join(run, d)))
+for v in variants:
+    curve = rows(os.path.join(run, f"phase2-{v}", "curve.csv"))
+    if not curve:
+        continue
+    q = [float(r["mean_queue"]) for r in curve]
+    wait = [float(r["estimator_reward"]) * 11 / 3600 for r in curve]
+    last = q[-max(1, len(q) // 4):]
+    print(f"| CB-WCE `{v}` | {len(q)} | {sum(q)/len(q):.1f} | {sum(last)/len(last):.1f} | {max(q):.1f} | {sum(wait)/len(wait):.1f} | {max(wait):.1f} |")
+for label, d in SEARCHES:
+    path = os.path.join(run, d, "search.csv")
+    if not os.path.exists(path):
+        continue
+    s = rows(path)
+    q = [float(r["queue"]) for r in s]
+    wait = [float(r["waiting_vh"]) for r in s]
+    last = q[-max(1, len(q) // 4):]
+    print(f"| {label} search | {len(q)} | {sum(q)/len(q):.1f} | {sum(last)/len(last):.1f} | {max(q):.1f} | {sum(wait)/len(wait):.1f} | {max(wait):.1f} |")
+
+print()
+print("Final stage, held-out seeds (the same for every row):")
+print()
+print("| demand | queue | speed | waiting veh·h | largest weights |")
+print("|---|---:|---:|---:|---|")
+seen = set()
+for label, d in SEARCHES:
+    path = os.path.join(run, d, "final.csv")
+    if not os.path.exists(path):
+        continue
+    for r in rows(path):
+        name = r["demand"] if r["kind"] != "found" else f"{label}: {r['demand']}"
+        if r["kind"] != "found" and name in seen:
+            continue
+        seen.add(name)
+        w = [float(x) for x in r["weights"].split()] if r["weights"].strip() else []
+        largest = top_weights(w, training) if r["kind"] in ("found", "estimator") and len(w) == len(training) else ""
+        print(f"| {name} | {float(r['queue']):.1f} | {float(r['speed']):.2f} | {float(r['waiting_vh']):.1f} | {largest} |")

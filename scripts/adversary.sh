@@ -1,0 +1,73 @@
+#!/usr/bin/env bash
+# The CB-WCE measured as an adversary (issue 13, docs/attack.md "The CB-WCE as an adversary"):
+# one frozen Phase I controller; Phase II runs with several estimator settings, each a search of
+# PHASE2_EPISODES episodes against it; CEM and random search with the same episodes and horizon,
+# maximising the queue and (separately) the waiting time, the estimator's reward;
+# then one final stage on held-out seeds with every search's worst candidates, every
+# estimator's mean mixture, the uniform mixture and the 12 groups.
+#
+#   scripts/adversary.sh [RUN_DIR]        (default ~/.cache/drmarl/runs/adversary-ppo-grid)
+#
+# Resumable: rerun the same command after an interruption; finished steps are kept.
+# Environment: HOST (the host binary, default target/release/host), PLUGIN (ppo), SEED (42),
+# BUDGET (quick), VARIANTS (the Phase II settings to run, names of the files written below; empty:
+# no estimator, the searches only), OBJECTIVES (what the searches maximise: queue waiting).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+run=${1:-$HOME/.cache/drmarl/runs/adversary-ppo-grid}
+host=${HOST:-target/release/host}
+plugin=${PLUGIN:-ppo}
+seed=${SEED:-42}
+budget=${BUDGET:-quick}
+variants=${VARIANTS-paper adam8 adam8-kl10 adam8-kl40}
+objectives=${OBJECTIVES:-queue waiting}
+mkdir -p "$run/configs"
+cd "$run"
+log() { printf '%s  %s\n' "$(date -u +%H:%M:%S)" "$*" | tee -a steps.log; }
+
+# train DIR ARGS...: a phase, resumed when its folder exists.
+train() {
+    local dir=$1; shift
+    if [ -e "$dir/phase.json" ]; then
+        log "resume $dir"
+        "$host" train --resume "$dir" >>"$dir.log" 2>&1
+    else
+        log "start $dir"
+        "$host" train "$@" --seed "$seed" --out "$dir" >>"$dir.log" 2>&1
+    fi
+}
+
+# Estimator settings: the paper's, and a faster optimiser with and without the pull to uniform.
+printf 'optimizer = "adam"\nlr = 1e-3\n' > configs/cnn-adam.toml
+: > configs/paper.toml
+printf 'updates_per_episode = 8\n' > configs/adam8.toml
+printf 'updates_per_episode = 8\nkl_to_uniform = 10.0\n' > configs/adam8-kl10.toml
+printf 'updates_per_episode = 8\nkl_to_uniform = 40.0\n' > configs/adam8-kl40.toml
+printf 'updates_per_episode = 8\nkl_to_uniform = 100.0\n' > configs/adam8-kl100.toml
+
+train phase1 --plugin "$plugin" --budget "$budget"
+estimators=()
+for v in $variants; do
+    backbone=cnn
+    [ "$v" = paper ] || backbone="cnn@$run/configs/cnn-adam.toml"
+    train "phase2-$v" --phase estimator --controller-from phase1 --estimator "$backbone" \
+        --estimator-config "configs/$v.toml" --budget "$budget"
+    estimators+=(--estimator-from "phase2-$v")
+done
+
+# The black-box searches with Phase II's episodes and horizon (40 × 6600 s at quick: 5 × 8).
+episodes=$(python3 -c "import json;print(json.load(open('phase2-paper/phase.json'))['episodes'])" 2>/dev/null || echo 40)
+# By queue (the report's metric) and by waiting (the estimator's own reward).
+for objective in $objectives; do
+    for opt in cem random; do
+        name="attack-$opt"
+        [ "$objective" = queue ] || name="attack-$opt-$objective"
+        if [ ! -e "$name/attack.json" ]; then
+            log "attack $opt by $objective"
+            "$host" attack --plugin "$plugin" --checkpoint phase1 --optimiser "$opt" --objective "$objective" \
+                --population 8 --generations $((episodes / 8)) --horizon 6600 --rollouts 2 \
+                ${estimators[@]+"${estimators[@]}"} --seed "$seed" --out "$name" >"$name.log" 2>&1
+        fi
+    done
+done
+log "done: $run/attack-*/attack.md, phase2-*/curve.csv; tables: scripts/adversary-summary.py $run"

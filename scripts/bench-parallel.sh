@@ -5,15 +5,22 @@
 #   2. the host against bare sumo per group (host bench), with and without SUMO's tripinfo device;
 #   3. Phase I training: episodes per hour for --envs 1, 2, 4 for each learner (4 episodes each);
 #   4. worker memory over 108 evaluation episodes (12 groups x 9 rollouts x 600 s).
-# Usage: scripts/bench-parallel.sh [OUT_DIR]   (default ~/.cache/drmarl/bench-parallel)
+#   5. the learners' own compute (no SUMO): the plugins' speed examples for --envs 1, 2, 4.
+# Usage: scripts/bench-parallel.sh [OUT_DIR] [SECTION ...]   (default ~/.cache/drmarl/bench-parallel;
+#        sections eval, bench, train, memory, compute; default all; LEARNERS="ppo ia2c" limits train,
+#        COMPUTE_REPS=1 shortens compute)
 # Prints tab-separated results; everything it ran stays in OUT_DIR.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 H="${DRMARL_HOST:-$PWD/target/release/host}"
 OUT="${1:-$HOME/.cache/drmarl/bench-parallel}"
+shift || true
+SECTIONS="${*:-eval bench train memory compute}"
+want() { [[ " $SECTIONS " == *" $1 "* ]]; }
 mkdir -p "$OUT"
 secs() { local t0 t1; t0=$(date +%s.%N); "$@" >/dev/null 2>>"$OUT/stderr.log"; t1=$(date +%s.%N); echo "$t1 - $t0" | bc; }
 
+if want eval; then
 echo "## evaluation throughput (12 groups x 1 x 3600 s, fixed-time)"
 for rep in 1 2 3; do
   for w in 1 2; do
@@ -26,6 +33,9 @@ for rep in 1 2 3; do
   done
 done
 
+fi
+
+if want bench; then
 echo "## host vs bare sumo per group (3600 s, fixed-time)"
 for g in $(seq 1 12); do
   for trip in with without; do
@@ -35,8 +45,11 @@ for g in $(seq 1 12); do
   done
 done
 
+fi
+
+if want train; then
 echo "## Phase I: 4 episodes of 6600 s per learner and --envs"
-for p in ppo ia2c ma2c iql-lr; do
+for p in ${LEARNERS:-ppo ia2c ma2c iql-lr}; do
   for n in 1 2 4; do
     rm -rf "$OUT/train-$p-$n"
     s=$(secs "$H" train --plugin $p --episodes 4 --envs $n --checkpoint-every 100 --out "$OUT/train-$p-$n")
@@ -46,6 +59,9 @@ for p in ppo ia2c ma2c iql-lr; do
   done
 done
 
+fi
+
+if want memory; then
 echo "## worker memory over 108 episodes (max-pressure, 2 workers)"
 rm -rf "$OUT/mem"
 "$H" eval --plugin max-pressure --rollouts 9 --horizon 600 --workers 2 --out "$OUT/mem" >/dev/null 2>>"$OUT/stderr.log"
@@ -56,3 +72,16 @@ g=[r['data'] for r in rows if r['kind']=='group']
 print('memory\tleader_mb\t' + ' '.join('%.0f' % x['rss_mb'] for x in g))
 print('memory\tworker_mb\t' + ' '.join('%.0f' % x['worker_rss_mb'] for x in g))
 "
+fi
+
+if want compute; then
+echo "## learner compute alone (grid spec, no SUMO), ${COMPUTE_REPS:-3} repetitions alternating"
+cargo build --release --quiet -p ppo -p ia2c -p ma2c --examples
+for rep in $(seq 1 "${COMPUTE_REPS:-3}"); do
+  for p in ppo ia2c ma2c; do
+    for n in 1 2 4; do
+      echo -e "compute\trep=$rep\t$(target/release/examples/${p}_speed $n)"
+    done
+  done
+done
+fi

@@ -410,20 +410,18 @@ mod tests {
     fn one_batched_decision_equals_each_environment_acting_alone() {
         let mut m = model(true);
         let obs: Vec<_> = (0..3u64).map(|e| varied_observation(&grid_spec(2, 3), e)).collect();
-        let mut alone: Vec<Runtime> = (0..3)
-            .map(|e| Runtime {
-                state_pi: state(&m, e),
-                state_v: state(&m, 9 + e),
-                policies: m.layout.uniform_policies(),
-            })
-            .collect();
-        let mut together: Vec<Runtime> = (0..3)
-            .map(|e| Runtime {
-                state_pi: state(&m, e),
-                state_v: state(&m, 9 + e),
-                policies: m.layout.uniform_policies(),
-            })
-            .collect();
+        // The same recurrent states twice: one set acts environment by environment, one batched.
+        let runtimes = |m: &ActorCritic| -> Vec<Runtime> {
+            (0..3)
+                .map(|e| Runtime {
+                    state_pi: state(m, e),
+                    state_v: state(m, 9 + e),
+                    policies: m.layout.uniform_policies(),
+                })
+                .collect()
+        };
+        let mut alone = runtimes(&m);
+        let mut together = runtimes(&m);
         for step in 0..2 {
             let mut expected = Vec::new();
             let mut xs = Vec::new();

@@ -189,11 +189,7 @@ impl AgentLstm {
     /// One step from the input projection `xw = x Wx` (`[A, 4n]`).
     fn cell(&self, xw: &Tensor, s: &LstmState) -> LstmState {
         let z = xw + s.h.unsqueeze(1).bmm(&self.wh).squeeze_dim(1) + &self.b;
-        let g = z.chunk(4, 1);
-        let (i, f, o, u) = (g[0].sigmoid(), g[1].sigmoid(), g[2].sigmoid(), g[3].tanh());
-        let c = f * &s.c + i * u;
-        let h = o * c.tanh();
-        LstmState { c, h }
+        gates(&z, &s.c, 1)
     }
 
     /// Runs the cell over `xs` (`[A, T, in]`) from `s0`; returns all h (`[A, T, n]`) and the
@@ -224,12 +220,8 @@ impl AgentLstm {
         for x in &xw {
             let z = x + s.h.unsqueeze(1).bmm(&wh).squeeze_dim(1);
             tape.h_prev.push(s.h.detach());
-            let g = z.chunk(4, 1);
-            let (i, f, o, u) = (g[0].sigmoid(), g[1].sigmoid(), g[2].sigmoid(), g[3].tanh());
-            let c = f * &s.c + i * u;
-            let h = o * c.tanh();
+            s = gates(&z, &s.c, 1);
             tape.z.push(z);
-            s = LstmState { c, h };
             hs.push(s.h.shallow_clone());
         }
         (Tensor::stack(&hs, 1), s, tape)
@@ -251,12 +243,8 @@ impl AgentLstm {
         for x in &xw {
             let z = x + s.h.bmm(&wh);
             tape.h_prev.push(s.h.detach());
-            let g = z.chunk(4, 2);
-            let (i, f, o, u) = (g[0].sigmoid(), g[1].sigmoid(), g[2].sigmoid(), g[3].tanh());
-            let c = f * &s.c + i * u;
-            let h = o * c.tanh();
+            s = gates(&z, &s.c, 2);
             tape.z.push(z);
-            s = LstmState { c, h };
             hs.push(s.h.shallow_clone());
         }
         (Tensor::stack(&hs, 2).reshape([a, rows, self.n]), s, tape)
@@ -477,6 +465,16 @@ pub fn gradients(params: &Params, loss: &Tensor, tapes: &[(&Tape, &[&str])]) -> 
             }
         })
         .collect()
+}
+
+/// The LSTM's gates from the pre-activations `z` (input, forget, output, candidate, in chunks of
+/// `n` along `dim`) and the previous cell state: the next cell and hidden state.
+fn gates(z: &Tensor, c_prev: &Tensor, dim: i64) -> LstmState {
+    let g = z.chunk(4, dim);
+    let (i, f, o, u) = (g[0].sigmoid(), g[1].sigmoid(), g[2].sigmoid(), g[3].tanh());
+    let c = f * c_prev + i * u;
+    let h = o * c.tanh();
+    LstmState { c, h }
 }
 
 #[cfg(test)]

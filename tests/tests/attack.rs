@@ -90,9 +90,8 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
     // most waiting, whatever their queues.
     let rows = r["final_rows"].as_array().unwrap();
     let wait = |i: usize| rows[i]["cost"][0]["waiting_vh"].as_f64().unwrap();
-    let most = |kind: &str| {
-        (0..rows.len()).filter(|&i| rows[i]["kind"] == kind).map(wait).fold(f64::NEG_INFINITY, f64::max)
-    };
+    let most =
+        |kind: &str| (0..rows.len()).filter(|&i| rows[i]["kind"] == kind).map(wait).fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(wait(r["controllers"][0]["worst_group"].as_u64().unwrap() as usize), most("group"));
     assert_eq!(wait(r["controllers"][0]["worst_found"].as_u64().unwrap() as usize), most("found"));
     let refused = |args: &[&str], want: &str| {

@@ -73,7 +73,17 @@ pub fn run(a: AttackArgs) -> Result<()> {
     let source = super::scenario_source(s, false)?;
     host::attack::run(
         &env,
-        &AttackRequest { entries: &entries, seed, optimiser, objective, budget, workers, source: &source, out: &out, extra },
+        &AttackRequest {
+            entries: &entries,
+            seed,
+            optimiser,
+            objective,
+            budget,
+            workers,
+            source: &source,
+            out: &out,
+            extra,
+        },
     )?;
     print!("{}", std::fs::read_to_string(out.join("attack.md"))?);
     eprintln!("attack written to {}", out.join("attack.md").display());

@@ -30,8 +30,10 @@ done = [d for _, d in SEARCHES if os.path.exists(os.path.join(run, d, "attack.js
 if not done:
     sys.exit(f"no finished attack under {run} (attack-*/attack.json)")
 attack = json.load(open(os.path.join(run, done[0], "attack.json")))
-groups = [g["name"] if isinstance(g, dict) else g for g in attack["groups"]]
-training = groups[:11]
+training = attack["groups"]  # the simplex's vertices, in the order of every weight vector
+# scripts/adversary.sh runs 6600 s grid episodes: 11 windows of 600 s, and curve.csv's
+# estimator_reward is the mean per window in vehicle-seconds.
+WINDOWS_PER_EPISODE = 11
 
 print("| adversary | episodes | mean queue of its episodes | last quarter | worst episode | mean waiting veh·h per episode | most waiting in an episode |")
 print("|---|---:|---:|---:|---:|---:|---:|")
@@ -41,7 +43,7 @@ for v in variants:
     if not curve:
         continue
     q = [float(r["mean_queue"]) for r in curve]
-    wait = [float(r["estimator_reward"]) * 11 / 3600 for r in curve]
+    wait = [float(r["estimator_reward"]) * WINDOWS_PER_EPISODE / 3600 for r in curve]
     last = q[-max(1, len(q) // 4):]
     print(f"| CB-WCE `{v}` | {len(q)} | {sum(q)/len(q):.1f} | {sum(last)/len(last):.1f} | {max(q):.1f} | {sum(wait)/len(wait):.1f} | {max(wait):.1f} |")
 for label, d in SEARCHES:

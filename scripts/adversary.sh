@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The CB-WCE measured as an adversary (issue 13, docs/attack.md "The CB-WCE as an adversary"):
 # one frozen Phase I controller; Phase II runs with several estimator settings, each a search of
-# PHASE2_EPISODES episodes against it; CEM and random search with the same episodes and horizon,
+# Phase II's episodes (40 at quick) against it; CEM and random search with the same episodes and horizon,
 # maximising the queue and (separately) the waiting time, the estimator's reward;
 # then one final stage on held-out seeds with every search's worst candidates, every
 # estimator's mean mixture, the uniform mixture and the 12 groups.
@@ -56,7 +56,8 @@ for v in $variants; do
 done
 
 # The black-box searches with Phase II's episodes and horizon (40 × 6600 s at quick: 5 × 8).
-episodes=$(python3 -c "import json;print(json.load(open('phase2-paper/phase.json'))['episodes'])" 2>/dev/null || echo 40)
+first=(${variants})
+episodes=$(python3 -c "import json;print(json.load(open('phase2-${first[0]:-}/phase.json'))['episodes'])" 2>/dev/null || echo 40)
 # By queue (the report's metric) and by waiting (the estimator's own reward).
 for objective in $objectives; do
     for opt in cem random; do

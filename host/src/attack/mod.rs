@@ -387,12 +387,9 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
         .into_iter()
         .enumerate()
         .map(|(ci, (label, trials))| {
+            let score = |row: usize| r.objective.of(&final_rows[row].cost[ci]);
             let argmax = |range: &mut dyn Iterator<Item = usize>| {
-                range
-                    .max_by(|a, b| {
-                        r.objective.of(&final_rows[*a].cost[ci]).total_cmp(&r.objective.of(&final_rows[*b].cost[ci]))
-                    })
-                    .unwrap_or(0)
+                range.max_by(|a, b| score(*a).total_cmp(&score(*b))).unwrap_or(0)
             };
             ControllerAttack {
                 label,

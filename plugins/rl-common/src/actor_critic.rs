@@ -215,11 +215,7 @@ impl ActorCritic {
         let s0 = LstmState { c: Tensor::cat(&[&pi.c, &v.c], 0), h: Tensor::cat(&[&pi.h, &v.h], 0) };
         let s0 = if seqs.len() == 1 { LstmState { c: s0.c.squeeze_dim(1), h: s0.h.squeeze_dim(1) } } else { s0 };
         let lstm = AgentLstm::stacked(&self.pi.lstm, &self.v.lstm);
-        let (hs, _, tape) = if seqs.len() == 1 {
-            lstm.unroll_taped(&features, &s0)
-        } else {
-            lstm.unroll_batch(&features, &s0, seqs.len() as i64)
-        };
+        let (hs, _, tape) = lstm.unroll_learn(&features, &s0, seqs.len() as i64);
         let logits = self.pi.head(&hs.narrow(0, 0, a)) + &self.mask;
         let values = self.v.head(&hs.narrow(0, a, a)).squeeze_dim(2);
         (logits, values, tape)

@@ -18,6 +18,7 @@ pub mod checkpoint;
 pub mod checks;
 pub mod device;
 pub mod inputs;
+pub mod lstm_kernel;
 pub mod nn;
 pub mod optim;
 pub mod returns;

@@ -1,5 +1,6 @@
 //! Per-agent layers with every agent's parameters stacked along a leading agent axis, so one
 //! batched matmul serves all agents while each keeps its own weights (algorithms.md §2.1).
+use crate::lstm_kernel;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -216,15 +217,15 @@ impl AgentLstm {
         let steps = xw.len();
         let mut s = LstmState { c: s0.c.shallow_clone(), h: s0.h.shallow_clone() };
         let mut hs = Vec::with_capacity(steps);
-        let mut tape = Tape { z: Vec::with_capacity(steps), h_prev: Vec::with_capacity(steps) };
+        let (mut tz, mut th) = (Vec::with_capacity(steps), Vec::with_capacity(steps));
         for x in &xw {
             let z = x + s.h.unsqueeze(1).bmm(&wh).squeeze_dim(1);
-            tape.h_prev.push(s.h.detach());
+            th.push(s.h.detach());
             s = gates(&z, &s.c, 1);
-            tape.z.push(z);
+            tz.push(z);
             hs.push(s.h.shallow_clone());
         }
-        (Tensor::stack(&hs, 1), s, tape)
+        (Tensor::stack(&hs, 1), s, Tape::Ops { z: tz, h_prev: th })
     }
 
     /// [`AgentLstm::unroll_taped`] over `n_seq` sequences of equal length side by side (one per
@@ -239,35 +240,81 @@ impl AgentLstm {
         let wh = self.wh.detach();
         let mut s = LstmState { c: s0.c.shallow_clone(), h: s0.h.shallow_clone() };
         let mut hs = Vec::with_capacity(xw.len());
-        let mut tape = Tape { z: Vec::with_capacity(xw.len()), h_prev: Vec::with_capacity(xw.len()) };
+        let (mut tz, mut th) = (Vec::with_capacity(xw.len()), Vec::with_capacity(xw.len()));
         for x in &xw {
             let z = x + s.h.bmm(&wh);
-            tape.h_prev.push(s.h.detach());
+            th.push(s.h.detach());
             s = gates(&z, &s.c, 2);
-            tape.z.push(z);
+            tz.push(z);
             hs.push(s.h.shallow_clone());
         }
-        (Tensor::stack(&hs, 2).reshape([a, rows, self.n]), s, tape)
+        (Tensor::stack(&hs, 2).reshape([a, rows, self.n]), s, Tape::Ops { z: tz, h_prev: th })
+    }
+
+    /// The unroll for learning: `n_seq` sequences side by side as in [`AgentLstm::unroll_batch`]
+    /// (`s0` is `[A, n]` when `n_seq` is 1, else `[A, N, n]`; the final state has its shape).
+    /// One sequence on the CPU (the paper's protocol) runs in [`lstm_kernel`], agent by agent
+    /// with the weights in cache; several sequences run through tensor operations, whose
+    /// per-step products then read each weight once for all of them and are faster than the
+    /// kernel (docs/benchmarks.md), as is any other device. [`gradients`] takes either tape.
+    pub fn unroll_learn(&self, xs: &Tensor, s0: &LstmState, n_seq: i64) -> (Tensor, LstmState, Tape) {
+        if n_seq > 1 {
+            return self.unroll_batch(xs, s0, n_seq);
+        }
+        if self.wx.device() != Device::Cpu {
+            return self.unroll_taped(xs, s0);
+        }
+        self.unroll_kernel(xs, s0, n_seq)
+    }
+
+    /// [`AgentLstm::unroll_learn`] through [`lstm_kernel`], for any number of sequences.
+    pub fn unroll_kernel(&self, xs: &Tensor, s0: &LstmState, n_seq: i64) -> (Tensor, LstmState, Tape) {
+        let (a, rows) = (xs.size()[0], xs.size()[1]);
+        let n_seq = n_seq.max(1);
+        let dims = lstm_kernel::Dims {
+            agents: a as usize,
+            seqs: n_seq as usize,
+            steps: (rows / n_seq) as usize,
+            n: self.n as usize,
+        };
+        let xw = xs.matmul(&self.wx) + self.b.unsqueeze(1);
+        let wh = host_values(&self.wh);
+        let fwd = lstm_kernel::forward(dims, &host_values(&xw), &wh, &host_values(&s0.h), &host_values(&s0.c));
+        let hs = Tensor::from_slice(&fwd.h).reshape([a, rows, self.n]).set_requires_grad(true);
+        let (c, h) = fwd.final_state();
+        let shape = s0.h.size();
+        let last = LstmState { c: Tensor::from_slice(&c).reshape(&shape), h: Tensor::from_slice(&h).reshape(&shape) };
+        (hs.shallow_clone(), last, Tape::Kernel { xw, hs, fwd, wh })
     }
 }
 
-/// What [`AgentLstm::unroll_taped`] keeps per step: the pre-activations (whose gradients autograd
-/// returns) and the previous hidden state.
+/// What a learning unroll keeps for [`gradients`]: how the recurrent weight's gradient is formed.
 #[derive(Debug)]
-pub struct Tape {
-    pub z: Vec<Tensor>,
-    pub h_prev: Vec<Tensor>,
+pub enum Tape {
+    /// From tensor operations ([`AgentLstm::unroll_taped`], [`AgentLstm::unroll_batch`]): each
+    /// step's pre-activations (whose gradients autograd returns) and previous hidden state.
+    Ops { z: Vec<Tensor>, h_prev: Vec<Tensor> },
+    /// From [`lstm_kernel`] on the CPU ([`AgentLstm::unroll_learn`]): autograd stops at the
+    /// hidden states `hs` (a leaf), the kernel carries their gradient back through the
+    /// recurrence, and it enters the input projection `xw` (still on autograd's graph).
+    Kernel { xw: Tensor, hs: Tensor, fwd: lstm_kernel::Forward, wh: Vec<f32> },
 }
 
 impl Tape {
     /// dL/dWh = Σ_t h_{t−1}ᵀ dz_t as one `[A, n, T] × [A, T, 4n]` product (`T·N` rows for the
     /// N sequences of [`AgentLstm::unroll_batch`]).
-    pub fn recurrent_grad(&self, dz: &[Tensor]) -> Tensor {
-        let h = Tensor::stack(&self.h_prev, 1); // [A, T, n] or [A, T, N, n]
+    fn recurrent_grad(h_prev: &[Tensor], dz: &[Tensor]) -> Tensor {
+        let h = Tensor::stack(h_prev, 1); // [A, T, n] or [A, T, N, n]
         let d = Tensor::stack(dz, 1);
         let (a, n, four_n) = (h.size()[0], h.size()[h.dim() - 1], d.size()[d.dim() - 1]);
         h.reshape([a, -1, n]).transpose(1, 2).bmm(&d.reshape([a, -1, four_n]))
     }
+}
+
+/// A float tensor's values in row-major order, on the host.
+fn host_values(t: &Tensor) -> Vec<f32> {
+    let t = t.detach().to_kind(Kind::Float).to_device(Device::Cpu).contiguous().view(-1);
+    Vec::<f32>::try_from(&t).unwrap_or_else(|_| vec![0.0; t.numel()])
 }
 
 /// The per-agent network of IA2C, MA2C and PPO (one for the policy, one for the value):
@@ -424,45 +471,71 @@ pub fn gradients(params: &Params, loss: &Tensor, tapes: &[(&Tape, &[&str])]) -> 
     let taped = |name: &str| {
         tapes.iter().enumerate().find_map(|(k, (_, names))| names.iter().position(|n| *n == name).map(|j| (k, j)))
     };
-    let mut inputs: Vec<Tensor> = Vec::new();
-    let mut slot: Vec<Option<usize>> = Vec::new();
-    for (name, t) in params.names.iter().zip(&params.tensors) {
-        if taped(name).is_some() {
-            slot.push(None);
-        } else {
-            slot.push(Some(inputs.len()));
-            inputs.push(t.shallow_clone());
-        }
-    }
+    let free: Vec<usize> = (0..params.names.len()).filter(|&i| taped(&params.names[i]).is_none()).collect();
+    let mut inputs: Vec<Tensor> = free.iter().map(|&i| params.tensors[i].shallow_clone()).collect();
+    // Where autograd stops for each tape: every step's pre-activations, or the hidden states.
     let mut offsets = Vec::new();
     for (tape, _) in tapes {
         offsets.push(inputs.len());
-        inputs.extend(tape.z.iter().map(|z| z.shallow_clone()));
+        match tape {
+            Tape::Ops { z, .. } => inputs.extend(z.iter().map(|z| z.shallow_clone())),
+            Tape::Kernel { hs, .. } => inputs.push(hs.shallow_clone()),
+        }
     }
     let grads = Tensor::run_backward(&[loss], &inputs, false, false);
-    // Per tape, the recurrent gradient of its stacked weights, split back by name.
+    let grad_or_zeros = |at: usize, like: &Tensor| {
+        if grads[at].defined() {
+            grads[at].shallow_clone()
+        } else {
+            like.zeros_like()
+        }
+    };
+    let mut free_grads: Vec<Tensor> =
+        free.iter().enumerate().map(|(k, &i)| grad_or_zeros(k, &params.tensors[i])).collect();
+    // Per tape, the recurrent gradient of its stacked weights (split back by name), and for the
+    // kernel's tapes the gradient that enters the input projections.
+    let mut surrogate: Option<Tensor> = None;
     let recurrent: Vec<Vec<Tensor>> = tapes
         .iter()
         .zip(&offsets)
         .map(|((tape, names), &at)| {
-            let dz: Vec<Tensor> = (0..tape.z.len())
-                .map(|j| if grads[at + j].defined() { grads[at + j].shallow_clone() } else { tape.z[j].zeros_like() })
-                .collect();
-            tape.recurrent_grad(&dz).chunk(names.len() as i64, 0)
+            let whole = match tape {
+                Tape::Ops { z, h_prev } => {
+                    let dz: Vec<Tensor> = (0..z.len()).map(|j| grad_or_zeros(at + j, &z[j])).collect();
+                    Tape::recurrent_grad(h_prev, &dz)
+                }
+                Tape::Kernel { xw, hs, fwd, wh } => {
+                    let dh = host_values(&grad_or_zeros(at, hs));
+                    let (dz, dwh) = lstm_kernel::backward(fwd, wh, &dh);
+                    let term = (xw * Tensor::from_slice(&dz).reshape(xw.size())).sum(Kind::Float);
+                    surrogate = Some(match surrogate.take() {
+                        Some(s) => s + term,
+                        None => term,
+                    });
+                    let d = fwd.dims;
+                    Tensor::from_slice(&dwh).reshape([d.agents as i64, d.n as i64, 4 * d.n as i64])
+                }
+            };
+            whole.chunk(names.len() as i64, 0)
         })
         .collect();
+    // Σ xw · dz has the gradient dz at xw: one more backward carries it into Wx, b and below.
+    if let Some(s) = surrogate {
+        let below: Vec<Tensor> = free.iter().map(|&i| params.tensors[i].shallow_clone()).collect();
+        let more = Tensor::run_backward(&[s], &below, false, false);
+        for (g, m) in free_grads.iter_mut().zip(&more) {
+            if m.defined() {
+                *g = &*g + m;
+            }
+        }
+    }
+    let mut free_grads = free_grads.into_iter();
     params
         .names
         .iter()
-        .zip(&params.tensors)
-        .zip(slot)
-        .map(|((name, t), slot)| match slot {
-            Some(i) if grads[i].defined() => grads[i].shallow_clone(),
-            Some(_) => t.zeros_like(),
-            None => {
-                let (k, j) = taped(name).unwrap_or((0, 0));
-                recurrent[k][j].shallow_clone()
-            }
+        .map(|name| match taped(name) {
+            Some((k, j)) => recurrent[k][j].shallow_clone(),
+            None => free_grads.next().unwrap_or_else(|| Tensor::zeros([1], (Kind::Float, Device::Cpu))),
         })
         .collect()
 }
@@ -495,12 +568,52 @@ mod tests {
         ((&hs - &target).square().sum(Kind::Float)).backward();
         let plain: Vec<Tensor> = p.tensors.iter().map(|t| t.grad().copy()).collect();
         p.zero_grad();
-        let (hs, _, tape) = lstm.unroll_taped(&xs, &s0);
-        let loss = (&hs - &target).square().sum(Kind::Float);
-        let taped = gradients(&p, &loss, &[(&tape, &["l.wh"])]);
-        for ((name, a), b) in p.names.iter().zip(&plain).zip(&taped) {
-            let diff = (a - b).abs().max().double_value(&[]);
-            assert!(diff < 1e-5, "{name}: max difference {diff}");
+        // Both learning unrolls: the tensor operations' tape and the CPU kernel's.
+        for kernel in [false, true] {
+            let (hs, _, tape) = if kernel { lstm.unroll_learn(&xs, &s0, 1) } else { lstm.unroll_taped(&xs, &s0) };
+            assert_eq!(matches!(tape, Tape::Kernel { .. }), kernel);
+            let loss = (&hs - &target).square().sum(Kind::Float);
+            let taped = gradients(&p, &loss, &[(&tape, &["l.wh"])]);
+            for ((name, a), b) in p.names.iter().zip(&plain).zip(&taped) {
+                let diff = (a - b).abs().max().double_value(&[]);
+                assert!(diff < 1e-5, "{name} (kernel {kernel}): max difference {diff}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_kernel_unroll_equals_the_tensor_operations() {
+        // Two agents, three sequences of four steps side by side, random starting states: the
+        // kernel's hidden states, final states and every gradient (input weights, bias,
+        // recurrent weights and the layer below, through the input projection) equal those of
+        // the tensor operations.
+        let mut p = Params::default();
+        let below = AgentLinear::new(&mut p, "fc", &[3, 2], 3, 5, &mut init_rng(6), Device::Cpu);
+        let lstm = AgentLstm::new(&mut p, "l", 2, 5, 4, &mut init_rng(7), Device::Cpu);
+        tch::manual_seed(1);
+        let raw = Tensor::randn([2, 12, 3], (Kind::Float, Device::Cpu));
+        let target = Tensor::randn([2, 12, 4], (Kind::Float, Device::Cpu));
+        let s0 = LstmState {
+            c: Tensor::randn([2, 3, 4], (Kind::Float, Device::Cpu)),
+            h: Tensor::randn([2, 3, 4], (Kind::Float, Device::Cpu)) * 0.5,
+        };
+        let run = |kernel: bool| {
+            let xs = below.forward(&raw).tanh();
+            let (hs, last, tape) =
+                if kernel { lstm.unroll_kernel(&xs, &s0, 3) } else { lstm.unroll_batch(&xs, &s0, 3) };
+            let loss = (&hs - &target).square().sum(Kind::Float);
+            let grads = gradients(&p, &loss, &[(&tape, &["l.wh"])]);
+            (hs.detach(), last, grads)
+        };
+        let (hs_k, last_k, g_k) = run(true);
+        let (hs_o, last_o, g_o) = run(false);
+        let diff = |a: &Tensor, b: &Tensor| (a - b).abs().max().double_value(&[]);
+        assert!(diff(&hs_k, &hs_o) < 1e-6);
+        assert!(diff(&last_k.c, &last_o.c) < 1e-6 && diff(&last_k.h, &last_o.h) < 1e-6);
+        assert_eq!(last_k.h.size(), vec![2, 3, 4]);
+        for ((name, a), b) in p.names.iter().zip(&g_k).zip(&g_o) {
+            assert!(a.abs().sum(Kind::Float).double_value(&[]) > 0.0, "{name} has no gradient");
+            assert!(diff(a, b) < 1e-5, "{name}: max difference {}", diff(a, b));
         }
     }
 

@@ -2,7 +2,42 @@
 //! checkpointed, and per-agent global-norm gradient clipping.
 //!
 //! Every parameter tensor has the agent axis first, so "per agent" means "per slice along dim 0".
-use tch::{Kind, Tensor};
+use tch::{Device, Kind, Tensor};
+
+/// A contiguous float tensor on the CPU, for the fused loops of the optimisers: one pass over
+/// a parameter and its state instead of one tensor operation, and one temporary, per term.
+fn is_plain_cpu_float(t: &Tensor) -> bool {
+    t.defined() && t.kind() == Kind::Float && t.device() == Device::Cpu && t.is_contiguous()
+}
+
+/// Runs `f` on the values of `targets` (written in place) and `source` (read), when all are
+/// contiguous CPU float tensors of one length with distinct storage; returns false (nothing
+/// done) otherwise, and the caller takes the tensor operations.
+fn with_values(targets: &mut [&mut Tensor], source: &Tensor, f: impl FnOnce(&mut [&mut [f32]], &[f32])) -> bool {
+    let n = source.numel();
+    if !is_plain_cpu_float(source) || targets.iter().any(|t| !is_plain_cpu_float(t) || t.numel() != n) {
+        return false;
+    }
+    let mut ptrs: Vec<*mut f32> = targets.iter_mut().map(|t| t.data_ptr() as *mut f32).collect();
+    ptrs.push(source.data_ptr() as *mut f32);
+    let mut sorted = ptrs.clone();
+    sorted.sort();
+    sorted.dedup();
+    if n == 0 || sorted.len() != ptrs.len() || ptrs.iter().any(|p| p.is_null()) {
+        return false;
+    }
+    let src = ptrs.pop().unwrap_or(std::ptr::null_mut());
+    // SAFETY: each pointer is the start of a live, contiguous buffer of n f32 (checked above;
+    // the tensors are borrowed for the whole call, so their storage outlives the slices), the
+    // buffers are distinct tensors' storages (distinct start pointers; an optimiser's state
+    // and a gradient never share storage with a parameter or each other), and nothing else
+    // reads or writes them while `f` runs (libtorch is not called in between).
+    let mut slices: Vec<&mut [f32]> =
+        ptrs.into_iter().map(|p| unsafe { std::slice::from_raw_parts_mut(p, n) }).collect();
+    let source = unsafe { std::slice::from_raw_parts(src as *const f32, n) };
+    f(&mut slices, source);
+    true
+}
 
 /// Scales each agent's gradients so their joint L2 norm is at most `max_norm`
 /// (TF `clip_by_global_norm`, taken over one agent's variables). Returns the norms `[A]` before clipping.
@@ -62,9 +97,22 @@ impl RmsPropTf1 {
                 if !g.defined() {
                     continue;
                 }
-                let _ = ms.g_mul_scalar_(self.rho).g_add_(&(g.square() * (1.0 - self.rho)));
-                let update = g / (&*ms + self.eps).sqrt() * self.lr;
-                let _ = p.shallow_clone().g_sub_(&update);
+                // Each constant rounded to f32 once, as libtorch does with a scalar operand.
+                let (rho, keep, lr, eps) = (self.rho as f32, (1.0 - self.rho) as f32, self.lr as f32, self.eps as f32);
+                let mut p = p.shallow_clone();
+                // The operations below, in their order and f32 rounding, in one pass.
+                let fused = with_values(&mut [&mut p, ms], g, |t, g| {
+                    let [p, ms] = t else { return };
+                    for ((p, ms), &g) in p.iter_mut().zip(ms.iter_mut()).zip(g) {
+                        *ms = *ms * rho + g * g * keep;
+                        *p -= g / (*ms + eps).sqrt() * lr;
+                    }
+                });
+                if !fused {
+                    let _ = ms.g_mul_scalar_(self.rho).g_add_(&(g.square() * (1.0 - self.rho)));
+                    let update = g / (&*ms + self.eps).sqrt() * self.lr;
+                    let _ = p.g_sub_(&update);
+                }
             }
         })
     }
@@ -110,10 +158,26 @@ impl AdamTf1 {
                 if !g.defined() {
                     continue;
                 }
-                let _ = m.g_mul_scalar_(self.beta1).g_add_(&(g * (1.0 - self.beta1)));
-                let _ = v.g_mul_scalar_(self.beta2).g_add_(&(g.square() * (1.0 - self.beta2)));
-                let update = &*m / (v.sqrt() + self.eps) * lr_t;
-                let _ = p.shallow_clone().g_sub_(&update);
+                // Each constant rounded to f32 once, as libtorch does with a scalar operand.
+                let (b1, c1) = (self.beta1 as f32, (1.0 - self.beta1) as f32);
+                let (b2, c2) = (self.beta2 as f32, (1.0 - self.beta2) as f32);
+                let (eps, lr) = (self.eps as f32, lr_t as f32);
+                let mut p = p.shallow_clone();
+                // The operations below, in their order and f32 rounding, in one pass.
+                let fused = with_values(&mut [&mut p, m, v], g, |t, g| {
+                    let [p, m, v] = t else { return };
+                    for (((p, m), v), &g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
+                        *m = *m * b1 + g * c1;
+                        *v = *v * b2 + g * g * c2;
+                        *p -= *m / (v.sqrt() + eps) * lr;
+                    }
+                });
+                if !fused {
+                    let _ = m.g_mul_scalar_(self.beta1).g_add_(&(g * (1.0 - self.beta1)));
+                    let _ = v.g_mul_scalar_(self.beta2).g_add_(&(g.square() * (1.0 - self.beta2)));
+                    let update = &*m / (v.sqrt() + self.eps) * lr_t;
+                    let _ = p.g_sub_(&update);
+                }
             }
         })
     }
@@ -177,6 +241,52 @@ mod tests {
         opt.step(std::slice::from_ref(&p), &[p.grad()]);
         let want = 1.0 - 0.1 * 2.0 / (1.03f64 + 1e-5).sqrt();
         assert!((p.double_value(&[0]) - want).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_fused_steps_equal_the_tensor_formulas_bit_for_bit() {
+        // Five steps on random gradients: the one-pass loops against the same update written
+        // as tensor operations (the path non-contiguous or non-CPU tensors take).
+        tch::manual_seed(3);
+        let p0 = Tensor::randn([3, 7], (Kind::Float, Device::Cpu));
+        let grads: Vec<Tensor> = (0..5).map(|_| Tensor::randn([3, 7], (Kind::Float, Device::Cpu)) * 0.1).collect();
+        let bits = |t: &Tensor| -> Vec<u32> {
+            Vec::<f32>::try_from(t.flatten(0, -1)).unwrap().iter().map(|x| x.to_bits()).collect()
+        };
+        // Adam.
+        let p = p0.copy().set_requires_grad(true);
+        let mut opt = AdamTf1::new(std::slice::from_ref(&p), 3e-3, 1e-5);
+        let (want, mut m, mut v) = (p0.copy(), p0.zeros_like(), p0.zeros_like());
+        for (t, g) in grads.iter().enumerate() {
+            opt.step(std::slice::from_ref(&p), std::slice::from_ref(g));
+            let t = t as i32 + 1;
+            let lr_t = 3e-3 * (1.0 - 0.999f64.powi(t)).sqrt() / (1.0 - 0.9f64.powi(t));
+            m = &m * 0.9 + g * (1.0 - 0.9);
+            v = &v * 0.999 + g.square() * (1.0 - 0.999);
+            let _ = want.shallow_clone().g_sub_(&(&m / (v.sqrt() + 1e-5) * lr_t));
+        }
+        assert_eq!(bits(&p.detach()), bits(&want), "adam");
+        assert_eq!(bits(&opt.state("a")[2].1), bits(&v), "adam's v");
+        // RMSProp.
+        let p = p0.copy().set_requires_grad(true);
+        let mut opt = RmsPropTf1::new(std::slice::from_ref(&p), 7e-4, 0.99, 1e-5);
+        let (want, mut ms) = (p0.copy(), p0.ones_like());
+        for g in &grads {
+            opt.step(std::slice::from_ref(&p), std::slice::from_ref(g));
+            ms = &ms * 0.99 + g.square() * (1.0 - 0.99);
+            let _ = want.shallow_clone().g_sub_(&(g / (&ms + 1e-5).sqrt() * 7e-4));
+        }
+        assert_eq!(bits(&p.detach()), bits(&want), "rmsprop");
+        // A non-contiguous parameter takes the tensor operations and gets the same values.
+        let wide = Tensor::zeros([7, 3], (Kind::Float, Device::Cpu));
+        wide.shallow_clone().copy_(&p0.transpose(0, 1));
+        let q = wide.transpose(0, 1).set_requires_grad(true);
+        assert!(!q.is_contiguous());
+        let mut opt = RmsPropTf1::new(std::slice::from_ref(&p0), 7e-4, 0.99, 1e-5);
+        for g in &grads {
+            opt.step(std::slice::from_ref(&q), std::slice::from_ref(g));
+        }
+        assert_eq!(bits(&q.detach().contiguous()), bits(&want), "rmsprop, tensor operations");
     }
 
     #[test]

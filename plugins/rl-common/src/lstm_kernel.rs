@@ -54,12 +54,12 @@ impl Forward {
         h.reserve(c.capacity());
         for a in 0..d.agents {
             for s in 0..d.seqs {
-                let last = (d.row(a, s) + d.steps - 1) * d.n;
                 if d.steps == 0 {
                     let at = (a * d.seqs + s) * d.n;
                     c.extend_from_slice(&self.c0[at..at + d.n]);
                     h.extend_from_slice(&self.h0[at..at + d.n]);
                 } else {
+                    let last = (d.row(a, s) + d.steps - 1) * d.n;
                     c.extend_from_slice(&self.c[last..last + d.n]);
                     h.extend_from_slice(&self.h[last..last + d.n]);
                 }
@@ -100,7 +100,7 @@ fn tanh(x: f32) -> f32 {
 /// its transpose). Each output sums over the rows in order, whatever the vector width.
 #[inline(always)]
 fn add_row_times_matrix(z: &mut [f32], h: &[f32], w: &[f32]) {
-    // Blocks of 64 outputs are summed in registers over all rows, then stored once: per row
+    // Blocks of 32 outputs are summed in registers over all rows, then stored once: per row
     // the loop then only loads the weights (memory traffic, not arithmetic, bounds it).
     const B: usize = 32;
     let g = z.len();
@@ -302,6 +302,15 @@ mod tests {
         }
         assert_eq!(tanh(1e30), 1.0);
         assert_eq!(tanh(-1e30), -1.0);
+    }
+
+    #[test]
+    fn no_steps_leave_the_starting_state() {
+        let dims = Dims { agents: 2, seqs: 1, steps: 0, n: 2 };
+        let fwd = forward(dims, &[], &[0.5; 32], &[1.0, 2.0, 3.0, 4.0], &[5.0, 6.0, 7.0, 8.0]);
+        assert_eq!(fwd.final_state(), (vec![5.0, 6.0, 7.0, 8.0], vec![1.0, 2.0, 3.0, 4.0]));
+        let (dz, dwh) = backward(&fwd, &[0.5; 32], &[]);
+        assert!(dz.is_empty() && dwh.iter().all(|x| *x == 0.0));
     }
 
     #[test]

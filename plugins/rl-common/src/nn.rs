@@ -521,8 +521,7 @@ pub fn gradients(params: &Params, loss: &Tensor, tapes: &[(&Tape, &[&str])]) -> 
         .collect();
     // Σ xw · dz has the gradient dz at xw: one more backward carries it into Wx, b and below.
     if let Some(s) = surrogate {
-        let below: Vec<Tensor> = free.iter().map(|&i| params.tensors[i].shallow_clone()).collect();
-        let more = Tensor::run_backward(&[s], &below, false, false);
+        let more = Tensor::run_backward(&[s], &inputs[..free.len()], false, false);
         for (g, m) in free_grads.iter_mut().zip(&more) {
             if m.defined() {
                 *g = &*g + m;

@@ -4,9 +4,11 @@
 use plugin_api::{EnvSpec, Observation, PluginError};
 use tch::{Device, Kind, Tensor};
 
+use crate::act_kernel;
 use crate::inputs::InputLayout;
 use crate::nn::{
-    action_mask, batch1, gradients, init_rng, AgentLstm, LstmNet, LstmState, NetInput, NetSizes, Params, Tape,
+    action_mask, batch1, gradients, host_values, init_rng, AgentLstm, LstmNet, LstmState, NetInput, NetSizes, Params,
+    Tape,
 };
 
 /// One decision's network inputs, as flat row-major buffers `[A × width]`.
@@ -221,60 +223,140 @@ impl ActorCritic {
         (logits, values, tape)
     }
 
-    /// One decision for N environments in one forward pass (`--envs`): `runtimes[e]` is
-    /// environment e's recurrent state, advanced here; `xs[e]` its inputs.
-    pub fn act_batch(&self, xs: &[StepInputs], runtimes: &mut [&mut Runtime]) -> Vec<ActOutput> {
-        let n = xs.len() as i64;
-        let (probs, values, s_pi, s_v) = tch::no_grad(|| {
-            let refs: Vec<&StepInputs> = xs.iter().collect();
-            let (wave, fp, wait) = self.tensors(&refs);
-            let x = NetInput { wave: &wave, fp: fp.as_ref(), wait: wait.as_ref() };
-            let pi: Vec<&LstmState> = runtimes.iter().map(|r| &r.state_pi).collect();
-            let v: Vec<&LstmState> = runtimes.iter().map(|r| &r.state_v).collect();
-            let (logits, s_pi, _) = self.pi.unroll_batch(&x, &stack_states(&pi), n);
-            let (values, s_v, _) = self.v.unroll_batch(&x, &stack_states(&v), n);
-            ((logits + &self.mask).softmax(2, Kind::Float), values.squeeze_dim(2), s_pi, s_v)
-        });
-        let column = |s: &LstmState, e: i64| LstmState { c: s.c.select(1, e).copy(), h: s.h.select(1, e).copy() };
-        runtimes
-            .iter_mut()
-            .enumerate()
-            .map(|(e, rt)| {
-                let e = e as i64;
-                rt.state_pi = column(&s_pi, e);
-                rt.state_v = column(&s_v, e);
-                let probs = self.rows(&probs.select(1, e));
-                rt.policies = probs.clone();
-                let values = Vec::<f32>::try_from(values.select(1, e).to_device(Device::Cpu)).unwrap_or_default();
-                ActOutput { probs, values }
-            })
-            .collect()
-    }
-
     /// Gradients of `loss` for every parameter, in `params` order.
     pub fn gradients(&self, loss: &Tensor, tape: &Tape) -> Vec<Tensor> {
         gradients(&self.params, loss, &[(tape, &["pi.lstm.wh", "v.lstm.wh"])])
     }
 
+    /// One decision for N environments in one pass (`--envs`): `runtimes[e]` is environment
+    /// e's recurrent state, advanced here; `xs[e]` its inputs.
+    pub fn act_batch(&self, xs: &[StepInputs], runtimes: &mut [&mut Runtime]) -> Vec<ActOutput> {
+        let refs: Vec<&StepInputs> = xs.iter().collect();
+        let states: Vec<(&LstmState, &LstmState)> = runtimes.iter().map(|r| (&r.state_pi, &r.state_v)).collect();
+        let outs = self.decide(&refs, &states);
+        runtimes
+            .iter_mut()
+            .zip(outs)
+            .map(|(rt, (out, s_pi, s_v))| {
+                rt.state_pi = s_pi;
+                rt.state_v = s_v;
+                rt.policies = out.probs.clone();
+                out
+            })
+            .collect()
+    }
+
     /// One decision: advances both LSTM states, records the policies (fingerprints).
     pub fn act(&mut self, x: &StepInputs) -> ActOutput {
-        let (probs, values, s_pi, s_v) = tch::no_grad(|| {
-            let (logits, values, s_pi, s_v) = self.unroll(&[x], &self.state_pi, &self.state_v);
-            (logits.softmax(2, Kind::Float).squeeze_dim(1), values.squeeze_dim(1), s_pi, s_v)
-        });
-        self.state_pi = s_pi.detached();
-        self.state_v = s_v.detached();
-        let probs = self.rows(&probs);
-        self.policies = probs.clone();
-        ActOutput { probs, values: Vec::<f32>::try_from(values.to_device(Device::Cpu)).unwrap_or_default() }
+        let mut outs = self.decide(&[x], &[(&self.state_pi, &self.state_v)]);
+        let (out, s_pi, s_v) = outs.remove(0);
+        self.state_pi = s_pi;
+        self.state_v = s_v;
+        self.policies = out.probs.clone();
+        out
     }
 
     /// V(s) from the current value state without advancing it (the bootstrap value).
     pub fn peek_value(&self, x: &StepInputs) -> Vec<f32> {
-        tch::no_grad(|| {
-            let (_, values, _, _) = self.unroll(&[x], &self.state_pi, &self.state_v);
-            Vec::<f32>::try_from(values.squeeze_dim(1).to_device(Device::Cpu)).unwrap_or_default()
-        })
+        self.decide(&[x], &[(&self.state_pi, &self.state_v)]).remove(0).0.values
+    }
+
+    /// One decision for each environment (`xs[e]` its inputs, `states[e]` its policy and value
+    /// LSTM states, `[A, n]` each): its outputs and advanced states, without autograd. One
+    /// environment on the CPU (the paper's protocol) runs by hand ([`act_kernel`]): a
+    /// matrix-vector product per layer and agent, bound by reading the weights, without the
+    /// tensor operations' per-call costs. Several environments, or another device, run through
+    /// tensor operations, whose batched products read each weight once for all environments
+    /// and are then faster (docs/benchmarks.md, "Acting by hand").
+    fn decide(
+        &self,
+        xs: &[&StepInputs],
+        states: &[(&LstmState, &LstmState)],
+    ) -> Vec<(ActOutput, LstmState, LstmState)> {
+        let by_hand = if xs.len() == 1 { self.decide_by_hand(xs, states) } else { None };
+        by_hand.unwrap_or_else(|| self.decide_by_tensors(xs, states))
+    }
+
+    /// [`ActorCritic::decide`] through tensor operations, all environments in one batch (any
+    /// device; `examples/act_speed.rs` times it against the hand-written pass).
+    pub fn decide_by_tensors(
+        &self,
+        xs: &[&StepInputs],
+        states: &[(&LstmState, &LstmState)],
+    ) -> Vec<(ActOutput, LstmState, LstmState)> {
+        let n = xs.len() as i64;
+        let (probs, values, s_pi, s_v) = tch::no_grad(|| {
+            let (wave, fp, wait) = self.tensors(xs);
+            let x = NetInput { wave: &wave, fp: fp.as_ref(), wait: wait.as_ref() };
+            let pi: Vec<&LstmState> = states.iter().map(|s| s.0).collect();
+            let v: Vec<&LstmState> = states.iter().map(|s| s.1).collect();
+            let (logits, s_pi, _) = self.pi.unroll_batch(&x, &stack_states(&pi), n);
+            let (values, s_v, _) = self.v.unroll_batch(&x, &stack_states(&v), n);
+            ((logits + &self.mask).softmax(2, Kind::Float), values.squeeze_dim(2), s_pi, s_v)
+        });
+        let column = |s: &LstmState, e: i64| LstmState { c: s.c.select(1, e).copy(), h: s.h.select(1, e).copy() };
+        (0..n)
+            .map(|e| {
+                let probs = self.rows(&probs.select(1, e));
+                let values = host_values(&values.select(1, e));
+                (ActOutput { probs, values }, column(&s_pi, e), column(&s_v, e))
+            })
+            .collect()
+    }
+
+    /// [`ActorCritic::decide`] through [`act_kernel`], or `None` when the weights are not plain
+    /// CPU tensors (another device). The same arithmetic as the tensor operations up to float
+    /// rounding (tested).
+    pub fn decide_by_hand(
+        &self,
+        xs: &[&StepInputs],
+        states: &[(&LstmState, &LstmState)],
+    ) -> Option<Vec<(ActOutput, LstmState, LstmState)>> {
+        let (pi, v) = (self.pi.act_net()?, self.v.act_net()?);
+        let l = &self.layout;
+        let (a, m) = (l.n_agents, l.max_actions);
+        let (fp, wait) = (self.use_fp && l.max_fp > 0, l.max_wait > 0);
+        fn inputs(x: &StepInputs, fp: bool, wait: bool) -> Vec<&[f32]> {
+            let mut parts = vec![x.wave.as_slice()];
+            if fp {
+                parts.push(&x.fp);
+            }
+            if wait {
+                parts.push(&x.wait);
+            }
+            parts
+        }
+        let mut pi_state: Vec<(Vec<f32>, Vec<f32>)> =
+            states.iter().map(|(s, _)| (host_values(&s.h), host_values(&s.c))).collect();
+        let mut v_state: Vec<(Vec<f32>, Vec<f32>)> =
+            states.iter().map(|(_, s)| (host_values(&s.h), host_values(&s.c))).collect();
+        let mut logits = vec![vec![0.0f32; a * m]; xs.len()];
+        let mut values = vec![vec![0.0f32; a]; xs.len()];
+        for (net, state, out) in [(&pi, &mut pi_state, &mut logits), (&v, &mut v_state, &mut values)] {
+            let mut envs: Vec<act_kernel::EnvStep> = xs
+                .iter()
+                .zip(state.iter_mut())
+                .zip(out.iter_mut())
+                .map(|((x, (h, c)), out)| act_kernel::EnvStep { inputs: inputs(x, fp, wait), h, c, out })
+                .collect();
+            act_kernel::step(net, &mut envs).ok()?;
+        }
+        let n = self.pi.lstm.n;
+        let state = |(h, c): (Vec<f32>, Vec<f32>)| LstmState {
+            c: Tensor::from_slice(&c).reshape([a as i64, n]).to_device(self.device),
+            h: Tensor::from_slice(&h).reshape([a as i64, n]).to_device(self.device),
+        };
+        Some(
+            logits
+                .into_iter()
+                .zip(values)
+                .zip(pi_state.into_iter().zip(v_state))
+                .map(|((logits, values), (s_pi, s_v))| {
+                    let probs = (0..a).map(|i| softmax(&logits[i * m..i * m + l.n_actions[i]])).collect();
+                    (ActOutput { probs, values }, state(s_pi), state(s_v))
+                })
+                .collect(),
+        )
     }
 
     /// Per-agent rows of a `[A, max_actions]` tensor, cut to each agent's action count.
@@ -283,6 +365,14 @@ impl ActorCritic {
         let m = self.layout.max_actions;
         (0..self.layout.n_agents).map(|a| flat[a * m..a * m + self.layout.n_actions[a]].to_vec()).collect()
     }
+}
+
+/// exp(x − max) / Σ exp(x − max) in f32, as `Tensor::softmax` computes it.
+fn softmax(logits: &[f32]) -> Vec<f32> {
+    let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let e: Vec<f32> = logits.iter().map(|&x| (x - max).exp()).collect();
+    let sum: f32 = e.iter().sum();
+    e.into_iter().map(|x| x / sum).collect()
 }
 
 /// N states `[A, n]` as one `[A, N, n]`.
@@ -398,6 +488,62 @@ mod tests {
                 let scale = a.abs().max().double_value(&[]).max(1e-3);
                 let d = max_diff(a, b) / scale;
                 assert!(d < 1e-4, "{name} (fp {use_fp}): relative difference {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn deciding_by_hand_equals_the_tensor_operations() {
+        // Agents of unequal sizes (2 lanes and 2 actions beside 1 lane and 3 actions, so inputs,
+        // fingerprints and logits are padded), with and without fingerprints, two environments,
+        // three decisions in a row from random states: the hand-written pass and the tensor one
+        // must give the same probabilities, values and states up to float rounding.
+        use plugin_api::testing::{agent, set_lane, spec};
+        let mut a0 = agent("a", &["Gr", "rG"], &[(0, 0), (1, 0)]);
+        let mut a1 = agent("b", &["G", "G", "G"], &[(0, 0)]);
+        a0.neighbours = vec![1].into();
+        a1.neighbours = vec![0].into();
+        let spec = spec(vec![a0, a1], &[plugin_api::features::WAVE, plugin_api::features::WAIT]);
+        for use_fp in [false, true] {
+            let sizes = NetSizes { fc_wave: 8, fc_fp: if use_fp { 4 } else { 0 }, fc_wait: 4, lstm: 6 };
+            let m = ActorCritic::new(&spec, sizes, 0.9, use_fp, 11, Device::Cpu).unwrap();
+            let mut states: Vec<(LstmState, LstmState)> = (0..2).map(|e| (state(&m, e), state(&m, 5 + e))).collect();
+            for step in 0..3u64 {
+                let xs: Vec<StepInputs> = (0..2u64)
+                    .map(|e| {
+                        let mut obs = plugin_api::testing::observation(&spec);
+                        for (a, l, f) in [(0, 0, 0), (0, 1, 0), (1, 0, 0), (0, 0, 1), (1, 0, 1)] {
+                            set_lane(&mut obs, a, l, f, 0.3 * (step + 2 * e + l as u64) as f32 - 0.4 * f as f32);
+                        }
+                        let mut x = m.inputs(&obs);
+                        if use_fp {
+                            x.fp = m.layout.fingerprint_input(&[vec![0.6, 0.4], vec![0.1, 0.2 + 0.1 * e as f32, 0.7]]);
+                        }
+                        x
+                    })
+                    .collect();
+                let refs: Vec<&StepInputs> = xs.iter().collect();
+                let st: Vec<(&LstmState, &LstmState)> = states.iter().map(|(p, v)| (p, v)).collect();
+                let by_hand = m.decide_by_hand(&refs, &st).expect("CPU weights are read by hand");
+                let by_tensors = m.decide_by_tensors(&refs, &st);
+                for (e, ((h, hp, hv), (t, tp, tv))) in by_hand.iter().zip(&by_tensors).enumerate() {
+                    let what = format!("fp {use_fp}, step {step}, env {e}");
+                    assert_eq!(h.probs.iter().map(Vec::len).collect::<Vec<_>>(), [2, 3], "{what}");
+                    for (p, q) in h.probs.iter().flatten().zip(t.probs.iter().flatten()) {
+                        assert!((p - q).abs() < 1e-6, "{what}: probability {p} vs {q}");
+                    }
+                    for (p, q) in h.values.iter().zip(&t.values) {
+                        assert!((p - q).abs() < 1e-5, "{what}: value {p} vs {q}");
+                    }
+                    assert_eq!(h.values.len(), 2);
+                    for (x, y) in [(&hp.h, &tp.h), (&hp.c, &tp.c), (&hv.h, &tv.h), (&hv.c, &tv.c)] {
+                        assert_eq!(x.size(), y.size(), "{what}");
+                        assert!(max_diff(x, y) < 1e-5, "{what}: state differs by {}", max_diff(x, y));
+                    }
+                    // A state that moved: the comparison is not between two unchanged inputs.
+                    assert!(max_diff(&hp.c, &states[e].0.c) > 1e-3, "{what}");
+                }
+                states = by_hand.into_iter().map(|(_, p, v)| (p, v)).collect();
             }
         }
     }

@@ -1,6 +1,6 @@
 //! Per-agent layers with every agent's parameters stacked along a leading agent axis, so one
 //! batched matmul serves all agents while each keeps its own weights (algorithms.md §2.1).
-use crate::lstm_kernel;
+use crate::{act_kernel, lstm_kernel};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -311,8 +311,28 @@ impl Tape {
     }
 }
 
+/// The values of a contiguous CPU float tensor, borrowed without a copy; `None` for any other
+/// tensor (another device or kind, a strided view), whose caller takes the tensor operations.
+pub fn plain_values(t: &Tensor) -> Option<&[f32]> {
+    if !(t.defined() && t.kind() == Kind::Float && t.device() == Device::Cpu && t.is_contiguous()) {
+        return None;
+    }
+    let (ptr, n) = (t.data_ptr() as *const f32, t.numel());
+    if n == 0 {
+        return Some(&[]);
+    }
+    if ptr.is_null() {
+        return None;
+    }
+    // SAFETY: `ptr` starts a live, contiguous buffer of n f32 (checked above) that the borrowed
+    // tensor keeps alive for the slice's lifetime. Its storage may be shared with other handles
+    // (a model's parameters are held twice), but the controllers are single-threaded and only
+    // their optimiser step writes parameters, never while a decision borrows them.
+    Some(unsafe { std::slice::from_raw_parts(ptr, n) })
+}
+
 /// A float tensor's values in row-major order, on the host.
-fn host_values(t: &Tensor) -> Vec<f32> {
+pub(crate) fn host_values(t: &Tensor) -> Vec<f32> {
     let t = t.detach().to_kind(Kind::Float).to_device(Device::Cpu).contiguous().view(-1);
     Vec::<f32>::try_from(&t).unwrap_or_else(|_| vec![0.0; t.numel()])
 }
@@ -416,6 +436,30 @@ impl LstmNet {
     /// The linear head on LSTM outputs `[A, B, n]`.
     pub fn head(&self, hs: &Tensor) -> Tensor {
         self.head.forward(hs)
+    }
+
+    /// This network's weights as [`act_kernel`] reads them, borrowed; `None` unless every one is
+    /// a contiguous CPU float tensor.
+    pub fn act_net(&self) -> Option<act_kernel::Net<'_>> {
+        fn dense(l: &AgentLinear) -> Option<act_kernel::Dense<'_>> {
+            let size = l.w.size();
+            let [_, n_in, n_out] = size[..] else { return None };
+            let (w, b) = (plain_values(&l.w)?, plain_values(&l.b)?);
+            Some(act_kernel::Dense { w, b, n_in: n_in as usize, n_out: n_out as usize })
+        }
+        let mut layers = vec![dense(&self.fc_wave)?];
+        for l in [&self.fc_fp, &self.fc_wait].into_iter().flatten() {
+            layers.push(dense(l)?);
+        }
+        Some(act_kernel::Net {
+            layers,
+            wx: plain_values(&self.lstm.wx)?,
+            wh: plain_values(&self.lstm.wh)?,
+            b: plain_values(&self.lstm.b)?,
+            n: self.lstm.n as usize,
+            head: dense(&self.head)?,
+            agents: self.lstm.wx.size().first().copied().unwrap_or(0) as usize,
+        })
     }
 
     /// Outputs `[A, N·T, out_max]` of N sequences side by side, their final states `[A, N, n]`

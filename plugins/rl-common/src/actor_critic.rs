@@ -175,7 +175,7 @@ impl ActorCritic {
     }
 
     /// Policy logits (masked) `[A, T, max_actions]` and values `[A, T]` over a sequence from the
-    /// given states, with autograd (for updates).
+    /// given states, with plain autograd: the reference the taped unrolls are tested against.
     pub fn unroll(
         &self,
         xs: &[&StepInputs],
@@ -361,7 +361,7 @@ impl ActorCritic {
 
     /// Per-agent rows of a `[A, max_actions]` tensor, cut to each agent's action count.
     fn rows(&self, t: &Tensor) -> Vec<Vec<f32>> {
-        let flat: Vec<f32> = Vec::try_from(t.to_device(Device::Cpu).flatten(0, -1)).unwrap_or_default();
+        let flat = host_values(t);
         let m = self.layout.max_actions;
         (0..self.layout.n_agents).map(|a| flat[a * m..a * m + self.layout.n_actions[a]].to_vec()).collect()
     }

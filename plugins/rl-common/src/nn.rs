@@ -311,10 +311,16 @@ impl Tape {
     }
 }
 
+/// A contiguous float tensor on the CPU: one whose values the hand-written loops (the
+/// optimisers' single pass, [`act_kernel`]) can read and write in place.
+pub(crate) fn is_plain_cpu_float(t: &Tensor) -> bool {
+    t.defined() && t.kind() == Kind::Float && t.device() == Device::Cpu && t.is_contiguous()
+}
+
 /// The values of a contiguous CPU float tensor, borrowed without a copy; `None` for any other
 /// tensor (another device or kind, a strided view), whose caller takes the tensor operations.
 pub fn plain_values(t: &Tensor) -> Option<&[f32]> {
-    if !(t.defined() && t.kind() == Kind::Float && t.device() == Device::Cpu && t.is_contiguous()) {
+    if !is_plain_cpu_float(t) {
         return None;
     }
     let (ptr, n) = (t.data_ptr() as *const f32, t.numel());

@@ -2,13 +2,8 @@
 //! checkpointed, and per-agent global-norm gradient clipping.
 //!
 //! Every parameter tensor has the agent axis first, so "per agent" means "per slice along dim 0".
+use crate::nn::is_plain_cpu_float;
 use tch::{Device, Kind, Tensor};
-
-/// A contiguous float tensor on the CPU, for the fused loops of the optimisers: one pass over
-/// a parameter and its state instead of one tensor operation, and one temporary, per term.
-fn is_plain_cpu_float(t: &Tensor) -> bool {
-    t.defined() && t.kind() == Kind::Float && t.device() == Device::Cpu && t.is_contiguous()
-}
 
 /// Runs `f` on the values of `targets` (written in place) and `source` (read), when all are
 /// contiguous CPU float tensors of one length with distinct storage; returns false (nothing
@@ -59,7 +54,7 @@ pub fn clip_grad_norm_per_agent(grads: &mut [Tensor], max_norm: f64) -> Tensor {
                 Some(acc) => acc + s,
             });
         }
-        let Some(sq) = sq else { return Tensor::zeros([0], (Kind::Float, tch::Device::Cpu)) };
+        let Some(sq) = sq else { return Tensor::zeros([0], (Kind::Float, Device::Cpu)) };
         let norms = sq.sqrt();
         // clip_norm / max(norm, clip_norm)
         let coef = norms.clamp_min(max_norm).reciprocal() * max_norm;

@@ -160,6 +160,18 @@ fn a_failed_job_is_reported_the_others_aggregate_and_a_rerun_skips_the_finished(
     let (_, status, _) = run_host(&["sweep", "status", &file.display().to_string()]);
     assert!(status.contains("2 done, 2 failed"), "{status}");
     assert!(status.contains("failed   jobs/horizon-900_seed2  exit 1: error:"), "{status}");
+    // A job stopped without a word (no exit status) says what its log said last, and when.
+    std::fs::remove_file(f.join("jobs/horizon-600_seed2/exit-status")).unwrap();
+    let last = read(&f.join("jobs/horizon-600_seed2/job.log"))
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap()
+        .trim()
+        .to_string();
+    let (_, status, _) = run_host(&["sweep", "status", &file.display().to_string()]);
+    assert!(status.contains("1 done, 2 failed, 1 started"), "{status}");
+    assert!(status.contains(&format!("started  jobs/horizon-600_seed2  {last} (log written ")), "{status}");
 }
 
 #[test]

@@ -144,6 +144,7 @@ pub fn status(file: &Path) -> Result<String> {
     let task_of = |name: &str| submitted.as_ref().and_then(|s| s.tasks.iter().position(|t| t == name));
     let mut counts = std::collections::BTreeMap::<&str, usize>::new();
     let mut lines = Vec::new();
+    let now = std::time::SystemTime::now();
     for j in &sweep.jobs {
         let state = JobState::of(&j.dir);
         let slurm = task_of(&j.name).and_then(|k| slurm_states.get(&k).map(|s| (k, s)));
@@ -159,9 +160,13 @@ pub fn status(file: &Path) -> Result<String> {
             (JobState::NotStarted, None) => "pending",
         };
         *counts.entry(word).or_default() += 1;
+        // A job that has not ended says where it is (its progress line) and since when.
+        let said = || state::progress(&j.dir, now).map(|p| format!(" · {p}")).unwrap_or_default();
         let detail = match (&state, slurm) {
             (JobState::Failed { status, last_line }, _) => format!("exit {status}: {last_line}"),
-            (_, Some((k, s))) => format!("slurm task {k}: {s}"),
+            (JobState::Done, Some((k, s))) => format!("slurm task {k}: {s}"),
+            (_, Some((k, s))) => format!("slurm task {k}: {s}{}", said()),
+            (JobState::Started, None) => said().trim_start_matches(" · ").to_string(),
             _ => String::new(),
         };
         lines.push(format!("  {word:8} jobs/{}  {detail}", j.name).trim_end().to_string());

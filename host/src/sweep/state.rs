@@ -1,6 +1,8 @@
 //! What a job's folder says about it: the job script writes `exit-status` when the command
 //! ends, and a finished command leaves its `report.json`.
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
+use std::time::{Duration, SystemTime};
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum JobState {
@@ -55,6 +57,43 @@ pub fn last_line(log: &Path) -> String {
         .unwrap_or_else(|| "(no output)".into())
 }
 
+/// What a job that has not ended said last: its log's last line (the host's progress line while
+/// it runs) and how long ago the log was written, so that a job that stalled, or died without a
+/// word, reads as old news. None when the log is missing or empty.
+pub fn progress(dir: &Path, now: SystemTime) -> Option<String> {
+    let log = dir.join("job.log");
+    let line = last_written_line(&log)?;
+    let age = std::fs::metadata(&log).and_then(|m| m.modified()).ok().and_then(|t| now.duration_since(t).ok());
+    Some(match age {
+        Some(age) => format!("{line} (log written {} ago)", ago(age)),
+        None => line,
+    })
+}
+
+/// The last non-empty line of a file, read from its end only (a job's log grows for hours);
+/// carriage returns count as line ends, as a terminal would show them.
+fn last_written_line(path: &Path) -> Option<String> {
+    const TAIL: u64 = 16 * 1024;
+    let mut file = std::fs::File::open(path).ok()?;
+    let len = file.metadata().ok()?.len();
+    file.seek(SeekFrom::Start(len.saturating_sub(TAIL))).ok()?;
+    let mut bytes = Vec::new();
+    file.read_to_end(&mut bytes).ok()?;
+    let text = String::from_utf8_lossy(&bytes);
+    let line = text.split(['\n', '\r']).map(str::trim).rfind(|l| !l.is_empty())?;
+    Some(line.chars().take(300).collect())
+}
+
+/// `42 s`, `3 min 05 s`, `2 h 07 min`.
+fn ago(d: Duration) -> String {
+    let s = d.as_secs();
+    match s {
+        0..60 => format!("{s} s"),
+        60..3600 => format!("{} min {:02} s", s / 60, s % 60),
+        _ => format!("{} h {:02} min", s / 3600, (s % 3600) / 60),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -76,5 +115,37 @@ mod tests {
         assert!(matches!(JobState::of(p), JobState::Failed { last_line, .. } if last_line.contains("without writing")));
         std::fs::write(p.join("report.json"), "{}").unwrap();
         assert_eq!(JobState::of(p), JobState::Done);
+    }
+
+    #[test]
+    fn progress_is_the_logs_last_line_and_its_age() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path();
+        assert_eq!(progress(p, SystemTime::now()), None);
+        // A long log (more than the tail that is read) whose progress lines end in \r or \n.
+        let mut log = "x".repeat(40_000);
+        log.push_str("\n[stage 1/5] episode 1/60 running\r[stage 1/5] episode 2/60 running, eta 1h37m\r\n\n");
+        std::fs::write(p.join("job.log"), &log).unwrap();
+        let written = std::fs::metadata(p.join("job.log")).unwrap().modified().unwrap();
+        assert_eq!(
+            progress(p, written + Duration::from_secs(75)).as_deref(),
+            Some("[stage 1/5] episode 2/60 running, eta 1h37m (log written 1 min 15 s ago)")
+        );
+        assert!(progress(p, written + Duration::from_secs(2 * 3600 + 7 * 60 + 5))
+            .unwrap()
+            .ends_with("(log written 2 h 07 min ago)"));
+        assert!(progress(p, written + Duration::from_secs(9)).unwrap().ends_with("(log written 9 s ago)"));
+        // A clock behind the file's time gives the line alone.
+        assert_eq!(
+            progress(p, written - Duration::from_secs(5)).as_deref(),
+            Some("[stage 1/5] episode 2/60 running, eta 1h37m")
+        );
+        // A line cut in the middle of a multi-byte character by the tail is still read.
+        let mut log = "é".repeat(9_000);
+        log.push_str("\nlast words\n");
+        std::fs::write(p.join("job.log"), &log).unwrap();
+        assert!(progress(p, SystemTime::now()).unwrap().starts_with("last words"));
+        std::fs::write(p.join("job.log"), "\n \r\n").unwrap();
+        assert_eq!(progress(p, SystemTime::now()), None);
     }
 }

@@ -31,6 +31,12 @@ fn with_values(targets: &mut [&mut Tensor], source: &Tensor, f: impl FnOnce(&mut
         ptrs.into_iter().map(|p| unsafe { std::slice::from_raw_parts_mut(p, n) }).collect();
     let source = unsafe { std::slice::from_raw_parts(src as *const f32, n) };
     f(&mut slices, source);
+    // Writes through raw memory are invisible to autograd: bump each target's version counter,
+    // which a tensor shares with its views, by an in-place no-op on a one-element view, so
+    // that a graph that saved the old values refuses to run backward instead of using the new.
+    for t in targets.iter() {
+        let _ = t.view([-1]).narrow(0, 0, 1).g_mul_scalar_(1.0);
+    }
     true
 }
 
@@ -282,6 +288,30 @@ mod tests {
             opt.step(std::slice::from_ref(&q), std::slice::from_ref(g));
         }
         assert_eq!(bits(&q.detach().contiguous()), bits(&want), "rmsprop, tensor operations");
+    }
+
+    #[test]
+    fn a_step_in_one_pass_invalidates_graphs_that_saved_the_old_parameters() {
+        // y = Σ p² saves p for its backward; a step written through raw memory must bump p's
+        // version so that y.backward() fails, as it does after libtorch's own in-place ops.
+        for adam in [true, false] {
+            let p = Tensor::from_slice(&[1.0f32, -2.0, 3.0]).set_requires_grad(true);
+            let before = p.internal_version();
+            let y = (&p * &p).sum(Kind::Float);
+            let g = Tensor::from_slice(&[0.5f32, 0.5, 0.5]);
+            if adam {
+                AdamTf1::new(std::slice::from_ref(&p), 1e-3, 1e-5).step(std::slice::from_ref(&p), std::slice::from_ref(&g));
+            } else {
+                RmsPropTf1::new(std::slice::from_ref(&p), 1e-3, 0.99, 1e-5)
+                    .step(std::slice::from_ref(&p), std::slice::from_ref(&g));
+            }
+            assert!(p.internal_version() > before, "adam {adam}: version not bumped");
+            let err = y.f_backward().expect_err("backward through a stale graph");
+            assert!(err.to_string().contains("modified by an inplace operation"), "adam {adam}: {err}");
+            // The values are the step's, and a fresh graph runs.
+            assert!(Vec::<f32>::try_from(&p.detach()).unwrap().iter().zip([1.0f32, -2.0, 3.0]).all(|(a, b)| a < &b));
+            (&p * &p).sum(Kind::Float).backward();
+        }
     }
 
     #[test]

@@ -235,7 +235,13 @@ pub fn evaluate(
     observer: &mut dyn EvalObserver,
 ) -> Result<Vec<GroupResult>, RunError> {
     let n = env.scenario().evaluation_groups().count();
-    (0..n).map(|g| evaluate_group(env, controller, master, budget, g, observer)).collect()
+    (0..n)
+        .map(|g| {
+            let result = evaluate_group(env, controller, master, budget, g, observer)?;
+            observer.group(&result);
+            Ok(result)
+        })
+        .collect()
 }
 
 /// Evaluates `controller` on evaluation group `g` (0-based) of `env`: its rollouts, aggregated.
@@ -256,9 +262,9 @@ pub fn evaluate_group(
         seconds.truncate(budget.horizon_s as usize);
         rollouts.push((seconds, out.stats));
     }
-    let result = aggregate(g + 1, &name, g >= n_train, &rollouts);
-    observer.group(&result);
-    Ok(result)
+    // The caller tells the observer the group finished (once: an evaluation that stores its
+    // results does so after storing them).
+    Ok(aggregate(g + 1, &name, g >= n_train, &rollouts))
 }
 
 #[cfg(test)]

@@ -7,6 +7,16 @@ use std::time::{Duration, Instant};
 
 const FILES: [&str; 3] = ["report.json", "groups.csv", "timeseries.csv"];
 
+/// The evaluation's progress lines count each (controller, group) once, up to `n` in all.
+fn counts_each_group_once(stderr: &str, n: usize, what: &str) {
+    let done: Vec<usize> = stderr
+        .match_indices(&format!("/{n} done)"))
+        .filter_map(|(at, _)| stderr[..at].rsplit('(').next()?.parse().ok())
+        .collect();
+    assert_eq!(done, (1..=n).collect::<Vec<_>>(), "{what}: the groups counted in the progress lines\n{stderr}");
+    assert!(!stderr.contains(&format!("{}/{n} done", n + 1)), "{what}: counted past the end\n{stderr}");
+}
+
 fn ok(args: &[&str]) -> String {
     let (code, _, stderr) = run_host(args);
     assert_eq!(code, 0, "host {args:?} failed:\n{stderr}");
@@ -43,7 +53,7 @@ fn evaluation_gives_the_same_bytes_for_one_two_or_three_workers() {
     let d = dir.path();
     let compare = |workers: &str| {
         let out = d.join(format!("compare-w{workers}"));
-        ok(&[
+        let stderr = ok(&[
             "compare",
             "--plugin",
             "fixed-time",
@@ -58,6 +68,7 @@ fn evaluation_gives_the_same_bytes_for_one_two_or_three_workers() {
             "--out",
             &out.display().to_string(),
         ]);
+        counts_each_group_once(&stderr, 3 * 12, &format!("{workers} workers"));
         out
     };
     let one = compare("1");

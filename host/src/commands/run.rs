@@ -266,12 +266,16 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
         source: Some(super::scenario_source(s, p.co2)?),
     };
     let groups = (entries.len() * env.scenario().evaluation_groups().count()) as u64;
-    let what = if p.baselines.is_empty() {
-        "evaluation of Phase I and DR"
-    } else {
-        "evaluation of Phase I, DR and the baselines"
-    };
-    let stage = Stage { k: stages, n: stages, what: what.into() };
+    let mut what = vec!["Phase I", "DR"];
+    if dir_ab.is_some() {
+        what.push("the random mixture");
+    }
+    if !p.baselines.is_empty() {
+        what.push("the baselines");
+    }
+    let last = what.pop().unwrap_or_default();
+    let what = format!("evaluation of {} and {last}", what.join(", "));
+    let stage = Stage { k: stages, n: stages, what };
     let report = compare::run(&mut env, &entries, evaluation, &mut EvalProgress::new(stage, groups))?;
     if p.attack {
         let names: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();

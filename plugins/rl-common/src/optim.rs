@@ -300,7 +300,8 @@ mod tests {
             let y = (&p * &p).sum(Kind::Float);
             let g = Tensor::from_slice(&[0.5f32, 0.5, 0.5]);
             if adam {
-                AdamTf1::new(std::slice::from_ref(&p), 1e-3, 1e-5).step(std::slice::from_ref(&p), std::slice::from_ref(&g));
+                AdamTf1::new(std::slice::from_ref(&p), 1e-3, 1e-5)
+                    .step(std::slice::from_ref(&p), std::slice::from_ref(&g));
             } else {
                 RmsPropTf1::new(std::slice::from_ref(&p), 1e-3, 0.99, 1e-5)
                     .step(std::slice::from_ref(&p), std::slice::from_ref(&g));

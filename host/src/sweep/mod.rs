@@ -161,12 +161,15 @@ pub fn status(file: &Path) -> Result<String> {
         };
         *counts.entry(word).or_default() += 1;
         // A job that has not ended says where it is (its progress line) and since when.
-        let said = || state::progress(&j.dir, now).map(|p| format!(" · {p}")).unwrap_or_default();
+        let progress = || state::progress(&j.dir, now);
         let detail = match (&state, slurm) {
             (JobState::Failed { status, last_line }, _) => format!("exit {status}: {last_line}"),
             (JobState::Done, Some((k, s))) => format!("slurm task {k}: {s}"),
-            (_, Some((k, s))) => format!("slurm task {k}: {s}{}", said()),
-            (JobState::Started, None) => said().trim_start_matches(" · ").to_string(),
+            (_, Some((k, s))) => match progress() {
+                Some(p) => format!("slurm task {k}: {s} · {p}"),
+                None => format!("slurm task {k}: {s}"),
+            },
+            (JobState::Started, None) => progress().unwrap_or_default(),
             _ => String::new(),
         };
         lines.push(format!("  {word:8} jobs/{}  {detail}", j.name).trim_end().to_string());

@@ -222,28 +222,6 @@ pub trait EvalObserver {
     fn finish(&mut self) {}
 }
 
-/// An observer that shows nothing.
-pub struct Quiet;
-impl EvalObserver for Quiet {}
-
-/// Evaluates `controller` on every evaluation group of `env`.
-pub fn evaluate(
-    env: &mut TrafficEnv,
-    controller: &mut Controller,
-    master: u64,
-    budget: EvalBudget,
-    observer: &mut dyn EvalObserver,
-) -> Result<Vec<GroupResult>, RunError> {
-    let n = env.scenario().evaluation_groups().count();
-    (0..n)
-        .map(|g| {
-            let result = evaluate_group(env, controller, master, budget, g, observer)?;
-            observer.group(&result);
-            Ok(result)
-        })
-        .collect()
-}
-
 /// Evaluates `controller` on evaluation group `g` (0-based) of `env`: its rollouts, aggregated.
 pub fn evaluate_group(
     env: &mut TrafficEnv,

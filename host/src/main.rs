@@ -376,6 +376,10 @@ struct SweepArgs {
     /// Local engine: jobs at once [default: the cores / resources.cpus_per_task].
     #[arg(long)]
     jobs: Option<usize>,
+    /// The sweep's folder, instead of the file's `out` (for example a run folder outside the
+    /// work tree); `host sweep status` needs the same --out.
+    #[arg(long)]
+    out: Option<PathBuf>,
     #[command(flatten)]
     bootstrap: BootstrapArgs,
 }
@@ -388,6 +392,9 @@ enum SweepAction {
         /// The sweep file.
         #[arg(value_name = "SWEEP.toml")]
         file: PathBuf,
+        /// The sweep's folder, if it was run with --out.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 

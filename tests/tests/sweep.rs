@@ -172,6 +172,15 @@ fn a_failed_job_is_reported_the_others_aggregate_and_a_rerun_skips_the_finished(
     let (_, status, _) = run_host(&["sweep", "status", &file.display().to_string()]);
     assert!(status.contains("1 done, 2 failed, 1 started"), "{status}");
     assert!(status.contains(&format!("started  jobs/horizon-600_seed2  {last} (log written ")), "{status}");
+    // The same sweep into another folder (--out) runs there and is followed there.
+    let elsewhere = dir.path().join("elsewhere");
+    let (code, _, err) = run_host(&["sweep", &file.display().to_string(), "--out", &elsewhere.display().to_string()]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("4 jobs, 0 finished before (skipped), 4 to run"), "{err}");
+    assert!(elsewhere.join("jobs/horizon-600_seed1/report.json").is_file());
+    let (_, status, _) =
+        run_host(&["sweep", "status", &file.display().to_string(), "--out", &elsewhere.display().to_string()]);
+    assert!(status.contains("2 done, 2 failed"), "{status}");
 }
 
 #[test]
@@ -223,6 +232,18 @@ fn bad_sweeps_are_refused_before_any_job_and_slurm_needs_sbatch() {
     let (code, _, err) = run_host(&["sweep", &ok.display().to_string(), "--dry-run"]);
     assert_eq!(code, 1);
     assert!(err.contains("--dry-run writes Slurm batch scripts"), "{err}");
+    // --out is relative to the current folder, and a folder of another sweep is refused, by the
+    // run and by status, before anything is written.
+    let other = dir.path().join("other.toml");
+    std::fs::write(&other, read(&ok).replace("name = \"smoke\"", "name = \"other\"")).unwrap();
+    for args in [vec!["sweep", "other.toml", "--out", "d"], vec!["sweep", "status", "other.toml", "--out", "d"]] {
+        let (code, _, err) = run_host_in(dir.path(), &args);
+        assert_eq!(code, 1, "{args:?}: {err}");
+        assert!(err.contains("holds sweep `smoke`, not `other`"), "{args:?}: {err}");
+    }
+    let (code, out, err) = run_host_in(dir.path(), &["sweep", "other.toml", "--out", "elsewhere/o", "--plan"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains(&format!("into {}", dir.path().join("elsewhere/o").display())), "{out}");
 }
 
 #[test]
@@ -279,4 +300,24 @@ fn an_experiment_file_is_the_command_and_every_output_records_one() {
     let (code, _, err) = run_host(&["run", "--experiment", &e.display().to_string()]);
     assert_eq!(code, 1);
     assert!(err.contains("an experiment for `host compare`"), "{err}");
+}
+
+#[test]
+fn the_example_sweep_files_expand_and_their_plugins_load() {
+    let dir = tempfile::tempdir().unwrap();
+    let examples = Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&examples).unwrap() {
+        let file = entry.unwrap().path();
+        if file.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
+        seen += 1;
+        let out = dir.path().join(file.file_stem().unwrap());
+        let (code, plan, err) =
+            run_host(&["sweep", &file.display().to_string(), "--plan", "--out", &out.display().to_string()]);
+        assert_eq!(code, 0, "{}: {err}", file.display());
+        assert!(plan.contains(" jobs of `host ") && plan.contains("pending"), "{}: {plan}", file.display());
+    }
+    assert!(seen >= 4, "only {seen} example sweep files in {}", examples.display());
 }

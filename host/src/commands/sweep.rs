@@ -15,8 +15,8 @@ fn options(b: &BootstrapArgs) -> Result<Options> {
 }
 
 pub fn run(a: SweepArgs) -> Result<()> {
-    if let Some(SweepAction::Status { file }) = &a.action {
-        print!("{}", host::sweep::status(file)?);
+    if let Some(SweepAction::Status { file, out }) = &a.action {
+        print!("{}", host::sweep::status(file, out.as_deref())?);
         return Ok(());
     }
     let Some(file) = &a.file else { bail!("give the sweep file: host sweep SWEEP.toml") };
@@ -38,6 +38,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
             dry_run: a.dry_run,
             at_once: a.jobs,
             aggregate: options(&a.bootstrap)?,
+            out: a.out.clone(),
         },
     )
 }

@@ -10,7 +10,7 @@ pub mod slurm;
 pub mod state;
 
 use anyhow::{bail, Context, Result};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 pub use plan::{Job, Sweep};
 use state::JobState;
@@ -33,6 +33,8 @@ pub struct SweepOptions {
     pub at_once: Option<usize>,
     /// Bootstrap settings of the aggregate.
     pub aggregate: crate::aggregate::Options,
+    /// The sweep's folder instead of the file's `out` (`--out`).
+    pub out: Option<PathBuf>,
 }
 
 /// The plan, one line per job: its folder, state and command.
@@ -54,9 +56,10 @@ pub fn plan_text(sweep: &Sweep) -> String {
 
 /// `host sweep FILE`: plans, then runs or submits what is not done.
 pub fn run(file: &Path, o: &SweepOptions) -> Result<()> {
-    let sweep = Sweep::read(file)?;
+    let sweep = Sweep::read(file, o.out.as_deref())?;
     sweep.check_plugins().with_context(|| format!("sweep file {}", file.display()))?;
     if o.plan_only {
+        sweep.check_folder()?;
         print!("{}", plan_text(&sweep));
         return Ok(());
     }
@@ -120,11 +123,12 @@ pub fn run(file: &Path, o: &SweepOptions) -> Result<()> {
             let sub = slurm::submit(&scripts)?;
             match &sub.array_job {
                 Some(id) => eprintln!(
-                    "sweep {}: submitted job array {id} ({} tasks) and aggregation job {} after it; `host sweep status {}` follows them",
+                    "sweep {}: submitted job array {id} ({} tasks) and aggregation job {} after it; `host sweep status {}{}` follows them",
                     sweep.name,
                     sub.tasks.len(),
                     sub.aggregate_job,
-                    file.display()
+                    file.display(),
+                    o.out.as_ref().map(|d| format!(" --out {}", d.display())).unwrap_or_default()
                 ),
                 None => eprintln!("sweep {}: every job is done; submitted aggregation job {}", sweep.name, sub.aggregate_job),
             }
@@ -135,8 +139,9 @@ pub fn run(file: &Path, o: &SweepOptions) -> Result<()> {
 
 /// `host sweep status FILE`: each job's state from its folder, and Slurm's word for those it
 /// still knows.
-pub fn status(file: &Path) -> Result<String> {
-    let sweep = Sweep::read(file)?;
+pub fn status(file: &Path, out: Option<&Path>) -> Result<String> {
+    let sweep = Sweep::read(file, out)?;
+    sweep.check_folder()?;
     let submitted: Option<slurm::Submitted> = std::fs::read_to_string(sweep.out.join("slurm").join(slurm::SUBMITTED))
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok());

@@ -118,14 +118,20 @@ pub const PLAN: &str = "plan.json";
 pub const PLAN_SCHEMA: &str = "drmarl.sweep-plan.v1";
 
 impl Sweep {
-    /// Reads and expands a sweep file (relative paths in it are relative to its folder).
-    pub fn read(path: &Path) -> Result<Sweep> {
+    /// Reads and expands a sweep file (relative paths in it are relative to its folder). `out`,
+    /// where given (`--out`, relative to the current folder), replaces the file's `out`.
+    pub fn read(path: &Path, out: Option<&Path>) -> Result<Sweep> {
         let text = std::fs::read_to_string(path).with_context(|| format!("reading sweep file {}", path.display()))?;
         let file = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
-        Sweep::parse(&text, &file).with_context(|| format!("sweep file {}", path.display()))
+        let out = match out {
+            Some(o) => Some(std::path::absolute(o).with_context(|| format!("--out {}", o.display()))?),
+            None => None,
+        };
+        Sweep::parse(&text, &file, out.as_deref()).with_context(|| format!("sweep file {}", path.display()))
     }
 
-    pub fn parse(text: &str, file: &Path) -> Result<Sweep> {
+    /// Expands a sweep file's text; `out` (absolute) replaces the file's own `out`.
+    pub fn parse(text: &str, file: &Path, out: Option<&Path>) -> Result<Sweep> {
         let raw: RawSweep = toml::from_str(text)?;
         let base_dir = file.parent().unwrap_or(Path::new("/")).to_path_buf();
         let name = match raw.name {
@@ -135,9 +141,10 @@ impl Sweep {
         if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
             bail!("name = {name:?}: a sweep's name is letters, digits, '-', '_' and '.'");
         }
-        let out = match raw.out {
-            Some(o) => base_dir.join(o),
-            None => base_dir.join("out").join(format!("sweep-{name}")),
+        let out = match (out, raw.out) {
+            (Some(o), _) => o.to_path_buf(),
+            (None, Some(o)) => base_dir.join(o),
+            (None, None) => base_dir.join("out").join(format!("sweep-{name}")),
         };
         if raw.resources.cpus_per_task == 0 || raw.resources.cpus_per_task > 1024 {
             bail!("resources.cpus_per_task = {} must be in 1..=1024", raw.resources.cpus_per_task);
@@ -225,6 +232,25 @@ impl Sweep {
         Ok(())
     }
 
+    /// Refuses a folder that holds another sweep's plan, so that `--out` (or an edited `out`)
+    /// never mixes two sweeps' jobs and aggregates. The same name with a changed grid is the
+    /// same sweep grown or edited, and is allowed.
+    pub fn check_folder(&self) -> Result<()> {
+        let path = self.out.join(PLAN);
+        let Ok(text) = std::fs::read_to_string(&path) else { return Ok(()) };
+        let plan: PlanFile =
+            serde_json::from_str(&text).with_context(|| format!("{}: not a sweep plan", path.display()))?;
+        if plan.name != self.name {
+            bail!(
+                "{} holds sweep `{}`, not `{}`: give this sweep its own folder (`out` in the file, or --out)",
+                self.out.display(),
+                plan.name,
+                self.name
+            );
+        }
+        Ok(())
+    }
+
     /// The plan as written to plan.json.
     pub fn plan_file(&self) -> PlanFile {
         PlanFile {
@@ -242,6 +268,7 @@ impl Sweep {
 
     /// Writes plan.json, each job's job.toml and job.sh, and the configs the axes changed.
     pub fn write(&self, host: &Path) -> Result<()> {
+        self.check_folder()?;
         std::fs::create_dir_all(self.out.join("jobs")).with_context(|| format!("creating {}", self.out.display()))?;
         let plan = serde_json::to_string_pretty(&self.plan_file())? + "\n";
         write_text(&self.out.join(PLAN), &plan)?;
@@ -297,7 +324,7 @@ mod tests {
     use super::*;
 
     fn parse(text: &str) -> Result<Sweep> {
-        Sweep::parse(text, Path::new("/sweeps/s.toml"))
+        Sweep::parse(text, Path::new("/sweeps/s.toml"), None)
     }
 
     fn err(text: &str) -> String {
@@ -363,6 +390,30 @@ mod tests {
         assert_ne!(&s.jobs[2].configs[0].0, p0);
         assert_eq!(s.jobs[0].experiment.env_config.as_deref(), Some(p0.display().to_string().as_str()));
         assert!(p0.starts_with("/sweeps/runs/x/configs"));
+    }
+
+    #[test]
+    fn out_replaces_the_files_folder_and_a_folder_of_another_sweep_is_refused() {
+        let d = tempfile::tempdir().unwrap();
+        let text = "name = \"a\"\nout = \"in-the-tree\"\n[experiment]\nplugin = \"ppo\"\n\
+                    [grid]\n\"env_config.reward.wait_coef\" = [0.5]\nseed = [1]\n";
+        let elsewhere = d.path().join("runs/a");
+        let s = Sweep::parse(text, Path::new("/sweeps/s.toml"), Some(&elsewhere)).unwrap();
+        assert_eq!(s.out, elsewhere);
+        assert_eq!(s.jobs[0].dir, elsewhere.join("jobs/wait_coef-0.5_seed1"));
+        // Config files edited by an axis move with the folder too.
+        assert!(s.jobs[0].configs[0].0.starts_with(elsewhere.join("configs")));
+        s.write(Path::new("/bin/host")).unwrap();
+        // The same name again (a grown grid, say) is the same sweep.
+        let grown = text.replace("seed = [1]", "seed = [1, 2]");
+        let s2 = Sweep::parse(&grown, Path::new("/sweeps/s.toml"), Some(&elsewhere)).unwrap();
+        s2.write(Path::new("/bin/host")).unwrap();
+        let other = text.replace("name = \"a\"", "name = \"b\"");
+        let s3 = Sweep::parse(&other, Path::new("/sweeps/s.toml"), Some(&elsewhere)).unwrap();
+        let e = format!("{:#}", s3.write(Path::new("/bin/host")).unwrap_err());
+        assert!(e.contains("holds sweep `a`, not `b`"), "{e}");
+        let job = std::fs::read_to_string(elsewhere.join("jobs/wait_coef-0.5_seed1/job.toml")).unwrap();
+        assert!(job.contains("of sweep a "), "b overwrote a's job: {job}");
     }
 
     #[test]

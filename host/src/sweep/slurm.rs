@@ -167,7 +167,7 @@ mod tests {
         let text = "out = \"o\"\n[experiment]\ncommand = \"eval\"\nplugin = \"greedy\"\n[grid]\nseed = [1, 2, 3]\n\
                     [resources]\ncpus_per_task = 2\n[slurm]\npartition = \"main\"\ntime = \"01:00:00\"\n\
                     max_parallel = 2\nextra = [\"--qos=short\"]\n";
-        let sweep = Sweep::parse(text, &file).unwrap();
+        let sweep = Sweep::parse(text, &file, None).unwrap();
         let todo: Vec<&Job> = sweep.jobs.iter().skip(1).collect();
         let s = write_scripts(&sweep, &todo, Path::new("/bin/host")).unwrap();
         let array = std::fs::read_to_string(s.array.unwrap()).unwrap();

@@ -44,10 +44,10 @@ impl JobState {
     }
 }
 
-/// The last line of a log that says something (the host's `error: ...` paragraph, usually).
+/// The last line of a failed job's log that says something: the host's `error: ...` paragraph
+/// where there is one, else its last line.
 pub fn last_line(log: &Path) -> String {
-    let text = std::fs::read_to_string(log).unwrap_or_default();
-    let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    let lines = tail_lines(log);
     lines
         .iter()
         .rev()
@@ -62,7 +62,7 @@ pub fn last_line(log: &Path) -> String {
 /// word, reads as old news. None when the log is missing or empty.
 pub fn progress(dir: &Path, now: SystemTime) -> Option<String> {
     let log = dir.join("job.log");
-    let line = last_written_line(&log)?;
+    let line: String = tail_lines(&log).pop()?.chars().take(300).collect();
     let age = std::fs::metadata(&log).and_then(|m| m.modified()).ok().and_then(|t| now.duration_since(t).ok());
     Some(match age {
         Some(age) => format!("{line} (log written {} ago)", ago(age)),
@@ -70,18 +70,26 @@ pub fn progress(dir: &Path, now: SystemTime) -> Option<String> {
     })
 }
 
-/// The last non-empty line of a file, read from its end only (a job's log grows for hours);
-/// carriage returns count as line ends, as a terminal would show them.
-fn last_written_line(path: &Path) -> Option<String> {
-    const TAIL: u64 = 16 * 1024;
-    let mut file = std::fs::File::open(path).ok()?;
-    let len = file.metadata().ok()?.len();
-    file.seek(SeekFrom::Start(len.saturating_sub(TAIL))).ok()?;
-    let mut bytes = Vec::new();
-    file.read_to_end(&mut bytes).ok()?;
-    let text = String::from_utf8_lossy(&bytes);
-    let line = text.split(['\n', '\r']).map(str::trim).rfind(|l| !l.is_empty())?;
-    Some(line.chars().take(300).collect())
+/// The non-empty lines at the end of a log, trimmed. Only the end is read: a job's log grows for
+/// hours, and what it says about the job's state (progress, the error) is at its end. Carriage
+/// returns count as line ends, as a terminal shows them.
+fn tail_lines(path: &Path) -> Vec<String> {
+    const TAIL: u64 = 64 * 1024;
+    let read = || -> std::io::Result<Vec<u8>> {
+        let mut file = std::fs::File::open(path)?;
+        let len = file.metadata()?.len();
+        file.seek(SeekFrom::Start(len.saturating_sub(TAIL)))?;
+        let mut bytes = Vec::new();
+        file.read_to_end(&mut bytes)?;
+        Ok(bytes)
+    };
+    let bytes = read().unwrap_or_default();
+    String::from_utf8_lossy(&bytes)
+        .split(['\n', '\r'])
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .map(String::from)
+        .collect()
 }
 
 /// `42 s`, `3 min 05 s`, `2 h 07 min`.
@@ -115,6 +123,11 @@ mod tests {
         assert!(matches!(JobState::of(p), JobState::Failed { last_line, .. } if last_line.contains("without writing")));
         std::fs::write(p.join("report.json"), "{}").unwrap();
         assert_eq!(JobState::of(p), JobState::Done);
+        // Hours of progress lines before the error: the error is still the line shown.
+        let mut log = "[stage 1/5] episode 1/60\r".repeat(10_000);
+        log.push_str("\nerror: SUMO failed\nCaused by: x\n");
+        std::fs::write(p.join("job.log"), log).unwrap();
+        assert_eq!(last_line(&p.join("job.log")), "error: SUMO failed");
     }
 
     #[test]
@@ -123,7 +136,7 @@ mod tests {
         let p = d.path();
         assert_eq!(progress(p, SystemTime::now()), None);
         // A long log (more than the tail that is read) whose progress lines end in \r or \n.
-        let mut log = "x".repeat(40_000);
+        let mut log = "x".repeat(100_000);
         log.push_str("\n[stage 1/5] episode 1/60 running\r[stage 1/5] episode 2/60 running, eta 1h37m\r\n\n");
         std::fs::write(p.join("job.log"), &log).unwrap();
         let written = std::fs::metadata(p.join("job.log")).unwrap().modified().unwrap();
@@ -141,7 +154,7 @@ mod tests {
             Some("[stage 1/5] episode 2/60 running, eta 1h37m")
         );
         // A line cut in the middle of a multi-byte character by the tail is still read.
-        let mut log = "é".repeat(9_000);
+        let mut log = "é".repeat(40_000);
         log.push_str("\nlast words\n");
         std::fs::write(p.join("job.log"), &log).unwrap();
         assert!(progress(p, SystemTime::now()).unwrap().starts_with("last words"));

@@ -236,6 +236,9 @@ impl Sweep {
     /// never mixes two sweeps' jobs and aggregates. The same name with a changed grid is the
     /// same sweep grown or edited, and is allowed.
     pub fn check_folder(&self) -> Result<()> {
+        if self.out.exists() && !self.out.is_dir() {
+            bail!("{} is not a folder: a sweep's `out` (or --out) names the folder of its jobs", self.out.display());
+        }
         let path = self.out.join(PLAN);
         let Ok(text) = std::fs::read_to_string(&path) else { return Ok(()) };
         let plan: PlanFile =
@@ -413,6 +416,10 @@ mod tests {
         let e = format!("{:#}", s3.write(Path::new("/bin/host")).unwrap_err());
         assert!(e.contains("holds sweep `a`, not `b`"), "{e}");
         let job = std::fs::read_to_string(elsewhere.join("jobs/wait_coef-0.5_seed1/job.toml")).unwrap();
+        let file = d.path().join("a-file");
+        std::fs::write(&file, "").unwrap();
+        let s4 = Sweep::parse(text, Path::new("/sweeps/s.toml"), Some(&file)).unwrap();
+        assert!(format!("{:#}", s4.check_folder().unwrap_err()).contains("is not a folder"));
         assert!(job.contains("of sweep a "), "b overwrote a's job: {job}");
     }
 

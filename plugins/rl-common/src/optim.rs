@@ -40,6 +40,15 @@ fn with_values(targets: &mut [&mut Tensor], source: &Tensor, f: impl FnOnce(&mut
     true
 }
 
+/// √x correctly rounded to f32, as `f32::sqrt` is in the one-pass loops, so that both paths
+/// give the same bits on every CPU: libtorch's vectorised f32 square root on AVX2 is not
+/// correctly rounded (about one value in six is an ulp off; AVX-512's is exact). Through f64 it
+/// is: libtorch's f64 root is within an f64 ulp, far closer than the root of an f32 can come to
+/// an f32 rounding boundary.
+fn sqrt_rounded(t: &Tensor) -> Tensor {
+    t.to_kind(Kind::Double).sqrt().to_kind(Kind::Float)
+}
+
 /// Scales each agent's gradients so their joint L2 norm is at most `max_norm`
 /// (TF `clip_by_global_norm`, taken over one agent's variables). Returns the norms `[A]` before clipping.
 pub fn clip_grad_norm_per_agent(grads: &mut [Tensor], max_norm: f64) -> Tensor {
@@ -111,7 +120,7 @@ impl RmsPropTf1 {
                 });
                 if !fused {
                     let _ = ms.g_mul_scalar_(self.rho).g_add_(&(g.square() * (1.0 - self.rho)));
-                    let update = g / (&*ms + self.eps).sqrt() * self.lr;
+                    let update = g / sqrt_rounded(&(&*ms + self.eps)) * self.lr;
                     let _ = p.g_sub_(&update);
                 }
             }
@@ -176,7 +185,7 @@ impl AdamTf1 {
                 if !fused {
                     let _ = m.g_mul_scalar_(self.beta1).g_add_(&(g * (1.0 - self.beta1)));
                     let _ = v.g_mul_scalar_(self.beta2).g_add_(&(g.square() * (1.0 - self.beta2)));
-                    let update = &*m / (v.sqrt() + self.eps) * lr_t;
+                    let update = &*m / (sqrt_rounded(v) + self.eps) * lr_t;
                     let _ = p.g_sub_(&update);
                 }
             }
@@ -264,7 +273,7 @@ mod tests {
             let lr_t = 3e-3 * (1.0 - 0.999f64.powi(t)).sqrt() / (1.0 - 0.9f64.powi(t));
             m = &m * 0.9 + g * (1.0 - 0.9);
             v = &v * 0.999 + g.square() * (1.0 - 0.999);
-            let _ = want.shallow_clone().g_sub_(&(&m / (v.sqrt() + 1e-5) * lr_t));
+            let _ = want.shallow_clone().g_sub_(&(&m / (sqrt_rounded(&v) + 1e-5) * lr_t));
         }
         assert_eq!(bits(&p.detach()), bits(&want), "adam");
         assert_eq!(bits(&opt.state("a")[2].1), bits(&v), "adam's v");
@@ -275,7 +284,7 @@ mod tests {
         for g in &grads {
             opt.step(std::slice::from_ref(&p), std::slice::from_ref(g));
             ms = &ms * 0.99 + g.square() * (1.0 - 0.99);
-            let _ = want.shallow_clone().g_sub_(&(g / (&ms + 1e-5).sqrt() * 7e-4));
+            let _ = want.shallow_clone().g_sub_(&(g / sqrt_rounded(&(&ms + 1e-5)) * 7e-4));
         }
         assert_eq!(bits(&p.detach()), bits(&want), "rmsprop");
         // A non-contiguous parameter takes the tensor operations and gets the same values.
@@ -288,6 +297,18 @@ mod tests {
             opt.step(std::slice::from_ref(&q), std::slice::from_ref(g));
         }
         assert_eq!(bits(&q.detach().contiguous()), bits(&want), "rmsprop, tensor operations");
+    }
+
+    #[test]
+    fn the_square_root_is_correctly_rounded() {
+        // Against f32::sqrt (IEEE, correctly rounded) on a million values over many binades;
+        // libtorch's own f32 sqrt differs on AVX2 machines.
+        tch::manual_seed(5);
+        let x = Tensor::rand([1 << 20], (Kind::Float, Device::Cpu)).exp2_() * Tensor::from(1e-3f32);
+        let xs = Vec::<f32>::try_from(&x).unwrap();
+        let got = Vec::<f32>::try_from(&sqrt_rounded(&x)).unwrap();
+        let off = xs.iter().zip(&got).filter(|(x, r)| x.sqrt().to_bits() != r.to_bits()).count();
+        assert_eq!(off, 0, "{off} of {} roots differ from f32::sqrt", xs.len());
     }
 
     #[test]

@@ -416,11 +416,12 @@ mod tests {
         let e = format!("{:#}", s3.write(Path::new("/bin/host")).unwrap_err());
         assert!(e.contains("holds sweep `a`, not `b`"), "{e}");
         let job = std::fs::read_to_string(elsewhere.join("jobs/wait_coef-0.5_seed1/job.toml")).unwrap();
+        assert!(job.contains("of sweep a "), "b overwrote a's job: {job}");
+        // An `out` that is a file is no folder for jobs.
         let file = d.path().join("a-file");
         std::fs::write(&file, "").unwrap();
         let s4 = Sweep::parse(text, Path::new("/sweeps/s.toml"), Some(&file)).unwrap();
         assert!(format!("{:#}", s4.check_folder().unwrap_err()).contains("is not a folder"));
-        assert!(job.contains("of sweep a "), "b overwrote a's job: {job}");
     }
 
     #[test]

@@ -132,6 +132,23 @@ pub fn random_signalised_net(dir: &Path, name: &str) -> PathBuf {
     dir.join(name)
 }
 
+/// `dir/g3tl.net.xml`: netgenerate's 3 × 3 grid (200 m blocks, 150 m approaches) with a light
+/// at each of its 9 junctions, a small imported network on which a whole pipeline takes seconds.
+pub fn signalised_grid3(dir: &Path) -> PathBuf {
+    sumo_tool(
+        "netgenerate",
+        dir,
+        &["--grid", "--grid.number", "3", "--grid.length", "200", "--grid.attach-length", "150", "-o", "g3.net.xml"],
+    );
+    // netgenerate's grid has no lights unless asked; guessing them needs the threshold.
+    sumo_tool(
+        "netconvert",
+        dir,
+        &["--tls.guess", "true", "--tls.guess.threshold", "0", "-s", "g3.net.xml", "-o", "g3tl.net.xml"],
+    );
+    dir.join("g3tl.net.xml")
+}
+
 /// Runs the host binary with `args` in a fresh scratch folder (so a command without `--out`
 /// writes nothing into the checkout); returns (exit code, stdout, stderr).
 pub fn run_host(args: &[&str]) -> (i32, String, String) {

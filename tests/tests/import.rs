@@ -181,24 +181,7 @@ fn the_import_table_of_env_config_reaches_the_import() {
 #[test]
 fn a_learner_runs_the_pipeline_on_an_imported_network_with_an_import_table() {
     let dir = tempfile::tempdir().unwrap();
-    let net = netgenerate(
-        dir.path(),
-        "g3.net.xml",
-        &["--grid", "--grid.number", "3", "--grid.length", "200", "--grid.attach-length", "150"],
-    );
-    let net = {
-        // netgenerate's grid has no lights unless asked; guessing them needs the threshold.
-        let with_lights = dir.path().join("g3tl.net.xml");
-        let status = Command::new(libsumo::sumo_binary("netconvert"))
-            .args(["--tls.guess", "true", "--tls.guess.threshold", "0", "-s"])
-            .arg(&net)
-            .arg("-o")
-            .arg(&with_lights)
-            .output()
-            .unwrap();
-        assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
-        with_lights
-    };
+    let net = integration_tests::signalised_grid3(dir.path());
     let cfg = dir.path().join("env.toml");
     std::fs::write(&cfg, "[import]\nneighbour_hops = 2\n[import.demand]\ntotal_veh_per_hour = 1200.0\n").unwrap();
     let out = dir.path().join("run");

@@ -161,6 +161,107 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
     }
 }
 
+/// With the cores for two branches (`--workers 2`), the ablation trains in a second process
+/// beside Phases II and III: every phase and the report come out as one after the other in one
+/// process (`--workers 1`); the second process killed is a clear error, and the rerun finishes it
+/// with the same bytes.
+#[test]
+fn the_ablation_trained_beside_phases_two_and_three_is_the_one_trained_after_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let net = integration_tests::signalised_grid3(d).display().to_string();
+    let cfg = d.join("env.toml");
+    std::fs::write(&cfg, "[import.demand]\ntotal_veh_per_hour = 1200.0\n").unwrap();
+    let cfg = cfg.display().to_string();
+    let (after, beside) = (d.join("after"), d.join("beside"));
+    let args = |out: &Path, workers: &'static str| -> Vec<String> {
+        [
+            "run",
+            "--plugin",
+            "ppo",
+            "--network",
+            &net,
+            "--env-config",
+            &cfg,
+            "--budget",
+            "smoke",
+            "--ablation",
+            "random-mixture",
+            "--workers",
+            workers,
+            "--out",
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .chain([out.display().to_string()])
+        .collect()
+    };
+    let strs = |v: &[String]| v.iter().map(String::as_str).collect::<Vec<_>>().join(" ");
+    let log = ok(&args(&after, "1").iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!log.contains("trains beside"), "--workers 1 keeps one process: {log}");
+
+    // Beside: kill the second process as soon as it has started.
+    let leader = std::process::Command::new(integration_tests::host_bin())
+        .args(args(&beside, "2"))
+        .current_dir(d)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let ablation_log = beside.join("ablation-random-mixture.log");
+    let started = std::time::Instant::now();
+    let pid = loop {
+        let text = std::fs::read_to_string(&ablation_log).unwrap_or_default();
+        if let Some(rest) = text.split("(process ").nth(1) {
+            break rest.split(')').next().unwrap().parse::<i32>().unwrap();
+        }
+        assert!(started.elapsed().as_secs() < 300, "no second process started: {}", strs(&args(&beside, "2")));
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    assert!(std::process::Command::new("kill").args(["-9", &pid.to_string()]).status().unwrap().success());
+    let out = leader.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains(&format!("in process {pid}")), "the leader named it: {stderr}");
+    for needle in
+        ["random-mixture", "trained in a second process, ended with signal: 9", "rerunning the command resumes it"]
+    {
+        assert!(stderr.contains(needle), "{needle:?} in: {stderr}");
+    }
+    assert!(beside.join("phase3/checkpoints/ep000002").is_dir(), "Phase III finished before the leader reported");
+    let again = ok(&args(&beside, "2").iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(again.contains("trains beside") && again.contains("already ran 2 episodes"), "{again}");
+
+    for phase in ["phase1", "phase2", "phase3", "ablation-random-mixture"] {
+        let (a, b) = (after.join(phase), beside.join(phase));
+        assert_eq!(
+            rows_without(&a.join("curve.csv"), &TIMINGS),
+            rows_without(&b.join("curve.csv"), &TIMINGS),
+            "{phase}"
+        );
+        if phase != "phase1" {
+            assert_eq!(
+                std::fs::read(a.join("windows.csv")).unwrap(),
+                std::fs::read(b.join("windows.csv")).unwrap(),
+                "{phase}"
+            );
+        }
+        let ck = a.join("checkpoints/ep000002");
+        let files: Vec<_> = std::fs::read_dir(&ck).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert!(files.len() >= 2, "{files:?}");
+        for f in files {
+            let same =
+                std::fs::read(ck.join(&f)).unwrap() == std::fs::read(b.join("checkpoints/ep000002").join(&f)).unwrap();
+            assert!(same, "{phase}: {f:?} differs between one process and two");
+        }
+    }
+    assert_eq!(std::fs::read(after.join("groups.csv")).unwrap(), std::fs::read(beside.join("groups.csv")).unwrap());
+    let (ra, rb) = (json(&after.join("report.json")), json(&beside.join("report.json")));
+    for (x, y) in ra["controllers"].as_array().unwrap().iter().zip(rb["controllers"].as_array().unwrap()) {
+        assert_eq!((&x["label"], &x["groups"]), (&y["label"], &y["groups"]));
+    }
+    assert_eq!(ra["controllers"].as_array().unwrap().len(), 3);
+}
+
 #[test]
 fn phase_three_resumes_exactly_and_bad_phase_input_is_refused() {
     let dir = tempfile::tempdir().unwrap();

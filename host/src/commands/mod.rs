@@ -1,6 +1,7 @@
 //! The commands of the `host` binary: each resolves its arguments into a request (plugins
 //! opened once, budget parsed, defaults applied) and calls the library; main prints the error.
 pub mod attack;
+pub mod beside;
 pub mod evaluate;
 pub mod networks;
 pub mod new_plugin;

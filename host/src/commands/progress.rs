@@ -25,7 +25,7 @@ impl Stage {
     pub fn only(what: impl Into<String>) -> Stage {
         Stage { k: 1, n: 1, what: what.into() }
     }
-    fn label(&self) -> String {
+    pub fn label(&self) -> String {
         format!("stage {}/{} · {}", self.k, self.n, self.what)
     }
 }

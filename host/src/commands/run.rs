@@ -185,36 +185,29 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
         super::record::write(e, &p.out, &libs)?;
     }
     let stages = if p.ablation { 5 } else { 4 };
-    let phase = |k: usize, phase: Phase, dir: &str, controller_from: Option<&Path>, estimator_from: Option<&Path>| {
-        let request = PhaseRequest {
-            plugin: Some(&p.plugin),
-            backbone: phase.uses_estimator().then_some(&p.backbone),
-            controller_from,
-            estimator_from,
-            estimator_config: p.estimator_config.as_deref(),
-            target: Target::Budget(p.budget.clone()),
-            seed: Some(p.seed),
-            network: Some(s.network.as_deref().unwrap_or(DEFAULT_NETWORK)),
-            demand_dir: s.demand_dir.as_deref(),
-            env_config: s.env_config.as_deref(),
-            out: Some(p.out.join(dir)),
-            resume: Resume::IfPresent,
-            envs: p.learn.envs,
-            worker_timeout: super::step_timeout(&p.learn)?,
-            ..PhaseRequest::new(phase)
-        };
+    let run_phase = |k: usize, request: PhaseRequest| {
         let mut prepared = prepare(&request)?;
         let stage = Stage { k, n: stages, what: super::train::what(&prepared) };
         super::train::run_prepared(&mut prepared, stage)?;
         Ok::<PathBuf, anyhow::Error>(prepared.dir)
     };
-    let dir1 = phase(1, Phase::Baseline, "phase1", None, None)?;
-    let dir2 = phase(2, Phase::Estimator, "phase2", Some(&dir1), None)?;
-    let dir3 = phase(3, Phase::Robust, "phase3", Some(&dir1), Some(&dir2))?;
-    let dir_ab = if p.ablation {
-        Some(phase(4, Phase::RandomMixture, "ablation-random-mixture", Some(&dir1), None)?)
-    } else {
-        None
+    let dir1 = run_phase(1, phase_request(p, Phase::Baseline, "phase1", None, None)?)?;
+    // The ablation needs Phase I only: with the cores for two branches it trains in a second
+    // process beside Phases II and III (dropping `beside` on an error below stops it).
+    let ablation =
+        p.ablation.then(|| phase_request(p, Phase::RandomMixture, "ablation-random-mixture", Some(&dir1), None));
+    let beside = match ablation {
+        Some(request) => start_beside(p, &request?, stages)?,
+        None => None,
+    };
+    let dir2 = run_phase(2, phase_request(p, Phase::Estimator, "phase2", Some(&dir1), None)?)?;
+    let dir3 = run_phase(3, phase_request(p, Phase::Robust, "phase3", Some(&dir1), Some(&dir2))?)?;
+    let dir_ab = match beside {
+        Some(b) => Some(b.wait()?),
+        None if p.ablation => {
+            Some(run_phase(4, phase_request(p, Phase::RandomMixture, "ablation-random-mixture", Some(&dir1), None)?)?)
+        }
+        None => None,
     };
 
     let network = s.network.as_deref().unwrap_or(DEFAULT_NETWORK);
@@ -288,6 +281,51 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
     print!("{}", std::fs::read_to_string(p.out.join("report.md")).unwrap_or_else(|_| report.markdown()));
     eprintln!("report written to {}", p.out.join("report.md").display());
     Ok(())
+}
+
+/// One phase of the pipeline, resumed where its folder exists.
+fn phase_request<'a>(
+    p: &'a Pipeline,
+    phase: Phase,
+    dir: &str,
+    controller_from: Option<&'a Path>,
+    estimator_from: Option<&'a Path>,
+) -> Result<PhaseRequest<'a>> {
+    let s = &p.scenario;
+    Ok(PhaseRequest {
+        plugin: Some(&p.plugin),
+        backbone: phase.uses_estimator().then_some(&p.backbone),
+        controller_from,
+        estimator_from,
+        estimator_config: p.estimator_config.as_deref(),
+        target: Target::Budget(p.budget.clone()),
+        seed: Some(p.seed),
+        network: Some(s.network.as_deref().unwrap_or(DEFAULT_NETWORK)),
+        demand_dir: s.demand_dir.as_deref(),
+        env_config: s.env_config.as_deref(),
+        out: Some(p.out.join(dir)),
+        resume: Resume::IfPresent,
+        envs: p.learn.envs,
+        worker_timeout: super::step_timeout(&p.learn)?,
+        ..PhaseRequest::new(phase)
+    })
+}
+
+/// Prepares the ablation (a bad setting fails now) and, when it has episodes left and the
+/// cores allow two branches of its environments each, starts it in a second process. `None`:
+/// it runs after Phase III in this process, or is already finished.
+fn start_beside(p: &Pipeline, request: &PhaseRequest, stages: usize) -> Result<Option<super::beside::Beside>> {
+    let prepared = prepare(request)?;
+    let envs = prepared.spec.envs as usize;
+    // `--workers` is the cores this command may use; each branch keeps `envs` simulations busy.
+    let cores = super::workers(&p.parallel, 2 * envs)?.workers;
+    if prepared.finished() || cores < 2 * envs {
+        return Ok(None);
+    }
+    let stage = Stage { k: stages - 1, n: stages, what: super::train::what(&prepared) };
+    let dir = prepared.dir.clone();
+    drop(prepared);
+    Ok(Some(super::beside::Beside::start(&dir, super::step_timeout(&p.learn)?, stage)?))
 }
 
 /// The closing attack on Phase I and DR (same search, same seeds), its worst cases added to

@@ -73,7 +73,7 @@ pub fn progress(dir: &Path, now: SystemTime) -> Option<String> {
 /// The non-empty lines at the end of a log, trimmed. Only the end is read: a job's log grows for
 /// hours, and what it says about the job's state (progress, the error) is at its end. Carriage
 /// returns count as line ends, as a terminal shows them.
-fn tail_lines(path: &Path) -> Vec<String> {
+pub fn tail_lines(path: &Path) -> Vec<String> {
     const TAIL: u64 = 64 * 1024;
     let read = || -> std::io::Result<Vec<u8>> {
         let mut file = std::fs::File::open(path)?;

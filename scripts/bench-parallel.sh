@@ -6,8 +6,11 @@
 #   3. Phase I training: episodes per hour for --envs 1, 2, 4 for each learner (4 episodes each);
 #   4. worker memory over 108 evaluation episodes (12 groups x 9 rollouts x 600 s).
 #   5. the learners' own compute (no SUMO): the plugins' speed examples for --envs 1, 2, 4.
+#   6. the DR pipeline with the ablation, --workers 1 (one phase after another) against 2 (the
+#      ablation beside Phases II-III), alternating, on a 3x3 netgenerate grid at the smoke budget;
+#      and whether every phase's final checkpoint and the report's groups are identical.
 # Usage: scripts/bench-parallel.sh [OUT_DIR] [SECTION ...]   (default ~/.cache/drmarl/bench-parallel;
-#        sections eval, bench, train, memory, compute; default all; LEARNERS="ppo ia2c" limits train,
+#        sections eval, bench, train, memory, compute, pipeline; default all; LEARNERS="ppo ia2c" limits train,
 #        COMPUTE_REPS=1 shortens compute)
 # Prints tab-separated results; everything it ran stays in OUT_DIR.
 set -euo pipefail
@@ -15,7 +18,7 @@ cd "$(dirname "$0")/.."
 H="${DRMARL_HOST:-$PWD/target/release/host}"
 OUT="${1:-$HOME/.cache/drmarl/bench-parallel}"
 shift || true
-SECTIONS="${*:-eval bench train memory compute}"
+SECTIONS="${*:-eval bench train memory compute pipeline}"
 want() { [[ " $SECTIONS " == *" $1 "* ]]; }
 mkdir -p "$OUT"
 secs() { local t0 t1; t0=$(date +%s.%N); "$@" >/dev/null 2>>"$OUT/stderr.log"; t1=$(date +%s.%N); echo "$t1 - $t0" | bc; }
@@ -83,5 +86,31 @@ for rep in $(seq 1 "${COMPUTE_REPS:-3}"); do
       echo -e "compute\trep=$rep\t$(target/release/examples/${p}_speed $n)"
     done
   done
+done
+fi
+
+if want pipeline; then
+echo "## host run --ablation random-mixture, --workers 1 against 2 (3x3 grid, 1200 veh/h, smoke)"
+# SUMO's tools come with the wheel: scripts/setup.sh puts them on PATH.
+(cd "$OUT" && netgenerate --grid --grid.number 3 --grid.length 200 --grid.attach-length 150 -o g3.net.xml >/dev/null \
+  && netconvert --tls.guess true --tls.guess.threshold 0 -s g3.net.xml -o g3tl.net.xml >/dev/null)
+printf '[import.demand]\ntotal_veh_per_hour = 1200.0\n' > "$OUT/g3-env.toml"
+for rep in 1 2 3; do
+  for w in 1 2; do
+    rm -rf "$OUT/pipeline-w$w"
+    s=$(secs "$H" run --plugin ppo --network "$OUT/g3tl.net.xml" --env-config "$OUT/g3-env.toml" --budget smoke \
+      --ablation random-mixture --workers $w --out "$OUT/pipeline-w$w")
+    echo -e "pipeline\tworkers=$w\trep=$rep\t$s"
+  done
+  same=identical
+  for f in "$OUT"/pipeline-w1/*/checkpoints/ep000002/*; do
+    cmp -s "$f" "${f/pipeline-w1/pipeline-w2}" || same="DIFFERENT: $f"
+  done
+  python3 -c "
+import json
+a, b = (json.load(open('$OUT/pipeline-w%d/report.json' % w)) for w in (1, 2))
+same = [x['groups'] == y['groups'] for x, y in zip(a['controllers'], b['controllers'])]
+print('pipeline\treport groups\t' + ('identical' if all(same) else 'DIFFERENT'))"
+  echo -e "pipeline\tcheckpoints\t$same"
 done
 fi

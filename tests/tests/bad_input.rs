@@ -295,6 +295,9 @@ fn bad_plugins_configs_numbers_and_files_are_refused_clearly() {
         ),
         case(&["eval", "--plugin", "fixed-time", "--workers", "0", "--out", "o"], &["--workers"]),
         case(&["eval", "--plugin", "fixed-time", "--worker-timeout", "0", "--out", "o"], &["--worker-timeout"]),
+        // A learning run checks them before its phases, not at its evaluation hours later.
+        case(&["run", "--plugin", "ppo", "--workers", "0", "--out", "o"], &["--workers"]),
+        case(&["run", "--plugin", "ppo", "--worker-timeout", "0", "--out", "o"], &["--worker-timeout"]),
         case(&["train", "--plugin", "ppo", "--windows", "13", "--episodes", "1", "--out", "o"], &["group 13"]),
         case(&["train", "--plugin", "ppo", "--windows", "0", "--episodes", "1", "--out", "o"], &["group 0"]),
         case(&["train", "--plugin", "ppo", "--phase", "adversarial", "--out", "o"], &["unknown --phase"]),

@@ -94,6 +94,8 @@ impl RunRequest {
         }
         let co2 = budget.co2;
         let budget = super::budget(budget)?;
+        // `--workers 0` and the like are refused now, not at the evaluation after the phases.
+        super::workers(parallel, 1)?;
         let attack = !a.no_attack && (a.attack || budget.name != "smoke");
         if attack {
             // A budget without a search of its own (none today) is refused now, not after Phase III.

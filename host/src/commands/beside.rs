@@ -47,13 +47,12 @@ impl Beside {
             .open(&log)
             .with_context(|| format!("opening {}", log.display()))?;
         // /proc/self/exe is this binary even when a rebuild has replaced the file at its path.
+        let shown = std::env::current_exe().context("finding the host binary")?;
         let proc_exe = Path::new("/proc/self/exe");
-        let exe = if proc_exe.exists() {
-            proc_exe.to_path_buf()
-        } else {
-            std::env::current_exe().context("finding the host binary")?
-        };
+        let exe = if proc_exe.exists() { proc_exe.to_path_buf() } else { shown.clone() };
         let mut cmd = Command::new(&exe);
+        // ps and top show the host's own path, not /proc/self/exe.
+        std::os::unix::process::CommandExt::arg0(&mut cmd, &shown);
         cmd.arg("train")
             .arg("--resume")
             .arg(dir)

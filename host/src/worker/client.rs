@@ -139,11 +139,14 @@ impl Fleet {
         // /proc/self/exe is this very binary even after a rebuild replaced the file at its path,
         // so a long run keeps starting workers of its own version.
         let proc_exe = std::path::Path::new("/proc/self/exe");
+        let shown = exe.clone();
         let exe = if proc_exe.exists() { proc_exe.to_path_buf() } else { exe.clone() };
         // One socket is the worker's stdin and stdout; the leader keeps the other end.
         let (ours, theirs) = UnixStream::pair().map_err(spawn_err)?;
         let theirs_out = theirs.try_clone().map_err(spawn_err)?;
         let mut cmd = Command::new(&exe);
+        // ps and top show the host's own path, not /proc/self/exe.
+        std::os::unix::process::CommandExt::arg0(&mut cmd, &shown);
         cmd.arg("worker")
             .stdin(Stdio::from(OwnedFd::from(theirs)))
             .stdout(Stdio::from(OwnedFd::from(theirs_out)))

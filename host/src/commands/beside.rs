@@ -7,20 +7,17 @@
 //! back: the seeds, schedule and checkpoints are those this process would have used, so the
 //! results do not depend on where the phase ran.
 use anyhow::{bail, Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::fs::OpenOptions;
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use super::progress::Stage;
+use super::progress::{Stage, WaitProgress};
 use host::sweep::state;
 
 /// How often the waiting leader looks at the second process.
 const POLL: Duration = Duration::from_millis(250);
-/// A plain line at least this often while waiting off a terminal.
-const HEARTBEAT: Duration = Duration::from_secs(30);
 
 /// A phase running in a second process; stopped when dropped before it ended.
 pub struct Beside {
@@ -46,13 +43,7 @@ impl Beside {
             .append(true)
             .open(&log)
             .with_context(|| format!("opening {}", log.display()))?;
-        // /proc/self/exe is this binary even when a rebuild has replaced the file at its path.
-        let shown = std::env::current_exe().context("finding the host binary")?;
-        let proc_exe = Path::new("/proc/self/exe");
-        let exe = if proc_exe.exists() { proc_exe.to_path_buf() } else { shown.clone() };
-        let mut cmd = Command::new(&exe);
-        // ps and top show the host's own path, not /proc/self/exe.
-        std::os::unix::process::CommandExt::arg0(&mut cmd, &shown);
+        let (mut cmd, exe) = host::worker::own_binary();
         cmd.arg("train")
             .arg("--resume")
             .arg(dir)
@@ -87,7 +78,7 @@ impl Beside {
         let Some(mut child) = self.child.take() else {
             bail!("{} is not running", self.stage.what);
         };
-        let mut shown = Shown::new(&self.stage);
+        let mut shown = WaitProgress::new(&self.stage);
         let status = loop {
             match child.try_wait() {
                 Ok(Some(s)) => break s,
@@ -167,48 +158,6 @@ fn last_progress(log: &Path) -> String {
     };
     let rest = line.split_once("] ").map_or(line.as_str(), |(_, rest)| rest);
     rest.chars().take(300).collect()
-}
-
-/// The waiting leader's view of the second process: a spinner on a terminal, else a plain line
-/// every [`HEARTBEAT`].
-struct Shown {
-    label: String,
-    bar: Option<ProgressBar>,
-    last: Option<Instant>,
-}
-
-impl Shown {
-    fn new(stage: &Stage) -> Shown {
-        let bar = std::io::stderr().is_terminal().then(|| {
-            let b = ProgressBar::new_spinner();
-            b.set_style(
-                ProgressStyle::with_template("{prefix} {spinner} {msg}")
-                    .unwrap_or_else(|_| ProgressStyle::default_spinner()),
-            );
-            b.set_prefix(stage.label());
-            b.enable_steady_tick(Duration::from_millis(200));
-            b
-        });
-        Shown { label: stage.label(), bar, last: None }
-    }
-
-    fn line(&mut self, what: &str) {
-        match &self.bar {
-            Some(b) => b.set_message(format!("(beside) {what}")),
-            None => {
-                if self.last.is_none_or(|t| t.elapsed() >= HEARTBEAT) {
-                    self.last = Some(Instant::now());
-                    eprintln!("[{}] waiting for it: {what}", self.label);
-                }
-            }
-        }
-    }
-
-    fn finish(&self) {
-        if let Some(b) = &self.bar {
-            b.finish_and_clear();
-        }
-    }
 }
 
 #[cfg(test)]

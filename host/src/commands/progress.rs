@@ -254,6 +254,49 @@ impl Drop for EvalProgress {
     }
 }
 
+/// Waiting on work elsewhere (a phase in a second process): its last line, on a spinner on a
+/// terminal, else as a plain line every [`HEARTBEAT`].
+pub struct WaitProgress {
+    label: String,
+    bar: Option<ProgressBar>,
+    last: Option<Instant>,
+}
+
+impl WaitProgress {
+    pub fn new(stage: &Stage) -> WaitProgress {
+        let bar = terminal().then(|| {
+            let b = ProgressBar::new_spinner();
+            b.set_style(
+                ProgressStyle::with_template("{prefix} {spinner} {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+            );
+            b.set_prefix(stage.label());
+            b.enable_steady_tick(Duration::from_millis(200));
+            b
+        });
+        WaitProgress { label: stage.label(), bar, last: None }
+    }
+
+    /// What the awaited work said last.
+    pub fn line(&mut self, what: &str) {
+        match &self.bar {
+            Some(b) => b.set_message(format!("(beside) {what}")),
+            None => {
+                if self.last.is_none_or(|t| t.elapsed() >= HEARTBEAT) {
+                    self.last = Some(Instant::now());
+                    eprintln!("[{}] waiting for it: {what}", self.label);
+                }
+            }
+        }
+    }
+
+    pub fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

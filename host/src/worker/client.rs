@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::os::fd::{AsRawFd, OwnedFd};
 use std::os::unix::net::UnixStream;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -134,19 +134,11 @@ impl Fleet {
         if let Some(mut old) = self.workers[slot].take() {
             old.kill();
         }
-        let exe = std::env::current_exe().unwrap_or_else(|_| "host".into());
+        let (mut cmd, exe) = super::own_binary();
         let spawn_err = |cause| WorkerError::Spawn { exe: exe.display().to_string(), cause };
-        // /proc/self/exe is this very binary even after a rebuild replaced the file at its path,
-        // so a long run keeps starting workers of its own version.
-        let proc_exe = std::path::Path::new("/proc/self/exe");
-        let shown = exe.clone();
-        let exe = if proc_exe.exists() { proc_exe.to_path_buf() } else { exe.clone() };
         // One socket is the worker's stdin and stdout; the leader keeps the other end.
         let (ours, theirs) = UnixStream::pair().map_err(spawn_err)?;
         let theirs_out = theirs.try_clone().map_err(spawn_err)?;
-        let mut cmd = Command::new(&exe);
-        // ps and top show the host's own path, not /proc/self/exe.
-        std::os::unix::process::CommandExt::arg0(&mut cmd, &shown);
         cmd.arg("worker")
             .stdin(Stdio::from(OwnedFd::from(theirs)))
             .stdout(Stdio::from(OwnedFd::from(theirs_out)))

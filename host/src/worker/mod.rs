@@ -10,7 +10,21 @@ pub mod server;
 
 pub use protocol::PROTOCOL_VERSION;
 
+use std::path::{Path, PathBuf};
+use std::process::Command;
 use std::time::Duration;
+
+/// A command that starts this very binary again (a worker, or a phase in a second process),
+/// and the path to name it by. It runs /proc/self/exe, which stays this binary even after a
+/// rebuild replaced the file at its path, so a long run keeps starting processes of its own
+/// version; ps and top show the host's path (arg0), not /proc/self/exe.
+pub fn own_binary() -> (Command, PathBuf) {
+    let shown = std::env::current_exe().unwrap_or_else(|_| "host".into());
+    let proc_exe = Path::new("/proc/self/exe");
+    let mut cmd = Command::new(if proc_exe.exists() { proc_exe } else { shown.as_path() });
+    std::os::unix::process::CommandExt::arg0(&mut cmd, &shown);
+    (cmd, shown)
+}
 
 /// How the leader runs its workers.
 #[derive(Debug, Clone)]

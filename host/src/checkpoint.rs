@@ -69,7 +69,7 @@ pub fn save(
     let root = dir.join("checkpoints");
     std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
     let name = format!("ep{:06}", state.episode);
-    // Temporary folders an interrupted run left behind (one writer per run folder at a time).
+    // Temporary folders an interrupted run left behind (the folder lock keeps the writer alone).
     for e in std::fs::read_dir(&root)?.flatten() {
         let n = e.file_name().to_string_lossy().into_owned();
         if n.starts_with(".ep") && n.contains(".tmp") {

@@ -12,6 +12,7 @@ pub mod env;
 pub mod estimator;
 pub mod eval;
 pub mod experiment;
+pub mod folder_lock;
 pub mod phases;
 pub mod plots;
 pub mod plugin;

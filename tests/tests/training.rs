@@ -286,3 +286,51 @@ fn non_finite_losses_stop_the_run_and_resume_takes_the_runs_settings() {
     assert_eq!(events.lines().filter(|l| l.contains("\"kind\":\"resume\"")).count(), 1, "{events}");
     assert_eq!(curve(&run).len(), 3);
 }
+
+#[test]
+fn a_second_command_on_a_folder_in_use_is_refused_and_the_lock_ends_with_its_holder() {
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = out.display().to_string();
+    // A run far longer than this test: 600 s episodes on the real grid.
+    let mut first = Command::new(integration_tests::host_bin())
+        .args(["train", "--plugin", "ppo", "--windows", "1", "--episodes", "1000", "--out", &o])
+        .args(["--checkpoint-every", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let holder = format!("pid {}", first.id());
+    // Once its first checkpoint is written it holds the folder and a resume has something to resume.
+    let start = Instant::now();
+    while !out.join("checkpoints/latest").exists() {
+        assert!(start.elapsed() < Duration::from_secs(300), "the first run wrote no checkpoint");
+        assert!(first.try_wait().unwrap().is_none(), "the first run ended early");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let lock = std::fs::read_to_string(out.join(".drmarl.lock")).unwrap();
+    assert!(lock.starts_with(&holder) && lock.contains("host train --plugin ppo"), "{lock}");
+
+    let (code, _, stderr) = run_host(&["train", "--resume", &o, "--episodes", "2"]);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains(&format!("{o} is in use by another drmarl command ({holder}")), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let (code, _, stderr) =
+        run_host(&["eval", "--plugin", "fixed-time", "--budget", "smoke", "--horizon", "600", "--out", &o]);
+    assert_eq!(code, 1, "an evaluation into the folder is refused too:\n{stderr}");
+    assert!(stderr.contains("is in use by another drmarl command"), "{stderr}");
+    assert!(!out.join("report.json").exists());
+
+    // Killed the hard way, the holder leaves no stale lock: the resume goes on.
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let latest = || std::fs::read_to_string(out.join("checkpoints/latest")).unwrap().trim().to_string();
+    let done: usize = latest().trim_start_matches("ep").parse().unwrap();
+    let target = (done + 1).to_string();
+    let (code, _, stderr) = run_host(&["train", "--resume", &o, "--episodes", &target]);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(latest(), format!("ep{:06}", done + 1));
+    assert_eq!(curve(&out).len(), done + 2, "the header and every episode once");
+}

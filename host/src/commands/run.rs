@@ -9,6 +9,7 @@ use host::checkpoint;
 use host::compare::{self, Entry, Evaluation};
 use host::env::TrafficEnv;
 use host::estimator::EstimatorConfig;
+use host::folder_lock::{this_command, FolderLock};
 use host::phases::files::{learned_section, learning_curves};
 use host::phases::prepare::{default_backbone, Resume, Target, DEFAULT_NETWORK, DEFAULT_SEED};
 use host::phases::{prepare, Budget, Phase, PhaseRequest};
@@ -181,6 +182,8 @@ pub fn run(r: RunRequest) -> Result<()> {
 
 fn run_pipeline(p: &Pipeline) -> Result<()> {
     let s = &p.scenario;
+    // The run's own files (report, record, attack); each phase folder is locked by its phase.
+    let _lock = FolderLock::acquire(&p.out, &this_command())?;
     if let Some(e) = &p.record {
         let mut libs = vec![&p.plugin.lib, &p.backbone.lib];
         libs.extend(p.baselines.iter().map(|b| &b.lib));

@@ -12,6 +12,7 @@ use super::{Budget, Phase};
 use crate::checkpoint;
 use crate::env::TrafficEnv;
 use crate::estimator::{Estimator, EstimatorConfig};
+use crate::folder_lock::FolderLock;
 use crate::plugin::{make_controller, Controller, LoadedPlugin};
 use crate::rollout::decisions_per_window;
 use crate::seeds::{derive, Stream};
@@ -108,6 +109,8 @@ pub struct PreparedPhase {
     /// Episodes already completed (from the folder's checkpoint).
     pub start: u64,
     pub workers: WorkerOptions,
+    /// This process's hold on `dir` (crate::folder_lock).
+    _lock: FolderLock,
 }
 
 impl PreparedPhase {
@@ -395,9 +398,12 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
             0
         }
     };
+    // Held until the phase is dropped. Taken after every check, so a refused command writes
+    // nothing; what it read meanwhile (checkpoints are renamed into place whole) it drops.
+    let lock = FolderLock::acquire(&dir, &crate::folder_lock::this_command())?;
     spec.write(&dir)?;
     let workers = WorkerOptions { workers: spec.envs as usize, timeout: r.worker_timeout };
-    Ok(PreparedPhase { env, controller, estimator, spec, dir, start, workers })
+    Ok(PreparedPhase { env, controller, estimator, spec, dir, start, workers, _lock: lock })
 }
 
 /// The estimator backbone of a network when none is given: the CNN on a grid, the GCN elsewhere.

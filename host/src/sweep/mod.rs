@@ -64,6 +64,10 @@ pub fn run(file: &Path, o: &SweepOptions) -> Result<()> {
         return Ok(());
     }
     let host = std::env::current_exe().context("finding the host binary the jobs run")?;
+    // A sweep started twice would run each job twice (and the second copy of each job would
+    // fail on its job folder's lock): one sweep command per sweep folder.
+    sweep.check_folder()?;
+    let _lock = crate::folder_lock::FolderLock::acquire(&sweep.out, &crate::folder_lock::this_command())?;
     sweep.write(&host)?;
     let todo: Vec<&Job> = sweep.jobs.iter().filter(|j| JobState::of(&j.dir) != JobState::Done).collect();
     let skipped = sweep.jobs.len() - todo.len();

@@ -1,0 +1,150 @@
+//! One command at a time per output folder.
+//!
+//! Two commands writing one folder (two shells, or a sweep started twice) would interleave
+//! checkpoints, curves and reports that each expects to own. A command that writes a folder
+//! holds an exclusive `flock` on `<folder>/.drmarl.lock` while it runs; a second one is refused
+//! at once, naming the holder. The kernel drops the lock when the holder ends, however it ends
+//! (SIGKILL included), so a lock never goes stale and resuming after a crash just works.
+use std::fs::{File, OpenOptions};
+use std::io::{Read, Seek, Write};
+use std::os::fd::AsRawFd;
+use std::path::{Path, PathBuf};
+
+/// The lock file inside a locked folder.
+pub const LOCK_FILE: &str = ".drmarl.lock";
+
+#[derive(Debug, thiserror::Error)]
+pub enum LockError {
+    #[error(
+        "{} is in use by another drmarl command ({holder}); wait for it to end, or give another output folder",
+        dir.display()
+    )]
+    Busy { dir: PathBuf, holder: String },
+    #[error("{} is a file, not a folder: an output folder (--out) was expected there", .0.display())]
+    NotAFolder(PathBuf),
+    #[error("locking {}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+}
+
+/// Held while a command writes its folder; dropping it (or the process ending) releases it.
+#[derive(Debug)]
+pub struct FolderLock {
+    _file: File,
+    dir: PathBuf,
+}
+
+impl FolderLock {
+    /// Locks `dir` (created if missing) for this process, recording `what` (the command) and the
+    /// pid for whoever is refused next.
+    pub fn acquire(dir: &Path, what: &str) -> Result<FolderLock, LockError> {
+        let path = dir.join(LOCK_FILE);
+        let io = |source| LockError::Io { path: path.clone(), source };
+        if dir.exists() && !dir.is_dir() {
+            return Err(LockError::NotAFolder(dir.to_path_buf()));
+        }
+        std::fs::create_dir_all(dir).map_err(io)?;
+        let mut file =
+            OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(io)?;
+        // SAFETY: flock on a descriptor this function owns; no memory is shared with the kernel.
+        let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        if rc != 0 {
+            let err = std::io::Error::last_os_error();
+            return match err.raw_os_error() {
+                Some(libc::EWOULDBLOCK) => {
+                    let mut holder = String::new();
+                    let _ = file.read_to_string(&mut holder);
+                    let holder = holder.trim();
+                    let holder =
+                        if holder.is_empty() { "its pid is not recorded".to_string() } else { holder.to_string() };
+                    Err(LockError::Busy { dir: dir.to_path_buf(), holder })
+                }
+                // A file system without locks (some network mounts): go on unguarded rather
+                // than refuse to run at all.
+                Some(libc::ENOLCK) | Some(libc::ENOTSUP) => {
+                    eprintln!(
+                        "warning: {} cannot be locked here ({err}); nothing stops a second command writing it",
+                        dir.display()
+                    );
+                    Ok(FolderLock { _file: file, dir: dir.to_path_buf() })
+                }
+                _ => Err(io(err)),
+            };
+        }
+        let who = format!("pid {} on {}, {what}", std::process::id(), hostname());
+        file.set_len(0).and_then(|_| file.rewind()).and_then(|_| file.write_all(who.as_bytes())).map_err(io)?;
+        Ok(FolderLock { _file: file, dir: dir.to_path_buf() })
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+}
+
+/// This process's command line, as a lock records it: `host train --resume out/run`.
+pub fn this_command() -> String {
+    let mut args = std::env::args();
+    let exe = args.next().map(|a| Path::new(&a).file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or(a));
+    let line: Vec<String> = exe.into_iter().chain(args).collect();
+    let line = line.join(" ");
+    // A lock file is read back into one error line; a sweep's long argument lists are cut.
+    match line.char_indices().nth(300) {
+        Some((i, _)) => format!("{}…", &line[..i]),
+        None => line,
+    }
+}
+
+fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "this host".into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_second_lock_on_a_held_folder_is_refused_naming_the_holder_and_freed_on_drop() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = dir.path().join("run");
+        let first = FolderLock::acquire(&run, "host train --out run").unwrap();
+        assert!(run.join(LOCK_FILE).exists());
+        // flock locks belong to the open file, so a second open in this process conflicts too.
+        match FolderLock::acquire(&run, "host eval --out run") {
+            Err(e @ LockError::Busy { .. }) => {
+                let msg = e.to_string();
+                assert!(msg.contains(&format!("pid {}", std::process::id())), "{msg}");
+                assert!(msg.contains("host train --out run"), "{msg}");
+                assert!(msg.contains("run is in use"), "{msg}");
+            }
+            other => panic!("expected Busy, got {other:?}"),
+        }
+        drop(first);
+        let again = FolderLock::acquire(&run, "host eval --out run").unwrap();
+        // The record is the new holder's, not a leftover of the first.
+        let text = std::fs::read_to_string(run.join(LOCK_FILE)).unwrap();
+        assert!(text.ends_with("host eval --out run"), "{text}");
+        assert_eq!(again.dir(), run);
+    }
+
+    #[test]
+    fn folders_are_locked_independently() {
+        let dir = tempfile::tempdir().unwrap();
+        let _outer = FolderLock::acquire(dir.path(), "host run").unwrap();
+        let _inner = FolderLock::acquire(&dir.path().join("phase1"), "phase I").unwrap();
+        assert!(FolderLock::acquire(&dir.path().join("phase2"), "phase II").is_ok());
+    }
+
+    #[test]
+    fn a_folder_that_cannot_be_created_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("plain-file");
+        std::fs::write(&file, "x").unwrap();
+        let e = FolderLock::acquire(&file.join("run"), "host run").unwrap_err();
+        assert!(matches!(e, LockError::Io { .. }), "{e:?}");
+        assert!(e.to_string().contains("plain-file"), "{e}");
+        let e = FolderLock::acquire(&file, "host run").unwrap_err();
+        assert!(matches!(e, LockError::NotAFolder(_)), "{e:?}");
+        assert!(e.to_string().contains("plain-file is a file, not a folder"), "{e}");
+    }
+}

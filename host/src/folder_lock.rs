@@ -45,10 +45,17 @@ impl FolderLock {
         std::fs::create_dir_all(dir).map_err(io)?;
         let mut file =
             OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(io)?;
-        // SAFETY: flock on a descriptor this function owns; no memory is shared with the kernel.
-        let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-        if rc != 0 {
-            let err = std::io::Error::last_os_error();
+        let mut rc = try_flock(&file, libc::LOCK_EX);
+        // `holder` probes with a shared lock held for an instant: a command starting in that
+        // instant waits it out instead of being refused. A real holder holds for the whole run.
+        for _ in 0..PROBE_RETRIES {
+            if rc.as_ref().err().and_then(|e| e.raw_os_error()) != Some(libc::EWOULDBLOCK) {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            rc = try_flock(&file, libc::LOCK_EX);
+        }
+        if let Err(err) = rc {
             return match err.raw_os_error() {
                 Some(libc::EWOULDBLOCK) => {
                     let mut holder = String::new();
@@ -77,6 +84,36 @@ impl FolderLock {
 
     pub fn dir(&self) -> &Path {
         &self.dir
+    }
+}
+
+const PROBE_RETRIES: usize = 4;
+
+/// flock without waiting on a descriptor this process owns.
+fn try_flock(file: &File, how: libc::c_int) -> std::io::Result<()> {
+    // SAFETY: flock takes a file descriptor and flags, and touches no memory of this process.
+    let rc = unsafe { libc::flock(file.as_raw_fd(), how | libc::LOCK_NB) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// The record of the command writing `dir` now (`pid … on …, host run …`), or `None` when no
+/// command holds it: a folder that was never locked, or whose command ended, however it ended.
+/// Nothing is created; the probe holds a shared lock for an instant.
+pub fn holder(dir: &Path) -> Option<String> {
+    let mut file = File::open(dir.join(LOCK_FILE)).ok()?;
+    match try_flock(&file, libc::LOCK_SH) {
+        Ok(()) => None, // released when `file` closes
+        Err(e) if e.raw_os_error() == Some(libc::EWOULDBLOCK) => {
+            let mut text = String::new();
+            let _ = file.read_to_string(&mut text);
+            let text = text.trim();
+            Some(if text.is_empty() { "its pid is not recorded".into() } else { text.to_string() })
+        }
+        Err(_) => None,
     }
 }
 
@@ -125,6 +162,28 @@ mod tests {
         let text = std::fs::read_to_string(run.join(LOCK_FILE)).unwrap();
         assert!(text.ends_with("host eval --out run"), "{text}");
         assert_eq!(again.dir(), run);
+    }
+
+    #[test]
+    fn the_holder_is_known_while_it_holds_and_a_probe_does_not_block_a_new_holder() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = dir.path().join("run");
+        assert_eq!(holder(&run), None, "a folder that does not exist");
+        assert!(!run.exists(), "probing creates nothing");
+        let lock = FolderLock::acquire(&run, "host run --out run").unwrap();
+        let who = holder(&run).unwrap();
+        assert!(who.starts_with(&format!("pid {} on ", std::process::id())) && who.ends_with("host run --out run"));
+        drop(lock);
+        assert_eq!(holder(&run), None, "the record stays, the lock does not");
+        // A command starting while a probe holds its shared lock waits it out.
+        let probe = File::open(run.join(LOCK_FILE)).unwrap();
+        try_flock(&probe, libc::LOCK_SH).unwrap();
+        let release = std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(60));
+            drop(probe);
+        });
+        assert!(FolderLock::acquire(&run, "host run").is_ok());
+        release.join().unwrap();
     }
 
     #[test]

@@ -170,8 +170,16 @@ fn a_failed_job_is_reported_the_others_aggregate_and_a_rerun_skips_the_finished(
         .trim()
         .to_string();
     let (_, status, _) = run_host(&["sweep", "status", &file.display().to_string()]);
-    assert!(status.contains("1 done, 2 failed, 1 started"), "{status}");
-    assert!(status.contains(&format!("started  jobs/horizon-600_seed2  {last} (log written ")), "{status}");
+    assert!(status.contains("1 done, 2 failed, 1 stopped"), "{status}");
+    assert!(status.contains(&format!("stopped  jobs/horizon-600_seed2  {last} (log written ")), "{status}");
+    assert!(status.contains("ago); rerunning the sweep resumes it"), "{status}");
+    // While a command holds the job's folder, the job is running, and status names who runs it.
+    let held = host::folder_lock::FolderLock::acquire(&f.join("jobs/horizon-600_seed2"), "host run").unwrap();
+    let (_, status, _) = run_host(&["sweep", "status", &file.display().to_string()]);
+    assert!(status.contains("1 done, 2 failed, 1 running"), "{status}");
+    let who = format!("running  jobs/horizon-600_seed2  pid {} on ", std::process::id());
+    assert!(status.contains(&who) && status.contains(&format!(" · {last} (log written ")), "{status}");
+    drop(held);
     // The same sweep into another folder (--out) runs there and is followed there.
     let elsewhere = dir.path().join("elsewhere");
     let (code, _, err) = run_host(&["sweep", &file.display().to_string(), "--out", &elsewhere.display().to_string()]);

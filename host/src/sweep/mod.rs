@@ -143,6 +143,11 @@ pub fn run(file: &Path, o: &SweepOptions) -> Result<()> {
 
 /// `host sweep status FILE`: each job's state from its folder, and Slurm's word for those it
 /// still knows.
+/// Who is running the job in `dir` now (its folder's lock), as `pid N on HOST`.
+fn running(dir: &Path) -> Option<String> {
+    crate::folder_lock::holder(dir).map(|h| h.split(", ").next().unwrap_or_default().to_string())
+}
+
 pub fn status(file: &Path, out: Option<&Path>) -> Result<String> {
     let sweep = Sweep::read(file, out)?;
     sweep.check_folder()?;
@@ -165,7 +170,9 @@ pub fn status(file: &Path, out: Option<&Path>) -> Result<String> {
             // Slurm ended the task without the job script writing its status (time limit,
             // cancelled, node lost).
             (_, Some((_, _))) => "lost",
-            (JobState::Started, None) => "started",
+            // Without Slurm the job folder's lock tells a job at work from one that stopped.
+            (JobState::Started, None) if running(&j.dir).is_some() => "running",
+            (JobState::Started, None) => "stopped",
             (JobState::NotStarted, None) => "pending",
         };
         *counts.entry(word).or_default() += 1;
@@ -178,7 +185,13 @@ pub fn status(file: &Path, out: Option<&Path>) -> Result<String> {
                 Some(p) => format!("slurm task {k}: {s} · {p}"),
                 None => format!("slurm task {k}: {s}"),
             },
-            (JobState::Started, None) => progress().unwrap_or_default(),
+            (JobState::Started, None) => match running(&j.dir) {
+                Some(who) => [Some(who), progress()].into_iter().flatten().collect::<Vec<_>>().join(" · "),
+                None => match progress() {
+                    Some(p) => format!("{p}; rerunning the sweep resumes it"),
+                    None => "rerunning the sweep resumes it".into(),
+                },
+            },
             _ => String::new(),
         };
         lines.push(format!("  {word:8} jobs/{}  {detail}", j.name).trim_end().to_string());

@@ -20,6 +20,7 @@ pub mod records;
 pub mod replay;
 pub mod report;
 pub mod rollout;
+pub mod run_status;
 pub mod scenario;
 pub mod seeds;
 pub mod sweep;

@@ -68,6 +68,10 @@ enum Command {
     /// makes a frozen controller's queue longest, then that mixture beside the uniform one and
     /// every group on held-out seeds (docs/attack.md).
     Attack(AttackArgs),
+    /// Where a run folder stands, from its files: each phase's episodes against its target and
+    /// its last checkpoint, the recent pace and time left, whether a command is writing it now
+    /// and, if none is, the command that resumes it. Reads only.
+    Status(StatusArgs),
     /// A worker process, started by the host itself (it speaks the worker protocol on stdin
     /// and stdout).
     #[command(hide = true)]
@@ -416,6 +420,13 @@ struct BootstrapArgs {
 }
 
 #[derive(Args)]
+struct StatusArgs {
+    /// A folder of `host run` (its --out) or of `host train`.
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+}
+
+#[derive(Args)]
 struct AggregateArgs {
     /// Finished `host run`/`eval`/`compare` folders (one per seed) or sweep folders.
     #[arg(required = true, value_name = "DIR")]
@@ -604,6 +615,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sweep(a) => commands::sweep::run(a),
         Command::Attack(a) => commands::attack::run(a),
         Command::Aggregate(a) => commands::sweep::aggregate(a),
+        Command::Status(a) => {
+            print!("{}", host::run_status::status(&a.dir)?);
+            Ok(())
+        }
         Command::Worker => host::worker::server::serve(),
     }
 }

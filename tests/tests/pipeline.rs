@@ -63,6 +63,33 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
     assert!(stdout.contains("ppo (DR) Δqueue"), "{stdout}");
     assert!(stdout.contains("What the estimator learnt (cnn)"), "{stdout}");
 
+    // `host status` reads the finished run back: every stage done, no command writing it.
+    let status = |want_code: i32| {
+        let (code, text, err) = run_host(&["status", &o]);
+        assert_eq!(code, want_code, "{err}");
+        text
+    };
+    let text = status(0);
+    assert!(text.contains(&format!("{o}: host run of ppo on grid5x5 (seed 42, budget smoke)\n  finished\n")), "{text}");
+    let stages = ["Phase I (baseline)", "Phase II (estimator)", "Phase III (robust)", "ablation (random mixture)"];
+    for stage in stages.iter().chain(&["evaluation", "attack"]) {
+        let line =
+            text.lines().find(|l| l.trim_start().starts_with(stage)).unwrap_or_else(|| panic!("{stage}: {text}"));
+        assert!(line.contains("  done ("), "{line}");
+    }
+    // Without its report the run is stopped in its evaluation, and status says how to go on.
+    let report = std::fs::read(out.join("report.json")).unwrap();
+    std::fs::remove_file(out.join("report.json")).unwrap();
+    let text = status(0);
+    assert!(
+        text.contains(&format!(
+            "  stopped; `host run --experiment {o}/experiment.toml` resumes it from the evaluation\n"
+        )),
+        "{text}"
+    );
+    assert!(text.contains("(controller, group) results kept"), "{text}");
+    std::fs::write(out.join("report.json"), report).unwrap();
+
     // Phase folders and their checkpoints.
     for (phase, files, absent) in [
         ("phase2", vec!["backbone.bin", "estimator.json", "state.json"], Some("controller.bin")),

@@ -125,6 +125,13 @@ fn training_writes_checkpoints_curve_and_events() {
     assert!(events.contains("loss/policy"), "{events}");
     let spec: Value = serde_json::from_str(&std::fs::read_to_string(out.join("phase.json")).unwrap()).unwrap();
     assert_eq!(spec["windows"], serde_json::json!([1, 2]));
+    let (code, status, stderr) = run_host(&["status", &o]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        status.starts_with(&format!("{o}: host train of ia2c on grid5x5 (phase baseline, seed 42)\n  finished\n")),
+        "{status}"
+    );
+    assert!(status.contains("episodes  done (2 episodes)"), "{status}");
     // A finished run asked to continue to the same target does nothing.
     let (code, _, stderr) = run_host(&["train", "--resume", &o]);
     assert_eq!(code, 0, "{stderr}");
@@ -313,6 +320,10 @@ fn a_second_command_on_a_folder_in_use_is_refused_and_the_lock_ends_with_its_hol
     let lock = std::fs::read_to_string(out.join(".drmarl.lock")).unwrap();
     assert!(lock.starts_with(&holder) && lock.contains("host train --plugin ppo"), "{lock}");
 
+    let (code, status, stderr) = run_host(&["status", &o]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(status.contains(&format!("\n  running: {holder} on ")), "{status}");
+    assert!(status.contains("/1000 episodes (checkpoint at "), "{status}");
     let (code, _, stderr) = run_host(&["train", "--resume", &o, "--episodes", "2"]);
     assert_eq!(code, 1, "{stderr}");
     assert!(stderr.contains(&format!("{o} is in use by another drmarl command ({holder}")), "{stderr}");
@@ -328,6 +339,9 @@ fn a_second_command_on_a_folder_in_use_is_refused_and_the_lock_ends_with_its_hol
     first.wait().unwrap();
     let latest = || std::fs::read_to_string(out.join("checkpoints/latest")).unwrap().trim().to_string();
     let done: usize = latest().trim_start_matches("ep").parse().unwrap();
+    let (_, status, _) = run_host(&["status", &o]);
+    let resume = format!("\n  stopped; `host train --resume {o}` resumes it from episode {done}\n");
+    assert!(status.contains(&resume), "{status}");
     let target = (done + 1).to_string();
     let (code, _, stderr) = run_host(&["train", "--resume", &o, "--episodes", &target]);
     assert_eq!(code, 0, "{stderr}");

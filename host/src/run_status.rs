@@ -170,6 +170,9 @@ pub fn status(dir: &Path) -> Result<String> {
     let attack = learning && experiment.as_ref().and_then(|e| e.attack).unwrap_or(!smoke);
     if attack || dir.join("attack").is_dir() {
         let a = dir.join("attack");
+        if !a.join("attack.md").is_file() {
+            resume_at.get_or_insert_with(|| "the attack".to_string());
+        }
         lines.push((
             "attack".into(),
             if a.join("attack.md").is_file() {
@@ -188,10 +191,9 @@ pub fn status(dir: &Path) -> Result<String> {
     } else if finished {
         "finished".into()
     } else {
-        let how = if record.is_file() {
-            format!("`host run --experiment {}`", record.display())
-        } else {
-            "rerunning its command".into()
+        let how = match &experiment {
+            Some(e) => format!("`host {} --experiment {}`", e.command(), record.display()),
+            None => "rerunning its command".into(),
         };
         match resume_at {
             Some(at) => format!("stopped; {how} resumes it from {at}"),
@@ -277,6 +279,26 @@ mod tests {
         );
         let done = PhaseProgress { checkpointed: 760, ran: 760, ..p };
         assert_eq!(done.line(), "done (760 episodes)");
+    }
+
+    #[test]
+    fn an_interrupted_evaluation_is_resumed_by_its_own_command() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        std::fs::write(d.join("experiment.toml"), "command = \"eval\"\nplugin = \"max-pressure\"\nseed = 7\n").unwrap();
+        std::fs::create_dir_all(d.join("results/00")).unwrap();
+        for g in ["01.bin", "02.bin"] {
+            std::fs::write(d.join("results/00").join(g), b"x").unwrap();
+        }
+        let text = status(d).unwrap();
+        let record = d.join("experiment.toml");
+        assert!(text.contains("host eval of max-pressure on grid5x5 (seed 7, budget quick)"), "{text}");
+        let resume = format!("stopped; `host eval --experiment {}` resumes it from the evaluation", record.display());
+        assert!(text.contains(&resume), "{text}");
+        assert!(text.contains("evaluation  2 (controller, group) results kept"), "{text}");
+        assert!(!text.contains("attack") && !text.contains("Phase I"), "an evaluation has no phases: {text}");
+        std::fs::write(d.join("report.json"), "{}").unwrap();
+        assert!(status(d).unwrap().contains("\n  finished\n"));
     }
 
     #[test]

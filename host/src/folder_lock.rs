@@ -34,9 +34,14 @@ pub struct FolderLock {
 }
 
 impl FolderLock {
-    /// Locks `dir` (created if missing) for this process, recording `what` (the command) and the
-    /// pid for whoever is refused next.
-    pub fn acquire(dir: &Path, what: &str) -> Result<FolderLock, LockError> {
+    /// Locks `dir` (created if missing) for this process, recording its pid, host and command
+    /// line for whoever is refused next.
+    pub fn acquire(dir: &Path) -> Result<FolderLock, LockError> {
+        FolderLock::acquire_as(dir, &this_command())
+    }
+
+    /// [`FolderLock::acquire`], recording `what` as the command.
+    pub fn acquire_as(dir: &Path, what: &str) -> Result<FolderLock, LockError> {
         let path = dir.join(LOCK_FILE);
         let io = |source| LockError::Io { path: path.clone(), source };
         if dir.exists() && !dir.is_dir() {
@@ -57,14 +62,7 @@ impl FolderLock {
         }
         if let Err(err) = rc {
             return match err.raw_os_error() {
-                Some(libc::EWOULDBLOCK) => {
-                    let mut holder = String::new();
-                    let _ = file.read_to_string(&mut holder);
-                    let holder = holder.trim();
-                    let holder =
-                        if holder.is_empty() { "its pid is not recorded".to_string() } else { holder.to_string() };
-                    Err(LockError::Busy { dir: dir.to_path_buf(), holder })
-                }
+                Some(libc::EWOULDBLOCK) => Err(LockError::Busy { dir: dir.to_path_buf(), holder: record(&mut file) }),
                 // A file system without locks (some network mounts): go on unguarded rather
                 // than refuse to run at all.
                 Some(libc::ENOLCK) | Some(libc::ENOTSUP) => {
@@ -107,18 +105,28 @@ pub fn holder(dir: &Path) -> Option<String> {
     let mut file = File::open(dir.join(LOCK_FILE)).ok()?;
     match try_flock(&file, libc::LOCK_SH) {
         Ok(()) => None, // released when `file` closes
-        Err(e) if e.raw_os_error() == Some(libc::EWOULDBLOCK) => {
-            let mut text = String::new();
-            let _ = file.read_to_string(&mut text);
-            let text = text.trim();
-            Some(if text.is_empty() { "its pid is not recorded".into() } else { text.to_string() })
-        }
+        Err(e) if e.raw_os_error() == Some(libc::EWOULDBLOCK) => Some(record(&mut file)),
         Err(_) => None,
     }
 }
 
+/// The holder's record in an open lock file.
+fn record(file: &mut File) -> String {
+    let mut text = String::new();
+    let _ = file.read_to_string(&mut text);
+    match text.trim() {
+        "" => "its pid is not recorded".into(),
+        t => t.to_string(),
+    }
+}
+
+/// The process part of a holder's record, `pid N on HOST`, without its command line.
+pub fn process_of(record: &str) -> &str {
+    record.split_once(", ").map_or(record, |(process, _)| process)
+}
+
 /// This process's command line, as a lock records it: `host train --resume out/run`.
-pub fn this_command() -> String {
+fn this_command() -> String {
     let mut args = std::env::args();
     let exe = args.next().map(|a| Path::new(&a).file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or(a));
     let line: Vec<String> = exe.into_iter().chain(args).collect();
@@ -144,10 +152,10 @@ mod tests {
     fn a_second_lock_on_a_held_folder_is_refused_naming_the_holder_and_freed_on_drop() {
         let dir = tempfile::tempdir().unwrap();
         let run = dir.path().join("run");
-        let first = FolderLock::acquire(&run, "host train --out run").unwrap();
+        let first = FolderLock::acquire_as(&run, "host train --out run").unwrap();
         assert!(run.join(LOCK_FILE).exists());
         // flock locks belong to the open file, so a second open in this process conflicts too.
-        match FolderLock::acquire(&run, "host eval --out run") {
+        match FolderLock::acquire_as(&run, "host eval --out run") {
             Err(e @ LockError::Busy { .. }) => {
                 let msg = e.to_string();
                 assert!(msg.contains(&format!("pid {}", std::process::id())), "{msg}");
@@ -157,7 +165,7 @@ mod tests {
             other => panic!("expected Busy, got {other:?}"),
         }
         drop(first);
-        let again = FolderLock::acquire(&run, "host eval --out run").unwrap();
+        let again = FolderLock::acquire_as(&run, "host eval --out run").unwrap();
         // The record is the new holder's, not a leftover of the first.
         let text = std::fs::read_to_string(run.join(LOCK_FILE)).unwrap();
         assert!(text.ends_with("host eval --out run"), "{text}");
@@ -170,9 +178,10 @@ mod tests {
         let run = dir.path().join("run");
         assert_eq!(holder(&run), None, "a folder that does not exist");
         assert!(!run.exists(), "probing creates nothing");
-        let lock = FolderLock::acquire(&run, "host run --out run").unwrap();
+        let lock = FolderLock::acquire_as(&run, "host run --out run").unwrap();
         let who = holder(&run).unwrap();
         assert!(who.starts_with(&format!("pid {} on ", std::process::id())) && who.ends_with("host run --out run"));
+        assert_eq!(process_of(&who), format!("pid {} on {}", std::process::id(), hostname()));
         drop(lock);
         assert_eq!(holder(&run), None, "the record stays, the lock does not");
         // A command starting while a probe holds its shared lock waits it out.
@@ -182,16 +191,16 @@ mod tests {
             std::thread::sleep(std::time::Duration::from_millis(60));
             drop(probe);
         });
-        assert!(FolderLock::acquire(&run, "host run").is_ok());
+        assert!(FolderLock::acquire_as(&run, "host run").is_ok());
         release.join().unwrap();
     }
 
     #[test]
     fn folders_are_locked_independently() {
         let dir = tempfile::tempdir().unwrap();
-        let _outer = FolderLock::acquire(dir.path(), "host run").unwrap();
-        let _inner = FolderLock::acquire(&dir.path().join("phase1"), "phase I").unwrap();
-        assert!(FolderLock::acquire(&dir.path().join("phase2"), "phase II").is_ok());
+        let _outer = FolderLock::acquire_as(dir.path(), "host run").unwrap();
+        let _inner = FolderLock::acquire_as(&dir.path().join("phase1"), "phase I").unwrap();
+        assert!(FolderLock::acquire_as(&dir.path().join("phase2"), "phase II").is_ok());
     }
 
     #[test]
@@ -199,10 +208,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let file = dir.path().join("plain-file");
         std::fs::write(&file, "x").unwrap();
-        let e = FolderLock::acquire(&file.join("run"), "host run").unwrap_err();
+        let e = FolderLock::acquire_as(&file.join("run"), "host run").unwrap_err();
         assert!(matches!(e, LockError::Io { .. }), "{e:?}");
         assert!(e.to_string().contains("plain-file"), "{e}");
-        let e = FolderLock::acquire(&file, "host run").unwrap_err();
+        let e = FolderLock::acquire_as(&file, "host run").unwrap_err();
         assert!(matches!(e, LockError::NotAFolder(_)), "{e:?}");
         assert!(e.to_string().contains("plain-file is a file, not a folder"), "{e}");
     }

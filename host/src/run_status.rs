@@ -8,17 +8,9 @@ use anyhow::{bail, Result};
 use std::path::Path;
 
 use crate::checkpoint;
-use crate::folder_lock::holder;
+use crate::folder_lock::{holder, process_of};
 use crate::phases::files::read_curve;
-use crate::phases::PhaseSpec;
-
-/// The subfolders of a `host run`, in the order it runs them.
-const RUN_PHASES: [(&str, &str); 4] = [
-    ("Phase I (baseline)", "phase1"),
-    ("Phase II (estimator)", "phase2"),
-    ("Phase III (robust)", "phase3"),
-    ("ablation (random mixture)", "ablation-random-mixture"),
-];
+use crate::phases::{Phase, PhaseSpec};
 
 /// Episodes the rate is taken over: recent ones, since a phase's first episodes (gridlocked,
 /// untrained) cost several times its later ones.
@@ -38,8 +30,8 @@ pub struct PhaseProgress {
 }
 
 impl PhaseProgress {
-    pub fn read(dir: &Path) -> Result<PhaseProgress> {
-        let spec = PhaseSpec::read(dir)?;
+    /// `dir` is the phase's folder, `spec` its phase.json.
+    pub fn read(dir: &Path, spec: &PhaseSpec) -> Result<PhaseProgress> {
         let checkpointed = match checkpoint::latest(dir) {
             Some(ck) => checkpoint::read_state(&ck)?.episode,
             None => 0,
@@ -127,20 +119,21 @@ pub fn status(dir: &Path) -> Result<String> {
     let learning = dir.join("phase1").is_dir();
     if learning {
         let ablation = experiment.as_ref().map(|e| e.ablation.is_some()).unwrap_or(false);
-        for (label, sub) in RUN_PHASES {
-            let d = dir.join(sub);
-            if sub == "ablation-random-mixture" && !ablation && !d.is_dir() {
+        // Phase::ALL is the order `host run` runs them in.
+        for phase in Phase::ALL {
+            let (label, d) = (phase.label(), dir.join(phase.run_folder()));
+            if phase == Phase::RandomMixture && !ablation && !d.is_dir() {
                 continue;
             }
             let text = if PhaseSpec::exists(&d) {
-                let p = PhaseProgress::read(&d)?;
+                let p = PhaseProgress::read(&d, &PhaseSpec::read(&d)?)?;
                 if !p.done() && resume_at.is_none() {
                     resume_at = Some(format!("{label} at episode {}", p.checkpointed));
                 }
                 let mut t = p.line();
                 if let Some(h) = holder(&d) {
-                    if !writers.iter().any(|w| pid_of(w) == pid_of(&h)) {
-                        t.push_str(&format!(" · written by {}", pid_of(&h)));
+                    if !writers.iter().any(|w| process_of(w) == process_of(&h)) {
+                        t.push_str(&format!(" · written by {}", process_of(&h)));
                         writers.push(h);
                     }
                 }
@@ -220,7 +213,7 @@ fn describe(experiment: Option<&crate::experiment::Experiment>) -> String {
 
 fn phase_folder(dir: &Path) -> Result<String> {
     let spec = PhaseSpec::read(dir)?;
-    let p = PhaseProgress::read(dir)?;
+    let p = PhaseProgress::read(dir, &spec)?;
     let state = match holder(dir) {
         Some(h) => format!("running: {h}"),
         None if p.done() => "finished".into(),
@@ -238,11 +231,6 @@ fn render(dir: &Path, what: &str, state: &str, lines: &[(String, String)]) -> St
         out.push_str(&format!("  {label:width$}  {text}\n"));
     }
     out
-}
-
-/// `pid N` of a lock record `pid N on HOST, command`.
-fn pid_of(record: &str) -> &str {
-    record.split(" on ").next().unwrap_or(record)
 }
 
 /// Files in `dir` and its subfolders (results/ keeps one folder per controller).

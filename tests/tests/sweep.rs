@@ -174,7 +174,7 @@ fn a_failed_job_is_reported_the_others_aggregate_and_a_rerun_skips_the_finished(
     assert!(status.contains(&format!("stopped  jobs/horizon-600_seed2  {last} (log written ")), "{status}");
     assert!(status.contains("ago); rerunning the sweep resumes it"), "{status}");
     // While a command holds the job's folder, the job is running, and status names who runs it.
-    let held = host::folder_lock::FolderLock::acquire(&f.join("jobs/horizon-600_seed2"), "host run").unwrap();
+    let held = host::folder_lock::FolderLock::acquire_as(&f.join("jobs/horizon-600_seed2"), "host run").unwrap();
     let (_, status, _) = run_host(&["sweep", "status", &file.display().to_string()]);
     assert!(status.contains("1 done, 2 failed, 1 running"), "{status}");
     let who = format!("running  jobs/horizon-600_seed2  pid {} on ", std::process::id());

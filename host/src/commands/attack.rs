@@ -71,7 +71,7 @@ pub fn run(a: AttackArgs) -> Result<()> {
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/attack-{}-seed{seed}", env.scenario().name)));
     let workers = super::workers(&a.parallel, budget.most_at_once(env.scenario().evaluation_groups().count()))?;
     let source = super::scenario_source(s, false)?;
-    let _lock = host::folder_lock::FolderLock::acquire(&out, &host::folder_lock::this_command())?;
+    let _lock = host::folder_lock::FolderLock::acquire(&out)?;
     host::attack::run(
         &env,
         &AttackRequest {

@@ -64,7 +64,7 @@ pub fn run(r: EvalRequest) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("out/{}-{}-seed{}", r.command, env.scenario().name, r.seed)));
-    let _lock = host::folder_lock::FolderLock::acquire(&out, &host::folder_lock::this_command())?;
+    let _lock = host::folder_lock::FolderLock::acquire(&out)?;
     if let Some(e) = &r.record {
         let libs: Vec<&host::plugin::PluginLibrary> = r.entries.iter().map(|e| &e.lib).collect();
         super::record::write(e, &out, &libs)?;

@@ -9,7 +9,7 @@ use host::checkpoint;
 use host::compare::{self, Entry, Evaluation};
 use host::env::TrafficEnv;
 use host::estimator::EstimatorConfig;
-use host::folder_lock::{this_command, FolderLock};
+use host::folder_lock::FolderLock;
 use host::phases::files::{learned_section, learning_curves};
 use host::phases::prepare::{default_backbone, Resume, Target, DEFAULT_NETWORK, DEFAULT_SEED};
 use host::phases::{prepare, Budget, Phase, PhaseRequest};
@@ -183,7 +183,7 @@ pub fn run(r: RunRequest) -> Result<()> {
 fn run_pipeline(p: &Pipeline) -> Result<()> {
     let s = &p.scenario;
     // The run's own files (report, record, attack); each phase folder is locked by its phase.
-    let _lock = FolderLock::acquire(&p.out, &this_command())?;
+    let _lock = FolderLock::acquire(&p.out)?;
     if let Some(e) = &p.record {
         let mut libs = vec![&p.plugin.lib, &p.backbone.lib];
         libs.extend(p.baselines.iter().map(|b| &b.lib));
@@ -196,22 +196,19 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
         super::train::run_prepared(&mut prepared, stage)?;
         Ok::<PathBuf, anyhow::Error>(prepared.dir)
     };
-    let dir1 = run_phase(1, phase_request(p, Phase::Baseline, "phase1", None, None)?)?;
+    let dir1 = run_phase(1, phase_request(p, Phase::Baseline, None, None)?)?;
     // The ablation needs Phase I only: with the cores for two branches it trains in a second
     // process beside Phases II and III (dropping `beside` on an error below stops it).
-    let ablation =
-        p.ablation.then(|| phase_request(p, Phase::RandomMixture, "ablation-random-mixture", Some(&dir1), None));
+    let ablation = p.ablation.then(|| phase_request(p, Phase::RandomMixture, Some(&dir1), None));
     let beside = match ablation {
         Some(request) => start_beside(p, &request?, stages)?,
         None => None,
     };
-    let dir2 = run_phase(2, phase_request(p, Phase::Estimator, "phase2", Some(&dir1), None)?)?;
-    let dir3 = run_phase(3, phase_request(p, Phase::Robust, "phase3", Some(&dir1), Some(&dir2))?)?;
+    let dir2 = run_phase(2, phase_request(p, Phase::Estimator, Some(&dir1), None)?)?;
+    let dir3 = run_phase(3, phase_request(p, Phase::Robust, Some(&dir1), Some(&dir2))?)?;
     let dir_ab = match beside {
         Some(b) => Some(b.wait()?),
-        None if p.ablation => {
-            Some(run_phase(4, phase_request(p, Phase::RandomMixture, "ablation-random-mixture", Some(&dir1), None)?)?)
-        }
+        None if p.ablation => Some(run_phase(4, phase_request(p, Phase::RandomMixture, Some(&dir1), None)?)?),
         None => None,
     };
 
@@ -244,12 +241,12 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
     let groups: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();
     let section = learned_section(&groups, &[("II (estimator)", &dir2), ("III (robust)", &dir3)])?;
     let mut trained = vec![
-        ("Phase I (baseline)", dir1.as_path(), false),
-        ("Phase II (estimator)", dir2.as_path(), true),
-        ("Phase III (robust)", dir3.as_path(), true),
+        (Phase::Baseline.label(), dir1.as_path(), false),
+        (Phase::Estimator.label(), dir2.as_path(), true),
+        (Phase::Robust.label(), dir3.as_path(), true),
     ];
     if let Some(d) = &dir_ab {
-        trained.push(("ablation (random mixture)", d.as_path(), true));
+        trained.push((Phase::RandomMixture.label(), d.as_path(), true));
     }
     let learning = learning_curves(&groups, &trained)?;
     let evaluation = Evaluation {
@@ -292,7 +289,6 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
 fn phase_request<'a>(
     p: &'a Pipeline,
     phase: Phase,
-    dir: &str,
     controller_from: Option<&'a Path>,
     estimator_from: Option<&'a Path>,
 ) -> Result<PhaseRequest<'a>> {
@@ -308,7 +304,7 @@ fn phase_request<'a>(
         network: Some(s.network.as_deref().unwrap_or(DEFAULT_NETWORK)),
         demand_dir: s.demand_dir.as_deref(),
         env_config: s.env_config.as_deref(),
-        out: Some(p.out.join(dir)),
+        out: Some(p.out.join(phase.run_folder())),
         resume: Resume::IfPresent,
         envs: p.learn.envs,
         worker_timeout: super::step_timeout(&p.learn)?,

@@ -83,6 +83,26 @@ impl Phase {
         }
     }
 
+    /// The phase's subfolder in a `host run` folder.
+    pub fn run_folder(self) -> &'static str {
+        match self {
+            Phase::Baseline => "phase1",
+            Phase::Estimator => "phase2",
+            Phase::Robust => "phase3",
+            Phase::RandomMixture => "ablation-random-mixture",
+        }
+    }
+
+    /// Its title with what it does, as reports and `host status` name it.
+    pub fn label(self) -> &'static str {
+        match self {
+            Phase::Baseline => "Phase I (baseline)",
+            Phase::Estimator => "Phase II (estimator)",
+            Phase::Robust => "Phase III (robust)",
+            Phase::RandomMixture => "ablation (random mixture)",
+        }
+    }
+
     /// Seed tag. The ablation shares Phase III's, so both see the same vehicle streams.
     pub fn tag(self) -> u64 {
         match self {

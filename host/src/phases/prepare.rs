@@ -400,7 +400,7 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
     };
     // Held until the phase is dropped. Taken after every check, so a refused command writes
     // nothing; what it read meanwhile (checkpoints are renamed into place whole) it drops.
-    let lock = FolderLock::acquire(&dir, &crate::folder_lock::this_command())?;
+    let lock = FolderLock::acquire(&dir)?;
     spec.write(&dir)?;
     let workers = WorkerOptions { workers: spec.envs as usize, timeout: r.worker_timeout };
     Ok(PreparedPhase { env, controller, estimator, spec, dir, start, workers, _lock: lock })

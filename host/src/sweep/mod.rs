@@ -67,7 +67,7 @@ pub fn run(file: &Path, o: &SweepOptions) -> Result<()> {
     // A sweep started twice would run each job twice (and the second copy of each job would
     // fail on its job folder's lock): one sweep command per sweep folder.
     sweep.check_folder()?;
-    let _lock = crate::folder_lock::FolderLock::acquire(&sweep.out, &crate::folder_lock::this_command())?;
+    let _lock = crate::folder_lock::FolderLock::acquire(&sweep.out)?;
     sweep.write(&host)?;
     let todo: Vec<&Job> = sweep.jobs.iter().filter(|j| JobState::of(&j.dir) != JobState::Done).collect();
     let skipped = sweep.jobs.len() - todo.len();
@@ -145,7 +145,7 @@ pub fn run(file: &Path, o: &SweepOptions) -> Result<()> {
 /// still knows.
 /// Who is running the job in `dir` now (its folder's lock), as `pid N on HOST`.
 fn running(dir: &Path) -> Option<String> {
-    crate::folder_lock::holder(dir).map(|h| h.split(", ").next().unwrap_or_default().to_string())
+    crate::folder_lock::holder(dir).map(|h| crate::folder_lock::process_of(&h).to_string())
 }
 
 pub fn status(file: &Path, out: Option<&Path>) -> Result<String> {
@@ -162,6 +162,9 @@ pub fn status(file: &Path, out: Option<&Path>) -> Result<String> {
     for j in &sweep.jobs {
         let state = JobState::of(&j.dir);
         let slurm = task_of(&j.name).and_then(|k| slurm_states.get(&k).map(|s| (k, s)));
+        // Without Slurm the job folder's lock tells a job at work (who runs it) from one that
+        // stopped; one probe serves the state and its detail.
+        let runner = (state == JobState::Started && slurm.is_none()).then(|| running(&j.dir)).flatten();
         let word = match (&state, slurm) {
             (JobState::Done, _) => "done",
             (JobState::Failed { .. }, _) => "failed",
@@ -170,8 +173,7 @@ pub fn status(file: &Path, out: Option<&Path>) -> Result<String> {
             // Slurm ended the task without the job script writing its status (time limit,
             // cancelled, node lost).
             (_, Some((_, _))) => "lost",
-            // Without Slurm the job folder's lock tells a job at work from one that stopped.
-            (JobState::Started, None) if running(&j.dir).is_some() => "running",
+            (JobState::Started, None) if runner.is_some() => "running",
             (JobState::Started, None) => "stopped",
             (JobState::NotStarted, None) => "pending",
         };
@@ -185,7 +187,7 @@ pub fn status(file: &Path, out: Option<&Path>) -> Result<String> {
                 Some(p) => format!("slurm task {k}: {s} · {p}"),
                 None => format!("slurm task {k}: {s}"),
             },
-            (JobState::Started, None) => match running(&j.dir) {
+            (JobState::Started, None) => match runner {
                 Some(who) => [Some(who), progress()].into_iter().flatten().collect::<Vec<_>>().join(" · "),
                 None => match progress() {
                     Some(p) => format!("{p}; rerunning the sweep resumes it"),

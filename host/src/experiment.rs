@@ -127,7 +127,7 @@ impl Experiment {
             if Path::new(s).is_absolute() {
                 s.to_string()
             } else {
-                base.join(s).display().to_string()
+                without_dots(&base.join(s)).display().to_string()
             }
         };
         let plugin = |s: &str| -> String {
@@ -261,6 +261,17 @@ impl Experiment {
 }
 
 /// Whether a plugin or network argument names a file rather than a built-in name.
+/// `p` without its `.` components, so that a job's `out = "."` read from `./job.toml` is `.`
+/// rather than `./.` (which every path under it would repeat, as `././ablation.log`).
+fn without_dots(p: &Path) -> PathBuf {
+    let kept: PathBuf = p.components().filter(|c| !matches!(c, std::path::Component::CurDir)).collect();
+    if kept.as_os_str().is_empty() {
+        PathBuf::from(".")
+    } else {
+        kept
+    }
+}
+
 fn is_path(s: &str) -> bool {
     s.contains('/') || s.ends_with(".so") || s.ends_with(".xml") || s.ends_with(".gz")
 }
@@ -388,6 +399,16 @@ mod tests {
         assert_eq!(e.out.as_deref(), Some("/exp/out/x"));
         let monaco = Experiment { network: Some("monaco".into()), ..Default::default() }.relative_to(Path::new("/exp"));
         assert_eq!(monaco.network.as_deref(), Some("monaco"));
+    }
+
+    #[test]
+    fn a_job_file_in_the_current_folder_names_its_out_as_dot() {
+        let e = Experiment { out: Some(".".into()), network: Some("./nets/../a.net.xml".into()), ..Default::default() };
+        let e = e.relative_to(Path::new("."));
+        assert_eq!(e.out.as_deref(), Some("."));
+        assert_eq!(e.network.as_deref(), Some("nets/../a.net.xml"));
+        let e = Experiment { out: Some("./x/.".into()), ..Default::default() }.relative_to(Path::new("/exp/."));
+        assert_eq!(e.out.as_deref(), Some("/exp/x"));
     }
 
     #[test]

@@ -7,6 +7,7 @@
 use anyhow::{bail, Result};
 use std::path::Path;
 
+use crate::attack;
 use crate::checkpoint;
 use crate::folder_lock::{holder, process_of};
 use crate::phases::files::read_curve;
@@ -100,11 +101,17 @@ pub fn status(dir: &Path) -> Result<String> {
     }
     let record = dir.join("experiment.toml");
     let experiment = record.is_file().then(|| crate::experiment::Experiment::read(&record)).transpose()?;
-    if experiment.is_none() && dir.join("attack.md").is_file() {
-        // `host attack` writes its report last, and records no experiment.
-        let state = holder(dir).map(|h| format!("running: {h}")).unwrap_or_else(|| "finished".into());
-        let done = format!("done ({})", dir.join("attack.md").display());
-        return Ok(render(dir, "host attack", &state, &[("attack".into(), done)]));
+    if experiment.is_none() && (dir.join("attack.md").is_file() || dir.join(attack::progress::FILE).is_file()) {
+        // `host attack` records no experiment: its progress file, then its report, say where
+        // it stands.
+        let done = dir.join("attack.md").is_file();
+        let state = match holder(dir) {
+            Some(h) => format!("running: {h}"),
+            None if done => "finished".into(),
+            None => "stopped; the same `host attack` command resumes it from what it kept".into(),
+        };
+        let text = if done { format!("done ({})", dir.join("attack.md").display()) } else { attack_line(dir)? };
+        return Ok(render(dir, "host attack", &state, &[("attack".into(), text)]));
     }
     if experiment.is_none() && !dir.join("phase1").is_dir() && !dir.join("report.json").is_file() {
         bail!(
@@ -171,7 +178,7 @@ pub fn status(dir: &Path) -> Result<String> {
             if a.join("attack.md").is_file() {
                 format!("done ({})", a.join("attack.md").display())
             } else if a.is_dir() {
-                "begun".into()
+                attack_line(&a)?
             } else {
                 "not started".into()
             },
@@ -194,6 +201,14 @@ pub fn status(dir: &Path) -> Result<String> {
         }
     };
     Ok(render(dir, &what, &state, &lines))
+}
+
+/// An unfinished attack's line: how far its search and final stage are.
+fn attack_line(dir: &Path) -> Result<String> {
+    Ok(match attack::progress::read(dir)? {
+        Some(p) => p.describe(),
+        None => "begun (no generation finished yet)".into(),
+    })
 }
 
 /// `host run of ppo on grid5x5 (seed 1, budget paper)`, from the folder's experiment record.
@@ -287,6 +302,25 @@ mod tests {
         assert!(!text.contains("attack") && !text.contains("Phase I"), "an evaluation has no phases: {text}");
         std::fs::write(d.join("report.json"), "{}").unwrap();
         assert!(status(d).unwrap().contains("\n  finished\n"));
+    }
+
+    #[test]
+    fn an_interrupted_attack_says_how_far_it_searched() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let mut p = attack::progress::Progress::new(attack::progress::example_settings());
+        let cost = attack::Cost { queue: 3.0, speed: 5.0, waiting_vh: 1.0 };
+        p.generations[0].push(vec![cost; 4]);
+        p.save(d).unwrap();
+        let text = status(d).unwrap();
+        assert!(text.contains("host attack\n  stopped; the same `host attack` command resumes it"), "{text}");
+        assert!(
+            text.contains("search: `ppo` 1/2 generations; final stage: 0/1 controllers (4 episodes kept)"),
+            "{text}"
+        );
+        std::fs::write(d.join("attack.md"), "# Attack\n").unwrap();
+        let text = status(d).unwrap();
+        assert!(text.contains("\n  finished\n") && text.contains("attack  done ("), "{text}");
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! `host attack` on real SUMO: a fixed controller and a trained checkpoint, and the settings
 //! it refuses before any episode.
-use integration_tests::{random_signalised_net, run_host};
+use integration_tests::{host_bin, random_signalised_net, run_host};
 use std::path::Path;
 
 fn json(p: &Path) -> serde_json::Value {
@@ -51,6 +51,44 @@ fn an_attack_finds_worst_mixtures_and_sets_them_beside_every_group() {
         run_host(&["attack", "--plugin", "fixed-time", "--budget", "smoke", "--out", again.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     assert_eq!(std::fs::read(out.join("attack.json")).unwrap(), std::fs::read(again.join("attack.json")).unwrap());
+    // Killed after its first generation, the attack resumes from what it kept and writes the
+    // report an uninterrupted attack writes.
+    let third = dir.path().join("c");
+    let mut child = std::process::Command::new(host_bin())
+        .args(["attack", "--plugin", "fixed-time", "--budget", "smoke", "--out", third.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while !third.join("progress.json").is_file() {
+        assert!(started.elapsed().as_secs() < 300, "no progress.json after 5 minutes");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!third.join("attack.json").exists(), "killed too late to test a resume");
+    let kept = json(&third.join("progress.json"));
+    assert_eq!(kept["generations"][0].as_array().unwrap().len(), 1, "{kept}");
+    let (code, _, err) =
+        run_host(&["attack", "--plugin", "fixed-time", "--budget", "smoke", "--out", third.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("attack: resuming from") && err.contains("`fixed-time` 1/2 generations"), "{err}");
+    assert_eq!(std::fs::read(out.join("attack.json")).unwrap(), std::fs::read(third.join("attack.json")).unwrap());
+    // Another seed does not reuse what was measured under seed 1.
+    let (code, _, err) = run_host(&[
+        "attack",
+        "--plugin",
+        "fixed-time",
+        "--budget",
+        "smoke",
+        "--seed",
+        "2",
+        "--out",
+        third.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("measured under other settings (seed); this attack starts over"), "{err}");
 }
 
 #[test]

@@ -189,6 +189,14 @@ fn a_failed_job_is_reported_the_others_aggregate_and_a_rerun_skips_the_finished(
     let (_, status, _) =
         run_host(&["sweep", "status", &file.display().to_string(), "--out", &elsewhere.display().to_string()]);
     assert!(status.contains("2 done, 2 failed"), "{status}");
+    assert!(!status.contains("no sweep has run"), "{status}");
+    // A folder no sweep ran in (a forgotten --out) says so instead of listing a queue.
+    let nowhere = dir.path().join("nowhere");
+    let (code, status, err) =
+        run_host(&["sweep", "status", &file.display().to_string(), "--out", &nowhere.display().to_string()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(status.contains("4 pending"), "{status}");
+    assert!(status.contains(&format!("no sweep has run in {} yet", nowhere.display())), "{status}");
 }
 
 #[test]

@@ -7,11 +7,12 @@
 //! one draw. Then the final stage runs, on held-out seeds shared by every controller: each
 //! controller's three worst candidates, the uniform mixture and every evaluation group, so the
 //! worst mixture found stands beside the 12 groups on equal terms (docs/attack.md).
+pub mod progress;
 pub mod search;
 mod write;
 
 use anyhow::{bail, Context, Result};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 use crate::compare::Entry;
@@ -70,7 +71,7 @@ impl AttackBudget {
 }
 
 /// One episode's numbers.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 pub struct Cost {
     /// Mean over seconds of the halting vehicles on the controlled lanes (the report's queue).
     pub queue: f64,
@@ -262,6 +263,13 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
     let windows = b.windows();
     let varying = if b.per_window { windows } else { 1 };
     let sources: Vec<ControllerSource> = r.entries.iter().map(|x| x.source(r.seed)).collect();
+    let (mut kept, note) = progress::Progress::resume(r.out, progress::Settings::of(&env.scenario().name, r));
+    if let Some(note) = note {
+        eprintln!("warning: {note}");
+    }
+    if kept.episodes() > 0 {
+        eprintln!("attack: resuming from {} ({})", r.out.join(progress::FILE).display(), kept.describe());
+    }
     let mut attacks = Vec::new();
     for (ci, entry) in r.entries.iter().enumerate() {
         // Every controller searches from the same start on the same seeds.
@@ -283,7 +291,25 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
                     })
                 })
                 .collect::<Result<Vec<_>>>()?;
-            let c = costs(r, &sources, &tasks)?;
+            // A generation measured before an interruption is told to the search again as it
+            // was; the search then proposes what it proposed then.
+            let c = match kept.generations[ci].get(g) {
+                Some(c) if c.len() == tasks.len() => c.clone(),
+                Some(c) => bail!(
+                    "{}: generation {} of `{}` holds {} costs for {} candidates",
+                    r.out.join(progress::FILE).display(),
+                    g + 1,
+                    entry.label,
+                    c.len(),
+                    tasks.len()
+                ),
+                None => {
+                    let c = costs(r, &sources, &tasks)?;
+                    kept.generations[ci].push(c.clone());
+                    kept.save(r.out)?;
+                    c
+                }
+            };
             let scores: Vec<f64> = c.iter().map(|x| r.objective.of(x)).collect();
             search.tell(&scores);
             let gen_best = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -350,8 +376,25 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
         };
         rows.push((format!("{} {}", gi + 1, g.name), "group", one_hot, vec![WindowDemand::Group(gi); windows]));
     }
-    let mut tasks = Vec::new();
+    let per = b.final_rollouts as usize;
+    let n_rows = rows.len();
+    eprintln!("attack: final stage, {} episodes on held-out seeds", r.entries.len() * n_rows * per);
+    let mut c = Vec::new();
     for ci in 0..r.entries.len() {
+        if let Some(k) = &kept.finals[ci] {
+            if k.len() != n_rows * per {
+                bail!(
+                    "{}: the final stage of `{}` holds {} costs for {} episodes",
+                    r.out.join(progress::FILE).display(),
+                    r.entries[ci].label,
+                    k.len(),
+                    n_rows * per
+                );
+            }
+            c.extend_from_slice(k);
+            continue;
+        }
+        let mut tasks = Vec::new();
         for row in &rows {
             for rollout in 0..b.final_rollouts {
                 tasks.push(EpisodeTask {
@@ -367,11 +410,11 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
                 });
             }
         }
+        let mine = costs(r, &sources, &tasks)?;
+        kept.finals[ci] = Some(mine.clone());
+        kept.save(r.out)?;
+        c.extend(mine);
     }
-    eprintln!("attack: final stage, {} episodes on held-out seeds", tasks.len());
-    let c = costs(r, &sources, &tasks)?;
-    let per = b.final_rollouts as usize;
-    let n_rows = rows.len();
     let cost_of = |ci: usize, ri: usize| Cost::mean(&c[(ci * n_rows + ri) * per..(ci * n_rows + ri + 1) * per]);
     let final_rows: Vec<FinalRow> = rows
         .iter()

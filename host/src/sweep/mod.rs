@@ -209,6 +209,13 @@ pub fn status(file: &Path, out: Option<&Path>) -> Result<String> {
             if slurm::client("squeue").is_err() { " (squeue not on PATH: states from the folders only)" } else { "" }
         ));
     }
+    if !sweep.out.join(plan::PLAN).is_file() {
+        // Nothing was ever run here: say so rather than let "pending" suggest a queue.
+        out.push_str(&format!(
+            "  no sweep has run in {} yet (a sweep run with --out needs the same --out here)\n",
+            sweep.out.display()
+        ));
+    }
     for l in lines {
         out.push_str(&l);
         out.push('\n');

@@ -1,0 +1,245 @@
+//! What an attack keeps as it goes (`progress.json`), so that an interrupted one resumes.
+//!
+//! A paper-budget attack is about a thousand hour-long episodes. After each generation of each
+//! controller's search, and after each controller's final stage, the costs measured so far are
+//! written (atomically). A rerun with the same settings replays the kept generations through
+//! the same search (which proposes the same candidates from the same seed, since it only ever
+//! saw these costs) and runs only what is missing, so the report is the one an uninterrupted
+//! attack writes. Kept costs are never reused under other settings: the file names what they
+//! were measured under, and a rerun that differs starts over.
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+use super::{AttackRequest, Cost};
+use crate::checkpoint::write_text;
+
+pub const FILE: &str = "progress.json";
+const SCHEMA: &str = "drmarl.attack-progress.v1";
+
+/// One controller as the attack ran it; the library by plugin name, so a rebuilt binary
+/// folder resumes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerKey {
+    pub label: String,
+    pub plugin: String,
+    pub config: String,
+    pub checkpoint: Option<PathBuf>,
+}
+
+/// Everything the kept costs depend on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Settings {
+    pub network: String,
+    pub seed: u64,
+    pub optimiser: String,
+    pub objective: String,
+    pub population: usize,
+    pub generations: usize,
+    pub horizon_s: u32,
+    pub final_rollouts: u32,
+    pub per_window: bool,
+    pub controllers: Vec<ControllerKey>,
+    /// Mixtures measured in the final stage beside the search's (name, weights).
+    pub extra: Vec<(String, Vec<f64>)>,
+    pub scenario: crate::worker::protocol::ScenarioSource,
+}
+
+impl Settings {
+    pub fn of(network: &str, r: &AttackRequest) -> Settings {
+        let b = &r.budget;
+        Settings {
+            network: network.to_string(),
+            seed: r.seed,
+            optimiser: format!("{:?}", r.optimiser),
+            objective: r.objective.name().to_string(),
+            population: b.population,
+            generations: b.generations,
+            horizon_s: b.horizon_s,
+            final_rollouts: b.final_rollouts,
+            per_window: b.per_window,
+            controllers: r
+                .entries
+                .iter()
+                .map(|e| ControllerKey {
+                    label: e.label.clone(),
+                    plugin: e.lib.manifest.name.clone(),
+                    config: e.config.clone(),
+                    checkpoint: e.checkpoint.clone(),
+                })
+                .collect(),
+            extra: r.extra.clone(),
+            scenario: r.source.clone(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    pub schema: String,
+    pub settings: Settings,
+    /// Per controller: the costs of each finished generation's candidates, in order.
+    pub generations: Vec<Vec<Vec<Cost>>>,
+    /// Per controller: its final-stage costs (rows × rollouts), once run.
+    pub finals: Vec<Option<Vec<Cost>>>,
+}
+
+impl Progress {
+    pub fn new(settings: Settings) -> Progress {
+        let n = settings.controllers.len();
+        Progress { schema: SCHEMA.into(), settings, generations: vec![Vec::new(); n], finals: vec![None; n] }
+    }
+
+    /// The progress kept in `out` for these settings, or a fresh one; `note` says why a kept
+    /// file is not used.
+    pub fn resume(out: &Path, settings: Settings) -> (Progress, Option<String>) {
+        let path = out.join(FILE);
+        let kept = match read(out) {
+            Ok(Some(p)) => p,
+            Ok(None) => return (Progress::new(settings), None),
+            Err(e) => return (Progress::new(settings), Some(format!("{e:#}; starting over"))),
+        };
+        if kept.settings != settings {
+            let why = format!(
+                "{} was measured under other settings ({}); this attack starts over",
+                path.display(),
+                first_difference(&kept.settings, &settings)
+            );
+            return (Progress::new(settings), Some(why));
+        }
+        (kept, None)
+    }
+
+    pub fn save(&self, out: &Path) -> Result<()> {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        write_text(&out.join(FILE), &(serde_json::to_string(self)? + "\n"))
+    }
+
+    /// Episodes kept: what a resume does not run again.
+    pub fn episodes(&self) -> usize {
+        let search: usize = self.generations.iter().flatten().map(Vec::len).sum();
+        search + self.finals.iter().flatten().map(Vec::len).sum::<usize>()
+    }
+
+    /// Where the attack stands, for `host status`: "`ppo` generation 5/16 of its search".
+    pub fn describe(&self) -> String {
+        let s = &self.settings;
+        let searched: Vec<String> = s
+            .controllers
+            .iter()
+            .zip(&self.generations)
+            .map(|(c, g)| format!("`{}` {}/{} generations", c.label, g.len(), s.generations))
+            .collect();
+        let finals = self.finals.iter().filter(|f| f.is_some()).count();
+        format!(
+            "search: {}; final stage: {finals}/{} controllers ({} episodes kept)",
+            searched.join(", "),
+            s.controllers.len(),
+            self.episodes()
+        )
+    }
+}
+
+/// The progress kept in `out`, if any.
+pub fn read(out: &Path) -> Result<Option<Progress>> {
+    let path = out.join(FILE);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let p: Progress =
+        serde_json::from_str(&text).with_context(|| format!("{}: not an attack's progress", path.display()))?;
+    if p.schema != SCHEMA {
+        anyhow::bail!("{}: schema {:?}, this build reads {SCHEMA:?}", path.display(), p.schema);
+    }
+    Ok(Some(p))
+}
+
+/// The first setting that differs, by name, for the message that discards kept costs.
+fn first_difference(a: &Settings, b: &Settings) -> String {
+    let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) =
+        (serde_json::to_value(a), serde_json::to_value(b))
+    else {
+        return "settings".into();
+    };
+    a.iter().find(|(k, v)| b.get(*k) != Some(*v)).map(|(k, _)| k.replace('_', " ")).unwrap_or_else(|| "settings".into())
+}
+
+/// Settings of a smoke attack on one controller, for tests here and in `host status`.
+#[cfg(test)]
+pub fn example_settings() -> Settings {
+    Settings {
+        network: "grid5x5".into(),
+        seed: 3,
+        optimiser: "Cem".into(),
+        objective: "queue".into(),
+        population: 4,
+        generations: 2,
+        horizon_s: 600,
+        final_rollouts: 1,
+        per_window: false,
+        controllers: vec![ControllerKey {
+            label: "ppo".into(),
+            plugin: "ppo".into(),
+            config: String::new(),
+            checkpoint: Some("/r/phase1".into()),
+        }],
+        extra: vec![("CB-WCE".into(), vec![0.25, 0.75])],
+        scenario: crate::worker::protocol::ScenarioSource {
+            network: "grid5x5".into(),
+            demand_dir: None,
+            env_text: String::new(),
+            trip_statistics: true,
+            co2: false,
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settings() -> Settings {
+        example_settings()
+    }
+
+    fn cost(q: f64) -> Cost {
+        Cost { queue: q, speed: 1.0 / 3.0, waiting_vh: q * 0.1 }
+    }
+
+    #[test]
+    fn kept_costs_come_back_exactly_under_the_same_settings_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut p = Progress::new(settings());
+        p.generations[0].push(vec![cost(1.0 / 7.0), cost(2.5), cost(3.0), cost(0.1)]);
+        p.save(dir.path()).unwrap();
+        let (back, note) = Progress::resume(dir.path(), settings());
+        assert_eq!(note, None);
+        // Bit for bit: the replayed search must be told exactly what it was told before.
+        assert_eq!(back, p);
+        assert_eq!(back.episodes(), 4);
+        assert_eq!(back.describe(), "search: `ppo` 1/2 generations; final stage: 0/1 controllers (4 episodes kept)");
+
+        let mut other = settings();
+        other.controllers[0].checkpoint = Some("/r/phase3".into());
+        let (fresh, note) = Progress::resume(dir.path(), other);
+        assert_eq!(fresh.episodes(), 0);
+        let note = note.unwrap();
+        assert!(note.contains("measured under other settings (controllers)") && note.contains("starts over"), "{note}");
+        let mut other = settings();
+        other.horizon_s = 1200;
+        assert!(Progress::resume(dir.path(), other).1.unwrap().contains("(horizon s)"));
+    }
+
+    #[test]
+    fn an_unreadable_progress_file_is_named_and_set_aside() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(Progress::resume(dir.path(), settings()).1, None);
+        std::fs::write(dir.path().join(FILE), "{\"schema\": 1").unwrap();
+        let (p, note) = Progress::resume(dir.path(), settings());
+        assert_eq!(p.episodes(), 0);
+        let note = note.unwrap();
+        assert!(note.contains("progress.json: not an attack's progress") && note.contains("starting over"), "{note}");
+    }
+}

@@ -10,7 +10,8 @@
 #
 # Resumable: rerun the same command after an interruption; finished steps are kept.
 # Environment: HOST (the host binary, default target/release/host), PLUGIN (ppo), SEED (42),
-# BUDGET (quick), VARIANTS (the Phase II settings to run, names of the files written below; empty:
+# BUDGET (quick), PHASE1 (an existing Phase I folder to attack instead of training one, e.g. the
+# paper-budget run's phase1; linked as RUN_DIR/phase1), VARIANTS (the Phase II settings to run, names of the files written below; empty:
 # no estimator, the searches only), OBJECTIVES (what the searches maximise: queue waiting).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -44,8 +45,17 @@ printf 'updates_per_episode = 8\n' > configs/adam8.toml
 printf 'updates_per_episode = 8\nkl_to_uniform = 10.0\n' > configs/adam8-kl10.toml
 printf 'updates_per_episode = 8\nkl_to_uniform = 40.0\n' > configs/adam8-kl40.toml
 printf 'updates_per_episode = 8\nkl_to_uniform = 100.0\n' > configs/adam8-kl100.toml
+# The fast estimator rewarded by the queue (the authors' signal), to set beside the searches
+# that maximise the queue.
+printf 'updates_per_episode = 8\nreward = "queue"\n' > configs/adam8-queue.toml
 
-train phase1 --plugin "$plugin" --budget "$budget"
+if [ -n "${PHASE1:-}" ]; then
+    [ -e phase1 ] || ln -s "$(realpath "$PHASE1")" phase1
+    [ -e phase1/phase.json ] || { echo "PHASE1=$PHASE1 is not a phase folder" >&2; exit 1; }
+    log "attack the Phase I of $(realpath phase1)"
+else
+    train phase1 --plugin "$plugin" --budget "$budget"
+fi
 estimators=()
 for v in $variants; do
     backbone=cnn

@@ -188,10 +188,10 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
     }
 }
 
-/// With the cores for two branches (`--workers 2`), the ablation trains in a second process
-/// beside Phases II and III: every phase and the report come out as one after the other in one
-/// process (`--workers 1`); the second process killed is a clear error, and the rerun finishes it
-/// with the same bytes.
+/// With two cores (`--workers 2`), the ablation trains in a second process beside Phases II and
+/// III, even with more environments per branch than cores (`--envs 2`): every phase and the
+/// report come out as one after the other in one process (`--workers 1`); the second process
+/// killed is a clear error, and the rerun finishes it with the same bytes.
 #[test]
 fn the_ablation_trained_beside_phases_two_and_three_is_the_one_trained_after_them() {
     let dir = tempfile::tempdir().unwrap();
@@ -214,6 +214,8 @@ fn the_ablation_trained_beside_phases_two_and_three_is_the_one_trained_after_the
             "smoke",
             "--ablation",
             "random-mixture",
+            "--envs",
+            "2",
             "--workers",
             workers,
             "--out",

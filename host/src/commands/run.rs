@@ -312,15 +312,18 @@ fn phase_request<'a>(
     })
 }
 
-/// Prepares the ablation (a bad setting fails now) and, when it has episodes left and the
-/// cores allow two branches of its environments each, starts it in a second process. `None`:
-/// it runs after Phase III in this process, or is already finished.
+/// Prepares the ablation (a bad setting fails now) and, when it has episodes left and this
+/// command may use two cores or more, starts it in a second process. `None`: it runs after
+/// Phase III in this process, or is already finished.
 fn start_beside(p: &Pipeline, request: &PhaseRequest, stages: usize) -> Result<Option<super::beside::Beside>> {
     let prepared = prepare(request)?;
     let envs = prepared.spec.envs as usize;
-    // `--workers` is the cores this command may use; each branch keeps `envs` simulations busy.
+    // `--workers` is the cores this command may use. Two branches beside each other need not
+    // have `envs` cores each: a branch's leader and its workers take turns (the workers wait
+    // while it acts and updates, it waits while they step), so one branch leaves a quarter to a
+    // third of two cores idle, which the other fills (docs/benchmarks.md).
     let cores = super::workers(&p.parallel, 2 * envs)?.workers;
-    if prepared.finished() || cores < 2 * envs {
+    if prepared.finished() || cores < 2 {
         return Ok(None);
     }
     let stage = Stage { k: stages - 1, n: stages, what: super::train::what(&prepared) };

@@ -14,6 +14,8 @@
 # paper-budget run's phase1; linked as RUN_DIR/phase1), VARIANTS (the Phase II settings to run, names of the files written below; empty:
 # no estimator, the searches only), OBJECTIVES (what the searches maximise: queue waiting).
 set -euo pipefail
+# Resolved before the script changes folder, so a relative PHASE1 means what it meant where typed.
+phase1_from=${PHASE1:+$(realpath "$PHASE1")}
 cd "$(dirname "$0")/.."
 run=${1:-$HOME/.cache/drmarl/runs/adversary-ppo-grid}
 host=${HOST:-target/release/host}
@@ -49,8 +51,8 @@ printf 'updates_per_episode = 8\nkl_to_uniform = 100.0\n' > configs/adam8-kl100.
 # that maximise the queue.
 printf 'updates_per_episode = 8\nreward = "queue"\n' > configs/adam8-queue.toml
 
-if [ -n "${PHASE1:-}" ]; then
-    [ -e phase1 ] || ln -s "$(realpath "$PHASE1")" phase1
+if [ -n "$phase1_from" ]; then
+    [ -e phase1 ] || ln -s "$phase1_from" phase1
     [ -e phase1/phase.json ] || { echo "PHASE1=$PHASE1 is not a phase folder" >&2; exit 1; }
     log "attack the Phase I of $(realpath phase1)"
 else

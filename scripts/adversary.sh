@@ -14,11 +14,13 @@
 # paper-budget run's phase1; linked as RUN_DIR/phase1), VARIANTS (the Phase II settings to run, names of the files written below; empty:
 # no estimator, the searches only), OBJECTIVES (what the searches maximise: queue waiting).
 set -euo pipefail
-# Resolved before the script changes folder, so a relative PHASE1 means what it meant where typed.
+# Every path is resolved before the script changes folder: RUN_DIR, HOST and PHASE1 relative to
+# where it was typed, the default host relative to this checkout.
+repo=$(cd "$(dirname "$0")/.." && pwd)
+run=$(realpath -m "${1:-$HOME/.cache/drmarl/runs/adversary-ppo-grid}")
+host=$(realpath -m "${HOST:-$repo/target/release/host}")
+[ -x "$host" ] || { echo "no host binary at $host: build it (cargo build --release) or give HOST" >&2; exit 1; }
 phase1_from=${PHASE1:+$(realpath "$PHASE1")}
-cd "$(dirname "$0")/.."
-run=${1:-$HOME/.cache/drmarl/runs/adversary-ppo-grid}
-host=${HOST:-target/release/host}
 plugin=${PLUGIN:-ppo}
 seed=${SEED:-42}
 budget=${BUDGET:-quick}

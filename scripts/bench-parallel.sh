@@ -14,9 +14,11 @@
 #        COMPUTE_REPS=1 shortens compute)
 # Prints tab-separated results; everything it ran stays in OUT_DIR.
 set -euo pipefail
+# OUT_DIR and DRMARL_HOST relative to where the command was typed, before changing folder.
+OUT="$(realpath -m "${1:-$HOME/.cache/drmarl/bench-parallel}")"
+H_GIVEN="${DRMARL_HOST:+$(realpath -m "$DRMARL_HOST")}"
 cd "$(dirname "$0")/.."
-H="${DRMARL_HOST:-$PWD/target/release/host}"
-OUT="${1:-$HOME/.cache/drmarl/bench-parallel}"
+H="${H_GIVEN:-$PWD/target/release/host}"
 shift || true
 SECTIONS="${*:-eval bench train memory compute pipeline}"
 want() { [[ " $SECTIONS " == *" $1 "* ]]; }

@@ -476,7 +476,8 @@ mod tests {
         };
         e.record(dir.path()).unwrap();
         let back = Experiment::read(&dir.path().join(RECORD)).unwrap();
-        assert_eq!(back.out.as_deref(), Some(dir.path().join(".").display().to_string().as_str()));
+        // The record's `out = "."` is its own folder, without a trailing `/.`.
+        assert_eq!(back.out.as_deref(), Some(dir.path().display().to_string().as_str()));
         assert_eq!(back.plugin, e.plugin);
         assert_eq!(back.provenance, e.provenance);
         assert_eq!(back.to_args("run").unwrap()[..2], s(&["--plugin", "/lib/libppo.so@/c/ppo.toml"]));

@@ -260,7 +260,6 @@ impl Experiment {
     }
 }
 
-/// Whether a plugin or network argument names a file rather than a built-in name.
 /// `p` without its `.` components, so that a job's `out = "."` read from `./job.toml` is `.`
 /// rather than `./.` (which every path under it would repeat, as `././ablation.log`).
 fn without_dots(p: &Path) -> PathBuf {
@@ -272,6 +271,7 @@ fn without_dots(p: &Path) -> PathBuf {
     }
 }
 
+/// Whether a plugin or network argument names a file rather than a built-in name.
 fn is_path(s: &str) -> bool {
     s.contains('/') || s.ends_with(".so") || s.ends_with(".xml") || s.ends_with(".gz")
 }

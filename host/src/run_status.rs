@@ -101,7 +101,7 @@ pub fn status(dir: &Path) -> Result<String> {
     }
     let record = dir.join("experiment.toml");
     let experiment = record.is_file().then(|| crate::experiment::Experiment::read(&record)).transpose()?;
-    if experiment.is_none() && (dir.join("attack.md").is_file() || dir.join(attack::progress::FILE).is_file()) {
+    if experiment.is_none() && (dir.join("attack.md").is_file() || attack::progress::path(dir).is_file()) {
         // `host attack` records no experiment: its progress file, then its report, say where
         // it stands.
         let done = dir.join("attack.md").is_file();

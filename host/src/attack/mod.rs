@@ -268,7 +268,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
         eprintln!("warning: {note}");
     }
     if kept.episodes() > 0 {
-        eprintln!("attack: resuming from {} ({})", r.out.join(progress::FILE).display(), kept.describe());
+        eprintln!("attack: resuming from {} ({})", progress::path(r.out).display(), kept.describe());
     }
     let mut attacks = Vec::new();
     for (ci, entry) in r.entries.iter().enumerate() {
@@ -297,7 +297,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
                 Some(c) if c.len() == tasks.len() => c.clone(),
                 Some(c) => bail!(
                     "{}: generation {} of `{}` holds {} costs for {} candidates",
-                    r.out.join(progress::FILE).display(),
+                    progress::path(r.out).display(),
                     g + 1,
                     entry.label,
                     c.len(),
@@ -385,7 +385,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
             if k.len() != n_rows * per {
                 bail!(
                     "{}: the final stage of `{}` holds {} costs for {} episodes",
-                    r.out.join(progress::FILE).display(),
+                    progress::path(r.out).display(),
                     r.entries[ci].label,
                     k.len(),
                     n_rows * per

@@ -14,8 +14,13 @@ use std::path::{Path, PathBuf};
 use super::{AttackRequest, Cost};
 use crate::checkpoint::write_text;
 
-pub const FILE: &str = "progress.json";
+const FILE: &str = "progress.json";
 const SCHEMA: &str = "drmarl.attack-progress.v1";
+
+/// Where an attack writing into `out` keeps its progress.
+pub fn path(out: &Path) -> PathBuf {
+    out.join(FILE)
+}
 
 /// One controller as the attack ran it; the library by plugin name, so a rebuilt binary
 /// folder resumes.
@@ -93,7 +98,6 @@ impl Progress {
     /// The progress kept in `out` for these settings, or a fresh one; `note` says why a kept
     /// file is not used.
     pub fn resume(out: &Path, settings: Settings) -> (Progress, Option<String>) {
-        let path = out.join(FILE);
         let kept = match read(out) {
             Ok(Some(p)) => p,
             Ok(None) => return (Progress::new(settings), None),
@@ -102,7 +106,7 @@ impl Progress {
         if kept.settings != settings {
             let why = format!(
                 "{} was measured under other settings ({}); this attack starts over",
-                path.display(),
+                path(out).display(),
                 first_difference(&kept.settings, &settings)
             );
             return (Progress::new(settings), Some(why));
@@ -112,7 +116,7 @@ impl Progress {
 
     pub fn save(&self, out: &Path) -> Result<()> {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-        write_text(&out.join(FILE), &(serde_json::to_string(self)? + "\n"))
+        write_text(&path(out), &(serde_json::to_string(self)? + "\n"))
     }
 
     /// Episodes kept: what a resume does not run again.
@@ -142,7 +146,7 @@ impl Progress {
 
 /// The progress kept in `out`, if any.
 pub fn read(out: &Path) -> Result<Option<Progress>> {
-    let path = out.join(FILE);
+    let path = path(out);
     let text = match std::fs::read_to_string(&path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),

@@ -137,14 +137,14 @@ pub fn status(dir: &Path) -> Result<String> {
                 if !p.done() && resume_at.is_none() {
                     resume_at = Some(format!("{label} at episode {}", p.checkpointed));
                 }
-                let mut t = p.line();
+                // A phase written by another process (the ablation beside) joins the
+                // "running:" line, whose command names the folder it writes.
                 if let Some(h) = holder(&d) {
                     if !writers.iter().any(|w| process_of(w) == process_of(&h)) {
-                        t.push_str(&format!(" · written by {}", process_of(&h)));
                         writers.push(h);
                     }
                 }
-                t
+                p.line()
             } else {
                 resume_at.get_or_insert_with(|| label.to_string());
                 "not started".to_string()

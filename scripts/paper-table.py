@@ -13,7 +13,7 @@ group_index 0-11 is our group 1-12); the last group is where the two sides diffe
 
 Cells are queue (vehicles) / speed (m/s). After the table: the groups on which DR's queue is
 more than 10 % above Phase I's or the ablation's (issue 13's bar), and the count of groups on
-which DR beats the ablation.
+which DR beats the ablation; then the estimator's top weights at the end of Phases II and III.
 """
 import argparse
 import csv
@@ -169,6 +169,16 @@ def main() -> int:
     if "ablation" in cols:
         wins = sum(per["dr"][g["index"]]["queue"] < per["ablation"][g["index"]]["queue"] for g in groups)
         print(f"DR's queue below the random mixture's on {wins} of {n} groups.")
+    estimator = report.get("estimator") or {}
+    names = estimator.get("groups", [])
+    for p in estimator.get("phases", []):
+        w = p.get("mean_action", [])
+        top = sorted(zip(w, names), reverse=True)[:3]
+        print(
+            f"The estimator's mean mixture over the last {p.get('last_episodes')} of Phase {p.get('phase')}'s "
+            f"{p.get('episodes')} episodes: " + ", ".join(f"{g} {x:.3f}" for x, g in top)
+            + (f" (uniform {1 / len(w):.3f})" if w else "") + "."
+        )
     return 0
 
 

@@ -89,9 +89,8 @@ def main() -> int:
     network = report.get("network", "")
     paper_path = a.paper
     if paper_path is None:
-        name = {"grid5x5": "grid5x5", "monaco": "monaco"}.get(network)
-        if name:
-            paper_path = Path(__file__).resolve().parent.parent.parent / "shared/reference/results" / f"{name}_horizon_averages.csv"
+        if network in ("grid5x5", "monaco"):
+            paper_path = Path(__file__).resolve().parent.parent.parent / "shared/reference/results" / f"{network}_horizon_averages.csv"
     paper = {}
     if paper_path is not None and family is not None:
         if not paper_path.is_file():
@@ -123,37 +122,30 @@ def main() -> int:
                 row.append(cell(*paper[k][pos]) if pos < len(paper[k]) else "")
         print("| " + " | ".join(row) + " |")
 
-    def mean(vals):
-        return sum(vals) / len(vals)
+    # Ours: the report's own average and worst (host/src/eval.rs `summarise`); the paper's:
+    # the same over its 12 rows.
+    names = [g["name"] for g in groups]
+    sums = {k: (arms[k]["average"], arms[k]["worst"]) for k in cols}
+    for k in ("phase1", "dr") if paper else ():
+        qs, ss = [q for q, _ in paper[k][:n]], [v for _, v in paper[k][:n]]
+        wq, ws = qs.index(max(qs)), ss.index(min(ss))
+        sums["paper " + k] = (
+            {"queue": sum(qs) / len(qs), "speed": sum(ss) / len(ss)},
+            {"queue": qs[wq], "queue_group": names[wq], "speed": ss[ws], "speed_group": names[ws]},
+        )
+    shown = cols + (["paper phase1", "paper dr"] if paper else [])
 
-    def summary(name, pick, fmt_d):
-        row = [f"**{name}**"]
-        vals = {}
-        for k in cols:
-            vals[k] = pick([(per[k][g["index"]], g["name"]) for g in groups])
-            row.append(vals[k][1])
-        row.append(fmt_d(vals["dr"][0], vals["phase1"][0]))
-        if paper:
-            for k in ("phase1", "dr"):
-                names = [g["name"] for g in groups]
-                row.append(pick([({"queue": q, "speed": s}, names[p]) for p, (q, s) in enumerate(paper[k][:n])])[1])
+    def summary(name, text, value, fmt_d):
+        row = [f"**{name}**"] + [text(*sums[k]) for k in cols]
+        row.append(fmt_d(value(*sums["dr"]), value(*sums["phase1"])))
+        row += [text(*sums[k]) for k in shown[len(cols):]]
         print("| " + " | ".join(row) + " |")
 
-    def average(items):
-        q, s = mean([r["queue"] for r, _ in items]), mean([r["speed"] for r, _ in items])
-        return q, f"**{q:.1f} / {s:.2f}**"
-
-    def worst_queue(items):
-        r, name = max(items, key=lambda t: t[0]["queue"])
-        return r["queue"], f"{r['queue']:.1f} ({name})"
-
-    def worst_speed(items):
-        r, name = min(items, key=lambda t: t[0]["speed"])
-        return r["speed"], f"{r['speed']:.2f} ({name})"
-
-    summary("average", average, lambda new, old: f"**{pct(new, old)}**")
-    summary("worst queue", worst_queue, lambda new, old: f"**{pct(new, old)}**")
-    summary("worst speed", worst_speed, pct)
+    summary("average", lambda a, w: f"**{a['queue']:.1f} / {a['speed']:.2f}**", lambda a, w: a["queue"],
+            lambda new, old: f"**{pct(new, old)}**")
+    summary("worst queue", lambda a, w: f"{w['queue']:.1f} ({w['queue_group']})", lambda a, w: w["queue"],
+            lambda new, old: f"**{pct(new, old)}**")
+    summary("worst speed", lambda a, w: f"{w['speed']:.2f} ({w['speed_group']})", lambda a, w: w["speed"], pct)
 
     print()
     print("Cells: queue (vehicles) / speed (m/s); * the unseen group, where the paper's demand differs from ours.")
@@ -170,10 +162,9 @@ def main() -> int:
         wins = sum(per["dr"][g["index"]]["queue"] < per["ablation"][g["index"]]["queue"] for g in groups)
         print(f"DR's queue below the random mixture's on {wins} of {n} groups.")
     estimator = report.get("estimator") or {}
-    names = estimator.get("groups", [])
     for p in estimator.get("phases", []):
         w = p.get("mean_action", [])
-        top = sorted(zip(w, names), reverse=True)[:3]
+        top = sorted(zip(w, estimator.get("groups", [])), reverse=True)[:3]
         print(
             f"The estimator's mean mixture over the last {p.get('last_episodes')} of Phase {p.get('phase')}'s "
             f"{p.get('episodes')} episodes: " + ", ".join(f"{g} {x:.3f}" for x, g in top)

@@ -499,7 +499,12 @@ fn curve_panel<DB: DrawingBackend>(
             // One episode: a dot, as a line of one point draws nothing.
             chart.draw_series(pts.iter().map(|p| Circle::new(*p, 3, colour.filled()))).map_err(err)?;
         } else {
-            chart.draw_series(LineSeries::new(pts, colour.stroke_width(2))).map_err(err)?;
+            // A thick line that turns back within a pixel or two (a jagged curve of a thousand
+            // episodes) gets a long mitre spike at each turn in the bitmap backend, which has no
+            // mitre limit and drew spikes across neighbouring panels; such curves are drawn one
+            // pixel wide.
+            let width = if pts.len() * 2 > area.dim_in_pixel().0 as usize { 1 } else { 2 };
+            chart.draw_series(LineSeries::new(pts, colour.stroke_width(width))).map_err(err)?;
         }
     }
     Ok(())
@@ -746,6 +751,31 @@ mod tests {
                 Some((x, body.trim().to_string()))
             })
             .collect()
+    }
+
+    #[test]
+    fn a_jagged_thousand_episode_curve_stays_inside_its_panel() {
+        font().unwrap();
+        let (w, h) = (900u32, 280u32);
+        let mut buf = vec![255u8; (w * h * 3) as usize];
+        let xs: Vec<u64> = (1..=1000).collect();
+        // Alternating between the extremes: a turn back at every episode.
+        let ys: Vec<f64> = (0..1000).map(|i| if i % 2 == 0 { 0.02 } else { 0.22 }).collect();
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            root.fill(&WHITE).unwrap();
+            curve_panel(&root, "c", "weight", &xs, &[(ys, RGBColor(255, 0, 0))]).unwrap();
+            root.present().unwrap();
+        }
+        let red = |x: u32, y: u32| {
+            let i = ((y * w + x) * 3) as usize;
+            buf[i] > 200 && buf[i + 1] < 80 && buf[i + 2] < 80
+        };
+        // The chart has a 10-pixel margin on every side: nothing of the curve may reach it.
+        for y in (0..10).chain(h - 10..h) {
+            assert!((0..w).all(|x| !red(x, y)), "the curve reaches row {y}, outside its panel");
+        }
+        assert!((0..w).any(|x| (0..h).any(|y| red(x, y))), "the curve was drawn");
     }
 
     #[test]

@@ -133,12 +133,12 @@ def main() -> int:
             {"queue": sum(qs) / len(qs), "speed": sum(ss) / len(ss)},
             {"queue": qs[wq], "queue_group": names[wq], "speed": ss[ws], "speed_group": names[ws]},
         )
-    shown = cols + (["paper phase1", "paper dr"] if paper else [])
+    paper_cols = ["paper phase1", "paper dr"] if paper else []
 
     def summary(name, text, value, fmt_d):
         row = [f"**{name}**"] + [text(*sums[k]) for k in cols]
         row.append(fmt_d(value(*sums["dr"]), value(*sums["phase1"])))
-        row += [text(*sums[k]) for k in shown[len(cols):]]
+        row += [text(*sums[k]) for k in paper_cols]
         print("| " + " | ".join(row) + " |")
 
     summary("average", lambda a, w: f"**{a['queue']:.1f} / {a['speed']:.2f}**", lambda a, w: a["queue"],

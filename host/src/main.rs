@@ -182,7 +182,7 @@ pub struct RunArgs {
     /// random mixtures instead of the estimator's, and is evaluated beside the others.
     #[arg(long)]
     pub ablation: Option<String>,
-    /// End with `host attack` on the Phase I and the DR controllers, with the budget's search
+    /// End with `host attack` on the Phase I, the DR and the ablation's controllers, with the budget's search
     /// and the run's seed, into <out>/attack (docs/attack.md) [default: on, except at the smoke
     /// budget].
     #[arg(long, overrides_with = "no_attack")]

@@ -158,12 +158,15 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
     assert!(md.contains("](plots/heatmap_queue.svg)") && md.contains("unseen_sparse_hotspots*"), "{md}");
     assert!(md.lines().next().unwrap().starts_with("**Smoke budget"), "the first line warns: {md}");
 
-    // The closing attack: Phase I and DR searched on the same seeds, its worst cases in report.md.
+    // The closing attack: Phase I, DR and the ablation searched on the same seeds (the baselines
+    // do not learn, so they are not attacked), its worst cases in report.md.
     let attack = json(&out.join("attack/attack.json"));
     let attacked: Vec<&str> =
         attack["controllers"].as_array().unwrap().iter().map(|c| c["label"].as_str().unwrap()).collect();
-    assert_eq!(attacked, ["ppo (Phase I)", "ppo (DR)"]);
-    assert_eq!(attack["controllers"][0]["trials"].as_array().unwrap().len(), 8);
+    assert_eq!(attacked, ["ppo (Phase I)", "ppo (DR)", "ppo (random mixture)"]);
+    for c in attack["controllers"].as_array().unwrap() {
+        assert_eq!(c["trials"].as_array().unwrap().len(), 8, "{}", c["label"]);
+    }
     let estimator_rows: Vec<&str> = attack["final_rows"]
         .as_array()
         .unwrap()
@@ -173,6 +176,7 @@ fn host_run_smoke_goes_through_every_phase_to_the_report() {
         .collect();
     assert_eq!(estimator_rows, ["CB-WCE mean mixture, Phase II", "CB-WCE mean mixture, Phase III"]);
     assert!(md.contains("## Beyond the 12 groups: the attack") && md.contains("| ppo (DR) |"), "{md}");
+    assert!(md.contains("| ppo (random mixture) |"), "the ablation's worst case is in the report: {md}");
     let attacked_at = std::fs::metadata(out.join("attack/attack.json")).unwrap().modified().unwrap();
 
     // The same command again: every phase is finished, only the evaluation reruns, identically.

@@ -1,6 +1,7 @@
 //! `host run`: the main job. A learning controller goes through Phase I → Phase II → Phase III
-//! (→ the random-mixture ablation) on the budget, then the Phase I and the DR controllers are
-//! evaluated on identical seeds; any other controller is evaluated. Every phase resumes from its
+//! (→ the random-mixture ablation) on the budget, then the Phase I and the DR controllers (and
+//! the ablation's) are evaluated on identical seeds and attacked over the demand simplex; any
+//! other controller is evaluated. Every phase resumes from its
 //! checkpoints and a finished phase is skipped, so rerunning the same command continues.
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
@@ -45,7 +46,7 @@ pub struct Pipeline {
     pub co2: bool,
     /// The command as an experiment, recorded in the output folder.
     pub record: Option<host::experiment::Experiment>,
-    /// End with an attack on Phase I and DR.
+    /// End with an attack on Phase I, DR and (when trained) the ablation.
     pub attack: bool,
 }
 
@@ -278,7 +279,9 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
             super::attack::estimator_mixture(&names, &dir2, "CB-WCE mean mixture, Phase II")?,
             super::attack::estimator_mixture(&names, &dir3, "CB-WCE mean mixture, Phase III")?,
         ];
-        attack(p, &env, &entries[..2], extra)?;
+        // The learned controllers: Phase I, DR and the ablation, the first entries in that order.
+        let learned = if dir_ab.is_some() { 3 } else { 2 };
+        attack(p, &env, &entries[..learned], extra)?;
     }
     print!("{}", std::fs::read_to_string(p.out.join("report.md")).unwrap_or_else(|_| report.markdown()));
     eprintln!("report written to {}", p.out.join("report.md").display());
@@ -332,15 +335,18 @@ fn start_beside(p: &Pipeline, request: &PhaseRequest, stages: usize) -> Result<O
     Ok(Some(super::beside::Beside::start(&dir, super::step_timeout(&p.learn)?, stage)?))
 }
 
-/// The closing attack on Phase I and DR (same search, same seeds), its worst cases added to
-/// report.md. A finished attack (attack/attack.json) is kept when the run is repeated.
+/// The closing attack on Phase I, DR and the ablation if there is one (same search, same
+/// seeds), its worst cases added to report.md: the ablation beside DR says whether the
+/// estimator's mixtures, not just more training on mixed demand, make DR's worst case better.
+/// A finished attack (attack/attack.json) is kept when the run is repeated.
 fn attack(p: &Pipeline, env: &TrafficEnv, entries: &[Entry], extra: Vec<(String, Vec<f64>)>) -> Result<()> {
     let dir = p.out.join("attack");
     if !dir.join("attack.json").is_file() {
         let budget = host::attack::AttackBudget::named(&p.budget.name)?;
         let tasks = budget.most_at_once(env.scenario().evaluation_groups().count());
         let source = super::scenario_source(&p.scenario, false)?;
-        eprintln!("attack on Phase I and DR over the demand simplex ({} search episodes each)", budget.episodes());
+        let who = if entries.len() > 2 { "Phase I, DR and the random mixture" } else { "Phase I and DR" };
+        eprintln!("attack on {who} over the demand simplex ({} search episodes each)", budget.episodes());
         host::attack::run(
             env,
             &host::attack::AttackRequest {

@@ -97,8 +97,26 @@ pub struct GroupResult {
     /// The same per vehicle that was due by the end (departed or still waiting to enter), in s.
     #[serde(default)]
     pub time_in_system_s: f64,
+    /// Per rollout, in rollout order: the mean over its seconds of the network queue and of the
+    /// mean speed. Rollout r has the same seeds for every controller, so two controllers'
+    /// rollouts pair up (paired.rs).
+    #[serde(default)]
+    pub rollout_queue: Vec<f64>,
+    #[serde(default)]
+    pub rollout_speed: Vec<f64>,
     #[serde(skip)]
     pub series: Vec<SeriesPoint>,
+}
+
+impl GroupResult {
+    /// The 95 % t-intervals of the queue and the speed over rollouts (`None` with one rollout).
+    pub fn queue_interval(&self) -> Option<crate::paired::Interval> {
+        crate::paired::Interval::of(&self.rollout_queue)
+    }
+
+    pub fn speed_interval(&self) -> Option<crate::paired::Interval> {
+        crate::paired::Interval::of(&self.rollout_speed)
+    }
 }
 
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
@@ -198,8 +216,15 @@ pub fn aggregate(
                 0.0
             }
         }),
+        rollout_queue: rollouts.iter().map(|r| mean_of(&r.0, |s| f64::from(s.queue))).collect(),
+        rollout_speed: rollouts.iter().map(|r| mean_of(&r.0, |s| f64::from(s.speed))).collect(),
         series,
     }
+}
+
+/// The mean over one rollout's seconds of `f`.
+fn mean_of(seconds: &[SecondRecord], f: impl Fn(&SecondRecord) -> f64) -> f64 {
+    seconds.iter().map(f).sum::<f64>() / seconds.len().max(1) as f64
 }
 
 /// Σ over seconds of the vehicles in the network and those waiting to enter.

@@ -13,6 +13,7 @@ pub mod estimator;
 pub mod eval;
 pub mod experiment;
 pub mod folder_lock;
+pub mod paired;
 pub mod phases;
 pub mod plots;
 pub mod plugin;

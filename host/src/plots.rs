@@ -697,6 +697,8 @@ mod tests {
             throughput_veh_per_h: 0.0,
             vehicle_hours: 0.0,
             time_in_system_s: 0.0,
+            rollout_queue: vec![queue],
+            rollout_speed: vec![10.0 / (1.0 + queue)],
             series,
         }
     }

@@ -5,6 +5,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use crate::eval::{summarise, Average, EvalBudget, GroupResult, Worst};
+use crate::paired::Interval;
 
 pub const SCHEMA: &str = "drmarl.report.v1";
 
@@ -241,6 +242,7 @@ impl Report {
             }
         }
         s.push_str("\n\n");
+        self.paired_section(&mut s);
         let _ = writeln!(s, "Over the training groups only:\n");
         let _ = writeln!(s, "| controller | average queue | average speed | worst queue (group) | worst speed (group) |\n|---|---:|---:|---|---|");
         for c in &self.controllers {
@@ -351,6 +353,63 @@ impl Report {
         s
     }
 
+    /// Each controller against the first, group by group, paired over rollouts (the same seeds
+    /// for every controller): the change in queue with its 95 % t-interval, and which groups
+    /// got worse beyond the rollouts' noise or by more than 10 %. Nothing with one rollout.
+    fn paired_section(&self, s: &mut String) {
+        let Some(base) = self.controllers.first() else { return };
+        let others = &self.controllers[1..];
+        if others.is_empty() || self.budget.rollouts < 2 {
+            return;
+        }
+        let _ = writeln!(
+            s,
+            "Against **{}**, paired over the {} rollouts of each group (identical seeds): change in queue, mean [95 % t-interval]; **bold** where the interval excludes 0.\n",
+            base.label, self.budget.rollouts
+        );
+        let mut header = String::from("| group |");
+        for c in others {
+            let _ = write!(header, " {} Δqueue |", c.label);
+        }
+        let _ = writeln!(s, "{header}\n|---|{}", "---:|".repeat(others.len()));
+        for (i, g) in self.groups.iter().enumerate() {
+            let _ = write!(s, "| {} {}{} |", g.index, g.name, if g.unseen { "*" } else { "" });
+            for c in others {
+                let cell = match Interval::paired(&base.groups[i].rollout_queue, &c.groups[i].rollout_queue) {
+                    Some(d) if d.excludes_zero() => format!("**{:+.2}** [{:+.2}, {:+.2}]", d.mean, d.low(), d.high()),
+                    Some(d) => format!("{:+.2} [{:+.2}, {:+.2}]", d.mean, d.low(), d.high()),
+                    None => "–".into(),
+                };
+                let _ = write!(s, " {cell} |");
+            }
+            s.push('\n');
+        }
+        s.push('\n');
+        for c in others {
+            let mut noisy_worse = Vec::new();
+            let mut much_worse = Vec::new();
+            for (b, g) in base.groups.iter().zip(&c.groups) {
+                if Interval::paired(&b.rollout_queue, &g.rollout_queue).is_some_and(|d| d.low() > 0.0) {
+                    noisy_worse.push(g.name.as_str());
+                }
+                if g.queue > 1.1 * b.queue {
+                    much_worse.push(format!("{} ({})", g.name, pct(g.queue, b.queue)));
+                }
+            }
+            let list = |v: &[&str]| if v.is_empty() { "none".to_string() } else { v.join(", ") };
+            let much: Vec<&str> = much_worse.iter().map(String::as_str).collect();
+            let _ = writeln!(
+                s,
+                "- {}: groups with a longer queue than {} beyond the noise: {}; by more than 10 %: {}.",
+                c.label,
+                base.label,
+                list(&noisy_worse),
+                list(&much)
+            );
+        }
+        s.push('\n');
+    }
+
     fn groups_csv(&self) -> Result<Vec<u8>, csv::Error> {
         let mut w = csv::Writer::from_writer(Vec::new());
         w.write_record([
@@ -370,6 +429,8 @@ impl Report {
             "vehicle_hours",
             "time_in_system_s",
             "co2_kg",
+            "queue_ci95",
+            "speed_ci95",
         ])?;
         for c in &self.controllers {
             for g in &c.groups {
@@ -390,6 +451,8 @@ impl Report {
                     format!("{:.4}", g.vehicle_hours),
                     format!("{:.3}", g.time_in_system_s),
                     g.co2_kg.map(|c| format!("{c:.4}")).unwrap_or_default(),
+                    g.queue_interval().map(|i| format!("{:.6}", i.half_width)).unwrap_or_default(),
+                    g.speed_interval().map(|i| format!("{:.6}", i.half_width)).unwrap_or_default(),
                 ])?;
             }
         }
@@ -476,5 +539,96 @@ impl Report {
         put("timeseries.csv", &self.timeseries_csv()?)?;
         put("intersections.csv", &self.intersections_csv()?)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn group(index: usize, rollout_queue: Vec<f64>) -> GroupResult {
+        let n = rollout_queue.len() as f64;
+        GroupResult {
+            index,
+            name: format!("G{index}"),
+            unseen: false,
+            queue: rollout_queue.iter().sum::<f64>() / n,
+            speed: 5.0,
+            arrived: 0.0,
+            mean_travel_time: 0.0,
+            mean_delay: 0.0,
+            teleports: 0.0,
+            waiting_to_enter_at_end: 0.0,
+            unroutable_vehicles: 0.0,
+            agent_queue: Vec::new(),
+            co2_kg: None,
+            throughput_veh_per_h: 0.0,
+            vehicle_hours: 0.0,
+            time_in_system_s: 0.0,
+            rollout_speed: vec![5.0; rollout_queue.len()],
+            rollout_queue,
+            series: Vec::new(),
+        }
+    }
+
+    fn report(base: Vec<GroupResult>, other: Vec<GroupResult>) -> Report {
+        let info =
+            PluginInfo { name: "x".into(), version: "0".into(), abi_version: "0".into(), path: "p".into(), config: String::new() };
+        let rollouts = base[0].rollout_queue.len() as u32;
+        Report {
+            schema: SCHEMA,
+            network: "net".into(),
+            seed: 1,
+            budget_name: "quick".into(),
+            budget: EvalBudget { rollouts, horizon_s: 600 },
+            host_version: "0",
+            groups: base.iter().map(|g| GroupInfo { index: g.index, name: g.name.clone(), unseen: false }).collect(),
+            unroutable_pairs: Vec::new(),
+            dropped_groups: Vec::new(),
+            agents: Vec::new(),
+            controllers: vec![
+                ControllerReport::new("base".into(), info.clone(), base, 1.0),
+                ControllerReport::new("dr".into(), info, other, 1.0),
+            ],
+            failed: Vec::new(),
+            estimator: None,
+            learning: None,
+            figures: Vec::new(),
+            figures_note: None,
+        }
+    }
+
+    #[test]
+    fn paired_rollouts_tell_a_real_regression_from_noise() {
+        // G1: dr is 2 longer on each of 3 rollouts, so the differences have no spread: a
+        // regression beyond the noise (+2.00 [+2.00, +2.00]), and +20 % of a queue of 10.
+        // G2: differences +6, −6, +3: mean +1, sd √39 = 6.245, half width 4.303 · 6.245 / √3 =
+        // 15.51, so [−14.51, +16.51] holds 0; +1 on 50 is +2 %.
+        let r = report(
+            vec![group(1, vec![9.0, 10.0, 11.0]), group(2, vec![40.0, 60.0, 50.0])],
+            vec![group(1, vec![11.0, 12.0, 13.0]), group(2, vec![46.0, 54.0, 53.0])],
+        );
+        let md = r.markdown();
+        assert!(md.contains("paired over the 3 rollouts"), "{md}");
+        assert!(md.contains("| 1 G1 | **+2.00** [+2.00, +2.00] |"), "{md}");
+        assert!(md.contains("| 2 G2 | +1.00 [-14.51, +16.51] |"), "{md}");
+        assert!(
+            md.contains("- dr: groups with a longer queue than base beyond the noise: G1; by more than 10 %: G1 (+20.0 %)."),
+            "{md}"
+        );
+        // groups.csv: each group's own interval over its rollouts (G1 base: sd 1, 4.303 / √3).
+        let csv = String::from_utf8(r.groups_csv().unwrap()).unwrap();
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let col = header.iter().position(|h| *h == "queue_ci95").unwrap();
+        let row: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+        assert_eq!(row[col], format!("{:.6}", 4.303 / 3f64.sqrt()), "{csv}");
+    }
+
+    #[test]
+    fn one_rollout_gives_no_paired_section_and_no_interval() {
+        let r = report(vec![group(1, vec![9.0])], vec![group(1, vec![12.0])]);
+        assert!(!r.markdown().contains("paired over"), "{}", r.markdown());
+        let csv = String::from_utf8(r.groups_csv().unwrap()).unwrap();
+        assert!(csv.lines().nth(1).unwrap().ends_with(",,"), "empty interval columns: {csv}");
     }
 }

@@ -11,6 +11,11 @@ use std::path::{Path, PathBuf};
 use super::{Entry, Evaluation};
 use crate::eval::{GroupResult, SeriesPoint};
 
+/// Part of every identity: a result stored by a build whose `GroupResult` had other fields
+/// (before the per-rollout values) has another identity, so it is measured again, not misread.
+/// Bincode checks no field names, so the identity is decoded first and compared.
+const RESULT_FORMAT: &str = "result format 2\n";
+
 #[derive(Serialize, Deserialize)]
 struct Stored {
     identity: String,
@@ -48,8 +53,8 @@ impl Store {
             e.budget.rollouts,
             e.budget.horizon_s,
             // Only when on, so results stored before --co2 existed still match.
-            if e.source.as_ref().is_some_and(|s| s.co2) { "co2\n" } else { "" }
-        )
+            if e.source.as_ref().is_some_and(|s| s.co2) { "co2\n" } else { "" },
+        ) + RESULT_FORMAT
     }
 
     /// The stored result, if there is one for exactly this identity.

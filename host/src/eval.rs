@@ -108,6 +108,35 @@ pub struct GroupResult {
     pub series: Vec<SeriesPoint>,
 }
 
+#[cfg(test)]
+impl GroupResult {
+    /// Group `G{index}` with one rollout of this queue and speed and nothing else measured: for
+    /// the tests of what reads results (reports, figures).
+    pub(crate) fn measured(index: usize, queue: f64, speed: f64) -> GroupResult {
+        GroupResult {
+            index,
+            name: format!("G{index}"),
+            unseen: false,
+            queue,
+            speed,
+            arrived: 0.0,
+            mean_travel_time: 0.0,
+            mean_delay: 0.0,
+            teleports: 0.0,
+            waiting_to_enter_at_end: 0.0,
+            unroutable_vehicles: 0.0,
+            agent_queue: Vec::new(),
+            co2_kg: None,
+            throughput_veh_per_h: 0.0,
+            vehicle_hours: 0.0,
+            time_in_system_s: 0.0,
+            rollout_queue: vec![queue],
+            rollout_speed: vec![speed],
+            series: Vec::new(),
+        }
+    }
+}
+
 impl GroupResult {
     /// The 95 % t-intervals of the queue and the speed over rollouts (`None` with one rollout).
     pub fn queue_interval(&self) -> Option<crate::paired::Interval> {

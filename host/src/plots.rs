@@ -680,27 +680,7 @@ mod tests {
                 speed_max: 6.0,
             })
             .collect();
-        GroupResult {
-            index,
-            name: format!("G{index}"),
-            unseen,
-            queue,
-            speed: 10.0 / (1.0 + queue),
-            arrived: 0.0,
-            mean_travel_time: 0.0,
-            mean_delay: 0.0,
-            teleports: 0.0,
-            waiting_to_enter_at_end: 0.0,
-            unroutable_vehicles: 0.0,
-            agent_queue: Vec::new(),
-            co2_kg: None,
-            throughput_veh_per_h: 0.0,
-            vehicle_hours: 0.0,
-            time_in_system_s: 0.0,
-            rollout_queue: vec![queue],
-            rollout_speed: vec![10.0 / (1.0 + queue)],
-            series,
-        }
+        GroupResult { unseen, series, ..GroupResult::measured(index, queue, 10.0 / (1.0 + queue)) }
     }
 
     fn report() -> Report {

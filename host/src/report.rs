@@ -547,33 +547,22 @@ mod tests {
     use super::*;
 
     fn group(index: usize, rollout_queue: Vec<f64>) -> GroupResult {
-        let n = rollout_queue.len() as f64;
+        let queue = rollout_queue.iter().sum::<f64>() / rollout_queue.len() as f64;
         GroupResult {
-            index,
-            name: format!("G{index}"),
-            unseen: false,
-            queue: rollout_queue.iter().sum::<f64>() / n,
-            speed: 5.0,
-            arrived: 0.0,
-            mean_travel_time: 0.0,
-            mean_delay: 0.0,
-            teleports: 0.0,
-            waiting_to_enter_at_end: 0.0,
-            unroutable_vehicles: 0.0,
-            agent_queue: Vec::new(),
-            co2_kg: None,
-            throughput_veh_per_h: 0.0,
-            vehicle_hours: 0.0,
-            time_in_system_s: 0.0,
             rollout_speed: vec![5.0; rollout_queue.len()],
             rollout_queue,
-            series: Vec::new(),
+            ..GroupResult::measured(index, queue, 5.0)
         }
     }
 
     fn report(base: Vec<GroupResult>, other: Vec<GroupResult>) -> Report {
-        let info =
-            PluginInfo { name: "x".into(), version: "0".into(), abi_version: "0".into(), path: "p".into(), config: String::new() };
+        let info = PluginInfo {
+            name: "x".into(),
+            version: "0".into(),
+            abi_version: "0".into(),
+            path: "p".into(),
+            config: String::new(),
+        };
         let rollouts = base[0].rollout_queue.len() as u32;
         Report {
             schema: SCHEMA,
@@ -613,7 +602,9 @@ mod tests {
         assert!(md.contains("| 1 G1 | **+2.00** [+2.00, +2.00] |"), "{md}");
         assert!(md.contains("| 2 G2 | +1.00 [-14.51, +16.51] |"), "{md}");
         assert!(
-            md.contains("- dr: groups with a longer queue than base beyond the noise: G1; by more than 10 %: G1 (+20.0 %)."),
+            md.contains(
+                "- dr: groups with a longer queue than base beyond the noise: G1; by more than 10 %: G1 (+20.0 %)."
+            ),
             "{md}"
         );
         // groups.csv: each group's own interval over its rollouts (G1 base: sd 1, 4.303 / √3).

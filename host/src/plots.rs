@@ -684,13 +684,7 @@ mod tests {
     }
 
     fn report() -> Report {
-        let info = PluginInfo {
-            name: "x".into(),
-            version: "0".into(),
-            abi_version: "0".into(),
-            path: "p".into(),
-            config: String::new(),
-        };
+        let info = PluginInfo::blank();
         let a = ControllerReport::new(
             "base".into(),
             info.clone(),

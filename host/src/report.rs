@@ -26,6 +26,20 @@ pub struct PluginInfo {
     pub config: String,
 }
 
+#[cfg(test)]
+impl PluginInfo {
+    /// A plugin of no consequence, for the tests of what reads reports.
+    pub(crate) fn blank() -> PluginInfo {
+        PluginInfo {
+            name: "x".into(),
+            version: "0".into(),
+            abi_version: "0".into(),
+            path: "p".into(),
+            config: String::new(),
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct ControllerReport {
     pub label: String,
@@ -556,13 +570,7 @@ mod tests {
     }
 
     fn report(base: Vec<GroupResult>, other: Vec<GroupResult>) -> Report {
-        let info = PluginInfo {
-            name: "x".into(),
-            version: "0".into(),
-            abi_version: "0".into(),
-            path: "p".into(),
-            config: String::new(),
-        };
+        let info = PluginInfo::blank();
         let rollouts = base[0].rollout_queue.len() as u32;
         Report {
             schema: SCHEMA,

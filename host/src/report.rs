@@ -381,6 +381,17 @@ impl Report {
             "Against **{}**, paired over the {} rollouts of each group (identical seeds): change in queue, mean [95 % t-interval]; **bold** where the interval excludes 0.\n",
             base.label, self.budget.rollouts
         );
+        // Per controller and group, b − a over the paired rollouts.
+        let diffs: Vec<Vec<Option<Interval>>> = others
+            .iter()
+            .map(|c| {
+                base.groups
+                    .iter()
+                    .zip(&c.groups)
+                    .map(|(b, g)| Interval::paired(&b.rollout_queue, &g.rollout_queue))
+                    .collect()
+            })
+            .collect();
         let mut header = String::from("| group |");
         for c in others {
             let _ = write!(header, " {} Δqueue |", c.label);
@@ -388,8 +399,8 @@ impl Report {
         let _ = writeln!(s, "{header}\n|---|{}", "---:|".repeat(others.len()));
         for (i, g) in self.groups.iter().enumerate() {
             let _ = write!(s, "| {} {}{} |", g.index, g.name, if g.unseen { "*" } else { "" });
-            for c in others {
-                let cell = match Interval::paired(&base.groups[i].rollout_queue, &c.groups[i].rollout_queue) {
+            for d in &diffs {
+                let cell = match d.get(i).copied().flatten() {
                     Some(d) if d.excludes_zero() => format!("**{:+.2}** [{:+.2}, {:+.2}]", d.mean, d.low(), d.high()),
                     Some(d) => format!("{:+.2} [{:+.2}, {:+.2}]", d.mean, d.low(), d.high()),
                     None => "–".into(),
@@ -399,26 +410,22 @@ impl Report {
             s.push('\n');
         }
         s.push('\n');
-        for c in others {
-            let mut noisy_worse = Vec::new();
-            let mut much_worse = Vec::new();
-            for (b, g) in base.groups.iter().zip(&c.groups) {
-                if Interval::paired(&b.rollout_queue, &g.rollout_queue).is_some_and(|d| d.low() > 0.0) {
-                    noisy_worse.push(g.name.as_str());
-                }
-                if g.queue > 1.1 * b.queue {
-                    much_worse.push(format!("{} ({})", g.name, pct(g.queue, b.queue)));
-                }
-            }
-            let list = |v: &[&str]| if v.is_empty() { "none".to_string() } else { v.join(", ") };
-            let much: Vec<&str> = much_worse.iter().map(String::as_str).collect();
+        let list = |v: Vec<String>| if v.is_empty() { "none".to_string() } else { v.join(", ") };
+        for (c, d) in others.iter().zip(&diffs) {
+            let pairs = || base.groups.iter().zip(&c.groups).zip(d);
+            let noisy_worse =
+                pairs().filter(|(_, d)| d.is_some_and(|d| d.low() > 0.0)).map(|((_, g), _)| g.name.clone()).collect();
+            let much_worse = pairs()
+                .filter(|((b, g), _)| g.queue > 1.1 * b.queue)
+                .map(|((b, g), _)| format!("{} ({})", g.name, pct(g.queue, b.queue)))
+                .collect();
             let _ = writeln!(
                 s,
                 "- {}: groups with a longer queue than {} beyond the noise: {}; by more than 10 %: {}.",
                 c.label,
                 base.label,
-                list(&noisy_worse),
-                list(&much)
+                list(noisy_worse),
+                list(much_worse)
             );
         }
         s.push('\n');

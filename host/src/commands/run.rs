@@ -231,6 +231,8 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
     if let Some(d) = &dir_ab {
         entries.push(entry(format!("{name} (random mixture)"), d)?);
     }
+    // The learned controllers come first; the baselines after them are not attacked.
+    let learned = entries.len();
     for b in &p.baselines {
         entries.push(Entry {
             label: b.label(),
@@ -279,8 +281,6 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
             super::attack::estimator_mixture(&names, &dir2, "CB-WCE mean mixture, Phase II")?,
             super::attack::estimator_mixture(&names, &dir3, "CB-WCE mean mixture, Phase III")?,
         ];
-        // The learned controllers: Phase I, DR and the ablation, the first entries in that order.
-        let learned = if dir_ab.is_some() { 3 } else { 2 };
         attack(p, &env, &entries[..learned], extra)?;
     }
     print!("{}", std::fs::read_to_string(p.out.join("report.md")).unwrap_or_else(|_| report.markdown()));

@@ -709,6 +709,7 @@ mod tests {
             dropped_groups: Vec::new(),
             agents: Vec::new(),
             controllers: vec![a, b],
+            extra_pairings: Vec::new(),
             failed: Vec::new(),
             estimator: None,
             learning: None,

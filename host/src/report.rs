@@ -91,6 +91,11 @@ pub struct Report {
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub dropped_groups: Vec<(String, String)>,
     pub controllers: Vec<ControllerReport>,
+    /// Pairings beyond "each controller against the first" for report.md's paired section, as
+    /// (base label, other label): `host run` adds DR against the random-mixture ablation.
+    /// report.json holds the per-rollout values any pairing needs, so this is not in it.
+    #[serde(skip)]
+    pub extra_pairings: Vec<(String, String)>,
     /// Controllers whose evaluation failed (not in the tables).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub failed: Vec<FailedController>,
@@ -367,13 +372,30 @@ impl Report {
         s
     }
 
-    /// Each controller against the first, group by group, paired over rollouts (the same seeds
-    /// for every controller): the change in queue with its 95 % t-interval, and which groups
-    /// got worse beyond the rollouts' noise or by more than 10 %. Nothing with one rollout.
+    /// Each controller against the first, then each extra pairing, group by group, paired over
+    /// rollouts (the same seeds for every controller): the change in queue with its 95 %
+    /// t-interval, and which groups got worse beyond the rollouts' noise or by more than 10 %.
+    /// Nothing with one rollout.
     fn paired_section(&self, s: &mut String) {
-        let Some(base) = self.controllers.first() else { return };
-        let others = &self.controllers[1..];
-        if others.is_empty() || self.budget.rollouts < 2 {
+        if self.budget.rollouts < 2 {
+            return;
+        }
+        if let Some((base, others)) = self.controllers.split_first() {
+            let others: Vec<&ControllerReport> = others.iter().collect();
+            self.paired_table(s, base, &others);
+        }
+        let find = |label: &str| self.controllers.iter().find(|c| c.label == label);
+        for (base, other) in &self.extra_pairings {
+            // A controller whose evaluation failed is not in the tables; neither is its pairing.
+            if let (Some(base), Some(other)) = (find(base), find(other)) {
+                self.paired_table(s, base, &[other]);
+            }
+        }
+    }
+
+    /// One paired table: each of `others` against `base`, and the groups each made worse.
+    fn paired_table(&self, s: &mut String, base: &ControllerReport, others: &[&ControllerReport]) {
+        if others.is_empty() {
             return;
         }
         let _ = writeln!(
@@ -381,7 +403,7 @@ impl Report {
             "Against **{}**, paired over the {} rollouts of each group (identical seeds): change in queue, mean [95 % t-interval]; **bold** where the interval excludes 0.\n",
             base.label, self.budget.rollouts
         );
-        // Per controller and group, b − a over the paired rollouts.
+        // Per controller and group, other − base over the paired rollouts.
         let diffs: Vec<Vec<Option<Interval>>> = others
             .iter()
             .map(|c| {
@@ -594,6 +616,7 @@ mod tests {
                 ControllerReport::new("base".into(), info.clone(), base, 1.0),
                 ControllerReport::new("dr".into(), info, other, 1.0),
             ],
+            extra_pairings: Vec::new(),
             failed: Vec::new(),
             estimator: None,
             learning: None,
@@ -628,6 +651,36 @@ mod tests {
         let col = header.iter().position(|h| *h == "queue_ci95").unwrap();
         let row: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
         assert_eq!(row[col], format!("{:.6}", 4.303 / 3f64.sqrt()), "{csv}");
+    }
+
+    #[test]
+    fn an_extra_pairing_compares_dr_with_the_ablation_and_skips_a_missing_label() {
+        // dr − ablation on G1: rollouts (11 − 12, 12 − 12, 13 − 12) = −1, 0, +1: mean 0, sd 1,
+        // half width 4.303 / √3 = 2.48. On G2: 46 − 40, 54 − 50, 53 − 50 = +6, +4, +3: mean
+        // +4.33, sd 1.528, half width 4.303 · 1.528 / √3 = 3.80, so [+0.54, +8.13] excludes 0;
+        // +4.33 on an ablation queue of 46.67 is +9.3 %, under 10 %.
+        let mut r = report(
+            vec![group(1, vec![9.0, 10.0, 11.0]), group(2, vec![40.0, 60.0, 50.0])],
+            vec![group(1, vec![11.0, 12.0, 13.0]), group(2, vec![46.0, 54.0, 53.0])],
+        );
+        let ablation = vec![group(1, vec![12.0, 12.0, 12.0]), group(2, vec![40.0, 50.0, 50.0])];
+        r.controllers.push(ControllerReport::new("ablation".into(), PluginInfo::blank(), ablation, 1.0));
+        r.extra_pairings = vec![("ablation".into(), "dr".into()), ("gone".into(), "dr".into())];
+        let md = r.markdown();
+        let table = md.split("Against **ablation**").nth(1).expect("a table against the ablation");
+        assert!(table.starts_with(", paired over the 3 rollouts"), "{md}");
+        assert!(table.contains("| group | dr Δqueue |"), "{md}");
+        assert!(table.contains("| 1 G1 | +0.00 [-2.48, +2.48] |"), "{md}");
+        assert!(table.contains("| 2 G2 | **+4.33** [+0.54, +8.13] |"), "{md}");
+        assert!(
+            table.contains(
+                "- dr: groups with a longer queue than ablation beyond the noise: G2; by more than 10 %: none."
+            ),
+            "{md}"
+        );
+        // The pairing with a controller that is not in the report is left out, not an error.
+        assert!(!md.contains("Against **gone**"), "{md}");
+        assert_eq!(md.matches("Against **").count(), 2, "{md}");
     }
 
     #[test]

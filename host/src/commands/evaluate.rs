@@ -79,6 +79,7 @@ pub fn run(r: EvalRequest) -> Result<()> {
         learning: None,
         workers: super::workers(&r.parallel, episodes(&env, &r.entries, &r.budget))?,
         source: Some(super::scenario_source(&r.scenario, r.co2)?),
+        extra_pairings: Vec::new(),
     };
     let groups = (r.entries.len() * env.scenario().evaluation_groups().count()) as u64;
     let mut progress = EvalProgress::new(Stage::only(format!("evaluation ({})", r.command)), groups);

@@ -228,8 +228,12 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
         })
     };
     let mut entries = vec![entry(format!("{name} (Phase I)"), &dir1)?, entry(format!("{name} (DR)"), &dir3)?];
+    // DR against the ablation, paired as Phase I is against both: the paper's question whether
+    // the estimator's mixtures, or the retraining alone, make the difference.
+    let mut extra_pairings = Vec::new();
     if let Some(d) = &dir_ab {
         entries.push(entry(format!("{name} (random mixture)"), d)?);
+        extra_pairings.push((entries[2].label.clone(), entries[1].label.clone()));
     }
     // The learned controllers come first; the baselines after them are not attacked.
     let learned = entries.len();
@@ -262,6 +266,7 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
         learning: Some(learning),
         workers: super::workers(&p.parallel, super::evaluate::episodes(&env, &entries, &p.budget))?,
         source: Some(super::scenario_source(s, p.co2)?),
+        extra_pairings,
     };
     let groups = (entries.len() * env.scenario().evaluation_groups().count()) as u64;
     let mut what = vec!["Phase I", "DR"];

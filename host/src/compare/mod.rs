@@ -166,6 +166,9 @@ pub struct Evaluation<'a> {
     /// Worker processes, and the scenario they rebuild (required when there is more than one).
     pub workers: WorkerOptions,
     pub source: Option<ScenarioSource>,
+    /// Paired comparisons in report.md beyond each controller against the first, as (base
+    /// label, other label).
+    pub extra_pairings: Vec<(String, String)>,
 }
 
 /// Where an evaluation stands: per entry, each group's result once finished, the failure that
@@ -327,6 +330,7 @@ pub fn run(env: &mut TrafficEnv, entries: &[Entry], e: Evaluation, observer: &mu
         agents: env.spec().agents.iter().map(|a| a.id.to_string()).collect(),
         dropped_groups: env.scenario().dropped_groups.clone(),
         controllers,
+        extra_pairings: e.extra_pairings,
         failed,
         estimator: e.estimator,
         learning: e.learning,

@@ -307,8 +307,8 @@ impl Report {
             }
         }
         if self.controllers.len() > 1 {
-            let b = &self.controllers[0];
-            for c in &self.controllers[1..] {
+            let first = &self.controllers[0];
+            for (b, c) in self.controllers[1..].iter().map(|c| (first, c)).chain(self.extra_pairs()) {
                 let _ = writeln!(
                     s,
                     "\n**{}** against **{}**: average queue {:.2} → {:.2} ({}), worst-case queue {:.2} ({}) → {:.2} ({}) ({}); average speed {:.2} → {:.2} ({}), worst-case speed {:.2} ({}) → {:.2} ({}) ({}).",
@@ -384,13 +384,16 @@ impl Report {
             let others: Vec<&ControllerReport> = others.iter().collect();
             self.paired_table(s, base, &others);
         }
-        let find = |label: &str| self.controllers.iter().find(|c| c.label == label);
-        for (base, other) in &self.extra_pairings {
-            // A controller whose evaluation failed is not in the tables; neither is its pairing.
-            if let (Some(base), Some(other)) = (find(base), find(other)) {
-                self.paired_table(s, base, &[other]);
-            }
+        for (base, other) in self.extra_pairs() {
+            self.paired_table(s, base, &[other]);
         }
+    }
+
+    /// The extra pairings as (base, other) controllers. A controller whose evaluation failed is
+    /// not in the tables, and neither is its pairing.
+    fn extra_pairs(&self) -> impl Iterator<Item = (&ControllerReport, &ControllerReport)> + '_ {
+        let find = |label: &str| self.controllers.iter().find(|c| c.label == label);
+        self.extra_pairings.iter().filter_map(move |(b, o)| Some((find(b)?, find(o)?)))
     }
 
     /// One paired table: each of `others` against `base`, and the groups each made worse.
@@ -678,8 +681,11 @@ mod tests {
             ),
             "{md}"
         );
+        // The closing lines compare the averages too: dr (12 + 51) / 2 = 31.50 against the
+        // ablation's (12 + 46.67) / 2 = 29.33, +7.4 %.
+        assert!(md.contains("**dr** against **ablation**: average queue 29.33 → 31.50 (+7.4 %)"), "{md}");
         // The pairing with a controller that is not in the report is left out, not an error.
-        assert!(!md.contains("Against **gone**"), "{md}");
+        assert!(!md.contains("Against **gone**") && !md.contains("against **gone**"), "{md}");
         assert_eq!(md.matches("Against **").count(), 2, "{md}");
     }
 

@@ -628,16 +628,21 @@ mod tests {
         }
     }
 
+    /// Two groups of three rollouts, base and dr, for the paired tables.
+    fn three_rollouts() -> Report {
+        report(
+            vec![group(1, vec![9.0, 10.0, 11.0]), group(2, vec![40.0, 60.0, 50.0])],
+            vec![group(1, vec![11.0, 12.0, 13.0]), group(2, vec![46.0, 54.0, 53.0])],
+        )
+    }
+
     #[test]
     fn paired_rollouts_tell_a_real_regression_from_noise() {
         // G1: dr is 2 longer on each of 3 rollouts, so the differences have no spread: a
         // regression beyond the noise (+2.00 [+2.00, +2.00]), and +20 % of a queue of 10.
         // G2: differences +6, −6, +3: mean +1, sd √39 = 6.245, half width 4.303 · 6.245 / √3 =
         // 15.51, so [−14.51, +16.51] holds 0; +1 on 50 is +2 %.
-        let r = report(
-            vec![group(1, vec![9.0, 10.0, 11.0]), group(2, vec![40.0, 60.0, 50.0])],
-            vec![group(1, vec![11.0, 12.0, 13.0]), group(2, vec![46.0, 54.0, 53.0])],
-        );
+        let r = three_rollouts();
         let md = r.markdown();
         assert!(md.contains("paired over the 3 rollouts"), "{md}");
         assert!(md.contains("| 1 G1 | **+2.00** [+2.00, +2.00] |"), "{md}");
@@ -662,10 +667,7 @@ mod tests {
         // half width 4.303 / √3 = 2.48. On G2: 46 − 40, 54 − 50, 53 − 50 = +6, +4, +3: mean
         // +4.33, sd 1.528, half width 4.303 · 1.528 / √3 = 3.80, so [+0.54, +8.13] excludes 0;
         // +4.33 on an ablation queue of 46.67 is +9.3 %, under 10 %.
-        let mut r = report(
-            vec![group(1, vec![9.0, 10.0, 11.0]), group(2, vec![40.0, 60.0, 50.0])],
-            vec![group(1, vec![11.0, 12.0, 13.0]), group(2, vec![46.0, 54.0, 53.0])],
-        );
+        let mut r = three_rollouts();
         let ablation = vec![group(1, vec![12.0, 12.0, 12.0]), group(2, vec![40.0, 50.0, 50.0])];
         r.controllers.push(ControllerReport::new("ablation".into(), PluginInfo::blank(), ablation, 1.0));
         r.extra_pairings = vec![("ablation".into(), "dr".into()), ("gone".into(), "dr".into())];

@@ -227,13 +227,15 @@ fn run_pipeline(p: &Pipeline) -> Result<()> {
             checkpoint: Some(checkpoint::resolve(dir)?),
         })
     };
-    let mut entries = vec![entry(format!("{name} (Phase I)"), &dir1)?, entry(format!("{name} (DR)"), &dir3)?];
+    let dr = format!("{name} (DR)");
+    let mut entries = vec![entry(format!("{name} (Phase I)"), &dir1)?, entry(dr.clone(), &dir3)?];
     // DR against the ablation, paired as Phase I is against both: the paper's question whether
     // the estimator's mixtures, or the retraining alone, make the difference.
     let mut extra_pairings = Vec::new();
     if let Some(d) = &dir_ab {
-        entries.push(entry(format!("{name} (random mixture)"), d)?);
-        extra_pairings.push((entries[2].label.clone(), entries[1].label.clone()));
+        let ablation = format!("{name} (random mixture)");
+        extra_pairings.push((ablation.clone(), dr));
+        entries.push(entry(ablation, d)?);
     }
     // The learned controllers come first; the baselines after them are not attacked.
     let learned = entries.len();

@@ -61,25 +61,37 @@ fn every_controller_accepts_its_documented_defaults_and_acts_in_range() {
 }
 
 /// The real Monaco spec (from ../shared; skipped without it): 28 agents with 2 to 6 actions,
-/// 2 to 11 lanes each, no wait feature, an irregular neighbour graph.
+/// 2 to 11 lanes each, no wait feature, an irregular neighbour graph. Each controller runs with its
+/// defaults and, where the plugin ships one, with its `monaco.toml`.
 #[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
 #[test]
 fn every_controller_acts_in_range_on_monacos_heterogeneous_agents() {
     let net = integration_tests::shared_data("monaco/most.net.xml");
     let scenario = networks::monaco::build_from(net.parent().unwrap()).unwrap();
     let spec = host::env::TrafficEnv::new(scenario).unwrap().spec().clone();
+    let mut monaco_configs = 0;
     for name in CONTROLLERS {
         let lib = open(name);
-        let schema = lib.manifest.config_schema.to_string();
-        let mut c = lib.controller(&spec, &schema, 1).unwrap_or_else(|e| panic!("{name} on Monaco: {e}"));
-        for mode in [ActMode::Train, ActMode::Eval] {
-            for actions in drive(&mut c, &spec, 130, mode, 3) {
-                for (a, &x) in actions.iter().enumerate() {
-                    assert!((x as usize) < spec.agents[a].n_actions(), "{name}: action {x} of agent {a}");
+        let mut configs = vec![("defaults".to_string(), lib.manifest.config_schema.to_string())];
+        let monaco_toml = integration_tests::workspace_root().join("plugins").join(name).join("monaco.toml");
+        if let Ok(text) = std::fs::read_to_string(&monaco_toml) {
+            configs.push((monaco_toml.display().to_string(), text));
+            monaco_configs += 1;
+        }
+        for (which, text) in configs {
+            let mut c =
+                lib.controller(&spec, &text, 1).unwrap_or_else(|e| panic!("{name} on Monaco with {which}: {e}"));
+            for mode in [ActMode::Train, ActMode::Eval] {
+                for actions in drive(&mut c, &spec, 130, mode, 3) {
+                    for (a, &x) in actions.iter().enumerate() {
+                        assert!((x as usize) < spec.agents[a].n_actions(), "{name}: action {x} of agent {a}");
+                    }
                 }
             }
         }
     }
+    // The four learners ship one each.
+    assert_eq!(monaco_configs, 4);
 }
 
 #[test]

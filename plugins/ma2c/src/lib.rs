@@ -5,7 +5,8 @@
 //!   last entry), through an FC 64 branch beside FC 128 (waves) and FC 32 (waits). At an episode
 //!   start they are uniform; they are updated after every decision, in training and evaluation.
 //! - Spatial discount α (`coop_gamma`, 0.9): neighbours' waves enter scaled by α, and each agent
-//!   learns from r_i + α Σ_{j ∈ N(i)} r_j (one hop).
+//!   learns from r_i + α Σ_{j ∈ N(i)} r_j (one hop), divided by 1 + |N(i)| with
+//!   `neighbourhood_norm` (the authors' Monaco scale).
 //!
 //! The update is IA2C's ([`rl_common::a2c`]), once per 600 s window.
 use plugin_api::{config, parse_config, EnvSpec, Manifest, PluginError, PluginKind};
@@ -30,6 +31,7 @@ pub struct Config {
     pub entropy_coef: f64,
     pub max_grad_norm: f64,
     pub coop_gamma: f32,
+    pub neighbourhood_norm: bool,
     pub reward_norm: f32,
     pub reward_clip: f32,
     pub fc_wave: usize,
@@ -52,6 +54,7 @@ impl Default for Config {
             entropy_coef: 0.01,
             max_grad_norm: 40.0,
             coop_gamma: 0.9,
+            neighbourhood_norm: false,
             reward_norm: 2000.0,
             reward_clip: 2.0,
             fc_wave: 128,
@@ -117,7 +120,7 @@ pub fn create(spec: &EnvSpec, text: &str, seed: u64) -> Result<ActorCriticAgent<
     let learner = A2cLearner::new(cfg.a2c(), &model);
     let settings = AgentSettings {
         plugin: "ma2c",
-        shaping: Shaping::Spatial(cfg.coop_gamma),
+        shaping: Shaping::Spatial { alpha: cfg.coop_gamma, per_neighbourhood: cfg.neighbourhood_norm },
         reward_norm: cfg.reward_norm,
         reward_clip: cfg.reward_clip,
         eval_policy: cfg.eval_policy,

@@ -35,8 +35,11 @@ pub enum RewardMode {
 pub enum Shaping {
     Local,
     Global,
-    /// r_i + α Σ_{j ∈ N(i)} r_j (MA2C).
-    Spatial(f32),
+    /// r_i + α Σ_{j ∈ N(i)} r_j (MA2C), divided by 1 + |N(i)| when `per_neighbourhood` is set.
+    Spatial {
+        alpha: f32,
+        per_neighbourhood: bool,
+    },
 }
 
 impl Shaping {
@@ -44,7 +47,10 @@ impl Shaping {
         match self {
             Shaping::Local => rewards.to_vec(),
             Shaping::Global => vec![rewards.iter().sum(); rewards.len()],
-            Shaping::Spatial(alpha) => model.layout.spatial_rewards(rewards, alpha),
+            Shaping::Spatial { alpha, per_neighbourhood: false } => model.layout.spatial_rewards(rewards, alpha),
+            Shaping::Spatial { alpha, per_neighbourhood: true } => {
+                model.layout.spatial_rewards_per_neighbourhood(rewards, alpha)
+            }
         }
     }
 }

@@ -132,6 +132,16 @@ impl InputLayout {
             .map(|i| rewards[i] + alpha * self.neighbours[i].iter().map(|&j| rewards[j]).sum::<f32>())
             .collect()
     }
+
+    /// [`Self::spatial_rewards`] divided per agent by 1 + |N(i)|, the size of its neighbourhood
+    /// (the authors' MA2C on Monaco, whose agents have 1 to 5 neighbours).
+    pub fn spatial_rewards_per_neighbourhood(&self, rewards: &[f32], alpha: f32) -> Vec<f32> {
+        let mut out = self.spatial_rewards(rewards, alpha);
+        for (r, nb) in out.iter_mut().zip(&self.neighbours) {
+            *r /= (1 + nb.len()) as f32;
+        }
+        out
+    }
 }
 
 #[cfg(test)]
@@ -172,5 +182,7 @@ mod tests {
         let fp = l.fingerprint_input(&[vec![0.7, 0.3], vec![0.2, 0.5, 0.3]]);
         assert_eq!(fp, [0.2, 0.5, 0.7, 0.0]);
         assert_eq!(l.spatial_rewards(&[-1.0, -2.0], 0.9), [-2.8, -2.9]);
+        // Each agent has one neighbour, so each shaped reward is halved.
+        assert_eq!(l.spatial_rewards_per_neighbourhood(&[-1.0, -2.0], 0.9), [-1.4, -1.45]);
     }
 }

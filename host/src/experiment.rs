@@ -38,6 +38,9 @@ pub struct Experiment {
     /// `compare`: [LABEL=]DIR per trained controller.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub checkpoints: Vec<String>,
+    /// `compare`: BASE,OTHER labels paired beside each controller against the first.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub pairs: Vec<String>,
     /// `run`: controllers evaluated beside the learner.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub baselines: Vec<String>,
@@ -185,6 +188,7 @@ impl Experiment {
         only("checkpoint", self.checkpoint.is_some(), &["run", "eval"])?;
         only("plugins", !self.plugins.is_empty(), &["compare"])?;
         only("checkpoints", !self.checkpoints.is_empty(), &["compare"])?;
+        only("pairs", !self.pairs.is_empty(), &["compare"])?;
         let run_only = [
             ("baselines", !self.baselines.is_empty()),
             ("ablation", self.ablation.is_some()),
@@ -211,6 +215,9 @@ impl Experiment {
         }
         for c in &self.checkpoints {
             opt("checkpoint", Some(c.clone()));
+        }
+        for p in &self.pairs {
+            opt("pair", Some(p.clone()));
         }
         if !self.baselines.is_empty() {
             opt("baselines", Some(self.baselines.join(",")));
@@ -423,6 +430,14 @@ mod tests {
         let e = Experiment { plugins: s(&["a", "b"]), ..Default::default() };
         assert!(e.to_args("run").is_err());
         assert_eq!(e.to_args("compare").unwrap(), s(&["--plugin", "a", "--plugin", "b"]));
+        let e = Experiment { plugins: s(&["a", "b", "c"]), pairs: s(&["b,c"]), ..Default::default() };
+        assert_eq!(
+            e.to_args("compare").unwrap(),
+            s(&["--plugin", "a", "--plugin", "b", "--plugin", "c", "--pair", "b,c"])
+        );
+        let e = Experiment { plugin: Some("a".into()), pairs: s(&["a,b"]), ..Default::default() };
+        let err = format!("{:#}", e.to_args("run").unwrap_err());
+        assert!(err.contains("`pairs` is not an option of `host run`"), "{err}");
     }
 
     #[test]

@@ -234,6 +234,10 @@ struct CompareArgs {
     /// A trained controller for the plugin with that label: [LABEL=]DIR (repeatable).
     #[arg(long = "checkpoint", num_args = 1)]
     checkpoints: Vec<String>,
+    /// Also pair OTHER against BASE, by their labels (repeatable). Every controller is always
+    /// paired against the first; needs 2 rollouts or more.
+    #[arg(long = "pair", value_name = "BASE,OTHER", num_args = 1)]
+    pairs: Vec<String>,
     #[command(flatten)]
     budget: EvalBudgetArgs,
     #[command(flatten)]
@@ -557,6 +561,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 &a.parallel,
                 a.out.clone(),
             )?;
+            r.pairs = evaluate::pairs(&a.pairs, &r.entries, r.budget.eval.rollouts)?;
             r.record = Some(record::of_compare(&a));
             evaluate::run(r)
         }

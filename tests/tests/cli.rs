@@ -97,8 +97,12 @@ fn compare_evaluates_every_controller_on_identical_seeds() {
         "fixed-time",
         "--plugin",
         "mp=max-pressure",
+        "--pair",
+        "fixed-time#2,mp",
         "--budget",
         "smoke",
+        "--rollouts",
+        "2",
         "--out",
         &out,
     ]);
@@ -110,6 +114,22 @@ fn compare_evaluates_every_controller_on_identical_seeds() {
     assert_eq!(r["controllers"][0]["groups"], r["controllers"][1]["groups"]);
     assert_ne!(r["controllers"][0]["groups"], r["controllers"][2]["groups"]);
     assert!(stdout.contains("mp Δqueue"), "{stdout}");
+    // --pair adds mp against the second fixed-time, whose queues equal the first's: the same
+    // intervals as mp against the first, in a table of its own.
+    let table = |base: &str| {
+        let start =
+            stdout.find(&format!("Against **{base}**")).unwrap_or_else(|| panic!("no table for {base}:\n{stdout}"));
+        let rest = &stdout[start..];
+        let mp_rows: Vec<&str> =
+            rest.lines().skip_while(|l| !l.starts_with("| 1 ")).take_while(|l| l.starts_with('|')).collect();
+        mp_rows.iter().map(|row| row.rsplit('|').nth(1).unwrap().trim().to_string()).collect::<Vec<_>>()
+    };
+    let (first, second) = (table("fixed-time"), table("fixed-time#2"));
+    assert_eq!(first.len(), 12, "{stdout}");
+    assert_eq!(first, second);
+    assert!(stdout.contains("- mp: groups with a longer queue than fixed-time#2"), "{stdout}");
+    let record = std::fs::read_to_string(dir.path().join("experiment.toml")).unwrap();
+    assert!(record.contains("pairs = [\"fixed-time#2,mp\"]"), "{record}");
 }
 
 #[test]
@@ -143,6 +163,13 @@ fn bad_input_ends_in_a_clear_message_and_a_nonzero_exit() {
     fails_with(&["run", "--plugin", "/tmp/definitely/missing.so"], &["not found", "missing.so"]);
     fails_with(&["run", "--plugin", "fixed-time", "--budget", "huge"], &["unknown budget \"huge\""]);
     fails_with(&["run", "--plugin", "fixed-time", "--horizon", "700"], &["multiple of the 600 s"]);
+    fn compare(pair: &str) -> Vec<&str> {
+        vec!["compare", "--plugin", "fixed-time", "--plugin", "greedy", "--pair", pair]
+    }
+    fails_with(&compare("fixed-time,nope"), &["--pair", "no controller is labelled \"nope\"", "fixed-time, greedy"]);
+    fails_with(&compare("greedy"), &["--pair \"greedy\": expected BASE,OTHER"]);
+    fails_with(&compare("greedy,greedy"), &["paired with itself"]);
+    fails_with(&[compare("fixed-time,greedy"), vec!["--rollouts", "1"]].concat(), &["--pair needs 2 rollouts"]);
     fails_with(
         &["run", "--plugin", "fixed-time", "--network", "atlantis"],
         &["unknown network \"atlantis\"", "grid5x5"],

@@ -25,6 +25,8 @@ pub struct EvalRequest {
     pub co2: bool,
     /// The command as an experiment, recorded in the output folder.
     pub record: Option<host::experiment::Experiment>,
+    /// `compare --pair`: (base, other) labels paired beside each against the first.
+    pub pairs: Vec<(String, String)>,
 }
 
 impl EvalRequest {
@@ -50,8 +52,38 @@ impl EvalRequest {
             out,
             co2,
             record: None,
+            pairs: Vec::new(),
         })
     }
+}
+
+/// `--pair BASE,OTHER` as (base, other) labels of `entries`, refused before any episode when a
+/// label is unknown, both are the same, or one rollout leaves nothing to pair over.
+pub fn pairs(args: &[String], entries: &[Entry], rollouts: u32) -> Result<Vec<(String, String)>> {
+    let labels: Vec<&str> = entries.iter().map(|e| e.label.as_str()).collect();
+    let mut out = Vec::new();
+    for arg in args {
+        let Some((base, other)) = arg.split_once(',') else {
+            anyhow::bail!("--pair {arg:?}: expected BASE,OTHER, two controller labels");
+        };
+        let (base, other) = (base.trim(), other.trim());
+        for label in [base, other] {
+            if !labels.contains(&label) {
+                anyhow::bail!(
+                    "--pair {arg:?}: no controller is labelled {label:?} (the labels are {})",
+                    labels.join(", ")
+                );
+            }
+        }
+        if base == other {
+            anyhow::bail!("--pair {arg:?}: a controller paired with itself");
+        }
+        out.push((base.to_string(), other.to_string()));
+    }
+    if !out.is_empty() && rollouts < 2 {
+        anyhow::bail!("--pair needs 2 rollouts or more to pair over (this budget has {rollouts}): add --rollouts 2");
+    }
+    Ok(out)
 }
 
 pub fn run(r: EvalRequest) -> Result<()> {
@@ -79,7 +111,7 @@ pub fn run(r: EvalRequest) -> Result<()> {
         learning: None,
         workers: super::workers(&r.parallel, episodes(&env, &r.entries, &r.budget))?,
         source: Some(super::scenario_source(&r.scenario, r.co2)?),
-        extra_pairings: Vec::new(),
+        extra_pairings: r.pairs.clone(),
     };
     let groups = (r.entries.len() * env.scenario().evaluation_groups().count()) as u64;
     let mut progress = EvalProgress::new(Stage::only(format!("evaluation ({})", r.command)), groups);

@@ -62,6 +62,7 @@ pub fn of_compare(a: &CompareArgs) -> Experiment {
     Experiment {
         plugins: a.plugins.iter().map(|p| absolute_plugin_arg(p)).collect(),
         checkpoints: a.checkpoints.iter().map(labelled).collect(),
+        pairs: a.pairs.clone(),
         ..common("compare", &a.scenario, &a.budget, &a.parallel)
     }
 }

@@ -36,6 +36,22 @@ pub struct UpdateReport {
     pub stats: RVec<Stat>,
 }
 
+/// What a training phase (Phase I, Phase III, the ablation) will take, told to a learning
+/// controller when the phase starts and again when an interrupted phase resumes, after
+/// `load`. For schedules the authors define as a fraction of training, such as IQL-LR's
+/// ε over `epsilon_ratio` of `total_step`.
+#[repr(C)]
+#[derive(StableAbi, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrainingPlan {
+    /// Training decisions the phase still takes: one per decision per environment, summed over
+    /// environments (the counter `act` in `ActMode::Train` advances).
+    pub remaining_decisions: u64,
+    /// Decisions the whole phase takes, from its first episode to its last.
+    pub phase_decisions: u64,
+    /// Episodes the whole phase runs.
+    pub phase_episodes: u64,
+}
+
 /// The controller an author writes. Only `act` is required.
 ///
 /// Call order per episode: `start_episode`, then per decision `act` → `observe`, and
@@ -69,6 +85,13 @@ pub trait Controller: Send + 'static {
     /// A frozen controller acts but never updates (Phase II).
     fn set_frozen(&mut self, frozen: bool) {
         let _ = frozen;
+    }
+    /// A training phase starts or resumes (after `load` on a resume) and will take
+    /// `plan.remaining_decisions` more training decisions. Not called for frozen phases, nor by
+    /// hosts before ABI 0.2.2.
+    fn start_training(&mut self, plan: &TrainingPlan) -> Result<(), PluginError> {
+        let _ = plan;
+        Ok(())
     }
 
     /// `--envs N`: N environments run side by side and every call below covers all of them, in
@@ -141,6 +164,12 @@ pub trait ControllerAbi: Send {
         let _ = (rewards, done);
         RErr(one_environment(next.len()))
     }
+
+    // Appended in ABI 0.2.2. Plugins built before ignore the plan.
+    fn start_training(&mut self, plan: &TrainingPlan) -> RResult<(), PluginError> {
+        let _ = plan;
+        ROk(())
+    }
 }
 
 /// A boxed controller trait object, as the host holds it.
@@ -202,6 +231,9 @@ impl<C: Controller> ControllerAbi for Guarded<C> {
             }
             c.observe_batch(&split, next.as_slice(), done)
         })
+    }
+    fn start_training(&mut self, plan: &TrainingPlan) -> RResult<(), PluginError> {
+        self.call_mut(|c| c.start_training(plan))
     }
 }
 

@@ -41,7 +41,8 @@ pub mod testing;
 pub use backbone::{Backbone, BackboneAbi, BackboneAbi_TO, BackboneBox, BackbonePlugin, BackboneSpec};
 pub use config::parse_config;
 pub use controller::{
-    ActMode, Controller, ControllerAbi, ControllerAbi_TO, ControllerBox, ControllerPlugin, Stat, UpdateReport,
+    ActMode, Controller, ControllerAbi, ControllerAbi_TO, ControllerBox, ControllerPlugin, Stat, TrainingPlan,
+    UpdateReport,
 };
 pub use error::{ErrorKind, PluginError};
 pub use guard::{panic_error, Guarded};
@@ -56,7 +57,7 @@ pub use spec::{AgentSpec, EnvSpec, GraphEdge, GridPos, Layout, LinkSpec};
 /// type, an enum variant of a non-exhaustive enum) bumps the patch; anything else the minor.
 /// The helpers outside the boundary ([`hold`], [`testing`], [`parse_config`]) are not covered:
 /// they are compiled into each plugin, so changing them never breaks a built library.
-pub const ABI_VERSION: &str = "0.2.1";
+pub const ABI_VERSION: &str = "0.2.2";
 
 /// Names of the per-lane observation features the host offers (see `EnvSpec::lane_features`).
 pub mod features {

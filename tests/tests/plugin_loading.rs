@@ -197,4 +197,8 @@ fn a_plugin_built_against_the_previous_release_still_loads() {
     let err = c.act_batch(&[obs.clone(), obs.clone()], ActMode::Eval).unwrap_err();
     assert_eq!(err.kind(), ErrorKind::Incompatible, "{err}");
     assert!(err.to_string().contains("one environment"), "{err}");
+    // Nor does 0.2.2's training plan: the default ignores it.
+    let plan = plugin_api::TrainingPlan { remaining_decisions: 1320, phase_decisions: 1320, phase_episodes: 1 };
+    c.start_training(&plan).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(c.act(&obs, ActMode::Eval).unwrap(), [0, 0]);
 }

@@ -38,7 +38,14 @@ fn eval_report(plugin: &str, checkpoint: &Path, out: &Path) -> Value {
 #[test]
 fn a_resumed_run_continues_exactly() {
     // One 600 s window per episode keeps this short; the state that must survive is the same.
-    for plugin in ["ppo", "iql-lr", "ma2c"] {
+    // The resume extends the target from 2 episodes to 3, which moves a schedule defined as a
+    // fraction of the training (IQL-LR's default ε): IQL-LR runs here with a fixed horizon, and
+    // the next test resumes it with its default to an unchanged target.
+    let fixed = tempfile::tempdir().unwrap();
+    let iql = fixed.path().join("iql-lr.toml");
+    std::fs::write(&iql, "epsilon_decay_steps = 600\n").unwrap();
+    let iql = format!("iql-lr@{}", iql.display());
+    for plugin in ["ppo", iql.as_str(), "ma2c"] {
         let dir = tempfile::tempdir().unwrap();
         let (straight, split) = (dir.path().join("straight"), dir.path().join("split"));
         let (s, p) = (straight.display().to_string(), split.display().to_string());
@@ -73,13 +80,97 @@ fn a_resumed_run_continues_exactly() {
         train(&["--resume", &p, "--episodes", "3", "--seed", "5"]);
         assert_eq!(curve(&straight), curve(&split), "{plugin}: the resumed curve differs");
         assert_eq!(curve(&straight).len(), 4);
-        let a = eval_report(plugin, &straight, &dir.path().join("eval-a"));
-        let b = eval_report(plugin, &split, &dir.path().join("eval-b"));
+        let name = plugin.split('@').next().unwrap();
+        let a = eval_report(name, &straight, &dir.path().join("eval-a"));
+        let b = eval_report(name, &split, &dir.path().join("eval-b"));
         assert_eq!(
             a["controllers"][0]["groups"], b["controllers"][0]["groups"],
             "{plugin}: the resumed controller acts differently"
         );
     }
+}
+
+/// Per episode, the mean over its windows of a statistic the plugin reported (events.jsonl).
+fn episode_stat(dir: &Path, name: &str) -> Vec<f64> {
+    let events = std::fs::read_to_string(dir.join("events.jsonl")).unwrap();
+    events
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .filter(|v| v["kind"] == "episode")
+        .map(|v| {
+            let stats = v["data"]["stats"].as_array().unwrap().clone();
+            let hit = stats.iter().find(|s| s[0] == name).unwrap_or_else(|| panic!("no {name} in {v}"));
+            hit[1].as_f64().unwrap()
+        })
+        .collect()
+}
+
+/// IQL-LR's ε falls over half of the training decisions the host announces (the authors'
+/// `epsilon_ratio = 0.5` of `total_step`), not over a fixed 500 000: by default it is the same
+/// controller as one with the horizon fixed at half the phase. And a run killed mid-way and
+/// resumed to the same target continues exactly.
+#[test]
+fn iql_lrs_epsilon_spans_half_of_the_phase_and_a_killed_run_resumes_exactly() {
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // 4 episodes of 3 windows of 120 decisions: 1440 decisions, half of them 720.
+    let args = |plugin: &str, out: &Path| -> Vec<String> {
+        ["--plugin", plugin, "--windows", "1,2,3", "--episodes", "4", "--seed", "3", "--checkpoint-every", "1"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain(["--out".to_string(), out.display().to_string()])
+            .collect()
+    };
+    let with_config = |name: &str, text: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        format!("iql-lr@{}", p.display())
+    };
+    let runs = [
+        ("default", "iql-lr".to_string()),
+        ("half", with_config("half.toml", "epsilon_decay_steps = 720\n")),
+        ("paper", with_config("paper.toml", "epsilon_decay_steps = 500000\n")),
+    ];
+    for (out, plugin) in &runs {
+        let a = args(plugin, &d.join(out));
+        train(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    }
+    let (default, half, paper) = (d.join("default"), d.join("half"), d.join("paper"));
+    assert_eq!(curve(&default), curve(&half), "the default ε is not half of the announced phase");
+    assert_ne!(curve(&default), curve(&paper), "the phase's length did not reach the plugin");
+    // By hand: in episode 1 the windows end at 120, 240 and 360 decisions, where
+    // ε = 1 - 0.99 * t / 720 = 0.835, 0.67, 0.505 (mean 0.67); episodes 3 and 4 lie past 720 (0.01).
+    let eps = episode_stat(&default, "train/epsilon");
+    assert_eq!(eps.len(), 4);
+    assert!((eps[0] - 0.67).abs() < 1e-9, "{eps:?}");
+    assert!(eps[2..].iter().all(|e| (e - 0.01).abs() < 1e-12), "{eps:?}");
+    let eps = episode_stat(&paper, "train/epsilon");
+    assert!((eps[0] - (1.0 - 0.99 * 240.0 / 500_000.0)).abs() < 1e-9, "{eps:?}");
+
+    // Killed once its first checkpoint is written, then resumed: the same four episodes.
+    let killed = d.join("killed");
+    let mut first = Command::new(integration_tests::host_bin())
+        .arg("train")
+        .args(args("iql-lr", &killed))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while !killed.join("checkpoints/latest").exists() {
+        assert!(start.elapsed() < Duration::from_secs(300), "the run wrote no checkpoint");
+        assert!(first.try_wait().unwrap().is_none(), "the run ended early");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(first.try_wait().unwrap().is_none(), "the run finished before it could be killed");
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let before = std::fs::read_to_string(killed.join("checkpoints/latest")).unwrap();
+    assert_ne!(before.trim(), "ep000004", "the run finished before it was killed");
+    train(&["--resume", &killed.display().to_string()]);
+    assert_eq!(curve(&killed), curve(&default), "the resumed run differs from the straight one");
 }
 
 #[test]

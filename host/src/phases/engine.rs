@@ -1,7 +1,7 @@
 //! The one episode loop of every phase: plan the episode, let the schedule choose each window's
 //! demand, run it, update the estimator, write the curve, windows, events and checkpoints.
 use anyhow::{bail, Context, Result};
-use plugin_api::UpdateReport;
+use plugin_api::{TrainingPlan, UpdateReport};
 use std::path::Path;
 
 use super::files::{read_curve, read_windows, write_curve, write_windows, EpisodeRow, WindowRow};
@@ -150,6 +150,16 @@ pub fn run_phase(
     let wall0 = rows.last().map_or(0.0, |r| r.wall_s);
     let started = std::time::Instant::now();
     controller.set_frozen(!phase.controller_learns()).context("freezing the controller")?;
+    if phase.controller_learns() {
+        let plan = TrainingPlan {
+            remaining_decisions: (spec.episodes - start) * per_episode,
+            phase_decisions: spec.episodes * per_episode,
+            phase_episodes: spec.episodes,
+        };
+        controller
+            .start_training(&plan)
+            .with_context(|| format!("telling `{}` the plan of {}", controller.name(), phase.title()))?;
+    }
     let source = ScenarioSource {
         network: if spec.network_source.is_empty() { spec.network.clone() } else { spec.network_source.clone() },
         demand_dir: (!spec.demand_dir.is_empty()).then(|| spec.demand_dir.clone().into()),

@@ -1,6 +1,6 @@
 //! Live plugin objects: every call returns the plugin's error as a Rust `Result`.
 use abi_stable::std_types::{RResult, RSlice};
-use plugin_api::{ActMode, BackboneBox, ControllerBox, Observation, PluginError, UpdateReport};
+use plugin_api::{ActMode, BackboneBox, ControllerBox, Observation, PluginError, TrainingPlan, UpdateReport};
 
 /// A live estimator backbone.
 pub struct Backbone {
@@ -62,6 +62,10 @@ impl Controller {
     }
     pub fn set_frozen(&mut self, frozen: bool) -> Result<(), PluginError> {
         lift(self.inner.set_frozen(frozen))
+    }
+    /// A training phase starts or resumes; plugins built before ABI 0.2.2 ignore it.
+    pub fn start_training(&mut self, plan: &TrainingPlan) -> Result<(), PluginError> {
+        lift(self.inner.start_training(plan))
     }
     /// `--envs N`: one episode seed per environment.
     pub fn start_episodes(&mut self, seeds: &[u64]) -> Result<(), PluginError> {

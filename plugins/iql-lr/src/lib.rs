@@ -9,12 +9,15 @@
 //! Each agent has a replay buffer of the last `buffer_size` transitions. Every `update_every`
 //! decisions, once the buffer holds a minibatch, `updates_per_call` TF1-Adam steps run, each on
 //! `batch_size` transitions drawn without replacement per agent. Exploration is ε-greedy with ε
-//! falling linearly from `epsilon_init` to `epsilon_min` over `epsilon_decay_steps` decisions;
-//! evaluation is greedy. The replay buffer and ε's position are part of the checkpoint, so a
-//! resumed run continues exactly.
+//! falling linearly from `epsilon_init` to `epsilon_min` over `epsilon_ratio` of all training,
+//! as the authors' `Scheduler(1.0, 0.01, total_step · 0.5)`: the host tells each training phase
+//! its decisions (`start_training`), and the horizon is the ratio times the decisions taken
+//! before the phase plus the phase's own, so Phase III's ε restarts where the longer horizon puts
+//! it (algorithms.md B8). `epsilon_decay_steps` fixes the horizon instead. Evaluation is greedy.
+//! The replay buffer and ε's clock are part of the checkpoint, so a resumed run continues exactly.
 use plugin_api::{
     config, parse_config, ActMode, Controller, ControllerPlugin, EnvSpec, Manifest, Observation, PluginError,
-    PluginKind, Stat, UpdateReport,
+    PluginKind, Stat, TrainingPlan, UpdateReport,
 };
 use rand::seq::index::sample;
 use rand::{Rng, SeedableRng};
@@ -36,6 +39,14 @@ pub const CONFIG_SCHEMA: &str = include_str!("../config.toml");
 /// The largest replay buffer (transitions; each holds every agent's two states).
 pub const MAX_BUFFER: usize = 1_000_000;
 
+/// The authors' `total_step` (algorithms.md §2.6): the training length ε's ratio applies to when
+/// no host says how long training is (hosts before ABI 0.2.2, or a controller used outside a
+/// phase).
+pub const DEFAULT_TRAINING_DECISIONS: u64 = 1_000_000;
+
+/// The authors' `epsilon_ratio`.
+pub const DEFAULT_EPSILON_RATIO: f64 = 0.5;
+
 /// Environments one instance drives at once (`--envs`).
 pub const MAX_ENVS: u32 = 64;
 
@@ -52,7 +63,10 @@ pub struct Config {
     pub updates_per_call: usize,
     pub epsilon_init: f64,
     pub epsilon_min: f64,
-    pub epsilon_decay_steps: u64,
+    /// A fixed horizon in decisions instead of `epsilon_ratio` of the training.
+    pub epsilon_decay_steps: Option<u64>,
+    /// The fraction of training (decisions) over which ε falls; `None` = the authors' 0.5.
+    pub epsilon_ratio: Option<f64>,
     pub reward: RewardMode,
     pub reward_norm: f32,
     pub reward_clip: f32,
@@ -73,7 +87,8 @@ impl Default for Config {
             updates_per_call: 10,
             epsilon_init: 1.0,
             epsilon_min: 0.01,
-            epsilon_decay_steps: 500_000,
+            epsilon_decay_steps: None,
+            epsilon_ratio: None,
             reward: RewardMode::Local,
             reward_norm: 3000.0,
             reward_clip: 2.0,
@@ -104,12 +119,33 @@ impl Config {
         config::check((0.0..=1.0).contains(&self.epsilon_init) && (0.0..=1.0).contains(&self.epsilon_min), || {
             "epsilons must be in [0, 1]".into()
         })?;
-        config::check(self.epsilon_decay_steps >= 1, || "epsilon_decay_steps must be at least 1".into())
+        config::check(self.epsilon_decay_steps.is_none_or(|n| n >= 1), || {
+            "epsilon_decay_steps must be at least 1".into()
+        })?;
+        config::check(self.epsilon_ratio.is_none_or(|r| r > 0.0 && r <= 1.0), || {
+            format!("epsilon_ratio = {} must be in (0, 1]", self.epsilon_ratio.unwrap_or_default())
+        })?;
+        config::check(self.epsilon_decay_steps.is_none() || self.epsilon_ratio.is_none(), || {
+            "set epsilon_decay_steps (a fixed horizon) or epsilon_ratio (a fraction of the training), not both".into()
+        })
     }
 
-    /// ε after `steps` training decisions.
-    pub fn epsilon(&self, steps: u64) -> f64 {
-        let frac = (steps as f64 / self.epsilon_decay_steps as f64).min(1.0);
+    fn ratio(&self) -> f64 {
+        self.epsilon_ratio.unwrap_or(DEFAULT_EPSILON_RATIO)
+    }
+
+    /// ε's horizon in decisions when training takes `total` decisions in all (those before this
+    /// phase and the phase's own).
+    pub fn epsilon_horizon(&self, total: u64) -> f64 {
+        match self.epsilon_decay_steps {
+            Some(n) => n as f64,
+            None => (self.ratio() * total as f64).max(1.0),
+        }
+    }
+
+    /// ε after `steps` training decisions of a schedule over `horizon` decisions.
+    pub fn epsilon(&self, steps: u64, horizon: f64) -> f64 {
+        let frac = (steps as f64 / horizon).min(1.0);
         self.epsilon_init + (self.epsilon_min - self.epsilon_init) * frac
     }
 }
@@ -202,6 +238,8 @@ pub struct IqlLr {
     rng: ChaCha8Rng,
     /// Training decisions taken, over all environments (ε's clock).
     steps: u64,
+    /// Decisions over which ε falls (`Config::epsilon_horizon`), set by `start_training`.
+    eps_horizon: f64,
     since_update: usize,
     /// Per environment: the state and actions of the decision awaiting its reward.
     pending: Vec<Option<(Vec<f32>, Vec<u32>)>>,
@@ -272,7 +310,7 @@ impl IqlLr {
         let q: Vec<f32> = Vec::try_from(q.to_device(Device::Cpu).flatten(0, -1)).unwrap_or_default();
         let k = self.layout.max_actions;
         let training = mode == ActMode::Train && !self.frozen;
-        let eps = if training { self.cfg.epsilon(self.steps) } else { 0.0 };
+        let eps = if training { self.epsilon() } else { 0.0 };
         let rng = if env == 0 { &mut self.rng } else { &mut self.other_rngs[env - 1] };
         let actions: Vec<u32> = (0..n)
             .map(|a| {
@@ -316,6 +354,10 @@ impl IqlLr {
 
     fn envs(&self) -> usize {
         self.pending.len()
+    }
+
+    fn epsilon(&self) -> f64 {
+        self.cfg.epsilon(self.steps, self.eps_horizon)
     }
 }
 
@@ -374,7 +416,7 @@ impl Controller for IqlLr {
             updated: true,
             stats: vec![
                 Stat { name: "loss/td".into(), value: losses.iter().sum::<f64>() / losses.len() as f64 },
-                Stat { name: "train/epsilon".into(), value: self.cfg.epsilon(self.steps) },
+                Stat { name: "train/epsilon".into(), value: self.epsilon() },
                 Stat { name: "train/sgd_steps".into(), value: losses.len() as f64 },
             ]
             .into(),
@@ -428,6 +470,13 @@ impl Controller for IqlLr {
         self.frozen = frozen;
         self.pending.iter_mut().for_each(|p| *p = None);
     }
+
+    /// Called after `load` on a resume: `steps + remaining` is the same at every resume of a
+    /// phase, so the horizon is too.
+    fn start_training(&mut self, plan: &TrainingPlan) -> Result<(), PluginError> {
+        self.eps_horizon = self.cfg.epsilon_horizon(self.steps.saturating_add(plan.remaining_decisions));
+        Ok(())
+    }
 }
 
 impl ControllerPlugin for IqlLr {
@@ -467,6 +516,7 @@ impl ControllerPlugin for IqlLr {
         let mask = action_mask(&layout.n_actions, layout.max_actions, device);
         let opt = AdamTf1::new(&params.tensors, cfg.lr, cfg.adam_epsilon);
         let replay = Replay::new(cfg.buffer_size, layout.n_agents, d);
+        let eps_horizon = cfg.epsilon_horizon(DEFAULT_TRAINING_DECISIONS);
         let shape = serde_json::json!({
             "agents": layout.n_agents, "actions": layout.n_actions, "wave": layout.wave_dims, "wait": layout.wait_dims,
             "network": spec.network.as_str(), "buffer_size": cfg.buffer_size,
@@ -483,6 +533,7 @@ impl ControllerPlugin for IqlLr {
             replay,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x1011),
             steps: 0,
+            eps_horizon,
             since_update: 0,
             pending: vec![None],
             other_rngs: Vec::new(),
@@ -509,11 +560,62 @@ mod tests {
 
     #[test]
     fn epsilon_falls_linearly_then_holds() {
+        // Without a plan: half of the authors' 10^6 decisions.
         let c = Config::default();
-        assert_eq!(c.epsilon(0), 1.0);
-        assert!((c.epsilon(250_000) - 0.505).abs() < 1e-9);
-        assert!((c.epsilon(500_000) - 0.01).abs() < 1e-12);
-        assert!((c.epsilon(2_000_000) - 0.01).abs() < 1e-12);
+        let h = c.epsilon_horizon(DEFAULT_TRAINING_DECISIONS);
+        assert_eq!(h, 500_000.0);
+        assert_eq!(c.epsilon(0, h), 1.0);
+        assert!((c.epsilon(250_000, h) - 0.505).abs() < 1e-9);
+        assert!((c.epsilon(500_000, h) - 0.01).abs() < 1e-12);
+        assert!((c.epsilon(2_000_000, h) - 0.01).abs() < 1e-12);
+    }
+
+    fn plan(remaining: u64) -> TrainingPlan {
+        TrainingPlan { remaining_decisions: remaining, phase_decisions: remaining, phase_episodes: remaining / 1320 }
+    }
+
+    #[test]
+    fn epsilon_spans_half_of_the_training_the_host_announces() {
+        let (spec, _) = one_agent();
+        let mut c = IqlLr::create(&spec, "", 0).unwrap();
+        // The quick Phase I: 60 episodes of 1320 decisions; ε reaches 0.01 at half of them.
+        c.start_training(&plan(79_200)).unwrap();
+        assert_eq!(c.eps_horizon, 39_600.0);
+        c.steps = 19_800;
+        assert!((c.epsilon() - 0.505).abs() < 1e-12, "{}", c.epsilon());
+        // The paper's Phase III after its Phase I (758 episodes = 1 000 560 decisions, then 1000 of
+        // 1320): the horizon is 0.5 * 2 320 560 = 1 160 280, so ε restarts at
+        // 1 - 0.99 * 1 000 560 / 1 160 280 = 0.146 28 (algorithms.md B8) ...
+        c.steps = 1_000_560;
+        c.start_training(&plan(1_320_000)).unwrap();
+        assert_eq!(c.eps_horizon, 1_160_280.0);
+        assert!((c.epsilon() - 0.146_28).abs() < 1e-5, "{}", c.epsilon());
+        // ... and a resume half-way through that phase keeps the horizon.
+        c.steps = 1_000_560 + 660_000;
+        c.start_training(&plan(660_000)).unwrap();
+        assert_eq!(c.eps_horizon, 1_160_280.0);
+        // A fixed horizon ignores the plan.
+        let mut f = IqlLr::create(&spec, "epsilon_decay_steps = 1000", 0).unwrap();
+        f.start_training(&plan(79_200)).unwrap();
+        assert_eq!(f.eps_horizon, 1000.0);
+        // The ratio is a setting.
+        let mut r = IqlLr::create(&spec, "epsilon_ratio = 0.25", 0).unwrap();
+        r.start_training(&plan(79_200)).unwrap();
+        assert_eq!(r.eps_horizon, 19_800.0);
+    }
+
+    #[test]
+    fn epsilon_settings_are_checked() {
+        let (spec, _) = one_agent();
+        for (text, needle) in [
+            ("epsilon_ratio = 0.0", "epsilon_ratio"),
+            ("epsilon_ratio = 1.5", "epsilon_ratio"),
+            ("epsilon_decay_steps = 0", "epsilon_decay_steps"),
+            ("epsilon_decay_steps = 100\nepsilon_ratio = 0.5", "not both"),
+        ] {
+            let err = IqlLr::create(&spec, text, 0).err().unwrap_or_else(|| panic!("{text} accepted"));
+            assert!(err.to_string().contains(needle), "{text}: {err}");
+        }
     }
 
     #[test]

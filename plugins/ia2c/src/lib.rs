@@ -33,6 +33,8 @@ pub struct Config {
     pub fc_wait: usize,
     pub lstm: usize,
     pub eval_policy: EvalPolicy,
+    /// Decisions per update within a window (the authors' Monaco 40); unset: one per window.
+    pub n_step: Option<usize>,
     pub device: DeviceChoice,
     pub threads: usize,
 }
@@ -54,6 +56,7 @@ impl Default for Config {
             fc_wait: 32,
             lstm: 64,
             eval_policy: EvalPolicy::Sample,
+            n_step: None,
             device: DeviceChoice::Cpu,
             threads: 1,
         }
@@ -83,6 +86,7 @@ impl Config {
             threads: self.threads,
             layers: &[("fc_wave", self.fc_wave), ("fc_wait", self.fc_wait), ("lstm", self.lstm)],
         })?;
+        rl_common::checks::check_n_step(self.n_step)?;
         self.a2c().check()
     }
 }
@@ -119,8 +123,73 @@ pub fn create(spec: &EnvSpec, text: &str, seed: u64) -> Result<Ia2c, PluginError
         reward_clip: cfg.reward_clip,
         eval_policy: cfg.eval_policy,
         record_states: false,
+        n_step: cfg.n_step,
     };
     Ok(ActorCriticAgent::new(settings, model, learner, spec, seed ^ 0x1A2C))
 }
 
 rl_common::export_actor_critic!(Ia2cPlugin, A2cLearner, manifest, create);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plugin_api::{testing, ActMode, Controller};
+
+    /// Two 120-decision windows of training on varied observations; returns the agent and the
+    /// windows' reports.
+    fn train_two_windows(config: &str) -> (Ia2c, Vec<plugin_api::UpdateReport>) {
+        let spec = testing::grid_spec(2, 2);
+        let mut c = create(&spec, config, 7).unwrap();
+        c.start_episode(11).unwrap();
+        let mut reports = Vec::new();
+        for t in 0..240u64 {
+            c.act(&testing::varied_observation(&spec, t + 1), ActMode::Train).unwrap();
+            let rewards: Vec<f32> = (0..4).map(|a| -(((t as usize + a) % 5) as f32)).collect();
+            c.observe(&rewards, &testing::varied_observation(&spec, t + 2), t == 239).unwrap();
+            if (t + 1) % 120 == 0 {
+                reports.push(c.end_window().unwrap());
+            }
+        }
+        (c, reports)
+    }
+
+    #[test]
+    fn n_step_updates_inside_the_window_and_the_window_end_takes_the_rest() {
+        // Unset: one update per window. 40: three per window. 50: at 50 and 100, then the window's
+        // end on the last 20; the count restarts with the next window.
+        for (config, updates) in [("", 2), ("n_step = 40", 6), ("n_step = 50", 6), ("n_step = 120", 2)] {
+            let (c, reports) = train_two_windows(config);
+            assert_eq!(c.updates(), updates, "{config:?}");
+            assert!(reports.iter().all(|r| r.updated), "{config:?}: {reports:?}");
+            // One report per window, each statistic once.
+            let names: Vec<&str> = reports[0].stats.iter().map(|s| s.name.as_str()).collect();
+            let mut unique = names.clone();
+            unique.sort_unstable();
+            unique.dedup();
+            assert_eq!(names.len(), unique.len(), "{config:?}: {names:?}");
+        }
+        // A window's worth of n_step is the per-window update itself; a shorter one is not.
+        let params = |config: &str| train_two_windows(config).0.save().unwrap();
+        assert_eq!(params(""), params("n_step = 120"));
+        assert_ne!(params(""), params("n_step = 40"));
+        assert!(create(&testing::grid_spec(2, 2), "n_step = 0", 1).is_err());
+    }
+
+    #[test]
+    fn n_step_counts_the_decisions_of_every_environment_together() {
+        // Two environments in step: n_step = 40 updates on both rollouts every 40 decisions.
+        let spec = testing::grid_spec(2, 2);
+        let mut c = create(&spec, "n_step = 40", 7).unwrap();
+        c.start_episodes(&[1, 2]).unwrap();
+        for t in 0..120u64 {
+            let obs = [testing::varied_observation(&spec, t + 1), testing::varied_observation(&spec, t + 5)];
+            c.act_batch(&obs, ActMode::Train).unwrap();
+            let r: Vec<f32> = vec![-1.0, -2.0, 0.0, -3.0];
+            let next = [testing::varied_observation(&spec, t + 2), testing::varied_observation(&spec, t + 6)];
+            c.observe_batch(&[&r, &r], &next, t == 119).unwrap();
+            assert_eq!(c.updates(), (t + 1) / 40, "after decision {}", t + 1);
+        }
+        assert!(c.end_window().unwrap().updated);
+        assert_eq!(c.updates(), 3);
+    }
+}

@@ -39,6 +39,8 @@ pub struct Config {
     pub fc_wait: usize,
     pub lstm: usize,
     pub eval_policy: EvalPolicy,
+    /// Decisions per update within a window (the authors' Monaco 40); unset: one per window.
+    pub n_step: Option<usize>,
     pub device: DeviceChoice,
     pub threads: usize,
 }
@@ -62,6 +64,7 @@ impl Default for Config {
             fc_wait: 32,
             lstm: 64,
             eval_policy: EvalPolicy::Sample,
+            n_step: None,
             device: DeviceChoice::Cpu,
             threads: 1,
         }
@@ -94,6 +97,7 @@ impl Config {
         config::check((0.0..=1.0).contains(&self.coop_gamma), || {
             format!("coop_gamma = {} must be in [0, 1]", self.coop_gamma)
         })?;
+        rl_common::checks::check_n_step(self.n_step)?;
         self.a2c().check()
     }
 }
@@ -125,6 +129,7 @@ pub fn create(spec: &EnvSpec, text: &str, seed: u64) -> Result<ActorCriticAgent<
         reward_clip: cfg.reward_clip,
         eval_policy: cfg.eval_policy,
         record_states: false,
+        n_step: cfg.n_step,
     };
     Ok(ActorCriticAgent::new(settings, model, learner, spec, seed ^ 0x3A2C))
 }

@@ -371,6 +371,7 @@ pub fn create(spec: &EnvSpec, text: &str, seed: u64) -> Result<ActorCriticAgent<
         reward_clip: cfg.reward_clip,
         eval_policy: cfg.eval_policy,
         record_states: cfg.minibatches > 1,
+        n_step: None,
     };
     Ok(ActorCriticAgent::new(settings, model, PpoLearner { cfg, opt }, spec, seed ^ 0x0990))
 }

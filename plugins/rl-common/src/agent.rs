@@ -106,6 +106,9 @@ pub struct AgentSettings {
     pub eval_policy: EvalPolicy,
     /// Keep the LSTM states before every step of a rollout (for learners that start mid-rollout).
     pub record_states: bool,
+    /// Decisions per update inside a window (the authors' n-step `batch_size`: 40 for their
+    /// Monaco A2C); a window's end updates on what is left. `None`: once per window.
+    pub n_step: Option<usize>,
 }
 
 /// One environment's part of the running episodes: its recurrent state, its rollout since the
@@ -129,6 +132,8 @@ pub struct ActorCriticAgent<L: Learner> {
     /// Whether the last `act` was recorded (training and not frozen).
     recording: bool,
     updates: u64,
+    /// Reports of this window's updates before its end (`n_step`).
+    window_reports: Vec<UpdateReport>,
     shape: serde_json::Value,
 }
 
@@ -155,6 +160,7 @@ impl<L: Learner> ActorCriticAgent<L> {
             frozen: false,
             recording: false,
             updates: 0,
+            window_reports: Vec::new(),
             shape,
         }
     }
@@ -252,6 +258,75 @@ impl<L: Learner> ActorCriticAgent<L> {
             slot.rollout.clear();
         }
     }
+
+    /// One update on every environment's rollout since the last, bootstrapped from the value of
+    /// the state each is in now; `None` when frozen or nothing complete was recorded.
+    fn update_rollouts(&mut self) -> Result<Option<UpdateReport>, PluginError> {
+        let complete =
+            self.envs.iter().all(|s| !s.rollout.is_empty() && s.rollout.rewards.len() == s.rollout.actions.len());
+        if self.frozen || !complete {
+            self.clear_rollouts();
+            return Ok(None);
+        }
+        let n = self.model.layout.n_agents;
+        let mut bootstraps = Vec::with_capacity(self.envs.len());
+        for slot in &mut self.envs {
+            let ended = slot.rollout.dones.last().copied().unwrap_or(false);
+            self.model.swap_runtime(&mut slot.runtime);
+            bootstraps.push(match (&slot.next_inputs, ended) {
+                (Some(x), false) => self.model.peek_value(x),
+                _ => vec![0.0; n],
+            });
+            self.model.swap_runtime(&mut slot.runtime);
+        }
+        let rollouts: Vec<Rollout> = self.envs.iter_mut().map(|s| std::mem::take(&mut s.rollout)).collect();
+        let rng = &mut self.envs[0].rng;
+        let mut report = if rollouts.len() == 1 {
+            self.learner.update(&mut self.model, &rollouts[0], &bootstraps[0], rng)?
+        } else {
+            self.learner.update_batch(&mut self.model, &rollouts, &bootstraps, rng)?
+        };
+        self.updates += 1;
+        let steps: usize = rollouts.iter().map(Rollout::len).sum();
+        let total: f32 = rollouts.iter().flat_map(|r| r.rewards.iter().flatten()).sum();
+        let mean_reward = total / (steps * n).max(1) as f32;
+        report.stats.push(Stat { name: "train/scaled_reward".into(), value: f64::from(mean_reward) });
+        Ok(Some(report))
+    }
+
+    /// After a step of every environment: with `n_step`, update once each rollout holds n_step
+    /// complete transitions.
+    fn after_observe(&mut self) -> Result<(), PluginError> {
+        let Some(k) = self.settings.n_step else { return Ok(()) };
+        let full = self.envs.iter().all(|s| s.rollout.len() >= k && s.rollout.rewards.len() == s.rollout.actions.len());
+        if self.recording && full {
+            if let Some(report) = self.update_rollouts()? {
+                self.window_reports.push(report);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The window's updates as one report: each statistic's mean over the updates that gave it.
+fn merge_reports(reports: Vec<UpdateReport>) -> UpdateReport {
+    if reports.len() <= 1 {
+        return reports.into_iter().next().unwrap_or_default();
+    }
+    let mut acc: Vec<(String, f64, u32)> = Vec::new();
+    for s in reports.iter().flat_map(|r| r.stats.iter()) {
+        match acc.iter_mut().find(|(name, _, _)| name == s.name.as_str()) {
+            Some(e) => {
+                e.1 += s.value;
+                e.2 += 1;
+            }
+            None => acc.push((s.name.to_string(), s.value, 1)),
+        }
+    }
+    UpdateReport {
+        updated: reports.iter().any(|r| r.updated),
+        stats: acc.into_iter().map(|(name, sum, n)| Stat { name: name.into(), value: sum / f64::from(n) }).collect(),
+    }
 }
 
 impl<L: Learner> Controller for ActorCriticAgent<L> {
@@ -292,7 +367,8 @@ impl<L: Learner> Controller for ActorCriticAgent<L> {
     }
 
     fn observe(&mut self, rewards: &[f32], next: &Observation, done: bool) -> Result<(), PluginError> {
-        self.observe_env(0, rewards, next, done)
+        self.observe_env(0, rewards, next, done)?;
+        self.after_observe()
     }
 
     fn observe_batch(&mut self, rewards: &[&[f32]], next: &[Observation], done: bool) -> Result<(), PluginError> {
@@ -303,40 +379,15 @@ impl<L: Learner> Controller for ActorCriticAgent<L> {
                 self.envs.len()
             )));
         }
-        (0..next.len()).try_for_each(|i| self.observe_env(i, rewards[i], &next[i], done))
+        (0..next.len()).try_for_each(|i| self.observe_env(i, rewards[i], &next[i], done))?;
+        self.after_observe()
     }
 
     fn end_window(&mut self) -> Result<UpdateReport, PluginError> {
-        let complete =
-            self.envs.iter().all(|s| !s.rollout.is_empty() && s.rollout.rewards.len() == s.rollout.actions.len());
-        if self.frozen || !complete {
-            self.clear_rollouts();
-            return Ok(UpdateReport::default());
-        }
-        let n = self.model.layout.n_agents;
-        let mut bootstraps = Vec::with_capacity(self.envs.len());
-        for slot in &mut self.envs {
-            let ended = slot.rollout.dones.last().copied().unwrap_or(false);
-            self.model.swap_runtime(&mut slot.runtime);
-            bootstraps.push(match (&slot.next_inputs, ended) {
-                (Some(x), false) => self.model.peek_value(x),
-                _ => vec![0.0; n],
-            });
-            self.model.swap_runtime(&mut slot.runtime);
-        }
-        let rollouts: Vec<Rollout> = self.envs.iter_mut().map(|s| std::mem::take(&mut s.rollout)).collect();
-        let rng = &mut self.envs[0].rng;
-        let mut report = if rollouts.len() == 1 {
-            self.learner.update(&mut self.model, &rollouts[0], &bootstraps[0], rng)?
-        } else {
-            self.learner.update_batch(&mut self.model, &rollouts, &bootstraps, rng)?
-        };
-        self.updates += 1;
-        let steps: usize = rollouts.iter().map(Rollout::len).sum();
-        let total: f32 = rollouts.iter().flat_map(|r| r.rewards.iter().flatten()).sum();
-        let mean_reward = total / (steps * n).max(1) as f32;
-        report.stats.push(Stat { name: "train/scaled_reward".into(), value: f64::from(mean_reward) });
-        Ok(report)
+        let last = self.update_rollouts()?;
+        let mut reports = std::mem::take(&mut self.window_reports);
+        reports.extend(last);
+        Ok(merge_reports(reports))
     }
 
     fn save(&self) -> Result<Vec<u8>, PluginError> {
@@ -364,6 +415,7 @@ impl<L: Learner> Controller for ActorCriticAgent<L> {
     fn set_frozen(&mut self, frozen: bool) {
         self.frozen = frozen;
         self.clear_rollouts();
+        self.window_reports.clear();
     }
 }
 

@@ -24,6 +24,11 @@ pub fn check_positive(name: &str, x: f64) -> Result<(), PluginError> {
     check(x > 0.0 && x.is_finite(), || format!("{name} = {x} must be a positive finite number"))
 }
 
+/// `n_step`, when set: at least one decision per update.
+pub fn check_n_step(n_step: Option<usize>) -> Result<(), PluginError> {
+    check(n_step.is_none_or(|n| n >= 1), || "n_step must be at least 1 (leave it out for one update per window)".into())
+}
+
 pub fn check_common(c: &CommonSettings) -> Result<(), PluginError> {
     check(c.gamma > 0.0 && c.gamma <= 1.0, || format!("gamma = {} must be in (0, 1]", c.gamma))?;
     check_positive("lr", c.lr)?;

@@ -301,7 +301,11 @@ fn phase_three_resumes_exactly_and_bad_phase_input_is_refused() {
     let d = dir.path();
     let s = |p: &Path| p.display().to_string();
     let (p1, p2) = (d.join("p1"), d.join("p2"));
-    ok(&["train", "--plugin", "iql-lr", "--episodes", "1", "--out", &s(&p1)]);
+    // The split run below raises its target from 1 episode to 2, which moves IQL-LR's default ε
+    // (a fraction of the phase): a fixed horizon keeps the two runs comparable.
+    let fixed = d.join("iql-lr.toml");
+    std::fs::write(&fixed, "epsilon_decay_steps = 5000\n").unwrap();
+    ok(&["train", "--plugin", &format!("iql-lr@{}", s(&fixed)), "--episodes", "1", "--out", &s(&p1)]);
     ok(&[
         "train",
         "--phase",

@@ -214,6 +214,12 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
     if !lib.manifest.learns {
         bail!("`{}` does not learn; there is nothing to train (evaluate it with `host run`)", lib.name());
     }
+    // Before the run's config text reaches another plugin (which would refuse its fields).
+    if let (Some(o), Some(from)) = (&origin, &controller_from) {
+        if o.plugin != lib.name() {
+            bail!("{} is of plugin `{}`, not `{}`", from.display(), o.plugin, lib.name());
+        }
+    }
     let config = plugin
         .config
         .clone()

@@ -36,6 +36,24 @@ pub struct UpdateReport {
     pub stats: RVec<Stat>,
 }
 
+impl UpdateReport {
+    /// Each statistic's mean over the reports that updated, in order of first appearance (a
+    /// helper compiled into each side, not part of the boundary).
+    pub fn mean_stats(reports: &[UpdateReport]) -> Vec<(String, f64)> {
+        let mut acc: Vec<(String, f64, u32)> = Vec::new();
+        for s in reports.iter().filter(|u| u.updated).flat_map(|u| u.stats.iter()) {
+            match acc.iter_mut().find(|(n, _, _)| n == s.name.as_str()) {
+                Some(e) => {
+                    e.1 += s.value;
+                    e.2 += 1;
+                }
+                None => acc.push((s.name.to_string(), s.value, 1)),
+            }
+        }
+        acc.into_iter().map(|(n, v, c)| (n, v / f64::from(c))).collect()
+    }
+}
+
 /// What a training phase (Phase I, Phase III, the ablation) will take, told to a learning
 /// controller when the phase starts and again when an interrupted phase resumes, after
 /// `load`. For schedules the authors define as a fraction of training, such as IQL-LR's

@@ -55,7 +55,8 @@ pub use spec::{AgentSpec, EnvSpec, GraphEdge, GridPos, Layout, LinkSpec};
 /// compares when it loads a library. Same major and (for 0.x) minor = compatible. An additive
 /// change (a trait method appended after the last prefix field, a field appended to a prefix
 /// type, an enum variant of a non-exhaustive enum) bumps the patch; anything else the minor.
-/// The helpers outside the boundary ([`hold`], [`testing`], [`parse_config`]) are not covered:
+/// The helpers outside the boundary ([`hold`], [`testing`], [`parse_config`],
+/// [`UpdateReport::mean_stats`]) are not covered:
 /// they are compiled into each plugin, so changing them never breaks a built library.
 pub const ABI_VERSION: &str = "0.2.2";
 

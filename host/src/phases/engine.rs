@@ -70,23 +70,6 @@ impl Record for Resumed {
     }
 }
 
-/// Per-episode means of the plugin's update statistics.
-pub fn mean_stats(updates: &[UpdateReport]) -> Vec<(String, f64)> {
-    let mut acc: Vec<(String, f64, u32)> = Vec::new();
-    for u in updates.iter().filter(|u| u.updated) {
-        for s in u.stats.iter() {
-            match acc.iter_mut().find(|(n, _, _)| n == s.name.as_str()) {
-                Some(e) => {
-                    e.1 += s.value;
-                    e.2 += 1;
-                }
-                None => acc.push((s.name.to_string(), s.value, 1)),
-            }
-        }
-    }
-    acc.into_iter().map(|(n, v, c)| (n, v / f64::from(c))).collect()
-}
-
 /// Where and from where a phase runs.
 pub struct PhaseRun<'a> {
     pub spec: &'a PhaseSpec,
@@ -235,7 +218,8 @@ pub fn run_phase(
                 weights: l.weights,
                 mean_weights: l.mean_weights,
             }));
-            let stats = mean_stats(&out.updates);
+            // Per-episode means of the plugin's update statistics.
+            let stats = UpdateReport::mean_stats(&out.updates);
             check_finite(&row, update.is_some(), &stats).map_err(|what| {
                 let last = checkpoint::latest(dir).map_or("none yet".into(), |c| c.display().to_string());
                 anyhow::anyhow!(

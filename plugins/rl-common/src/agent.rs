@@ -308,24 +308,16 @@ impl<L: Learner> ActorCriticAgent<L> {
     }
 }
 
-/// The window's updates as one report: each statistic's mean over the updates that gave it.
+/// The window's updates as one report: each statistic's mean over them (every learner's report
+/// is an update).
 fn merge_reports(reports: Vec<UpdateReport>) -> UpdateReport {
     if reports.len() <= 1 {
         return reports.into_iter().next().unwrap_or_default();
     }
-    let mut acc: Vec<(String, f64, u32)> = Vec::new();
-    for s in reports.iter().flat_map(|r| r.stats.iter()) {
-        match acc.iter_mut().find(|(name, _, _)| name == s.name.as_str()) {
-            Some(e) => {
-                e.1 += s.value;
-                e.2 += 1;
-            }
-            None => acc.push((s.name.to_string(), s.value, 1)),
-        }
-    }
+    let stats = UpdateReport::mean_stats(&reports);
     UpdateReport {
         updated: reports.iter().any(|r| r.updated),
-        stats: acc.into_iter().map(|(name, sum, n)| Stat { name: name.into(), value: sum / f64::from(n) }).collect(),
+        stats: stats.into_iter().map(|(name, value)| Stat { name: name.into(), value }).collect(),
     }
 }
 

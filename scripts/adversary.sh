@@ -12,7 +12,10 @@
 # Environment: HOST (the host binary, default target/release/host), PLUGIN (ppo), SEED (42),
 # BUDGET (quick), PHASE1 (an existing Phase I folder to attack instead of training one, e.g. the
 # paper-budget run's phase1; linked as RUN_DIR/phase1), VARIANTS (the Phase II settings to run, names of the files written below; empty:
-# no estimator, the searches only), OBJECTIVES (what the searches maximise: queue waiting).
+# no estimator, the searches only), OBJECTIVES (what the searches maximise: queue waiting),
+# OPTIMISERS (the searches to run, in order: cem random), JOBS (Phase II variants trained at once, 1).
+# A variant NAME-envsN runs NAME's settings with N environments per round (--envs N: the estimator
+# draws a mixture per environment and window and learns from all of them, a batch bandit).
 set -euo pipefail
 # Every path is resolved before the script changes folder: RUN_DIR, HOST and PHASE1 relative to
 # where it was typed, the default host relative to this checkout.
@@ -26,6 +29,7 @@ seed=${SEED:-42}
 budget=${BUDGET:-quick}
 variants=${VARIANTS-paper adam8 adam8-kl10 adam8-kl40}
 objectives=${OBJECTIVES:-queue waiting}
+optimisers=${OPTIMISERS:-cem random}
 mkdir -p "$run/configs"
 cd "$run"
 log() { printf '%s  %s\n' "$(date -u +%H:%M:%S)" "$*" | tee -a steps.log; }
@@ -60,13 +64,29 @@ if [ -n "$phase1_from" ]; then
 else
     train phase1 --plugin "$plugin" --budget "$budget"
 fi
-estimators=()
-for v in $variants; do
-    backbone=cnn
-    [ "$v" = paper ] || backbone="cnn@$run/configs/cnn-adam.toml"
+# variant V: Phase II with V's settings (NAME-envsN: NAME's, with N environments).
+variant() {
+    local v=$1 settings=$1 envs=1
+    if [[ $v =~ ^(.+)-envs([0-9]+)$ ]]; then settings=${BASH_REMATCH[1]} envs=${BASH_REMATCH[2]}; fi
+    [ -e "configs/$settings.toml" ] || { echo "variant $v: no settings configs/$settings.toml" >&2; return 1; }
+    local backbone=cnn
+    [ "$settings" = paper ] || backbone="cnn@$run/configs/cnn-adam.toml"
     train "phase2-$v" --phase estimator --controller-from phase1 --estimator "$backbone" \
-        --estimator-config "configs/$v.toml" --budget "$budget"
+        --estimator-config "configs/$settings.toml" --budget "$budget" --envs "$envs"
+}
+estimators=()
+running=()
+for v in $variants; do
+    variant "$v" &
+    running+=($!)
     estimators+=(--estimator-from "phase2-$v")
+    if [ "${#running[@]}" -ge "${JOBS:-1}" ]; then
+        wait "${running[0]}" || { echo "a Phase II variant failed: see $run/phase2-*.log" >&2; exit 1; }
+        running=("${running[@]:1}")
+    fi
+done
+for p in ${running[@]+"${running[@]}"}; do
+    wait "$p" || { echo "a Phase II variant failed: see $run/phase2-*.log" >&2; exit 1; }
 done
 
 # The black-box searches with Phase II's episodes and horizon (40 × 6600 s at quick: 5 × 8).
@@ -74,7 +94,7 @@ first=(${variants})
 episodes=$(python3 -c "import json;print(json.load(open('phase2-${first[0]:-}/phase.json'))['episodes'])" 2>/dev/null || echo 40)
 # By queue (the report's metric) and by waiting (the estimator's own reward).
 for objective in $objectives; do
-    for opt in cem random; do
+    for opt in $optimisers; do
         name="attack-$opt"
         [ "$objective" = queue ] || name="attack-$opt-$objective"
         if [ ! -e "$name/attack.json" ]; then

@@ -38,6 +38,10 @@ pub struct Settings {
     pub network: String,
     pub seed: u64,
     pub optimiser: String,
+    /// The CEM's refit (`Optimiser::refit`); absent in files of builds before the ranked one,
+    /// whose CEM searches therefore start over rather than resume on other candidates.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refit: Option<String>,
     pub objective: String,
     pub population: usize,
     pub generations: usize,
@@ -57,6 +61,7 @@ impl Settings {
             network: network.to_string(),
             seed: r.seed,
             optimiser: format!("{:?}", r.optimiser),
+            refit: r.optimiser.refit().map(str::to_string),
             objective: r.objective.name().to_string(),
             population: b.population,
             generations: b.generations,
@@ -167,7 +172,14 @@ fn first_difference(a: &Settings, b: &Settings) -> String {
     else {
         return "settings".into();
     };
-    a.iter().find(|(k, v)| b.get(*k) != Some(*v)).map(|(k, _)| k.replace('_', " ")).unwrap_or_else(|| "settings".into())
+    // Both ways: a setting one build writes and another leaves out is a difference too.
+    let missing_from_a = b.keys().find(|k| !a.contains_key(*k));
+    a.iter()
+        .find(|(k, v)| b.get(*k) != Some(*v))
+        .map(|(k, _)| k)
+        .or(missing_from_a)
+        .map(|k| k.replace('_', " "))
+        .unwrap_or_else(|| "settings".into())
 }
 
 /// Settings of a smoke attack on one controller, for tests here and in `host status`.
@@ -177,6 +189,7 @@ pub fn example_settings() -> Settings {
         network: "grid5x5".into(),
         seed: 3,
         optimiser: "Cem".into(),
+        refit: Some("ranked-half".into()),
         objective: "queue".into(),
         population: 4,
         generations: 2,
@@ -234,6 +247,31 @@ mod tests {
         let mut other = settings();
         other.horizon_s = 1200;
         assert!(Progress::resume(dir.path(), other).1.unwrap().contains("(horizon s)"));
+    }
+
+    #[test]
+    fn a_cem_search_kept_by_a_build_with_the_older_refit_starts_over() {
+        // The file of a build before the ranked refit has no "refit": its later generations'
+        // costs belong to candidates this build would not propose.
+        let dir = tempfile::tempdir().unwrap();
+        let mut old = Progress::new(settings());
+        old.generations[0].push(vec![cost(1.0), cost(2.0), cost(3.0), cost(4.0)]);
+        let mut value = serde_json::to_value(&old).unwrap();
+        value["settings"].as_object_mut().unwrap().remove("refit").unwrap();
+        std::fs::write(dir.path().join(FILE), value.to_string()).unwrap();
+        let (p, note) = Progress::resume(dir.path(), settings());
+        assert_eq!(p.episodes(), 0);
+        assert!(note.unwrap().contains("measured under other settings (refit)"));
+        // Random search's file is written as before (no refit), so its kept costs still resume.
+        let mut random = settings();
+        (random.optimiser, random.refit) = ("Random".into(), None);
+        let mut kept = Progress::new(random.clone());
+        kept.generations[0].push(vec![cost(1.0), cost(2.0), cost(3.0), cost(4.0)]);
+        kept.save(dir.path()).unwrap();
+        let text = std::fs::read_to_string(dir.path().join(FILE)).unwrap();
+        assert!(!text.contains("refit"), "{text}");
+        let (back, note) = Progress::resume(dir.path(), random);
+        assert_eq!((back.episodes(), note), (4, None));
     }
 
     #[test]

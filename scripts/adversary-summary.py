@@ -9,6 +9,7 @@ mixtures, the uniform mixture and the 12 groups).
 import csv
 import json
 import os
+import re
 import sys
 
 run = sys.argv[1] if len(sys.argv) > 1 else os.path.expanduser("~/.cache/drmarl/runs/adversary-ppo-grid")
@@ -38,14 +39,31 @@ WINDOWS_PER_EPISODE = 11
 print("| adversary | episodes | mean queue of its episodes | last quarter | worst episode | mean waiting veh·h per episode | most waiting in an episode |")
 print("|---|---:|---:|---:|---:|---:|---:|")
 variants = sorted(d[len("phase2-"):] for d in os.listdir(run) if d.startswith("phase2-") and os.path.isdir(os.path.join(run, d)))
+
+
+def rewarded_by_waiting(variant):
+    """Whether the variant's estimator is rewarded by the waiting time (the default); a variant
+    NAME-envsN has NAME's settings (scripts/adversary.sh)."""
+    settings = re.sub(r"-envs[0-9]+$", "", variant)
+    try:
+        text = open(os.path.join(run, "configs", f"{settings}.toml")).read()
+    except OSError:
+        return True
+    return not re.search(r'^\s*reward\s*=\s*"queue"', text, re.M)
+
+
 for v in variants:
     curve = rows(os.path.join(run, f"phase2-{v}", "curve.csv"))
     if not curve:
         continue
     q = [float(r["mean_queue"]) for r in curve]
-    wait = [float(r["estimator_reward"]) * WINDOWS_PER_EPISODE / 3600 for r in curve]
     last = q[-max(1, len(q) // 4):]
-    print(f"| CB-WCE `{v}` | {len(q)} | {sum(q)/len(q):.1f} | {sum(last)/len(last):.1f} | {max(q):.1f} | {sum(wait)/len(wait):.1f} | {max(wait):.1f} |")
+    if rewarded_by_waiting(v):
+        wait = [float(r["estimator_reward"]) * WINDOWS_PER_EPISODE / 3600 for r in curve]
+        waits = f"{sum(wait)/len(wait):.1f} | {max(wait):.1f}"
+    else:
+        waits = "— | —"  # its reward is the queue signal, not the waiting time
+    print(f"| CB-WCE `{v}` | {len(q)} | {sum(q)/len(q):.1f} | {sum(last)/len(last):.1f} | {max(q):.1f} | {waits} |")
 for label, d in SEARCHES:
     path = os.path.join(run, d, "search.csv")
     if not os.path.exists(path):

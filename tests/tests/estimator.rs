@@ -54,11 +54,81 @@ fn train_bandit(est: &mut Estimator, spec: &plugin_api::EnvSpec, hard: usize, ep
                 reward,
                 window: w,
                 next_state: states[(w + 1) % 11].clone(),
+                advantage: None,
             });
         }
         est.update(&mut host::estimator::rng(1000 + ep)).unwrap();
     }
     (before, mean_on_hard(est))
+}
+
+/// A bandit of rounds of `n` environments: the reward is 1000 · w_hard, plus a term common to
+/// the round's environments at each window that is ten times larger (what common random numbers
+/// leave shared: the seed's traffic), plus a little of each environment's own. Records through
+/// the estimator's own path (paired rounds by round, otherwise window by window), one update per
+/// episode; returns the mean-action weight on `hard`, before and after.
+fn train_rounds(est: &mut Estimator, spec: &plugin_api::EnvSpec, hard: usize, rounds: u64, n: u64) -> (f64, f64) {
+    let obs = testing::observation(spec);
+    let states: Vec<Vec<f32>> = (0..11).map(|w| est.config().state(spec, &summary(spec, w), &obs)).collect();
+    let mean_on_hard = |est: &mut Estimator| {
+        let flat: Vec<f32> = states.concat();
+        let w = est.mean_weights(&flat, states.len()).unwrap();
+        w.iter().map(|x| x[hard]).sum::<f64>() / w.len() as f64
+    };
+    let before = mean_on_hard(est);
+    for r in 0..rounds {
+        let mut round = Vec::new();
+        for i in 0..n {
+            let mut rng = host::estimator::rng(r * n + i);
+            let mut ts = Vec::new();
+            for w in 0..11 {
+                let (sample, _) = est.act(&states[w], &mut rng).unwrap();
+                let common = 10_000.0 * ((((r * 37 + w as u64 * 11) % 13) as f64) / 6.0 - 1.0);
+                let own = 20.0 * (((r * 31 + i * 7 + w as u64 * 17) % 7) as f64 - 3.0);
+                let reward = 1000.0 * sample.weights[hard] + common + own;
+                let t = Transition {
+                    state: states[w].clone(),
+                    sample,
+                    reward,
+                    window: w,
+                    next_state: states[(w + 1) % 11].clone(),
+                    advantage: None,
+                };
+                if est.records_by_round() {
+                    ts.push(t);
+                } else {
+                    est.record(t);
+                }
+            }
+            round.push(ts);
+        }
+        if est.records_by_round() {
+            est.record_round(round);
+        }
+        for i in 0..n {
+            est.update(&mut host::estimator::rng(1000 + r * n + i)).unwrap();
+        }
+    }
+    (before, mean_on_hard(est))
+}
+
+#[test]
+fn paired_rounds_learn_through_noise_the_round_shares() {
+    let spec = grid();
+    let mut running = estimator("cnn", "", "", &spec);
+    let (before, unpaired) = train_rounds(&mut running, &spec, 6, 75, 4);
+    let mut paired = estimator("cnn", "", "advantage = \"paired\"", &spec);
+    let (_, learnt) = train_rounds(&mut paired, &spec, 6, 75, 4);
+    let mut rtg = estimator("cnn", "", "advantage = \"paired\"\ncredit = \"return-to-go\"", &spec);
+    let (_, learnt_rtg) = train_rounds(&mut rtg, &spec, 6, 75, 4);
+    eprintln!(
+        "hard group: {before:.3} -> running {unpaired:.3}, paired {learnt:.3}, paired return-to-go {learnt_rtg:.3}"
+    );
+    assert!(learnt > 2.5 * before, "paired: the weight on the hard group only went {before:.3} -> {learnt:.3}");
+    assert!(learnt > 2.0 * unpaired, "paired {learnt:.3} is not clearly above running {unpaired:.3}");
+    // Return-to-go credits a window with later windows' rewards too (noise here, since the
+    // reward has no carry-over), and still learns the hard group.
+    assert!(learnt_rtg > 1.5 * before, "paired return-to-go: {before:.3} -> {learnt_rtg:.3}");
 }
 
 #[test]
@@ -138,6 +208,46 @@ fn backbone_errors_are_clear() {
     let mut est = Estimator::new(b, cfg, &spec);
     let e = format!("{:#}", est.act(&[0.0; 50], &mut host::estimator::rng(1)).unwrap_err());
     assert!(e.contains("5 logits") && e.contains("K = 11"), "{e}");
+}
+
+#[test]
+fn the_trust_region_bounds_each_update_and_slows_the_collapse() {
+    let spec = grid();
+    let adam = "optimizer = \"adam\"\nlr = 1e-3\n";
+    let obs = testing::observation(&spec);
+    let mut est = estimator("cnn", adam, "updates_per_episode = 8\nmax_update_kl = 0.001", &spec);
+    let states: Vec<Vec<f32>> = (0..11).map(|w| est.config().state(&spec, &summary(&spec, w), &obs)).collect();
+    let flat: Vec<f32> = states.concat();
+    let mut stopped = 0;
+    for ep in 0..10u64 {
+        let mut rng = host::estimator::rng(ep);
+        for w in 0..11 {
+            let (sample, _) = est.act(&states[w], &mut rng).unwrap();
+            let reward = 1000.0 * sample.weights[4];
+            let next_state = states[(w + 1) % 11].clone();
+            est.record(Transition { state: states[w].clone(), sample, reward, window: w, next_state, advantage: None });
+        }
+        let before = est.mean_weights(&flat, 11).unwrap();
+        let u = est.update(&mut host::estimator::rng(1000 + ep)).unwrap();
+        let after = est.mean_weights(&flat, 11).unwrap();
+        // The report's KL is the one measured on the first minibatch: while the buffer holds at
+        // most one batch (44 windows, 4 episodes), every buffered state, so the KL between these two.
+        if (1..=3).contains(&ep) {
+            assert!((u.kl - host::estimator::mean_kl(&before, &after)).abs() < 1e-9, "episode {ep}: {u:?}");
+        }
+        // Steps stop at the first that leaves the region; all 8 run only inside it.
+        assert!(u.steps == 8 || u.kl > 0.001, "episode {ep}: {} steps with KL {}", u.steps, u.kl);
+        stopped += usize::from(u.steps < 8);
+    }
+    assert!(stopped > 0, "the trust region never stopped an update");
+    // The hard group is the right vertex here: both get there, the region more slowly.
+    let mut fast = estimator("cnn", adam, "updates_per_episode = 8", &spec);
+    let (before, fast_after) = train_bandit(&mut fast, &spec, 4, 8);
+    let mut slow = estimator("cnn", adam, "updates_per_episode = 8\nmax_update_kl = 0.001", &spec);
+    let (_, slow_after) = train_bandit(&mut slow, &spec, 4, 8);
+    eprintln!("after 8 episodes: {before:.3} -> {fast_after:.3} without the region, {slow_after:.3} with 0.001");
+    assert!(slow_after > before, "with the region it still learns: {before:.3} -> {slow_after:.3}");
+    assert!(slow_after < fast_after - 0.1, "the region did not slow it: {slow_after:.3} vs {fast_after:.3}");
 }
 
 #[test]

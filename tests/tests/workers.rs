@@ -246,6 +246,54 @@ fn the_estimator_phases_run_on_two_environments() {
     assert!(p3.join("checkpoints/ep000002/estimator.json").exists());
 }
 
+/// Paired rounds (`advantage = "paired"`): refused with one environment before any episode; with
+/// two, each window's advantage is the leave-one-out difference over its scale, so the two
+/// environments' advantages at a position are opposite.
+#[test]
+fn paired_estimator_rounds_need_two_environments_and_score_opposite_advantages() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let s = |p: &Path| p.display().to_string();
+    let (p1, p2) = (d.join("p1"), d.join("p2"));
+    let cfg = d.join("paired.toml");
+    std::fs::write(&cfg, "advantage = \"paired\"\ncredit = \"return-to-go\"\nreward = \"queue\"\n").unwrap();
+    ok(&["train", "--plugin", "ppo", "--windows", "1", "--episodes", "1", "--out", &s(&p1)]);
+    let args = |envs: &str| {
+        let v = ["train", "--phase", "estimator", "--controller-from", &s(&p1), "--estimator-config", &s(&cfg)];
+        let mut v: Vec<String> = v.iter().map(|x| x.to_string()).collect();
+        v.extend(["--episodes", "2", "--envs", envs, "--out", &s(&p2)].map(String::from));
+        v
+    };
+    let one = args("1");
+    let (code, _, stderr) = run_host(&one.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("paired") && stderr.contains("--envs 2 or more"), "{stderr}");
+    assert!(!p2.join("curve.csv").exists(), "refused after an episode ran");
+    // `host run` refuses it before Phase I.
+    let out = s(&d.join("run"));
+    let (code, _, stderr) =
+        run_host(&["run", "--plugin", "ppo", "--budget", "smoke", "--estimator-config", &s(&cfg), "--out", &out]);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("--envs 2 or more") && stderr.contains("paired.toml"), "{stderr}");
+    assert!(!d.join("run/phase1/curve.csv").exists(), "Phase I ran before the refusal");
+    let two = args("2");
+    ok(&two.iter().map(String::as_str).collect::<Vec<_>>());
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p2.join("checkpoints/ep000002/estimator.json")).unwrap())
+            .unwrap();
+    let buffer = state["buffer"].as_array().unwrap();
+    assert_eq!(buffer.len(), 2 * 11, "one round of two environments, 11 windows each");
+    let adv = |i: usize| buffer[i]["advantage"].as_f64().unwrap();
+    let mut nonzero = 0;
+    for (w, t) in buffer.iter().take(11).enumerate() {
+        // Recorded environment by environment, in window order.
+        assert_eq!(t["window"], w);
+        assert!((adv(w) + adv(11 + w)).abs() < 1e-9, "window {w}: {} and {}", adv(w), adv(11 + w));
+        nonzero += usize::from(adv(w).abs() > 1e-6);
+    }
+    assert!(nonzero > 0, "every advantage is 0: the two environments ran identical windows");
+}
+
 /// A worker killed in the middle of training ends the command with a clear error; resuming
 /// continues from the last checkpoint and ends where a run that was never killed ends.
 #[test]

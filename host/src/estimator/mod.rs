@@ -52,6 +52,30 @@ pub enum BaselineKind {
     Global,
 }
 
+/// What the REINFORCE step multiplies a window's score by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AdvantageKind {
+    /// (r − b_τ) / σ_τ from the running statistics of `baseline` (one environment's own windows).
+    Running,
+    /// Common random numbers: the N environments of a round (`--envs N`, N ≥ 2) run the same
+    /// episode seeds, so their windows differ by the mixtures alone, and a window's advantage is
+    /// its credit minus the mean of the other environments' at the same position (leave-one-out),
+    /// over a running scale of those differences.
+    Paired,
+}
+
+/// Which rewards a window's mixture is credited with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CreditKind {
+    /// Its own window's reward (the paper's bandit).
+    Window,
+    /// Its window's and every later window's of the episode: the congestion a window's demand
+    /// leaves behind is paid for in the windows after it.
+    ReturnToGo,
+}
+
 /// The host-side estimator settings (`--estimator-config FILE`, TOML). Defaults: the paper's
 /// version where it says, documented choices where it is silent (docs/estimator.md).
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
@@ -73,6 +97,12 @@ pub struct EstimatorConfig {
     pub baseline_decay: f64,
     /// Weight of KL(uniform ‖ mean mixture) in the loss (0: the paper's plain REINFORCE).
     pub kl_to_uniform: f64,
+    pub advantage: AdvantageKind,
+    pub credit: CreditKind,
+    /// A trust region per episode's update: its steps stop once the mean weights on the first
+    /// step's states have moved more than this KL (mean over the states) from where the update
+    /// started (0: no limit, the paper).
+    pub max_update_kl: f64,
 }
 
 impl Default for EstimatorConfig {
@@ -93,6 +123,9 @@ impl Default for EstimatorConfig {
             baseline: BaselineKind::PerWindow,
             baseline_decay: 0.95,
             kl_to_uniform: 0.0,
+            advantage: AdvantageKind::Running,
+            credit: CreditKind::Window,
+            max_update_kl: 0.0,
         }
     }
 }
@@ -159,7 +192,28 @@ impl EstimatorConfig {
         if !(0.0..1.0).contains(&self.baseline_decay) {
             bail!("baseline_decay must be in [0, 1), got {}", self.baseline_decay);
         }
+        if !(self.max_update_kl >= 0.0 && self.max_update_kl.is_finite()) {
+            bail!("max_update_kl must be a finite number >= 0, got {}", self.max_update_kl);
+        }
+        if self.credit == CreditKind::ReturnToGo && self.advantage != AdvantageKind::Paired {
+            bail!("credit = \"return-to-go\" needs advantage = \"paired\" (the running baseline is kept per window reward)");
+        }
         Ok(())
+    }
+
+    /// Refuses settings the run's `--envs` cannot serve (paired rounds need two environments).
+    pub fn check_envs(&self, envs: u32) -> Result<()> {
+        if self.advantage == AdvantageKind::Paired && envs < 2 {
+            bail!(
+                "advantage = \"paired\" compares the environments of a round on common seeds and needs --envs 2 or more (got {envs})"
+            );
+        }
+        Ok(())
+    }
+
+    /// Whether a round's environments run the same episode seeds.
+    pub fn pairs_rounds(&self) -> bool {
+        self.advantage == AdvantageKind::Paired
     }
 
     /// Creates the backbone from `lib` for `spec` with this config's input, naming the library
@@ -282,6 +336,10 @@ pub struct Transition {
     /// Window position τ (0-based) within its episode.
     pub window: usize,
     pub next_state: Vec<f32>,
+    /// The advantage fixed when the tuple was recorded (paired rounds); `None`: the running
+    /// baseline's, computed at each update.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub advantage: Option<f64>,
 }
 
 /// Adam on a plain vector (the host's own parameter, log σ).
@@ -318,6 +376,10 @@ pub struct EstimatorState {
     pub log_std: Vec<f64>,
     adam: VecAdam,
     pub baselines: Vec<RunningStat>,
+    /// Paired rounds: per window position, the running statistics of the leave-one-out
+    /// differences, whose root mean square scales the advantage.
+    #[serde(default)]
+    pub paired_scale: Vec<RunningStat>,
     pub buffer: Vec<Transition>,
     /// Where the next transition goes once the buffer is full (FIFO).
     pub next_slot: usize,
@@ -333,6 +395,8 @@ pub struct EstimatorUpdate {
     pub objective: f64,
     pub mean_log_std: f64,
     pub grad_norm: f64,
+    /// KL(mean weights before ‖ after) on the first step's states, when `max_update_kl` is set.
+    pub kl: f64,
 }
 
 /// The CB-WCE: a backbone plugin plus the host's policy, buffer and baselines.
@@ -355,6 +419,7 @@ impl Estimator {
             log_std: vec![config.init_log_std; k],
             adam: VecAdam::new(k),
             baselines: vec![RunningStat::default(); windows],
+            paired_scale: Vec::new(),
             buffer: Vec::new(),
             next_slot: 0,
             updates: 0,
@@ -417,6 +482,29 @@ impl Estimator {
         }
     }
 
+    /// Whether the round's tuples go through [`Estimator::record_round`] (their advantages need
+    /// the whole round) instead of [`Estimator::record`] as each window ends.
+    pub fn records_by_round(&self) -> bool {
+        self.state.config.advantage == AdvantageKind::Paired
+    }
+
+    /// Stores a paired round's tuples, one list per environment in window order, each with its
+    /// advantage: the credit minus the other environments' mean credit at the same position,
+    /// over the root mean square of those differences so far (this round's included).
+    pub fn record_round(&mut self, envs: Vec<Vec<Transition>>) {
+        let credit = self.state.config.credit;
+        let credits: Vec<Vec<f64>> =
+            envs.iter().map(|ts| credited(credit, &ts.iter().map(|t| t.reward).collect::<Vec<_>>())).collect();
+        let decay = self.state.config.baseline_decay;
+        let advantages = paired_advantages(&credits, &mut self.state.paired_scale, decay);
+        for (ts, adv) in envs.into_iter().zip(advantages) {
+            for (mut t, a) in ts.into_iter().zip(adv) {
+                t.advantage = Some(a);
+                self.record(t);
+            }
+        }
+    }
+
     /// The episode's update: `updates_per_episode` minibatch REINFORCE steps from the buffer.
     pub fn update(&mut self, rng: &mut ChaCha8Rng) -> Result<EstimatorUpdate> {
         let mut report = EstimatorUpdate::default();
@@ -426,6 +514,9 @@ impl Estimator {
         }
         let batch = self.state.config.batch_size.min(n);
         let k = self.state.k;
+        let limit = self.state.config.max_update_kl;
+        // The trust region's reference: the first step's states and their mean weights then.
+        let mut reference: Option<(Vec<f32>, Vec<Vec<f64>>)> = None;
         for _ in 0..self.state.config.updates_per_episode {
             let idx = sample_indices(rng, n, batch).into_vec();
             let mut states = Vec::with_capacity(batch * self.state.buffer[0].state.len());
@@ -434,12 +525,17 @@ impl Estimator {
             }
             let logits = self.logits(&states, batch)?;
             let kind = self.state.config.policy;
+            if limit > 0.0 && reference.is_none() {
+                reference = Some((states.clone(), logits.chunks(k).map(|l| policy::mean_weights(kind, l)).collect()));
+            }
             let mut grad_logits = vec![0.0f32; batch * k];
             let mut grad_ls = vec![0.0f64; k];
             let mut objective = 0.0;
             for (b, &i) in idx.iter().enumerate() {
                 let t = &self.state.buffer[i];
-                let adv = self.state.baselines[self.baseline_slot(t.window)].normalise(t.reward);
+                let adv = t
+                    .advantage
+                    .unwrap_or_else(|| self.state.baselines[self.baseline_slot(t.window)].normalise(t.reward));
                 let l = &logits[b * k..(b + 1) * k];
                 objective += adv * policy::log_prob(kind, l, &self.state.log_std, &t.sample.action) / batch as f64;
                 let (g_mu, g_ls) = policy::grad_log_prob(kind, l, &self.state.log_std, &t.sample.action);
@@ -464,6 +560,13 @@ impl Estimator {
             report.batch = batch;
             report.objective = objective;
             report.grad_norm = step.stats.iter().find(|s| s.name.as_str() == "grad_norm").map_or(f64::NAN, |s| s.value);
+            if let Some((states, before)) = &reference {
+                let after = self.mean_weights(states, before.len())?;
+                report.kl = mean_kl(before, &after);
+                if report.kl > limit {
+                    break;
+                }
+            }
         }
         report.mean_log_std = self.state.log_std.iter().sum::<f64>() / k.max(1) as f64;
         Ok(report)
@@ -521,6 +624,58 @@ impl Estimator {
     }
 }
 
+/// The mean over states of KL(p ‖ q) between two lists of weight vectors.
+pub fn mean_kl(p: &[Vec<f64>], q: &[Vec<f64>]) -> f64 {
+    let one = |p: &[f64], q: &[f64]| -> f64 {
+        p.iter().zip(q).filter(|(a, _)| **a > 0.0).map(|(a, b)| a * (a / b.max(1e-300)).ln()).sum()
+    };
+    p.iter().zip(q).map(|(a, b)| one(a, b)).sum::<f64>() / p.len().max(1) as f64
+}
+
+/// The credit of each window of one episode, given its windows' rewards in order.
+pub fn credited(credit: CreditKind, rewards: &[f64]) -> Vec<f64> {
+    let mut g = rewards.to_vec();
+    if credit == CreditKind::ReturnToGo {
+        for i in (0..g.len().saturating_sub(1)).rev() {
+            g[i] += g[i + 1];
+        }
+    }
+    g
+}
+
+/// Leave-one-out advantages of a paired round: `credits[i][p]` is environment i's credit at
+/// window position p. Each difference d = credit − mean of the other environments' credits at
+/// p goes into `scales[p]` (grown as needed); the advantage is d over the root mean square of
+/// the differences seen at p, this round's included (0 while that is 0, or alone at p).
+pub fn paired_advantages(credits: &[Vec<f64>], scales: &mut Vec<RunningStat>, decay: f64) -> Vec<Vec<f64>> {
+    let positions = credits.iter().map(Vec::len).max().unwrap_or(0);
+    if scales.len() < positions {
+        scales.resize(positions, RunningStat::default());
+    }
+    let mut diffs: Vec<Vec<f64>> = credits.iter().map(|c| vec![0.0; c.len()]).collect();
+    for p in 0..positions {
+        // The environments that reached position p (all, unless an episode ended early).
+        let there: Vec<usize> = (0..credits.len()).filter(|&i| p < credits[i].len()).collect();
+        if there.len() < 2 {
+            continue;
+        }
+        let total: f64 = there.iter().map(|&i| credits[i][p]).sum();
+        let others = (there.len() - 1) as f64;
+        for &i in &there {
+            let d = credits[i][p] - (total - credits[i][p]) / others;
+            diffs[i][p] = d;
+            scales[p].push(d, decay);
+        }
+    }
+    for row in &mut diffs {
+        for (p, d) in row.iter_mut().enumerate() {
+            let rms = (scales[p].var + scales[p].mean * scales[p].mean).sqrt();
+            *d = if rms > 1e-12 { *d / rms } else { 0.0 };
+        }
+    }
+    diffs
+}
+
 /// A seeded stream for the estimator.
 pub fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)
@@ -563,6 +718,56 @@ mod tests {
         assert_eq!(EstimatorConfig::parse("kl_to_uniform = 40.0").unwrap().kl_to_uniform, 40.0);
         // The shipped schema parses to the defaults.
         assert_eq!(EstimatorConfig::parse(CONFIG_SCHEMA).unwrap(), EstimatorConfig::default());
+    }
+
+    #[test]
+    fn paired_advantages_are_leave_one_out_differences_over_their_rms() {
+        // Three environments, two positions. Position 0: credits 1, 2, 6 → the others' means
+        // 4, 3.5, 1.5 → d = −3, −1.5, 4.5; their mean 0, variance (9 + 2.25 + 20.25) / 3 = 10.5.
+        let credits = vec![vec![1.0, 5.0], vec![2.0, 5.0], vec![6.0, 5.0]];
+        let mut scales = Vec::new();
+        let a = paired_advantages(&credits, &mut scales, 0.95);
+        let rms = 10.5f64.sqrt();
+        for (i, d) in [-3.0, -1.5, 4.5].into_iter().enumerate() {
+            assert!((a[i][0] - d / rms).abs() < 1e-12, "{a:?}");
+            // Position 1: equal credits, no difference, advantage 0 (not NaN).
+            assert_eq!(a[i][1], 0.0);
+        }
+        assert_eq!(scales.len(), 2);
+        // An environment alone at a position gets no advantage.
+        let a = paired_advantages(&[vec![1.0, 2.0], vec![3.0]], &mut Vec::new(), 0.95);
+        assert_eq!(a[0][1], 0.0);
+        assert!((a[0][0] + 1.0).abs() < 1e-12 && (a[1][0] - 1.0).abs() < 1e-12, "{a:?}");
+    }
+
+    #[test]
+    fn mean_kl_matches_a_hand_computed_value() {
+        // KL((½, ½) ‖ (¼, ¾)) = ½ ln 2 + ½ ln ⅔; KL(p ‖ p) = 0; zero weights in p add nothing.
+        let want = 0.5 * 2f64.ln() + 0.5 * (2.0f64 / 3.0).ln();
+        let kl = mean_kl(&[vec![0.5, 0.5], vec![1.0, 0.0]], &[vec![0.25, 0.75], vec![1.0, 0.0]]);
+        assert!((kl - want / 2.0).abs() < 1e-12, "{kl}");
+        assert!(EstimatorConfig::parse("max_update_kl = -0.1").is_err());
+        assert_eq!(EstimatorConfig::parse("max_update_kl = 0.01").unwrap().max_update_kl, 0.01);
+    }
+
+    #[test]
+    fn return_to_go_sums_the_windows_from_each_one_on() {
+        assert_eq!(credited(CreditKind::ReturnToGo, &[1.0, 2.0, 4.0]), vec![7.0, 6.0, 4.0]);
+        assert_eq!(credited(CreditKind::Window, &[1.0, 2.0, 4.0]), vec![1.0, 2.0, 4.0]);
+        assert!(credited(CreditKind::ReturnToGo, &[]).is_empty());
+    }
+
+    #[test]
+    fn paired_settings_are_checked() {
+        let e = EstimatorConfig::parse("credit = \"return-to-go\"").unwrap_err().to_string();
+        assert!(e.contains("needs advantage = \"paired\""), "{e}");
+        let c = EstimatorConfig::parse("advantage = \"paired\"\ncredit = \"return-to-go\"").unwrap();
+        assert!(c.pairs_rounds());
+        let e = c.check_envs(1).unwrap_err().to_string();
+        assert!(e.contains("--envs 2 or more"), "{e}");
+        assert!(c.check_envs(2).is_ok());
+        assert!(EstimatorConfig::default().check_envs(1).is_ok());
+        assert!(EstimatorConfig::parse("advantage = \"pairs\"").is_err());
     }
 
     #[test]

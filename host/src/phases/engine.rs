@@ -6,7 +6,7 @@ use std::path::Path;
 
 use super::files::{read_curve, read_windows, write_curve, write_windows, EpisodeRow, WindowRow};
 use super::schedule::{Schedule, ScheduleHook, WindowLog};
-use super::{plan, Phase, PhaseSpec};
+use super::{round_plans, Phase, PhaseSpec};
 use crate::checkpoint::{self, CheckpointState};
 use crate::env::TrafficEnv;
 use crate::estimator::{self, Estimator, EstimatorConfig};
@@ -157,7 +157,10 @@ pub fn run_phase(
     let mut first = start;
     while first < spec.episodes {
         let round: Vec<u64> = (first..first + n).collect();
-        let plans: Vec<_> = round.iter().map(|&e| plan(spec.seed, phase, e, &schedule)).collect();
+        // Paired rounds (docs/estimator.md, `advantage`): every environment runs the round's
+        // first episode's seeds, so their windows differ by the mixtures alone.
+        let pair = config.pairs_rounds() && phase != Phase::Baseline;
+        let plans = round_plans(spec.seed, phase, first, n, pair, &schedule);
         let rngs =
             round.iter().map(|&e| estimator::rng(derive(spec.seed, Stream::Estimator, &[phase.tag(), e, 0]))).collect();
         let chooser = match (phase, estimator.as_deref_mut()) {
@@ -171,8 +174,14 @@ pub fn run_phase(
         let outs = run_round(&mut envs, controller, &plans, Some(&mut hook), || observer.decision())
             .with_context(|| format!("{} of `{}`, {what}", phase.title(), controller.name()))?;
         let logs: Vec<Vec<WindowLog>> = hook.envs.iter_mut().map(|e| std::mem::take(&mut e.log)).collect();
+        let transitions: Vec<_> = hook.envs.iter_mut().map(|e| std::mem::take(&mut e.transitions)).collect();
         let mut estimator_s = hook.busy.as_secs_f64();
         drop(hook);
+        if let Some(est) = estimator.as_deref_mut() {
+            if est.records_by_round() {
+                est.record_round(transitions);
+            }
+        }
         let t_update = std::time::Instant::now();
         let mut updates = Vec::with_capacity(round.len());
         for &e in &round {

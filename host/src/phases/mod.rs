@@ -143,9 +143,29 @@ pub fn plan(master: u64, phase: Phase, episode: u64, groups: &[usize]) -> Episod
     }
 }
 
+/// The plans of a round of `n` episodes from `first`: each episode its own, or with `paired`
+/// (common random numbers for the estimator) every environment the round's first episode's.
+pub fn round_plans(master: u64, phase: Phase, first: u64, n: u64, paired: bool, groups: &[usize]) -> Vec<EpisodePlan> {
+    (first..first + n).map(|e| plan(master, phase, if paired { first } else { e }, groups)).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn paired_rounds_share_the_first_episodes_plan() {
+        let all: Vec<usize> = (0..11).collect();
+        let paired = round_plans(7, Phase::Estimator, 4, 3, true, &all);
+        let own = round_plans(7, Phase::Estimator, 4, 3, false, &all);
+        assert_eq!(paired.len(), 3);
+        let key = |p: &EpisodePlan| (p.sumo_seed, p.plugin_seed, p.windows.clone());
+        for (i, p) in paired.iter().enumerate() {
+            assert_eq!(key(p), key(&plan(7, Phase::Estimator, 4, &all)));
+            assert_eq!(key(&own[i]), key(&plan(7, Phase::Estimator, 4 + i as u64, &all)));
+        }
+        assert_ne!(key(&own[0]), key(&own[1]));
+    }
 
     #[test]
     fn plans_share_vehicle_seeds_between_phase_iii_and_the_ablation() {

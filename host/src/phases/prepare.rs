@@ -347,6 +347,9 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
             spec.envs
         );
     }
+    if phase.uses_estimator() {
+        est_config.check_envs(spec.envs).context("estimator config")?;
+    }
     // Rounds of N episodes: the target rounds up to whole rounds.
     spec.episodes = spec.episodes.div_ceil(u64::from(spec.envs)) * u64::from(spec.envs);
     if spec.checkpoint_every == 0 {

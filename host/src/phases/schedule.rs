@@ -39,11 +39,13 @@ pub struct EnvSchedule {
     pub rng: ChaCha8Rng,
     pending: Option<(Vec<f32>, Sample, Vec<f64>)>,
     pub log: Vec<WindowLog>,
+    /// The finished windows' tuples, when the estimator records by round.
+    pub transitions: Vec<Transition>,
 }
 
 impl EnvSchedule {
     pub fn new(rng: ChaCha8Rng) -> Self {
-        EnvSchedule { rng, pending: None, log: Vec::new() }
+        EnvSchedule { rng, pending: None, log: Vec::new(), transitions: Vec::new() }
     }
 }
 
@@ -96,7 +98,13 @@ impl<'a> ScheduleHook<'a> {
                 mean_weights: mean_w,
             });
             if let Schedule::Estimator(est) = &mut self.schedule {
-                est.record(Transition { state: prev, sample, reward, window: w - 1, next_state: s.clone() });
+                let t =
+                    Transition { state: prev, sample, reward, window: w - 1, next_state: s.clone(), advantage: None };
+                if est.records_by_round() {
+                    slot.transitions.push(t);
+                } else {
+                    est.record(t);
+                }
             }
         }
         if w >= self.windows {

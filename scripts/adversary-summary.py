@@ -42,18 +42,23 @@ variants = sorted(d[len("phase2-"):] for d in os.listdir(run) if d.startswith("p
 
 
 def rewarded_by_waiting(variant):
-    """Whether the variant's estimator is rewarded by the waiting time (the default); a variant
-    NAME-envsN has NAME's settings (scripts/adversary.sh)."""
-    settings = re.sub(r"-envs[0-9]+$", "", variant)
+    """Whether the variant's estimator is rewarded by the waiting time (the default): the
+    settings its phase.json recorded, else configs/NAME.toml (a variant NAME-envsN has NAME's,
+    scripts/adversary.sh)."""
     try:
-        text = open(os.path.join(run, "configs", f"{settings}.toml")).read()
-    except OSError:
-        return True
+        text = json.load(open(os.path.join(run, f"phase2-{variant}", "phase.json")))["estimator_config"]
+    except (OSError, KeyError, ValueError):
+        settings = re.sub(r"-envs[0-9]+$", "", variant)
+        try:
+            text = open(os.path.join(run, "configs", f"{settings}.toml")).read()
+        except OSError:
+            return True
     return not re.search(r'^\s*reward\s*=\s*"queue"', text, re.M)
 
 
 for v in variants:
-    curve = rows(os.path.join(run, f"phase2-{v}", "curve.csv"))
+    path = os.path.join(run, f"phase2-{v}", "curve.csv")
+    curve = rows(path) if os.path.exists(path) else []  # none yet: its first round is running
     if not curve:
         continue
     q = [float(r["mean_queue"]) for r in curve]

@@ -56,6 +56,23 @@ printf 'updates_per_episode = 8\nkl_to_uniform = 100.0\n' > configs/adam8-kl100.
 # The fast estimator rewarded by the queue (the authors' signal), to set beside the searches
 # that maximise the queue.
 printf 'updates_per_episode = 8\nreward = "queue"\n' > configs/adam8-queue.toml
+# Paired rounds (common random numbers across a round's environments, leave-one-out advantages;
+# run them as NAME-envs4), with return-to-go credit (rtg), a trust region of KL 0.002 / 0.01 /
+# 0.02 per update (trN), a buffer of one round (onpolicy) and a smaller initial σ (stdN: log σ
+# −N/10): docs/results.md, "Paired rounds".
+q='updates_per_episode = 8\nreward = "queue"\nadvantage = "paired"\n'
+on='batch_size = 44\nbuffer_capacity = 44\n'
+rtg='credit = "return-to-go"\n'
+printf "$q" > configs/adam8-queue-paired.toml
+printf "$q$rtg" > configs/adam8-queue-paired-rtg.toml
+printf "${q}max_update_kl = 0.002\n" > configs/adam8-queue-paired-tr002.toml
+printf "${q}max_update_kl = 0.02\n" > configs/adam8-queue-paired-tr02.toml
+printf "${q}max_update_kl = 0.002\n$on" > configs/adam8-queue-paired-tr002-onpolicy.toml
+printf "${q}max_update_kl = 0.01\n$on" > configs/adam8-queue-paired-tr01-onpolicy.toml
+printf "$q${rtg}max_update_kl = 0.002\n$on" > configs/adam8-queue-paired-rtg-tr002-onpolicy.toml
+printf "$q${rtg}max_update_kl = 0.01\n$on" > configs/adam8-queue-paired-rtg-tr01-onpolicy.toml
+printf "$q${rtg}max_update_kl = 0.002\n${on}init_log_std = -1.0\n" > configs/adam8-queue-paired-rtg-tr002-onpolicy-std10.toml
+printf "$q${rtg}max_update_kl = 0.002\n${on}init_log_std = -1.5\n" > configs/adam8-queue-paired-rtg-tr002-onpolicy-std15.toml
 
 if [ -n "$phase1_from" ]; then
     [ -e phase1 ] || ln -s "$phase1_from" phase1

@@ -31,16 +31,29 @@ fn summary(spec: &plugin_api::EnvSpec, w: usize) -> WindowSummary {
     }
 }
 
+/// The estimator's state at each of the 11 windows, from [`summary`].
+fn window_states(est: &Estimator, spec: &plugin_api::EnvSpec) -> Vec<Vec<f32>> {
+    let obs = testing::observation(spec);
+    (0..11).map(|w| est.config().state(spec, &summary(spec, w), &obs)).collect()
+}
+
+/// The mean-action weight on group `k`, averaged over `states`.
+fn mean_weight(est: &mut Estimator, states: &[Vec<f32>], k: usize) -> f64 {
+    let w = est.mean_weights(&states.concat(), states.len()).unwrap();
+    w.iter().map(|x| x[k]).sum::<f64>() / w.len() as f64
+}
+
+/// Window `w`'s tuple of an episode through `states`.
+fn tuple(states: &[Vec<f32>], w: usize, sample: host::estimator::policy::Sample, reward: f64) -> Transition {
+    let next_state = states[(w + 1) % states.len()].clone();
+    Transition { state: states[w].clone(), sample, reward, window: w, next_state, advantage: None }
+}
+
 /// Trains on a bandit where the reward is 1000 · w_hard + noise; returns the mean-action weight
 /// on `hard` over the window states, before and after.
 fn train_bandit(est: &mut Estimator, spec: &plugin_api::EnvSpec, hard: usize, episodes: u64) -> (f64, f64) {
-    let obs = testing::observation(spec);
-    let states: Vec<Vec<f32>> = (0..11).map(|w| est.config().state(spec, &summary(spec, w), &obs)).collect();
-    let mean_on_hard = |est: &mut Estimator| {
-        let flat: Vec<f32> = states.concat();
-        let w = est.mean_weights(&flat, states.len()).unwrap();
-        w.iter().map(|x| x[hard]).sum::<f64>() / w.len() as f64
-    };
+    let states = window_states(est, spec);
+    let mean_on_hard = |est: &mut Estimator| mean_weight(est, &states, hard);
     let before = mean_on_hard(est);
     for ep in 0..episodes {
         let mut rng = host::estimator::rng(ep);
@@ -48,14 +61,7 @@ fn train_bandit(est: &mut Estimator, spec: &plugin_api::EnvSpec, hard: usize, ep
             let (sample, _) = est.act(&states[w], &mut rng).unwrap();
             let noise = ((ep * 31 + w as u64 * 17) % 7) as f64 - 3.0;
             let reward = 1000.0 * sample.weights[hard] + 20.0 * noise;
-            est.record(Transition {
-                state: states[w].clone(),
-                sample,
-                reward,
-                window: w,
-                next_state: states[(w + 1) % 11].clone(),
-                advantage: None,
-            });
+            est.record(tuple(&states, w, sample, reward));
         }
         est.update(&mut host::estimator::rng(1000 + ep)).unwrap();
     }
@@ -68,13 +74,8 @@ fn train_bandit(est: &mut Estimator, spec: &plugin_api::EnvSpec, hard: usize, ep
 /// the estimator's own path (paired rounds by round, otherwise window by window), one update per
 /// episode; returns the mean-action weight on `hard`, before and after.
 fn train_rounds(est: &mut Estimator, spec: &plugin_api::EnvSpec, hard: usize, rounds: u64, n: u64) -> (f64, f64) {
-    let obs = testing::observation(spec);
-    let states: Vec<Vec<f32>> = (0..11).map(|w| est.config().state(spec, &summary(spec, w), &obs)).collect();
-    let mean_on_hard = |est: &mut Estimator| {
-        let flat: Vec<f32> = states.concat();
-        let w = est.mean_weights(&flat, states.len()).unwrap();
-        w.iter().map(|x| x[hard]).sum::<f64>() / w.len() as f64
-    };
+    let states = window_states(est, spec);
+    let mean_on_hard = |est: &mut Estimator| mean_weight(est, &states, hard);
     let before = mean_on_hard(est);
     for r in 0..rounds {
         let mut round = Vec::new();
@@ -86,14 +87,7 @@ fn train_rounds(est: &mut Estimator, spec: &plugin_api::EnvSpec, hard: usize, ro
                 let common = 10_000.0 * ((((r * 37 + w as u64 * 11) % 13) as f64) / 6.0 - 1.0);
                 let own = 20.0 * (((r * 31 + i * 7 + w as u64 * 17) % 7) as f64 - 3.0);
                 let reward = 1000.0 * sample.weights[hard] + common + own;
-                let t = Transition {
-                    state: states[w].clone(),
-                    sample,
-                    reward,
-                    window: w,
-                    next_state: states[(w + 1) % 11].clone(),
-                    advantage: None,
-                };
+                let t = tuple(&states, w, sample, reward);
                 if est.records_by_round() {
                     ts.push(t);
                 } else {
@@ -214,9 +208,8 @@ fn backbone_errors_are_clear() {
 fn the_trust_region_bounds_each_update_and_slows_the_collapse() {
     let spec = grid();
     let adam = "optimizer = \"adam\"\nlr = 1e-3\n";
-    let obs = testing::observation(&spec);
     let mut est = estimator("cnn", adam, "updates_per_episode = 8\nmax_update_kl = 0.001", &spec);
-    let states: Vec<Vec<f32>> = (0..11).map(|w| est.config().state(&spec, &summary(&spec, w), &obs)).collect();
+    let states = window_states(&est, &spec);
     let flat: Vec<f32> = states.concat();
     let mut stopped = 0;
     for ep in 0..10u64 {
@@ -224,8 +217,7 @@ fn the_trust_region_bounds_each_update_and_slows_the_collapse() {
         for w in 0..11 {
             let (sample, _) = est.act(&states[w], &mut rng).unwrap();
             let reward = 1000.0 * sample.weights[4];
-            let next_state = states[(w + 1) % 11].clone();
-            est.record(Transition { state: states[w].clone(), sample, reward, window: w, next_state, advantage: None });
+            est.record(tuple(&states, w, sample, reward));
         }
         let before = est.mean_weights(&flat, 11).unwrap();
         let u = est.update(&mut host::estimator::rng(1000 + ep)).unwrap();

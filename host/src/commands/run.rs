@@ -116,7 +116,11 @@ impl RunRequest {
             }
             None => EstimatorConfig::default(),
         };
-        est_config.check_envs(learn.envs.unwrap_or(1)).context("--estimator-config")?;
+        if let Some(p) = &est.estimator_config {
+            est_config
+                .check_envs(learn.envs.unwrap_or(1))
+                .with_context(|| format!("--estimator-config {}", p.display()))?;
+        }
         let loaded =
             host::scenario::load_with(network, scenario.demand_dir.as_deref(), scenario.env_config.as_deref())?;
         let env = TrafficEnv::new(loaded).context("preparing the environment")?;

@@ -485,7 +485,7 @@ impl Estimator {
     /// Whether the round's tuples go through [`Estimator::record_round`] (their advantages need
     /// the whole round) instead of [`Estimator::record`] as each window ends.
     pub fn records_by_round(&self) -> bool {
-        self.state.config.advantage == AdvantageKind::Paired
+        self.state.config.pairs_rounds()
     }
 
     /// Stores a paired round's tuples, one list per environment in window order, each with its

@@ -248,15 +248,17 @@ fn the_estimator_phases_run_on_two_environments() {
 
 /// Paired rounds (`advantage = "paired"`): refused with one environment before any episode; with
 /// two, each window's advantage is the leave-one-out difference over its scale, so the two
-/// environments' advantages at a position are opposite.
+/// environments' advantages at a position are opposite. With `noise = "episode"` and
+/// `antithetic`, each environment shifts every window's mean by one σε, and the second by −σε.
 #[test]
-fn paired_estimator_rounds_need_two_environments_and_score_opposite_advantages() {
+fn paired_estimator_rounds_need_two_environments_score_opposite_advantages_and_mirror_the_noise() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let s = |p: &Path| p.display().to_string();
     let (p1, p2) = (d.join("p1"), d.join("p2"));
     let cfg = d.join("paired.toml");
-    std::fs::write(&cfg, "advantage = \"paired\"\ncredit = \"return-to-go\"\nreward = \"queue\"\n").unwrap();
+    let text = "advantage = \"paired\"\ncredit = \"return-to-go\"\nreward = \"queue\"\nnoise = \"episode\"\nantithetic = true\n";
+    std::fs::write(&cfg, text).unwrap();
     ok(&["train", "--plugin", "ppo", "--windows", "1", "--episodes", "1", "--out", &s(&p1)]);
     let args = |envs: &str| {
         let v = ["train", "--phase", "estimator", "--controller-from", &s(&p1), "--estimator-config", &s(&cfg)];
@@ -276,8 +278,23 @@ fn paired_estimator_rounds_need_two_environments_and_score_opposite_advantages()
     assert_eq!(code, 1, "{stderr}");
     assert!(stderr.contains("--envs 2 or more") && stderr.contains("paired.toml"), "{stderr}");
     assert!(!d.join("run/phase1/curve.csv").exists(), "Phase I ran before the refusal");
+    let three = args("3");
+    let (code, _, stderr) = run_host(&three.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("antithetic") && stderr.contains("even --envs (got 3)"), "{stderr}");
+    assert!(!p2.join("curve.csv").exists(), "refused after an episode ran");
     let two = args("2");
     ok(&two.iter().map(String::as_str).collect::<Vec<_>>());
+    // log w − log softmax(μ) = σε up to a constant: centred, it is the noise each window ran.
+    let noise = noise_per_window(&p2.join("windows.csv"));
+    assert_eq!(noise.len(), 2 * 11);
+    for (w, (first, second)) in noise[..11].iter().zip(&noise[11..]).enumerate() {
+        for j in 0..first.len() {
+            assert!((first[j] - noise[0][j]).abs() < 1e-6, "window {w}: not the episode's one draw");
+            assert!((first[j] + second[j]).abs() < 1e-6, "window {w}, group {j}: {} and {}", first[j], second[j]);
+        }
+    }
+    assert!(noise[0].iter().any(|x| x.abs() > 1e-3), "no noise at all: {:?}", noise[0]);
     let state: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(p2.join("checkpoints/ep000002/estimator.json")).unwrap())
             .unwrap();
@@ -292,6 +309,25 @@ fn paired_estimator_rounds_need_two_environments_and_score_opposite_advantages()
         nonzero += usize::from(adv(w).abs() > 1e-6);
     }
     assert!(nonzero > 0, "every advantage is 0: the two environments ran identical windows");
+}
+
+/// The centred log-ratio of each window's sampled weights to its mean weights, in windows.csv's
+/// row order (episode by episode).
+fn noise_per_window(windows_csv: &Path) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(windows_csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let sampled: Vec<usize> = (0..header.len()).filter(|&i| header[i].starts_with("w_")).collect();
+    let mean: Vec<usize> = (0..header.len()).filter(|&i| header[i].starts_with("mean_w_")).collect();
+    assert_eq!(sampled.len(), mean.len());
+    lines
+        .map(|line| {
+            let x: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+            let d: Vec<f64> = sampled.iter().zip(&mean).map(|(&a, &b)| x[a].ln() - x[b].ln()).collect();
+            let c = d.iter().sum::<f64>() / d.len() as f64;
+            d.iter().map(|v| v - c).collect()
+        })
+        .collect()
 }
 
 /// A worker killed in the middle of training ends the command with a clear error; resuming

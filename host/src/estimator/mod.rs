@@ -76,6 +76,18 @@ pub enum CreditKind {
     ReturnToGo,
 }
 
+/// How the logistic-normal's noise ε (z = μ + σ ε) is drawn over an episode's windows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NoiseKind {
+    /// A fresh ε for every window (the paper's bandit).
+    Window,
+    /// One ε for the whole episode, so every window shifts its mean the same way: each
+    /// environment tries one direction for the episode, as a search's candidate holds one
+    /// mixture (the mean still follows each window's state).
+    Episode,
+}
+
 /// The host-side estimator settings (`--estimator-config FILE`, TOML). Defaults: the paper's
 /// version where it says, documented choices where it is silent (docs/estimator.md).
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
@@ -103,6 +115,10 @@ pub struct EstimatorConfig {
     /// step's states have moved more than this KL (mean over the states) from where the update
     /// started (0: no limit, the paper).
     pub max_update_kl: f64,
+    pub noise: NoiseKind,
+    /// Mirrored noise: in each pair of a round's environments (0 and 1, 2 and 3, …) the second
+    /// runs −ε where the first runs ε. With paired rounds the two differ by the direction alone.
+    pub antithetic: bool,
 }
 
 impl Default for EstimatorConfig {
@@ -126,6 +142,8 @@ impl Default for EstimatorConfig {
             advantage: AdvantageKind::Running,
             credit: CreditKind::Window,
             max_update_kl: 0.0,
+            noise: NoiseKind::Window,
+            antithetic: false,
         }
     }
 }
@@ -198,17 +216,38 @@ impl EstimatorConfig {
         if self.credit == CreditKind::ReturnToGo && self.advantage != AdvantageKind::Paired {
             bail!("credit = \"return-to-go\" needs advantage = \"paired\" (the running baseline is kept per window reward)");
         }
+        let shapes_noise = self.noise != NoiseKind::Window || self.antithetic;
+        if shapes_noise && self.policy != PolicyKind::LogisticNormal {
+            bail!(
+                "noise = \"episode\" and antithetic = true shape the logistic-normal's noise; policy = \"dirichlet\" has none"
+            );
+        }
+        if self.antithetic && self.advantage != AdvantageKind::Paired {
+            bail!(
+                "antithetic = true mirrors the noise between environments on common seeds and needs advantage = \"paired\""
+            );
+        }
         Ok(())
     }
 
-    /// Refuses settings the run's `--envs` cannot serve (paired rounds need two environments).
+    /// Refuses settings the run's `--envs` cannot serve (paired rounds need two environments,
+    /// mirrored noise an even number).
     pub fn check_envs(&self, envs: u32) -> Result<()> {
         if self.advantage == AdvantageKind::Paired && envs < 2 {
             bail!(
                 "advantage = \"paired\" compares the environments of a round on common seeds and needs --envs 2 or more (got {envs})"
             );
         }
+        if self.antithetic && envs % 2 != 0 {
+            bail!("antithetic = true mirrors the noise of environment pairs and needs an even --envs (got {envs})");
+        }
         Ok(())
+    }
+
+    /// Whether the estimator's noise is drawn ahead of the round ([`round_noise`]) rather than
+    /// window by window as it samples.
+    pub fn draws_noise_ahead(&self) -> bool {
+        self.noise != NoiseKind::Window || self.antithetic
     }
 
     /// Whether a round's environments run the same episode seeds.
@@ -456,6 +495,13 @@ impl Estimator {
         Ok((policy::sample(kind, &logits, &self.state.log_std, rng), policy::mean_weights(kind, &logits)))
     }
 
+    /// The sample for state `s` with noise ε drawn ahead ([`round_noise`]); also the mean's weights.
+    pub fn act_with_noise(&mut self, s: &[f32], noise: &[f64]) -> Result<(Sample, Vec<f64>)> {
+        let logits = self.logits(s, 1)?;
+        let kind = self.state.config.policy;
+        Ok((policy::shifted(&logits, &self.state.log_std, noise), policy::mean_weights(kind, &logits)))
+    }
+
     /// The noise-free weights for a batch of states (reports).
     pub fn mean_weights(&mut self, states: &[f32], batch: usize) -> Result<Vec<Vec<f64>>> {
         let logits = self.logits(states, batch)?;
@@ -677,6 +723,26 @@ pub fn paired_advantages(credits: &[Vec<f64>], scales: &mut Vec<RunningStat>, de
 }
 
 /// A seeded stream for the estimator.
+/// The noise of a round drawn ahead, per environment and window (K values each), from each
+/// environment's own stream: one draw per window, or with `noise = "episode"` one for all of
+/// them; with `antithetic` the odd environments take the negated noise of the one before.
+pub fn round_noise(config: &EstimatorConfig, windows: usize, k: usize, rngs: &mut [ChaCha8Rng]) -> Vec<Vec<Vec<f64>>> {
+    let mut out: Vec<Vec<Vec<f64>>> = Vec::with_capacity(rngs.len());
+    for (i, rng) in rngs.iter_mut().enumerate() {
+        if config.antithetic && i % 2 == 1 {
+            let mirrored = out[i - 1].iter().map(|e| e.iter().map(|x| -x).collect()).collect();
+            out.push(mirrored);
+            continue;
+        }
+        let noise = match config.noise {
+            NoiseKind::Window => (0..windows).map(|_| policy::standard_normal(k, rng)).collect(),
+            NoiseKind::Episode => vec![policy::standard_normal(k, rng); windows],
+        };
+        out.push(noise);
+    }
+    out
+}
+
 pub fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)
 }
@@ -768,6 +834,48 @@ mod tests {
         assert!(c.check_envs(2).is_ok());
         assert!(EstimatorConfig::default().check_envs(1).is_ok());
         assert!(EstimatorConfig::parse("advantage = \"pairs\"").is_err());
+    }
+
+    #[test]
+    fn noise_settings_are_checked() {
+        let e = EstimatorConfig::parse("antithetic = true").unwrap_err().to_string();
+        assert!(e.contains("needs advantage = \"paired\""), "{e}");
+        let e = EstimatorConfig::parse("policy = \"dirichlet\"\nnoise = \"episode\"").unwrap_err().to_string();
+        assert!(e.contains("dirichlet") && e.contains("noise"), "{e}");
+        assert!(EstimatorConfig::parse("noise = \"run\"").is_err());
+        let c = EstimatorConfig::parse("advantage = \"paired\"\nantithetic = true\nnoise = \"episode\"").unwrap();
+        assert!(c.draws_noise_ahead());
+        let e = c.check_envs(3).unwrap_err().to_string();
+        assert!(e.contains("even --envs (got 3)"), "{e}");
+        assert!(c.check_envs(4).is_ok());
+        assert!(!EstimatorConfig::default().draws_noise_ahead());
+        assert!(EstimatorConfig::parse("noise = \"episode\"").unwrap().draws_noise_ahead());
+    }
+
+    #[test]
+    fn round_noise_is_shared_over_an_episode_and_mirrored_in_pairs() {
+        let streams = |n: u64| (0..n).map(|i| rng(100 + i)).collect::<Vec<_>>();
+        let per_window = EstimatorConfig::default();
+        // Window noise drawn ahead is the stream sample() would have drawn window by window.
+        let noise = round_noise(&per_window, 3, 4, &mut streams(2));
+        let mut own = rng(101);
+        for w in 0..3 {
+            assert_eq!(noise[1][w], policy::standard_normal(4, &mut own));
+        }
+        assert_ne!(noise[0][0], noise[0][1]);
+        let episode = EstimatorConfig { noise: NoiseKind::Episode, ..EstimatorConfig::default() };
+        let noise = round_noise(&episode, 3, 4, &mut streams(2));
+        assert!(noise.iter().all(|env| env.iter().all(|e| *e == env[0])), "one draw per episode");
+        assert_ne!(noise[0][0], noise[1][0], "each environment its own direction");
+        let mirrored = EstimatorConfig { antithetic: true, advantage: AdvantageKind::Paired, ..episode };
+        let noise = round_noise(&mirrored, 3, 4, &mut streams(4));
+        for (a, b) in [(0, 1), (2, 3)] {
+            for w in 0..3 {
+                let neg: Vec<f64> = noise[a][w].iter().map(|x| -x).collect();
+                assert_eq!(noise[b][w], neg);
+            }
+        }
+        assert_ne!(noise[0][0], noise[2][0]);
     }
 
     #[test]

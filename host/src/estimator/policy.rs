@@ -98,18 +98,7 @@ pub fn digamma(mut x: f64) -> f64 {
 /// Draws a sample for one state.
 pub fn sample(kind: PolicyKind, logits: &[f64], log_std: &[f64], rng: &mut ChaCha8Rng) -> Sample {
     match kind {
-        PolicyKind::LogisticNormal => {
-            let z: Vec<f64> = logits
-                .iter()
-                .zip(log_std)
-                .map(|(m, ls)| {
-                    let e: f64 = StandardNormal.sample(rng);
-                    m + ls.exp() * e
-                })
-                .collect();
-            let w = softmax(&z);
-            Sample { action: z, weights: w }
-        }
+        PolicyKind::LogisticNormal => shifted(logits, log_std, &standard_normal(logits.len(), rng)),
         PolicyKind::Dirichlet => {
             let g: Vec<f64> = concentrations(logits)
                 .iter()
@@ -124,6 +113,20 @@ pub fn sample(kind: PolicyKind, logits: &[f64], log_std: &[f64], rng: &mut ChaCh
             Sample { action: w.clone(), weights: w }
         }
     }
+}
+
+/// K independent N(0, 1) draws: the logistic-normal's noise before it is scaled by σ.
+pub fn standard_normal(k: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
+    (0..k).map(|_| StandardNormal.sample(rng)).collect()
+}
+
+/// The logistic-normal sample for given noise ε: z = μ + σ ⊙ ε, w = softmax(z). Noise drawn
+/// ahead of the episode (shared over its windows, or mirrored between two environments) goes
+/// through here, and so does [`sample`]'s own draw.
+pub fn shifted(logits: &[f64], log_std: &[f64], noise: &[f64]) -> Sample {
+    let z: Vec<f64> = logits.iter().zip(log_std).zip(noise).map(|((m, ls), e)| m + ls.exp() * e).collect();
+    let w = softmax(&z);
+    Sample { action: z, weights: w }
 }
 
 /// The mean action's weights (what the estimator "believes" without noise): softmax(μ) for the
@@ -309,6 +312,20 @@ mod tests {
         assert!((u.iter().sum::<f64>() - 1.0).abs() < 1e-12);
         assert_eq!(softmax(&[f64::NAN, 1.0]).len(), 2);
         close(&softmax(&[0.0, 2f64.ln()]), &[1.0 / 3.0, 2.0 / 3.0], 1e-12);
+    }
+
+    #[test]
+    fn a_shifted_sample_is_mu_plus_sigma_times_the_noise_and_sample_draws_it_so() {
+        // z = μ + σ ε by hand: μ = (0, ln 2), σ = (1, 1/2), ε = (1, −2) gives z = (1, ln 2 − 1).
+        let s = shifted(&[0.0, 2f64.ln()], &[0.0, 0.5f64.ln()], &[1.0, -2.0]);
+        close(&s.action, &[1.0, 2f64.ln() - 1.0], 1e-12);
+        let e = (2f64.ln() - 2.0).exp();
+        close(&s.weights, &[1.0 / (1.0 + e), e / (1.0 + e)], 1e-12);
+        // The same stream gives the same sample whether the noise is drawn ahead or by `sample`.
+        let (logits, log_std) = ([0.3, -0.2, 1.1, 0.0], [-0.5, -1.0, 0.2, -0.3]);
+        let a = sample(PolicyKind::LogisticNormal, &logits, &log_std, &mut ChaCha8Rng::seed_from_u64(9));
+        let b = shifted(&logits, &log_std, &standard_normal(4, &mut ChaCha8Rng::seed_from_u64(9)));
+        assert_eq!(a, b);
     }
 
     #[test]

@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::demand::DemandTable;
 use crate::env::WindowSummary;
 use crate::estimator::policy::{self, Sample};
-use crate::estimator::{Estimator, EstimatorConfig, Transition};
+use crate::estimator::{self, Estimator, EstimatorConfig, Transition};
 use crate::rollout::{WindowDemand, WindowHook};
 
 pub enum Schedule<'a> {
@@ -41,11 +41,14 @@ pub struct EnvSchedule {
     pub log: Vec<WindowLog>,
     /// The finished windows' tuples, when the estimator records by round.
     pub transitions: Vec<Transition>,
+    /// The estimator's noise per window, when it is drawn ahead of the round
+    /// (`noise = "episode"`, `antithetic`: docs/estimator.md).
+    noise: Option<Vec<Vec<f64>>>,
 }
 
 impl EnvSchedule {
     pub fn new(rng: ChaCha8Rng) -> Self {
-        EnvSchedule { rng, pending: None, log: Vec::new(), transitions: Vec::new() }
+        EnvSchedule { rng, pending: None, log: Vec::new(), transitions: Vec::new(), noise: None }
     }
 }
 
@@ -75,7 +78,16 @@ impl<'a> ScheduleHook<'a> {
         k: usize,
         rngs: Vec<ChaCha8Rng>,
     ) -> Self {
-        let envs = rngs.into_iter().map(EnvSchedule::new).collect();
+        let mut envs: Vec<EnvSchedule> = rngs.into_iter().map(EnvSchedule::new).collect();
+        if let Schedule::Estimator(est) = &schedule {
+            if config.draws_noise_ahead() {
+                let mut streams: Vec<ChaCha8Rng> = envs.iter().map(|e| e.rng.clone()).collect();
+                let noise = estimator::round_noise(config, windows, est.state.k, &mut streams);
+                for (env, n) in envs.iter_mut().zip(noise) {
+                    env.noise = Some(n);
+                }
+            }
+        }
         ScheduleHook { schedule, config, spec, table, windows, k, envs, busy: std::time::Duration::ZERO }
     }
 
@@ -120,7 +132,10 @@ impl<'a> ScheduleHook<'a> {
                 (sample, one_hot, None)
             }
             Schedule::Estimator(est) => {
-                let (sample, mean_w) = est.act(&s, &mut slot.rng)?;
+                let (sample, mean_w) = match slot.noise.as_ref().and_then(|n| n.get(w)) {
+                    Some(noise) => est.act_with_noise(&s, noise)?,
+                    None => est.act(&s, &mut slot.rng)?,
+                };
                 let rates = self.table.mix(&sample.weights, w).context("mixing demand")?;
                 (sample, mean_w, Some(WindowDemand::Rates(rates)))
             }

@@ -15,7 +15,8 @@
 # no estimator, the searches only), OBJECTIVES (what the searches maximise: queue waiting),
 # OPTIMISERS (the searches to run, in order: cem random), JOBS (Phase II variants trained at once, 1).
 # A variant NAME-envsN runs NAME's settings with N environments per round (--envs N: the estimator
-# draws a mixture per environment and window and learns from all of them, a batch bandit).
+# draws a mixture per environment and window and learns from all of them, a batch bandit);
+# NAME-envsN-seedS the same on master seed S (the estimator's streams and the rounds' seeds).
 set -euo pipefail
 # Every path is resolved before the script changes folder: RUN_DIR, HOST and PHASE1 relative to
 # where it was typed, the default host relative to this checkout.
@@ -42,7 +43,7 @@ train() {
         "$host" train --resume "$dir" >>"$dir.log" 2>&1
     else
         log "start $dir"
-        "$host" train "$@" --seed "$seed" --out "$dir" >>"$dir.log" 2>&1
+        "$host" train "$@" --seed "${vseed:-$seed}" --out "$dir" >>"$dir.log" 2>&1
     fi
 }
 
@@ -73,6 +74,11 @@ printf "$q${rtg}max_update_kl = 0.002\n$on" > configs/adam8-queue-paired-rtg-tr0
 printf "$q${rtg}max_update_kl = 0.01\n$on" > configs/adam8-queue-paired-rtg-tr01-onpolicy.toml
 printf "$q${rtg}max_update_kl = 0.002\n${on}init_log_std = -1.0\n" > configs/adam8-queue-paired-rtg-tr002-onpolicy-std10.toml
 printf "$q${rtg}max_update_kl = 0.002\n${on}init_log_std = -1.5\n" > configs/adam8-queue-paired-rtg-tr002-onpolicy-std15.toml
+# One noise draw per environment and episode, mirrored within each pair of environments (ep-anti):
+# a round compares whole-episode directions, with return-to-go credit or each window's own.
+ea='noise = "episode"\nantithetic = true\n'
+printf "$q${rtg}max_update_kl = 0.002\n${on}init_log_std = -1.0\n$ea" > configs/adam8-queue-paired-rtg-tr002-onpolicy-std10-ep-anti.toml
+printf "${q}max_update_kl = 0.002\n${on}init_log_std = -1.0\n$ea" > configs/adam8-queue-paired-tr002-onpolicy-std10-ep-anti.toml
 
 if [ -n "$phase1_from" ]; then
     [ -e phase1 ] || ln -s "$phase1_from" phase1
@@ -81,10 +87,12 @@ if [ -n "$phase1_from" ]; then
 else
     train phase1 --plugin "$plugin" --budget "$budget"
 fi
-# variant V: Phase II with V's settings (NAME-envsN: NAME's, with N environments).
+# variant V: Phase II with V's settings (NAME-envsN: NAME's, with N environments; a further
+# -seedS: on master seed S instead of SEED, against the same controller).
 variant() {
-    local v=$1 settings=$1 envs=1
-    if [[ $v =~ ^(.+)-envs([0-9]+)$ ]]; then settings=${BASH_REMATCH[1]} envs=${BASH_REMATCH[2]}; fi
+    local v=$1 settings=$1 envs=1 vseed=$seed
+    if [[ $settings =~ ^(.+)-seed([0-9]+)$ ]]; then settings=${BASH_REMATCH[1]} vseed=${BASH_REMATCH[2]}; fi
+    if [[ $settings =~ ^(.+)-envs([0-9]+)$ ]]; then settings=${BASH_REMATCH[1]} envs=${BASH_REMATCH[2]}; fi
     [ -e "configs/$settings.toml" ] || { echo "variant $v: no settings configs/$settings.toml" >&2; return 1; }
     local backbone=cnn
     [ "$settings" = paper ] || backbone="cnn@$run/configs/cnn-adam.toml"

@@ -99,6 +99,20 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
     let (code, _, err) =
         run_host(&["train", "--plugin", "ia2c", "--episodes", "1", "--windows", "3", "--out", p1.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
+    // A Phase II against it, whose CB-WCE's mixtures the final stage measures too.
+    let p2 = dir.path().join("p2");
+    let (code, _, err) = run_host(&[
+        "train",
+        "--phase",
+        "estimator",
+        "--controller-from",
+        p1.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--out",
+        p2.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
     let out = dir.path().join("att");
     let (code, _, err) = run_host(&[
         "attack",
@@ -106,6 +120,8 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
         "ia2c",
         "--checkpoint",
         p1.to_str().unwrap(),
+        "--estimator-from",
+        p2.to_str().unwrap(),
         "--budget",
         "smoke",
         "--population",
@@ -132,6 +148,27 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
         |kind: &str| (0..rows.len()).filter(|&i| rows[i]["kind"] == kind).map(wait).fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(wait(r["controllers"][0]["worst_group"].as_u64().unwrap() as usize), most("group"));
     assert_eq!(wait(r["controllers"][0]["worst_found"].as_u64().unwrap() as usize), most("found"));
+    // The CB-WCE's rows: its mean mixture, and its costliest episode's by the attack's objective
+    // (one environment: a round is an episode), the mean of that episode's mean weights.
+    let estimator: Vec<&serde_json::Value> = rows.iter().filter(|r| r["kind"] == "estimator").collect();
+    assert_eq!(estimator.len(), 2, "{rows:?}");
+    assert!(estimator[0]["name"].as_str().unwrap().starts_with("CB-WCE mean mixture"));
+    let text = std::fs::read_to_string(p2.join("windows.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let table: Vec<Vec<f64>> =
+        text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    let waited = |e: f64| table.iter().filter(|r| r[0] == e).map(|r| r[3]).sum::<f64>();
+    let costliest = if waited(2.0) > waited(1.0) { 2.0 } else { 1.0 };
+    let name = estimator[1]["name"].as_str().unwrap();
+    assert!(name.starts_with(&format!("CB-WCE costliest round, episodes {costliest}..{costliest} (")), "{name}");
+    let mixture = estimator[1]["mixture"][0].as_array().unwrap();
+    let means: Vec<usize> = (0..header.len()).filter(|&i| header[i].starts_with("mean_w_")).collect();
+    assert_eq!(mixture.len(), means.len());
+    let windows: Vec<&Vec<f64>> = table.iter().filter(|r| r[0] == costliest).collect();
+    for (j, &col) in means.iter().enumerate() {
+        let want = windows.iter().map(|r| r[col]).sum::<f64>() / windows.len() as f64;
+        assert!((mixture[j].as_f64().unwrap() - want).abs() < 1e-9, "group {j}: {} vs {want}", mixture[j]);
+    }
     let refused = |args: &[&str], want: &str| {
         let bad = dir.path().join("bad");
         let mut all = vec!["attack", "--budget", "smoke", "--out", bad.to_str().unwrap()];

@@ -67,6 +67,7 @@ pub fn run(a: AttackArgs) -> Result<()> {
     let mut extra = Vec::new();
     for dir in &a.estimator_from {
         extra.push(estimator_mixture(&groups, dir, &format!("CB-WCE mean mixture ({})", dir.display()))?);
+        extra.push(costliest_round(&groups, dir, objective)?);
     }
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/attack-{}-seed{seed}", env.scenario().name)));
     let workers = super::workers(&a.parallel, budget.most_at_once(env.scenario().evaluation_groups().count()))?;
@@ -89,6 +90,36 @@ pub fn run(a: AttackArgs) -> Result<()> {
     print!("{}", std::fs::read_to_string(out.join("attack.md"))?);
     eprintln!("attack written to {}", out.join("attack.md").display());
     Ok(())
+}
+
+/// The mean mixture of the round a phase's CB-WCE found costliest by `objective` (its
+/// curve.csv's mean queue, or its windows' waiting time summed per episode), named with the
+/// round's episodes: its counterpart of a search's worst candidate.
+pub fn costliest_round(groups: &[String], dir: &std::path::Path, objective: Objective) -> Result<(String, Vec<f64>)> {
+    use host::phases::files;
+    let spec = host::phases::PhaseSpec::read(dir).with_context(|| format!("--estimator-from {}", dir.display()))?;
+    let windows = files::read_windows(&dir.join("windows.csv"), groups.len())
+        .with_context(|| format!("--estimator-from {}", dir.display()))?;
+    let scores: Vec<(u64, f64)> = match objective {
+        Objective::Queue => files::read_curve(&dir.join("curve.csv"))
+            .with_context(|| format!("--estimator-from {}", dir.display()))?
+            .iter()
+            .map(|r| (r.episode, r.mean_queue))
+            .collect(),
+        Objective::Waiting => {
+            let mut per: std::collections::BTreeMap<u64, f64> = std::collections::BTreeMap::new();
+            for r in &windows {
+                *per.entry(r.episode).or_default() += r.waiting_vehicle_s;
+            }
+            per.into_iter().collect()
+        }
+    };
+    match files::costliest_round(&windows, &scores, u64::from(spec.envs)) {
+        Some(c) => {
+            Ok((format!("CB-WCE costliest round, episodes {}..{} ({})", c.first, c.last, dir.display()), c.mean_action))
+        }
+        None => bail!("--estimator-from {}: no scored episodes with estimator windows there", dir.display()),
+    }
 }
 
 /// The mean mixture a phase's CB-WCE chose over its last episodes (its windows.csv), named.

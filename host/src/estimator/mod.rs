@@ -238,7 +238,7 @@ impl EstimatorConfig {
                 "advantage = \"paired\" compares the environments of a round on common seeds and needs --envs 2 or more (got {envs})"
             );
         }
-        if self.antithetic && envs % 2 != 0 {
+        if self.antithetic && !envs.is_multiple_of(2) {
             bail!("antithetic = true mirrors the noise of environment pairs and needs an even --envs (got {envs})");
         }
         Ok(())
@@ -859,8 +859,9 @@ mod tests {
         // Window noise drawn ahead is the stream sample() would have drawn window by window.
         let noise = round_noise(&per_window, 3, 4, &mut streams(2));
         let mut own = rng(101);
-        for w in 0..3 {
-            assert_eq!(noise[1][w], policy::standard_normal(4, &mut own));
+        assert_eq!(noise[1].len(), 3);
+        for drawn in &noise[1] {
+            assert_eq!(*drawn, policy::standard_normal(4, &mut own));
         }
         assert_ne!(noise[0][0], noise[0][1]);
         let episode = EstimatorConfig { noise: NoiseKind::Episode, ..EstimatorConfig::default() };
@@ -870,9 +871,9 @@ mod tests {
         let mirrored = EstimatorConfig { antithetic: true, advantage: AdvantageKind::Paired, ..episode };
         let noise = round_noise(&mirrored, 3, 4, &mut streams(4));
         for (a, b) in [(0, 1), (2, 3)] {
-            for w in 0..3 {
-                let neg: Vec<f64> = noise[a][w].iter().map(|x| -x).collect();
-                assert_eq!(noise[b][w], neg);
+            for (first, second) in noise[a].iter().zip(&noise[b]) {
+                let neg: Vec<f64> = first.iter().map(|x| -x).collect();
+                assert_eq!(*second, neg);
             }
         }
         assert_ne!(noise[0][0], noise[2][0]);

@@ -222,6 +222,45 @@ pub fn learned_weights(rows: &[WindowRow], last: u64) -> Option<(Vec<f64>, Vec<f
     Some((w, m))
 }
 
+/// The round the estimator found costliest: its episodes, their mean score and the mean of its
+/// windows' mean-action weights.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CostliestRound {
+    pub first: u64,
+    pub last: u64,
+    pub score: f64,
+    pub mean_action: Vec<f64>,
+}
+
+/// Of the rounds of `envs` episodes (1..=envs, envs+1..=2·envs, …), the one whose episodes'
+/// `scores` (episode, score) average highest (the first of equals; episodes without a finite
+/// score or without windows are left out), with its mean-action weights averaged over its
+/// windows: the estimator's counterpart of a search's worst candidate.
+pub fn costliest_round(rows: &[WindowRow], scores: &[(u64, f64)], envs: u64) -> Option<CostliestRound> {
+    let envs = envs.max(1);
+    let round = |e: u64| e.saturating_sub(1) / envs;
+    let mut sums: std::collections::BTreeMap<u64, (f64, usize)> = std::collections::BTreeMap::new();
+    for &(e, x) in scores {
+        if x.is_finite() && rows.iter().any(|r| r.episode == e) {
+            let s = sums.entry(round(e)).or_default();
+            *s = (s.0 + x, s.1 + 1);
+        }
+    }
+    let (best, score) = sums.iter().map(|(&r, &(sum, n))| (r, sum / n as f64)).fold(None, |acc, (r, m)| match acc {
+        Some((_, top)) if top >= m => acc,
+        _ => Some((r, m)),
+    })?;
+    let sel: Vec<&WindowRow> = rows.iter().filter(|r| round(r.episode) == best).collect();
+    let k = sel.first()?.mean_weights.len();
+    let mut mean_action = vec![0.0; k];
+    for r in &sel {
+        for (m, x) in mean_action.iter_mut().zip(&r.mean_weights) {
+            *m += x / sel.len() as f64;
+        }
+    }
+    Some(CostliestRound { first: best * envs + 1, last: (best + 1) * envs, score, mean_action })
+}
+
 /// What the estimator learnt in each phase folder (label, folder), for the report: the mean
 /// weights over the last tenth of each phase (at least one, at most 20 episodes).
 pub fn learned_section(groups: &[String], phases: &[(&str, &Path)]) -> Result<Option<EstimatorSection>> {
@@ -310,6 +349,32 @@ mod tests {
         // The last two episodes: (0.5 + 0) / 2 and (0.5 + 1) / 2.
         let (sampled, _) = learned_weights(&wrows, 2).unwrap();
         assert_eq!(sampled, [0.25, 0.75]);
+    }
+
+    #[test]
+    fn the_costliest_round_averages_its_episodes_scores_and_its_windows_weights() {
+        let w = |episode, mean: [f64; 2]| WindowRow {
+            episode,
+            window: 0,
+            reward: 0.0,
+            waiting_vehicle_s: 0.0,
+            weights: vec![0.5, 0.5],
+            mean_weights: mean.to_vec(),
+        };
+        let rows = vec![w(1, [0.9, 0.1]), w(2, [0.7, 0.3]), w(3, [0.2, 0.8]), w(3, [0.4, 0.6]), w(4, [0.0, 1.0])];
+        // Rounds of two: (10 + 30) / 2 = 20 against (25 + 5) / 2 = 15; a NaN score is left out.
+        let scores = [(1, 10.0), (2, 30.0), (3, 25.0), (4, 5.0), (5, f64::NAN)];
+        let c = costliest_round(&rows, &scores, 2).unwrap();
+        assert_eq!((c.first, c.last, c.score), (1, 2, 20.0));
+        assert!((c.mean_action[0] - 0.8).abs() < 1e-12 && (c.mean_action[1] - 0.2).abs() < 1e-12);
+        // One environment: episode 2 alone.
+        let c = costliest_round(&rows, &scores, 1).unwrap();
+        assert_eq!((c.first, c.last, c.score), (2, 2, 30.0));
+        let c = costliest_round(&rows, &[(1, 1.0), (3, 9.0), (4, 9.0)], 1).unwrap();
+        assert_eq!((c.first, c.score), (3, 9.0), "the first of equal rounds");
+        // Episode 3's two windows: (0.2 + 0.4) / 2.
+        assert!((c.mean_action[0] - 0.3).abs() < 1e-12);
+        assert_eq!(costliest_round(&rows, &[(9, 1.0)], 2), None);
     }
 
     #[test]

@@ -477,8 +477,9 @@ struct AttackArgs {
     /// Search one mixture per window instead of one held over the episode.
     #[arg(long)]
     per_window: bool,
-    /// A Phase II or III folder: its CB-WCE's mean mixture (over its last episodes) is measured
-    /// in the final stage beside the search's (repeatable).
+    /// A Phase II or III folder: its CB-WCE's mean mixture (over its last episodes) and that of
+    /// its costliest round (by the objective) are measured in the final stage beside the
+    /// search's (repeatable).
     #[arg(long, num_args = 1)]
     estimator_from: Vec<PathBuf>,
     #[command(flatten)]

@@ -853,6 +853,15 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_adversary_settings_parse_and_need_an_even_number_of_environments() {
+        let c = EstimatorConfig::parse(include_str!("../../../experiments/estimator/adversary.toml")).unwrap();
+        assert!(c.pairs_rounds() && c.draws_noise_ahead());
+        assert_eq!((c.noise, c.antithetic, c.reward), (NoiseKind::Episode, true, RewardKind::Queue));
+        assert!(c.check_envs(4).is_ok());
+        assert!(c.check_envs(1).is_err() && c.check_envs(3).is_err());
+    }
+
+    #[test]
     fn round_noise_is_shared_over_an_episode_and_mirrored_in_pairs() {
         let streams = |n: u64| (0..n).map(|i| rng(100 + i)).collect::<Vec<_>>();
         let per_window = EstimatorConfig::default();

@@ -3,7 +3,10 @@
 line chart (docs/results.md, "Paired rounds, a trust region and return-to-go"). Standard library
 only, so it runs wherever the run folder is.
 
-    scripts/adversary-curves.py OUT.svg RUN_DIR NAME[=LABEL] ...
+    scripts/adversary-curves.py [--mean-of N] OUT.svg RUN_DIR NAME[=LABEL] ...
+
+--mean-of N plots the mean of each block of N episodes (a round of --envs N, or half a CEM
+generation of 8) at the block's last episode, instead of every episode.
 
 A NAME is a Phase II variant (the folder phase2-NAME: its curve.csv) or a search (attack-cem,
 attack-random: its search.csv, in candidate order).
@@ -26,16 +29,25 @@ def queues(run, name):
 
 
 def main():
-    if len(sys.argv) < 4:
+    args = sys.argv[1:]
+    block = 1
+    if args[:1] == ["--mean-of"]:
+        if len(args) < 2 or not args[1].isdigit() or int(args[1]) < 1:
+            sys.exit("--mean-of needs a whole number of episodes, 1 or more")
+        block, args = int(args[1]), args[2:]
+    if len(args) < 3:
         sys.exit(__doc__)
-    out, run, names = sys.argv[1], sys.argv[2], sys.argv[3:]
+    out, run, names = args[0], args[1], args[2:]
     series = []
     for arg in names:
         name, _, label = arg.partition("=")
-        series.append((label or name, queues(run, name)))
+        q = queues(run, name)
+        # Points at episodes block, 2·block, … (index block−1, …): the mean of each full block.
+        means = [sum(q[i:i + block]) / block for i in range(0, len(q) - block + 1, block)]
+        series.append((label or name, [(i * block + block - 1, v) for i, v in enumerate(means)]))
     width, height, left, right, top, bottom = 820, 420, 60, 300, 20, 45
-    n_max = max(len(q) for _, q in series)
-    y_max = max(max(q) for _, q in series) * 1.05
+    n_max = max(p[-1][0] + 1 for _, p in series)
+    y_max = max(v for _, p in series for _, v in p) * 1.05
     x = lambda i: left + (width - left - right) * i / max(1, n_max - 1)
     y = lambda v: top + (height - top - bottom) * (1 - v / y_max)
     parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" font-family="sans-serif" font-size="12">',
@@ -48,11 +60,12 @@ def main():
         if e >= 1:
             parts.append(f'<text x="{x(e - 1):.1f}" y="{height - bottom + 16}" text-anchor="middle">{e}</text>')
     parts.append(f'<text x="{(left + width - right) / 2}" y="{height - 8}" text-anchor="middle">episode</text>')
+    what = "the episode" if block == 1 else f"each {block} episodes"
     parts.append(f'<text x="14" y="{(top + height - bottom) / 2}" text-anchor="middle" '
-                 f'transform="rotate(-90 14 {(top + height - bottom) / 2})">mean queue of the episode (vehicles)</text>')
+                 f'transform="rotate(-90 14 {(top + height - bottom) / 2})">mean queue of {what} (vehicles)</text>')
     for i, (name, q) in enumerate(series):
         c = COLOURS[i % len(COLOURS)]
-        pts = " ".join(f"{x(j):.1f},{y(v):.1f}" for j, v in enumerate(q))
+        pts = " ".join(f"{x(j):.1f},{y(v):.1f}" for j, v in q)
         parts.append(f'<polyline fill="none" stroke="{c}" stroke-width="1.6" points="{pts}"/>')
         ly = top + 16 + 18 * i
         parts.append(f'<line x1="{width - right + 12}" x2="{width - right + 32}" y1="{ly - 4}" y2="{ly - 4}" stroke="{c}" stroke-width="2"/>')

@@ -186,5 +186,21 @@ pub fn csv_column(p: &Path, name: &str) -> Vec<f64> {
     lines.map(|l| l.split(',').nth(i).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN)).collect()
 }
 
+/// Per row, the values of the columns whose names start with `prefix`, in header order (e.g.
+/// `mean_w_`: a windows.csv row's mean weights).
+pub fn csv_prefixed(p: &Path, prefix: &str) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let cols: Vec<usize> = (0..header.len()).filter(|&i| header[i].starts_with(prefix)).collect();
+    assert!(!cols.is_empty(), "{}: no column starts with {prefix}", p.display());
+    lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            cols.iter().map(|&i| v.get(i).and_then(|x| x.parse().ok()).unwrap_or(f64::NAN)).collect()
+        })
+        .collect()
+}
+
 /// The timing columns of a phase's curve.csv, which differ between identical runs.
 pub const TIMINGS: [&str; 3] = ["wall_s", "controller_s", "estimator_s"];

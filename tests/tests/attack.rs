@@ -153,21 +153,21 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
     let estimator: Vec<&serde_json::Value> = rows.iter().filter(|r| r["kind"] == "estimator").collect();
     assert_eq!(estimator.len(), 2, "{rows:?}");
     assert!(estimator[0]["name"].as_str().unwrap().starts_with("CB-WCE mean mixture"));
-    let text = std::fs::read_to_string(p2.join("windows.csv")).unwrap();
-    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
-    let table: Vec<Vec<f64>> =
-        text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
-    let waited = |e: f64| table.iter().filter(|r| r[0] == e).map(|r| r[3]).sum::<f64>();
+    let windows_csv = p2.join("windows.csv");
+    let episode = integration_tests::csv_column(&windows_csv, "episode");
+    let waiting = integration_tests::csv_column(&windows_csv, "waiting_vehicle_s");
+    let means = integration_tests::csv_prefixed(&windows_csv, "mean_w_");
+    let waited = |e: f64| episode.iter().zip(&waiting).filter(|(x, _)| **x == e).map(|(_, w)| w).sum::<f64>();
     let costliest = if waited(2.0) > waited(1.0) { 2.0 } else { 1.0 };
     let name = estimator[1]["name"].as_str().unwrap();
     assert!(name.starts_with(&format!("CB-WCE costliest round, episodes {costliest}..{costliest} (")), "{name}");
     let mixture = estimator[1]["mixture"][0].as_array().unwrap();
-    let means: Vec<usize> = (0..header.len()).filter(|&i| header[i].starts_with("mean_w_")).collect();
-    assert_eq!(mixture.len(), means.len());
-    let windows: Vec<&Vec<f64>> = table.iter().filter(|r| r[0] == costliest).collect();
-    for (j, &col) in means.iter().enumerate() {
-        let want = windows.iter().map(|r| r[col]).sum::<f64>() / windows.len() as f64;
-        assert!((mixture[j].as_f64().unwrap() - want).abs() < 1e-9, "group {j}: {} vs {want}", mixture[j]);
+    assert_eq!(mixture.len(), means[0].len());
+    let windows: Vec<&Vec<f64>> =
+        episode.iter().zip(&means).filter(|(x, _)| **x == costliest).map(|(_, m)| m).collect();
+    for (j, got) in mixture.iter().enumerate() {
+        let want = windows.iter().map(|m| m[j]).sum::<f64>() / windows.len() as f64;
+        assert!((got.as_f64().unwrap() - want).abs() < 1e-9, "group {j}: {got} vs {want}");
     }
     let refused = |args: &[&str], want: &str| {
         let bad = dir.path().join("bad");

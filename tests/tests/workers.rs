@@ -314,16 +314,14 @@ fn paired_estimator_rounds_need_two_environments_score_opposite_advantages_and_m
 /// The centred log-ratio of each window's sampled weights to its mean weights, in windows.csv's
 /// row order (episode by episode).
 fn noise_per_window(windows_csv: &Path) -> Vec<Vec<f64>> {
-    let text = std::fs::read_to_string(windows_csv).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let sampled: Vec<usize> = (0..header.len()).filter(|&i| header[i].starts_with("w_")).collect();
-    let mean: Vec<usize> = (0..header.len()).filter(|&i| header[i].starts_with("mean_w_")).collect();
-    assert_eq!(sampled.len(), mean.len());
-    lines
-        .map(|line| {
-            let x: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
-            let d: Vec<f64> = sampled.iter().zip(&mean).map(|(&a, &b)| x[a].ln() - x[b].ln()).collect();
+    let sampled = integration_tests::csv_prefixed(windows_csv, "w_");
+    let mean = integration_tests::csv_prefixed(windows_csv, "mean_w_");
+    sampled
+        .iter()
+        .zip(&mean)
+        .map(|(w, m)| {
+            assert_eq!(w.len(), m.len());
+            let d: Vec<f64> = w.iter().zip(m).map(|(a, b)| a.ln() - b.ln()).collect();
             let c = d.iter().sum::<f64>() / d.len() as f64;
             d.iter().map(|v| v - c).collect()
         })

@@ -97,12 +97,12 @@ pub fn run(a: AttackArgs) -> Result<()> {
 /// round's episodes: its counterpart of a search's worst candidate.
 pub fn costliest_round(groups: &[String], dir: &std::path::Path, objective: Objective) -> Result<(String, Vec<f64>)> {
     use host::phases::files;
-    let spec = host::phases::PhaseSpec::read(dir).with_context(|| format!("--estimator-from {}", dir.display()))?;
-    let windows = files::read_windows(&dir.join("windows.csv"), groups.len())
-        .with_context(|| format!("--estimator-from {}", dir.display()))?;
+    let ctx = || format!("--estimator-from {}", dir.display());
+    let spec = host::phases::PhaseSpec::read(dir).with_context(ctx)?;
+    let windows = files::read_windows(&dir.join("windows.csv"), groups.len()).with_context(ctx)?;
     let scores: Vec<(u64, f64)> = match objective {
         Objective::Queue => files::read_curve(&dir.join("curve.csv"))
-            .with_context(|| format!("--estimator-from {}", dir.display()))?
+            .with_context(ctx)?
             .iter()
             .map(|r| (r.episode, r.mean_queue))
             .collect(),

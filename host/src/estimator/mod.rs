@@ -216,8 +216,7 @@ impl EstimatorConfig {
         if self.credit == CreditKind::ReturnToGo && self.advantage != AdvantageKind::Paired {
             bail!("credit = \"return-to-go\" needs advantage = \"paired\" (the running baseline is kept per window reward)");
         }
-        let shapes_noise = self.noise != NoiseKind::Window || self.antithetic;
-        if shapes_noise && self.policy != PolicyKind::LogisticNormal {
+        if self.draws_noise_ahead() && self.policy != PolicyKind::LogisticNormal {
             bail!(
                 "noise = \"episode\" and antithetic = true shape the logistic-normal's noise; policy = \"dirichlet\" has none"
             );
@@ -722,7 +721,6 @@ pub fn paired_advantages(credits: &[Vec<f64>], scales: &mut Vec<RunningStat>, de
     diffs
 }
 
-/// A seeded stream for the estimator.
 /// The noise of a round drawn ahead, per environment and window (K values each), from each
 /// environment's own stream: one draw per window, or with `noise = "episode"` one for all of
 /// them; with `antithetic` the odd environments take the negated noise of the one before.
@@ -743,6 +741,7 @@ pub fn round_noise(config: &EstimatorConfig, windows: usize, k: usize, rngs: &mu
     out
 }
 
+/// A seeded stream for the estimator.
 pub fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)
 }

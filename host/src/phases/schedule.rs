@@ -78,15 +78,16 @@ impl<'a> ScheduleHook<'a> {
         k: usize,
         rngs: Vec<ChaCha8Rng>,
     ) -> Self {
-        let mut envs: Vec<EnvSchedule> = rngs.into_iter().map(EnvSchedule::new).collect();
-        if let Schedule::Estimator(est) = &schedule {
-            if config.draws_noise_ahead() {
-                let mut streams: Vec<ChaCha8Rng> = envs.iter().map(|e| e.rng.clone()).collect();
-                let noise = estimator::round_noise(config, windows, est.state.k, &mut streams);
-                for (env, n) in envs.iter_mut().zip(noise) {
-                    env.noise = Some(n);
-                }
+        let mut rngs = rngs;
+        let noise = match &schedule {
+            Schedule::Estimator(est) if config.draws_noise_ahead() => {
+                Some(estimator::round_noise(config, windows, est.state.k, &mut rngs))
             }
+            _ => None,
+        };
+        let mut envs: Vec<EnvSchedule> = rngs.into_iter().map(EnvSchedule::new).collect();
+        for (env, n) in envs.iter_mut().zip(noise.into_iter().flatten()) {
+            env.noise = Some(n);
         }
         ScheduleHook { schedule, config, spec, table, windows, k, envs, busy: std::time::Duration::ZERO }
     }

@@ -482,6 +482,19 @@ struct AttackArgs {
     /// search's (repeatable).
     #[arg(long, num_args = 1)]
     estimator_from: Vec<PathBuf>,
+    /// A mixture to measure in the final stage (repeatable): [NAME=]W1,…,Wk in the training
+    /// groups' order, or [NAME=]GROUP:W,… (the others 0); `|` between windows; each window's
+    /// weights are scaled to sum to 1.
+    #[arg(long = "mixture", num_args = 1, value_name = "[NAME=]WEIGHTS")]
+    mixtures: Vec<String>,
+    /// An earlier attack's folder: the worst mixture it found for each controller is measured
+    /// here too, on this attack's seeds and controllers (repeatable).
+    #[arg(long, num_args = 1, value_name = "DIR")]
+    mixture_from: Vec<PathBuf>,
+    /// Skip the search: the final stage alone, on the given mixtures (--mixture,
+    /// --mixture-from, --estimator-from), the uniform mixture and every group.
+    #[arg(long)]
+    no_search: bool,
     #[command(flatten)]
     parallel: ParallelArgs,
     #[command(flatten)]

@@ -190,3 +190,86 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
         "was trained on network grid5x5",
     );
 }
+
+#[test]
+fn without_a_search_the_given_mixtures_and_an_earlier_attacks_worst_finds_are_measured_on_its_held_out_seeds() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = dir.path().join("first");
+    let (code, _, err) =
+        run_host(&["attack", "--plugin", "fixed-time", "--budget", "smoke", "--out", first.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let a = json(&first.join("attack.json"));
+    let found = &a["final_rows"][a["controllers"][0]["worst_found"].as_u64().unwrap() as usize];
+
+    let again = dir.path().join("again");
+    let (code, stdout, err) = run_host(&[
+        "attack",
+        "--plugin",
+        "fixed-time",
+        "--budget",
+        "smoke",
+        "--no-search",
+        "--mixture-from",
+        first.to_str().unwrap(),
+        "--mixture",
+        "ew=E_to_W:1,W_to_E:3",
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("No search (`--no-search`)") && stdout.contains("| fixed-time | no search |"), "{stdout}");
+    let b = json(&again.join("attack.json"));
+    assert_eq!(b["controllers"][0]["trials"].as_array().unwrap().len(), 0);
+    assert!(b["controllers"][0]["worst_found"].is_null());
+    let rows = b["final_rows"].as_array().unwrap();
+    let given: Vec<&serde_json::Value> = rows.iter().filter(|r| r["kind"] == "given").collect();
+    assert_eq!(given.len(), 2, "{rows:?}");
+    // The --mixture rows first, then those of --mixture-from.
+    assert_eq!(given[0]["name"], "ew");
+    // The same seed, horizon and rollouts: the held-out seeds of the first attack, so its worst
+    // find costs here what it cost there.
+    assert_eq!(given[1]["name"], format!("worst found for fixed-time ({})", first.display()));
+    assert_eq!(given[1]["mixture"], found["mixture"]);
+    assert_eq!(given[1]["cost"], found["cost"]);
+    // Weights by name, scaled to sum to 1, the others 0.
+    let groups: Vec<&str> = b["groups"].as_array().unwrap().iter().map(|g| g.as_str().unwrap()).collect();
+    let w: Vec<f64> = given[0]["mixture"][0].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    for (g, x) in groups.iter().zip(&w) {
+        let want = match *g {
+            "E_to_W" => 0.25,
+            "W_to_E" => 0.75,
+            _ => 0.0,
+        };
+        assert_eq!(*x, want, "{g}");
+    }
+    // The uniform and group rows are the first attack's too.
+    for kind in ["uniform", "group"] {
+        let costs = |r: &serde_json::Value| -> Vec<serde_json::Value> {
+            r["final_rows"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|x| x["kind"] == kind)
+                .map(|x| x["cost"].clone())
+                .collect()
+        };
+        assert_eq!(costs(&a), costs(&b), "{kind}");
+    }
+    assert!(!again.join("plots").join("attack_search.svg").exists());
+
+    let refused = |args: &[&str], want: &str| {
+        let bad = dir.path().join("bad");
+        let mut all = vec!["attack", "--plugin", "fixed-time", "--budget", "smoke", "--out", bad.to_str().unwrap()];
+        all.extend_from_slice(args);
+        let (code, _, err) = run_host(&all);
+        assert!(code == 1 || code == 2, "{args:?}: {code} {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(!bad.exists(), "{args:?}: wrote {}", bad.display());
+    };
+    refused(&["--no-search"], "add --mixture, --mixture-from or --estimator-from");
+    refused(&["--mixture", "1,2"], "2 weights for 11 training groups");
+    refused(&["--mixture", "N_to_Q:1"], "\"N_to_Q\" is not a training group of this network");
+    refused(&["--mixture-from", dir.path().to_str().unwrap()], "attack.json");
+    // The first attack's episodes are 600 s, one window: a mixture of two windows does not fit.
+    refused(&["--mixture", &format!("{0}|{0}", ["1"; 11].join(","))], "2 windows of weights");
+}

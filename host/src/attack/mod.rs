@@ -5,8 +5,11 @@
 //! Every candidate of one generation runs on the same seeds (common random numbers), so the
 //! search compares mixtures, not demand draws; generations use fresh seeds so it cannot fit
 //! one draw. Then the final stage runs, on held-out seeds shared by every controller: each
-//! controller's three worst candidates, the uniform mixture and every evaluation group, so the
-//! worst mixture found stands beside the 12 groups on equal terms (docs/attack.md).
+//! controller's three worst candidates, the uniform mixture, the given mixtures (a CB-WCE's,
+//! `--mixture`, an earlier attack's worst finds) and every evaluation group, so the worst
+//! mixture found stands beside the 12 groups on equal terms (docs/attack.md). Without
+//! generations (`--no-search`) the final stage runs alone.
+mod given;
 pub mod progress;
 pub mod search;
 mod write;
@@ -22,6 +25,7 @@ use crate::seeds::{derive, sumo_seed, Stream};
 use crate::worker::pool::{run_episodes, EpisodeTask, TaskOutcome};
 use crate::worker::protocol::{ControllerSource, PlanData, ScenarioSource};
 use crate::worker::WorkerOptions;
+pub use given::{parse as parse_mixture, worst_found_in, GivenMixture};
 pub use search::{Mixture, Optimiser, Search};
 
 /// Candidates of each controller re-run in the final stage.
@@ -149,9 +153,10 @@ pub struct Trial {
 /// A row of the final stage: one demand, its cost for each controller.
 #[derive(Debug, Clone, Serialize)]
 pub struct FinalRow {
-    /// "worst found for X (#n)", "uniform mixture", a CB-WCE's mean mixture, or a group's name.
+    /// "worst found for X (#n)", "uniform mixture", a CB-WCE's mean mixture, a given
+    /// mixture's name, or a group's name.
     pub name: String,
-    /// found | uniform | estimator | group
+    /// found | uniform | estimator | given | group
     pub kind: &'static str,
     /// Training-group weights per window (groups: one-hot, or empty for an unseen group).
     pub mixture: Mixture,
@@ -163,8 +168,9 @@ pub struct FinalRow {
 pub struct ControllerAttack {
     pub label: String,
     pub trials: Vec<Trial>,
-    /// The final row that hurt this controller most among its own finalists.
-    pub worst_found: usize,
+    /// The final row that hurt this controller most among its own finalists (none without a
+    /// search).
+    pub worst_found: Option<usize>,
     /// The single group that hurt it most in the final stage.
     pub worst_group: usize,
 }
@@ -201,9 +207,9 @@ pub struct AttackRequest<'a> {
     pub workers: WorkerOptions,
     pub source: &'a ScenarioSource,
     pub out: &'a Path,
-    /// Mixtures to measure beside the search's (name, weights over the training groups): the
-    /// CB-WCE's mean mixture after Phase II, say.
-    pub extra: Vec<(String, Vec<f64>)>,
+    /// Mixtures to measure beside the search's: the CB-WCE's mean mixture after Phase II, say,
+    /// or one written on the command line.
+    pub extra: Vec<GivenMixture>,
 }
 
 fn plan(master: u64, stage: u64, index: u64, windows: &[WindowDemand]) -> PlanData {
@@ -245,12 +251,9 @@ fn costs(r: &AttackRequest, sources: &[ControllerSource], tasks: &[EpisodeTask])
 
 pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
     let b = &r.budget;
-    if b.population < 2 || b.generations == 0 {
-        bail!(
-            "an attack needs at least 2 candidates per generation and 1 generation (got {} × {})",
-            b.population,
-            b.generations
-        );
+    // No generations is `--no-search`: the final stage alone.
+    if b.generations > 0 && b.population < 2 {
+        bail!("an attack's search needs at least 2 candidates per generation (got {})", b.population);
     }
     if b.horizon_s == 0 || !b.horizon_s.is_multiple_of(600) {
         bail!("--horizon {} must be a positive multiple of the 600 s demand window", b.horizon_s);
@@ -261,6 +264,9 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
     let k = env.scenario().training_groups.len();
     let groups: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();
     let windows = b.windows();
+    for g in &r.extra {
+        g.check(k, windows)?;
+    }
     let varying = if b.per_window { windows } else { 1 };
     let sources: Vec<ControllerSource> = r.entries.iter().map(|x| x.source(r.seed)).collect();
     let (mut kept, note) = progress::Progress::resume(r.out, progress::Settings::of(&env.scenario().name, r));
@@ -354,16 +360,8 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
     }
     let uniform = vec![vec![1.0 / k as f64; k]; varying];
     rows.push(("uniform mixture".into(), "uniform", uniform.clone(), demands(env, &uniform, windows)?));
-    for (name, w) in &r.extra {
-        if w.len() != k || (w.iter().sum::<f64>() - 1.0).abs() > 1e-6 || w.iter().any(|x| x.is_nan() || *x < 0.0) {
-            bail!(
-                "{name}: {} weights summing to {}, not a point of the {k}-group simplex",
-                w.len(),
-                w.iter().sum::<f64>()
-            );
-        }
-        let m = vec![w.clone()];
-        rows.push((name.clone(), "estimator", m.clone(), demands(env, &m, windows)?));
+    for g in &r.extra {
+        rows.push((g.name.clone(), g.kind, g.mixture.clone(), demands(env, &g.mixture, windows)?));
     }
     let first_group = rows.len();
     for (gi, g) in env.scenario().evaluation_groups().enumerate() {
@@ -431,14 +429,12 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
         .enumerate()
         .map(|(ci, (label, trials))| {
             let score = |row: usize| r.objective.of(&final_rows[row].cost[ci]);
-            let argmax = |range: &mut dyn Iterator<Item = usize>| {
-                range.max_by(|a, b| score(*a).total_cmp(&score(*b))).unwrap_or(0)
-            };
+            let argmax = |range: &mut dyn Iterator<Item = usize>| range.max_by(|a, b| score(*a).total_cmp(&score(*b)));
             ControllerAttack {
                 label,
                 trials,
                 worst_found: argmax(&mut finalists[ci].iter().copied()),
-                worst_group: argmax(&mut (first_group..n_rows)),
+                worst_group: argmax(&mut (first_group..n_rows)).unwrap_or(0),
             }
         })
         .collect();

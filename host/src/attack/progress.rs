@@ -11,7 +11,7 @@ use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-use super::{AttackRequest, Cost};
+use super::{AttackRequest, Cost, Mixture};
 use crate::checkpoint::write_text;
 
 const FILE: &str = "progress.json";
@@ -49,8 +49,9 @@ pub struct Settings {
     pub final_rollouts: u32,
     pub per_window: bool,
     pub controllers: Vec<ControllerKey>,
-    /// Mixtures measured in the final stage beside the search's (name, weights).
-    pub extra: Vec<(String, Vec<f64>)>,
+    /// Mixtures measured in the final stage beside the search's (name, weights per window).
+    #[serde(deserialize_with = "extra_of_any_build")]
+    pub extra: Vec<(String, Mixture)>,
     pub scenario: crate::worker::protocol::ScenarioSource,
 }
 
@@ -78,10 +79,29 @@ impl Settings {
                     checkpoint: e.checkpoint.clone(),
                 })
                 .collect(),
-            extra: r.extra.clone(),
+            extra: r.extra.iter().map(|g| (g.name.clone(), g.mixture.clone())).collect(),
             scenario: r.source.clone(),
         }
     }
+}
+
+/// Builds before `--mixture` kept one weight vector per extra mixture (the CB-WCE's); read as
+/// one window, so their kept costs still resume.
+fn extra_of_any_build<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<(String, Mixture)>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Kept {
+        PerWindow(Mixture),
+        One(Vec<f64>),
+    }
+    let rows: Vec<(String, Kept)> = Deserialize::deserialize(d)?;
+    Ok(rows
+        .into_iter()
+        .map(|(n, k)| match k {
+            Kept::PerWindow(m) => (n, m),
+            Kept::One(w) => (n, vec![w]),
+        })
+        .collect())
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -202,7 +222,7 @@ pub fn example_settings() -> Settings {
             config: String::new(),
             checkpoint: Some("/r/phase1".into()),
         }],
-        extra: vec![("CB-WCE".into(), vec![0.25, 0.75])],
+        extra: vec![("CB-WCE".into(), vec![vec![0.25, 0.75]])],
         scenario: crate::worker::protocol::ScenarioSource {
             network: "grid5x5".into(),
             demand_dir: None,
@@ -271,6 +291,19 @@ mod tests {
         let text = std::fs::read_to_string(dir.path().join(FILE)).unwrap();
         assert!(!text.contains("refit"), "{text}");
         let (back, note) = Progress::resume(dir.path(), random);
+        assert_eq!((back.episodes(), note), (4, None));
+    }
+
+    #[test]
+    fn a_file_of_a_build_with_one_weight_vector_per_extra_mixture_resumes() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut p = Progress::new(settings());
+        p.generations[0].push(vec![cost(1.0), cost(2.0), cost(3.0), cost(4.0)]);
+        let mut value = serde_json::to_value(&p).unwrap();
+        assert_eq!(value["settings"]["extra"], serde_json::json!([["CB-WCE", [[0.25, 0.75]]]]));
+        value["settings"]["extra"] = serde_json::json!([["CB-WCE", [0.25, 0.75]]]);
+        std::fs::write(dir.path().join(FILE), value.to_string()).unwrap();
+        let (back, note) = Progress::resume(dir.path(), settings());
         assert_eq!((back.episodes(), note), (4, None));
     }
 

@@ -83,23 +83,38 @@ fn markdown(r: &AttackReport) -> String {
     if b.name == "smoke" {
         let _ = writeln!(m, "The smoke budget checks that things run; its numbers are not results.\n");
     }
-    let _ = writeln!(
-        m,
-        "Optimiser {:?}, maximising {}: {} generations × {} candidates of {} s per controller ({} search episodes), one mixture {}; \
-         every candidate of a generation on the same seeds. Final stage: {} rollout(s) of each demand below on held-out \
-         seeds shared by every controller. Master seed {}.\n",
-        r.optimiser,
-        r.objective.label(),
-        b.generations,
-        b.population,
-        b.horizon_s,
-        b.episodes(),
-        if b.per_window { "per window" } else { "held over the episode" },
-        b.final_rollouts,
-        r.seed
-    );
+    if b.generations == 0 {
+        let _ = writeln!(
+            m,
+            "No search (`--no-search`): the given mixtures beside the uniform mixture and the groups, ranked by {}, \
+             {} s episodes. Final stage: {} rollout(s) of each demand below on held-out seeds shared by every \
+             controller. Master seed {}.\n",
+            r.objective.label(),
+            b.horizon_s,
+            b.final_rollouts,
+            r.seed
+        );
+    } else {
+        let _ = writeln!(
+            m,
+            "Optimiser {:?}, maximising {}: {} generations × {} candidates of {} s per controller ({} search episodes), one mixture {}; \
+             every candidate of a generation on the same seeds. Final stage: {} rollout(s) of each demand below on held-out \
+             seeds shared by every controller. Master seed {}.\n",
+            r.optimiser,
+            r.objective.label(),
+            b.generations,
+            b.population,
+            b.horizon_s,
+            b.episodes(),
+            if b.per_window { "per window" } else { "held over the episode" },
+            b.final_rollouts,
+            r.seed
+        );
+    }
     let labels: Vec<&str> = r.controllers.iter().map(|c| c.label.as_str()).collect();
-    let estimators: Vec<&FinalRow> = r.final_rows.iter().filter(|x| x.kind == "estimator").collect();
+    // The CB-WCE's and the given mixtures stand beside the search's worst find.
+    let estimators: Vec<&FinalRow> =
+        r.final_rows.iter().filter(|x| x.kind == "estimator" || x.kind == "given").collect();
     let uniform = r.final_rows.iter().find(|x| x.kind == "uniform");
     let (o, what) = (r.objective, r.objective.name());
     let _ = writeln!(m, "## Worst cases\n\nRanked by {}.\n", o.label());
@@ -110,18 +125,23 @@ fn markdown(r: &AttackReport) -> String {
     );
     let _ = writeln!(m, "|---|---|---|---|{}---|---|", "---|".repeat(estimators.len()));
     for (ci, c) in r.controllers.iter().enumerate() {
-        let (f, g) = (&r.final_rows[c.worst_found], &r.final_rows[c.worst_group]);
+        let g = &r.final_rows[c.worst_group];
         let est: String = estimators.iter().map(|e| format!(" {:.2} |", o.of(&e.cost[ci]))).collect();
+        let (found, weights, ratio) = match c.worst_found.map(|f| &r.final_rows[f]) {
+            Some(f) => (
+                format!("{:.2}", o.of(&f.cost[ci])),
+                top_weights(r, f),
+                format!("{:.2}", o.of(&f.cost[ci]) / o.of(&g.cost[ci]).max(1e-9)),
+            ),
+            None => ("no search".into(), "".into(), "".into()),
+        };
         let _ = writeln!(
             m,
-            "| {} | {:.2} | {} | {:.2} |{est} {:.2} ({}) | {:.2} |",
+            "| {} | {found} | {weights} | {:.2} |{est} {:.2} ({}) | {ratio} |",
             c.label,
-            o.of(&f.cost[ci]),
-            top_weights(r, f),
             uniform.map_or(f64::NAN, |u| o.of(&u.cost[ci])),
             o.of(&g.cost[ci]),
             g.name,
-            o.of(&f.cost[ci]) / o.of(&g.cost[ci]).max(1e-9)
         );
     }
     let _ = writeln!(m, "\n## Final stage: queue (vehicles) / speed (m/s) / waiting (vehicle-hours)\n");
@@ -143,6 +163,10 @@ fn markdown(r: &AttackReport) -> String {
 
 fn figures(r: &AttackReport, dir: &Path) -> Result<Vec<crate::report::Figure>> {
     font().map_err(|e| anyhow!("{e}"))?;
+    if r.controllers.iter().all(|c| c.trials.is_empty()) {
+        // Nothing searched, nothing found: the tables say it all.
+        return Ok(Vec::new());
+    }
     let k = r.groups.len() as u32;
     let n = r.controllers.len() as u32;
     Ok(vec![
@@ -180,7 +204,8 @@ fn mixture_bars<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &AttackRep
     let mut chart = group_slots_chart(&plot, &caption, k, 1.05, ("training group", "weight"))?;
     let palette = colours(n);
     for (ci, c) in r.controllers.iter().enumerate() {
-        let w = mean(&r.final_rows[c.worst_found]);
+        let Some(found) = c.worst_found else { continue };
+        let w = mean(&r.final_rows[found]);
         chart
             .draw_series(w.iter().enumerate().map(|(g, v)| {
                 let (x0, x1) = bar_span(g, ci, n);

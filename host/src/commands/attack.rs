@@ -3,7 +3,7 @@
 use anyhow::{bail, Context, Result};
 use std::path::PathBuf;
 
-use host::attack::{AttackBudget, AttackRequest, Objective, Optimiser};
+use host::attack::{AttackBudget, AttackRequest, GivenMixture, Objective, Optimiser};
 use host::env::TrafficEnv;
 use host::phases::prepare::{DEFAULT_NETWORK, DEFAULT_SEED};
 use host::plugin::LoadedPlugin;
@@ -23,9 +23,15 @@ pub fn run(a: AttackArgs) -> Result<()> {
     }
     if let Some(g) = a.generations {
         if !(1..=MAX_SEARCH).contains(&g) {
-            bail!("--generations {g} must be in 1..={MAX_SEARCH}");
+            bail!("--generations {g} must be in 1..={MAX_SEARCH} (--no-search measures the given mixtures only)");
         }
         budget.generations = g;
+    }
+    if a.no_search {
+        if a.mixtures.is_empty() && a.mixture_from.is_empty() && a.estimator_from.is_empty() {
+            bail!("--no-search measures only given mixtures: add --mixture, --mixture-from or --estimator-from");
+        }
+        budget.generations = 0;
     }
     if let Some(h) = a.horizon {
         budget.horizon_s = super::check_horizon(h)?;
@@ -65,9 +71,18 @@ pub fn run(a: AttackArgs) -> Result<()> {
     }
     let groups: Vec<String> = env.scenario().training_groups.iter().map(|g| g.name.clone()).collect();
     let mut extra = Vec::new();
+    for spec in &a.mixtures {
+        extra.push(host::attack::parse_mixture(spec, &groups)?);
+    }
+    for dir in &a.mixture_from {
+        extra.extend(host::attack::worst_found_in(dir, &groups)?);
+    }
     for dir in &a.estimator_from {
         extra.push(estimator_mixture(&groups, dir, &format!("CB-WCE mean mixture ({})", dir.display()))?);
         extra.push(costliest_round(&groups, dir, objective)?);
+    }
+    for g in &extra {
+        g.check(groups.len(), budget.windows())?;
     }
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/attack-{}-seed{seed}", env.scenario().name)));
     let workers = super::workers(&a.parallel, budget.most_at_once(env.scenario().evaluation_groups().count()))?;
@@ -95,7 +110,7 @@ pub fn run(a: AttackArgs) -> Result<()> {
 /// The mean mixture of the round a phase's CB-WCE found costliest by `objective` (its
 /// curve.csv's mean queue, or its windows' waiting time summed per episode), named with the
 /// round's episodes: its counterpart of a search's worst candidate.
-pub fn costliest_round(groups: &[String], dir: &std::path::Path, objective: Objective) -> Result<(String, Vec<f64>)> {
+pub fn costliest_round(groups: &[String], dir: &std::path::Path, objective: Objective) -> Result<GivenMixture> {
     use host::phases::files;
     let ctx = || format!("--estimator-from {}", dir.display());
     let spec = host::phases::PhaseSpec::read(dir).with_context(ctx)?;
@@ -115,15 +130,16 @@ pub fn costliest_round(groups: &[String], dir: &std::path::Path, objective: Obje
         }
     };
     match files::costliest_round(&windows, &scores, u64::from(spec.envs)) {
-        Some(c) => {
-            Ok((format!("CB-WCE costliest round, episodes {}..{} ({})", c.first, c.last, dir.display()), c.mean_action))
-        }
+        Some(c) => Ok(GivenMixture::estimator(
+            format!("CB-WCE costliest round, episodes {}..{} ({})", c.first, c.last, dir.display()),
+            c.mean_action,
+        )),
         None => bail!("--estimator-from {}: no scored episodes with estimator windows there", dir.display()),
     }
 }
 
 /// The mean mixture a phase's CB-WCE chose over its last episodes (its windows.csv), named.
-pub fn estimator_mixture(groups: &[String], dir: &std::path::Path, name: &str) -> Result<(String, Vec<f64>)> {
+pub fn estimator_mixture(groups: &[String], dir: &std::path::Path, name: &str) -> Result<GivenMixture> {
     let spec = host::phases::PhaseSpec::read(dir).with_context(|| format!("--estimator-from {}", dir.display()))?;
     if !spec.phase.uses_estimator() {
         bail!(
@@ -135,7 +151,7 @@ pub fn estimator_mixture(groups: &[String], dir: &std::path::Path, name: &str) -
     let section = host::phases::files::learned_section(groups, &[(name, dir)])
         .with_context(|| format!("--estimator-from {}", dir.display()))?;
     match section.and_then(|s| s.phases.into_iter().next()) {
-        Some(w) if w.mean_action.len() == groups.len() => Ok((name.to_string(), w.mean_action)),
+        Some(w) if w.mean_action.len() == groups.len() => Ok(GivenMixture::estimator(name.to_string(), w.mean_action)),
         _ => bail!(
             "--estimator-from {}: no estimator windows of these {} groups there (a Phase II or III folder of this network)",
             dir.display(),

@@ -351,7 +351,7 @@ fn start_beside(p: &Pipeline, request: &PhaseRequest, stages: usize) -> Result<O
 /// seeds), its worst cases added to report.md: the ablation beside DR says whether the
 /// estimator's mixtures, not just more training on mixed demand, make DR's worst case better.
 /// A finished attack (attack/attack.json) is kept when the run is repeated.
-fn attack(p: &Pipeline, env: &TrafficEnv, entries: &[Entry], extra: Vec<(String, Vec<f64>)>) -> Result<()> {
+fn attack(p: &Pipeline, env: &TrafficEnv, entries: &[Entry], extra: Vec<host::attack::GivenMixture>) -> Result<()> {
     let dir = p.out.join("attack");
     if !dir.join("attack.json").is_file() {
         let budget = host::attack::AttackBudget::named(&p.budget.name)?;

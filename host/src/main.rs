@@ -495,6 +495,10 @@ struct AttackArgs {
     /// --mixture-from, --estimator-from), the uniform mixture and every group.
     #[arg(long)]
     no_search: bool,
+    /// The final stage's held-out seeds from this master seed instead of --seed: searches run
+    /// on different seeds measured on the same held-out episodes.
+    #[arg(long, value_name = "SEED")]
+    final_seed: Option<u64>,
     #[command(flatten)]
     parallel: ParallelArgs,
     #[command(flatten)]

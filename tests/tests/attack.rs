@@ -213,12 +213,18 @@ fn without_a_search_the_given_mixtures_and_an_earlier_attacks_worst_finds_are_me
         first.to_str().unwrap(),
         "--mixture",
         "ew=E_to_W:1,W_to_E:3",
+        "--seed",
+        "7",
+        "--final-seed",
+        "42",
         "--out",
         again.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(stdout.contains("No search (`--no-search`)") && stdout.contains("| fixed-time | no search |"), "{stdout}");
+    assert!(stdout.contains("held-out seeds those of master seed 42"), "{stdout}");
     let b = json(&again.join("attack.json"));
+    assert_eq!((b["seed"].as_u64(), b["final_seed"].as_u64()), (Some(7), Some(42)));
     assert_eq!(b["controllers"][0]["trials"].as_array().unwrap().len(), 0);
     assert!(b["controllers"][0]["worst_found"].is_null());
     let rows = b["final_rows"].as_array().unwrap();
@@ -226,8 +232,8 @@ fn without_a_search_the_given_mixtures_and_an_earlier_attacks_worst_finds_are_me
     assert_eq!(given.len(), 2, "{rows:?}");
     // The --mixture rows first, then those of --mixture-from.
     assert_eq!(given[0]["name"], "ew");
-    // The same seed, horizon and rollouts: the held-out seeds of the first attack, so its worst
-    // find costs here what it cost there.
+    // The first attack's final seed (42, its master seed), horizon and rollouts: its held-out
+    // seeds, so its worst find costs here what it cost there.
     assert_eq!(given[1]["name"], format!("worst found for fixed-time ({})", first.display()));
     assert_eq!(given[1]["mixture"], found["mixture"]);
     assert_eq!(given[1]["cost"], found["cost"]);
@@ -256,6 +262,29 @@ fn without_a_search_the_given_mixtures_and_an_earlier_attacks_worst_finds_are_me
         assert_eq!(costs(&a), costs(&b), "{kind}");
     }
     assert!(!again.join("plots").join("attack_search.svg").exists());
+    // Without --final-seed, master seed 7's own held-out seeds: other episodes, other costs.
+    let own = dir.path().join("own");
+    let (code, _, err) = run_host(&[
+        "attack",
+        "--plugin",
+        "fixed-time",
+        "--budget",
+        "smoke",
+        "--no-search",
+        "--mixture-from",
+        first.to_str().unwrap(),
+        "--seed",
+        "7",
+        "--out",
+        own.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let c = json(&own.join("attack.json"));
+    assert!(c.get("final_seed").is_none());
+    let uniform = |r: &serde_json::Value| {
+        r["final_rows"].as_array().unwrap().iter().find(|x| x["kind"] == "uniform").unwrap()["cost"].clone()
+    };
+    assert_ne!(uniform(&c), uniform(&a));
 
     let refused = |args: &[&str], want: &str| {
         let bad = dir.path().join("bad");

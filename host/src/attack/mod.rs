@@ -180,6 +180,9 @@ pub struct AttackReport {
     pub schema: &'static str,
     pub network: String,
     pub seed: u64,
+    /// The master seed of the final stage's held-out seeds, when not `seed`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_seed: Option<u64>,
     pub optimiser: Optimiser,
     pub objective: Objective,
     pub budget: AttackBudget,
@@ -201,6 +204,9 @@ const FINAL: u64 = 0xF1A1;
 pub struct AttackRequest<'a> {
     pub entries: &'a [Entry],
     pub seed: u64,
+    /// The final stage's held-out seeds from this master seed instead of `seed`, so that
+    /// searches run on different seeds are measured on the same held-out episodes.
+    pub final_seed: Option<u64>,
     pub optimiser: Optimiser,
     pub objective: Objective,
     pub budget: AttackBudget,
@@ -376,6 +382,9 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
     }
     let per = b.final_rollouts as usize;
     let n_rows = rows.len();
+    // The whole final stage, controllers included, is that of an attack on the final seed.
+    let final_seed = r.final_seed.unwrap_or(r.seed);
+    let final_sources: Vec<ControllerSource> = r.entries.iter().map(|x| x.source(final_seed)).collect();
     eprintln!("attack: final stage, {} episodes on held-out seeds", r.entries.len() * n_rows * per);
     let mut c = Vec::new();
     for ci in 0..r.entries.len() {
@@ -397,7 +406,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
             for rollout in 0..b.final_rollouts {
                 tasks.push(EpisodeTask {
                     controller: ci,
-                    plan: plan(r.seed, FINAL, u64::from(rollout), &row.3),
+                    plan: plan(final_seed, FINAL, u64::from(rollout), &row.3),
                     horizon_s: b.horizon_s,
                     label: format!(
                         "final stage of the attack: `{}` on {}, rollout {}",
@@ -408,7 +417,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
                 });
             }
         }
-        let mine = costs(r, &sources, &tasks)?;
+        let mine = costs(r, &final_sources, &tasks)?;
         kept.finals[ci] = Some(mine.clone());
         kept.save(r.out)?;
         c.extend(mine);
@@ -442,6 +451,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
         schema: SCHEMA,
         network: env.scenario().name.clone(),
         seed: r.seed,
+        final_seed: r.final_seed.filter(|s| *s != r.seed),
         optimiser: r.optimiser,
         objective: r.objective,
         budget: r.budget.clone(),

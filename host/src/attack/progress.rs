@@ -37,6 +37,9 @@ pub struct ControllerKey {
 pub struct Settings {
     pub network: String,
     pub seed: u64,
+    /// `--final-seed` when it is not `seed`; absent otherwise, as in files of earlier builds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_seed: Option<u64>,
     pub optimiser: String,
     /// The CEM's refit (`Optimiser::refit`); absent in files of builds before the ranked one,
     /// whose CEM searches therefore start over rather than resume on other candidates.
@@ -61,6 +64,7 @@ impl Settings {
         Settings {
             network: network.to_string(),
             seed: r.seed,
+            final_seed: r.final_seed.filter(|s| *s != r.seed),
             optimiser: format!("{:?}", r.optimiser),
             refit: r.optimiser.refit().map(str::to_string),
             objective: r.objective.name().to_string(),
@@ -208,6 +212,7 @@ pub fn example_settings() -> Settings {
     Settings {
         network: "grid5x5".into(),
         seed: 3,
+        final_seed: None,
         optimiser: "Cem".into(),
         refit: Some("ranked-half".into()),
         objective: "queue".into(),

@@ -93,6 +93,7 @@ pub fn run(a: AttackArgs) -> Result<()> {
         &AttackRequest {
             entries: &entries,
             seed,
+            final_seed: a.final_seed,
             optimiser,
             objective,
             budget,

@@ -364,6 +364,7 @@ fn attack(p: &Pipeline, env: &TrafficEnv, entries: &[Entry], extra: Vec<host::at
             &host::attack::AttackRequest {
                 entries,
                 seed: p.seed,
+                final_seed: None,
                 optimiser: host::attack::Optimiser::Cem,
                 objective: host::attack::Objective::Queue,
                 budget,

@@ -7,6 +7,26 @@ fn json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
+/// A smoke attack on fixed-time into `out`, with `args` added.
+fn fixed_time_smoke(out: &Path, args: &[&str]) -> (i32, String, String) {
+    let mut all = vec!["attack", "--plugin", "fixed-time", "--budget", "smoke", "--out", out.to_str().unwrap()];
+    all.extend_from_slice(args);
+    run_host(&all)
+}
+
+/// `host attack` with `base` and `args` ends in a usage or input error naming `want`, before
+/// it writes anything.
+fn refused(dir: &Path, base: &[&str], args: &[&str], want: &str) {
+    let bad = dir.join("bad");
+    let mut all = vec!["attack", "--budget", "smoke", "--out", bad.to_str().unwrap()];
+    all.extend_from_slice(base);
+    all.extend_from_slice(args);
+    let (code, _, err) = run_host(&all);
+    assert!(code == 1 || code == 2, "{args:?}: {code} {err}");
+    assert!(err.contains(want), "{args:?}: {err}");
+    assert!(!bad.exists(), "{args:?}: wrote {}", bad.display());
+}
+
 #[test]
 fn an_attack_finds_worst_mixtures_and_sets_them_beside_every_group() {
     let dir = tempfile::tempdir().unwrap();
@@ -169,15 +189,7 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
         let want = windows.iter().map(|m| m[j]).sum::<f64>() / windows.len() as f64;
         assert!((got.as_f64().unwrap() - want).abs() < 1e-9, "group {j}: {got} vs {want}");
     }
-    let refused = |args: &[&str], want: &str| {
-        let bad = dir.path().join("bad");
-        let mut all = vec!["attack", "--budget", "smoke", "--out", bad.to_str().unwrap()];
-        all.extend_from_slice(args);
-        let (code, _, err) = run_host(&all);
-        assert!(code == 1 || code == 2, "{args:?}: {code} {err}");
-        assert!(err.contains(want), "{args:?}: {err}");
-        assert!(!bad.exists(), "{args:?}: wrote {}", bad.display());
-    };
+    let refused = |args: &[&str], want: &str| refused(dir.path(), &[], args, want);
     refused(&["--plugin", "fixed-time", "--generations", "0"], "--generations 0 must be in 1..=");
     refused(&["--plugin", "fixed-time", "--population", "1"], "--population 1 must be in 2..=");
     refused(&["--plugin", "fixed-time", "--optimiser", "cma"], "invalid value 'cma'");
@@ -195,31 +207,17 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
 fn without_a_search_the_given_mixtures_and_an_earlier_attacks_worst_finds_are_measured_on_its_held_out_seeds() {
     let dir = tempfile::tempdir().unwrap();
     let first = dir.path().join("first");
-    let (code, _, err) =
-        run_host(&["attack", "--plugin", "fixed-time", "--budget", "smoke", "--out", first.to_str().unwrap()]);
+    let (code, _, err) = fixed_time_smoke(&first, &[]);
     assert_eq!(code, 0, "{err}");
     let a = json(&first.join("attack.json"));
     let found = &a["final_rows"][a["controllers"][0]["worst_found"].as_u64().unwrap() as usize];
 
     let again = dir.path().join("again");
-    let (code, stdout, err) = run_host(&[
-        "attack",
-        "--plugin",
-        "fixed-time",
-        "--budget",
-        "smoke",
-        "--no-search",
-        "--mixture-from",
-        first.to_str().unwrap(),
-        "--mixture",
-        "ew=E_to_W:1,W_to_E:3",
-        "--seed",
-        "7",
-        "--final-seed",
-        "42",
-        "--out",
-        again.to_str().unwrap(),
-    ]);
+    let from_first = ["--no-search", "--mixture-from", first.to_str().unwrap(), "--seed", "7"];
+    let (code, stdout, err) = fixed_time_smoke(
+        &again,
+        &[&from_first[..], &["--mixture", "ew=E_to_W:1,W_to_E:3", "--final-seed", "42"]].concat(),
+    );
     assert_eq!(code, 0, "{err}");
     assert!(stdout.contains("No search (`--no-search`)") && stdout.contains("| fixed-time | no search |"), "{stdout}");
     assert!(stdout.contains("held-out seeds those of master seed 42"), "{stdout}");
@@ -264,20 +262,7 @@ fn without_a_search_the_given_mixtures_and_an_earlier_attacks_worst_finds_are_me
     assert!(!again.join("plots").join("attack_search.svg").exists());
     // Without --final-seed, master seed 7's own held-out seeds: other episodes, other costs.
     let own = dir.path().join("own");
-    let (code, _, err) = run_host(&[
-        "attack",
-        "--plugin",
-        "fixed-time",
-        "--budget",
-        "smoke",
-        "--no-search",
-        "--mixture-from",
-        first.to_str().unwrap(),
-        "--seed",
-        "7",
-        "--out",
-        own.to_str().unwrap(),
-    ]);
+    let (code, _, err) = fixed_time_smoke(&own, &from_first);
     assert_eq!(code, 0, "{err}");
     let c = json(&own.join("attack.json"));
     assert!(c.get("final_seed").is_none());
@@ -286,15 +271,7 @@ fn without_a_search_the_given_mixtures_and_an_earlier_attacks_worst_finds_are_me
     };
     assert_ne!(uniform(&c), uniform(&a));
 
-    let refused = |args: &[&str], want: &str| {
-        let bad = dir.path().join("bad");
-        let mut all = vec!["attack", "--plugin", "fixed-time", "--budget", "smoke", "--out", bad.to_str().unwrap()];
-        all.extend_from_slice(args);
-        let (code, _, err) = run_host(&all);
-        assert!(code == 1 || code == 2, "{args:?}: {code} {err}");
-        assert!(err.contains(want), "{args:?}: {err}");
-        assert!(!bad.exists(), "{args:?}: wrote {}", bad.display());
-    };
+    let refused = |args: &[&str], want: &str| refused(dir.path(), &["--plugin", "fixed-time"], args, want);
     refused(&["--no-search"], "add --mixture, --mixture-from or --estimator-from");
     refused(&["--mixture", "1,2"], "2 weights for 11 training groups");
     refused(&["--mixture", "N_to_Q:1"], "\"N_to_Q\" is not a training group of this network");

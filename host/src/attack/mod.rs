@@ -218,6 +218,14 @@ pub struct AttackRequest<'a> {
     pub extra: Vec<GivenMixture>,
 }
 
+impl AttackRequest<'_> {
+    /// `final_seed` when it differs from `seed`: what the report and the progress file record,
+    /// so that `--final-seed` equal to `--seed` reads as no `--final-seed`.
+    pub fn distinct_final_seed(&self) -> Option<u64> {
+        self.final_seed.filter(|s| *s != self.seed)
+    }
+}
+
 fn plan(master: u64, stage: u64, index: u64, windows: &[WindowDemand]) -> PlanData {
     PlanData {
         sumo_seed: sumo_seed(derive(master, Stream::Sumo, &[stage, index])),
@@ -451,7 +459,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
         schema: SCHEMA,
         network: env.scenario().name.clone(),
         seed: r.seed,
-        final_seed: r.final_seed.filter(|s| *s != r.seed),
+        final_seed: r.distinct_final_seed(),
         optimiser: r.optimiser,
         objective: r.objective,
         budget: r.budget.clone(),

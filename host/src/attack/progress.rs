@@ -64,7 +64,7 @@ impl Settings {
         Settings {
             network: network.to_string(),
             seed: r.seed,
-            final_seed: r.final_seed.filter(|s| *s != r.seed),
+            final_seed: r.distinct_final_seed(),
             optimiser: format!("{:?}", r.optimiser),
             refit: r.optimiser.refit().map(str::to_string),
             objective: r.objective.name().to_string(),

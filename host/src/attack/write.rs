@@ -83,26 +83,19 @@ fn markdown(r: &AttackReport) -> String {
     if b.name == "smoke" {
         let _ = writeln!(m, "The smoke budget checks that things run; its numbers are not results.\n");
     }
-    let held_out =
-        r.final_seed.map_or(String::new(), |f| format!(", the final stage's held-out seeds those of master seed {f}"));
     if b.generations == 0 {
-        let _ = writeln!(
+        let _ = write!(
             m,
             "No search (`--no-search`): the given mixtures beside the uniform mixture and the groups, ranked by {}, \
-             {} s episodes. Final stage: {} rollout(s) of each demand below on held-out seeds shared by every \
-             controller. Master seed {}{}.\n",
+             {} s episodes.",
             r.objective.label(),
             b.horizon_s,
-            b.final_rollouts,
-            r.seed,
-            held_out
         );
     } else {
-        let _ = writeln!(
+        let _ = write!(
             m,
             "Optimiser {:?}, maximising {}: {} generations × {} candidates of {} s per controller ({} search episodes), one mixture {}; \
-             every candidate of a generation on the same seeds. Final stage: {} rollout(s) of each demand below on held-out \
-             seeds shared by every controller. Master seed {}{}.\n",
+             every candidate of a generation on the same seeds.",
             r.optimiser,
             r.objective.label(),
             b.generations,
@@ -110,11 +103,16 @@ fn markdown(r: &AttackReport) -> String {
             b.horizon_s,
             b.episodes(),
             if b.per_window { "per window" } else { "held over the episode" },
-            b.final_rollouts,
-            r.seed,
-            held_out
         );
     }
+    let held_out =
+        r.final_seed.map_or(String::new(), |f| format!(", the final stage's held-out seeds those of master seed {f}"));
+    let _ = writeln!(
+        m,
+        " Final stage: {} rollout(s) of each demand below on held-out seeds shared by every controller. Master seed {}{held_out}.\n",
+        b.final_rollouts,
+        r.seed,
+    );
     let labels: Vec<&str> = r.controllers.iter().map(|c| c.label.as_str()).collect();
     // The CB-WCE's and the given mixtures stand beside the search's worst find.
     let estimators: Vec<&FinalRow> =

@@ -81,6 +81,7 @@ pub fn run(a: AttackArgs) -> Result<()> {
         extra.push(estimator_mixture(&groups, dir, &format!("CB-WCE mean mixture ({})", dir.display()))?);
         extra.push(costliest_round(&groups, dir, objective)?);
     }
+    // attack::run checks these too, but only after the folder lock below has created --out.
     for g in &extra {
         g.check(groups.len(), budget.windows())?;
     }
@@ -141,7 +142,8 @@ pub fn costliest_round(groups: &[String], dir: &std::path::Path, objective: Obje
 
 /// The mean mixture a phase's CB-WCE chose over its last episodes (its windows.csv), named.
 pub fn estimator_mixture(groups: &[String], dir: &std::path::Path, name: &str) -> Result<GivenMixture> {
-    let spec = host::phases::PhaseSpec::read(dir).with_context(|| format!("--estimator-from {}", dir.display()))?;
+    let ctx = || format!("--estimator-from {}", dir.display());
+    let spec = host::phases::PhaseSpec::read(dir).with_context(ctx)?;
     if !spec.phase.uses_estimator() {
         bail!(
             "--estimator-from {}: a {:?} phase has no CB-WCE; give a Phase II or III folder",
@@ -149,8 +151,7 @@ pub fn estimator_mixture(groups: &[String], dir: &std::path::Path, name: &str) -
             spec.phase
         );
     }
-    let section = host::phases::files::learned_section(groups, &[(name, dir)])
-        .with_context(|| format!("--estimator-from {}", dir.display()))?;
+    let section = host::phases::files::learned_section(groups, &[(name, dir)]).with_context(ctx)?;
     match section.and_then(|s| s.phases.into_iter().next()) {
         Some(w) if w.mean_action.len() == groups.len() => Ok(GivenMixture::estimator(name.to_string(), w.mean_action)),
         _ => bail!(

@@ -79,6 +79,12 @@ printf "$q${rtg}max_update_kl = 0.002\n${on}init_log_std = -1.5\n" > configs/ada
 ea='noise = "episode"\nantithetic = true\n'
 printf "$q${rtg}max_update_kl = 0.002\n${on}init_log_std = -1.0\n$ea" > configs/adam8-queue-paired-rtg-tr002-onpolicy-std10-ep-anti.toml
 printf "${q}max_update_kl = 0.002\n${on}init_log_std = -1.0\n$ea" > configs/adam8-queue-paired-tr002-onpolicy-std10-ep-anti.toml
+# The same with the pull to uniform (klB: kl_to_uniform = B), against the walk onto a cheap vertex
+# that seed 2 took after passing costly mixtures.
+for b in 1 3; do
+    printf "${q}max_update_kl = 0.002\n${on}init_log_std = -1.0\n${ea}kl_to_uniform = $b.0\n" \
+        > configs/adam8-queue-paired-tr002-onpolicy-std10-ep-anti-kl$b.toml
+done
 
 if [ -n "$phase1_from" ]; then
     [ -e phase1 ] || ln -s "$phase1_from" phase1

@@ -279,3 +279,62 @@ fn without_a_search_the_given_mixtures_and_an_earlier_attacks_worst_finds_are_me
     // The first attack's episodes are 600 s, one window: a mixture of two windows does not fit.
     refused(&["--mixture", &format!("{0}|{0}", ["1"; 11].join(","))], "2 windows of weights");
 }
+
+/// scripts/estimator-finalists.py on a hand-made Phase II folder (2 groups, 3 windows, 4
+/// episodes): it names the costliest episodes in order (the first of equals first), prints the
+/// weights each window ran, in window order, in a form `host attack --mixture` parses, ranks by
+/// the summed waiting time with --waiting, and refuses a folder without a CB-WCE.
+#[test]
+fn the_estimator_finalists_script_prints_the_costliest_episodes_as_mixtures_the_host_parses() {
+    let dir = tempfile::tempdir().unwrap();
+    let phase = dir.path().join("p2");
+    std::fs::create_dir(&phase).unwrap();
+    std::fs::write(phase.join("phase.json"), r#"{"phase":"estimator","episodes":4,"envs":2}"#).unwrap();
+    let queue = [10.0, 40.0, 30.0, 40.0];
+    let mut curve = String::from("episode,steps,mean_queue\n");
+    for (e, q) in queue.iter().enumerate() {
+        curve.push_str(&format!("{},100,{q}\n", e + 1));
+    }
+    std::fs::write(phase.join("curve.csv"), curve).unwrap();
+    // Window w of episode e ran weights (a, 1 - a) with a = (10e + w) / 100, and waited 100 /
+    // e vehicle-seconds: episode 1 waits most.
+    let mut windows = String::from("episode,window,reward,waiting_vehicle_s,w_A,w_B,mean_w_A,mean_w_B\n");
+    for e in 1..=4 {
+        for w in 1..=3 {
+            let a = f64::from(10 * e + w) / 100.0;
+            windows.push_str(&format!("{e},{w},1,{},{a},{},0.5,0.5\n", 100.0 / f64::from(e), 1.0 - a));
+        }
+    }
+    std::fs::write(phase.join("windows.csv"), windows).unwrap();
+    let script = integration_tests::workspace_root().join("scripts/estimator-finalists.py");
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new("python3").arg(&script).args(args).output().unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let groups = vec!["A".to_string(), "B".to_string()];
+    let (code, out, err) = run(&["--label", "cb", phase.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{err}");
+    let lines: Vec<&str> = out.lines().collect();
+    let names: Vec<&str> = lines.iter().map(|l| l.split('=').next().unwrap()).collect();
+    assert_eq!(names, ["--mixture cb-e2", "--mixture cb-e4", "--mixture cb-e3"]);
+    let arg = lines[0].strip_prefix("--mixture ").unwrap();
+    let m = host::attack::parse_mixture(arg, &groups).unwrap();
+    assert_eq!(m.name, "cb-e2");
+    assert_eq!(m.mixture.len(), 3, "one mixture per window");
+    for (w, weights) in m.mixture.iter().enumerate() {
+        let a = (20.0 + w as f64 + 1.0) / 100.0;
+        assert!((weights[0] - a).abs() < 1e-6 && (weights[1] - (1.0 - a)).abs() < 1e-6, "window {w}: {weights:?}");
+    }
+    let (code, out, err) = run(&["--waiting", "--count", "1", phase.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.trim().starts_with("--mixture p2-e1="), "{out}");
+    assert_eq!(out.lines().count(), 1);
+    std::fs::write(phase.join("phase.json"), r#"{"phase":"baseline"}"#).unwrap();
+    let (code, out, err) = run(&[phase.to_str().unwrap()]);
+    assert_ne!(code, Some(0));
+    assert!(out.is_empty() && err.contains("baseline phase, without a CB-WCE"), "{err}");
+}

@@ -16,6 +16,7 @@ schedule on its held-out seeds. An attack whose horizon has another number of wi
 """
 import csv
 import json
+import math
 import os
 import sys
 
@@ -65,22 +66,29 @@ def main(argv):
     groups = [k for k in rows[0] if k.startswith("w_")]
     if not groups:
         fail(f"{d}/windows.csv has no w_ columns")
+    # Parsed once: (episode, window, waiting, weights) per window, and the curve's queue.
+    try:
+        windows = [
+            (int(r["episode"]), int(r["window"]), float(r["waiting_vehicle_s"]), [float(r[g]) for g in groups])
+            for r in rows
+        ]
+        queue = {int(r["episode"]): float(r["mean_queue"]) for r in curve}
+    except (KeyError, TypeError, ValueError) as e:
+        fail(f"{d}: windows.csv or curve.csv is not a phase's (a missing column or a bad number: {e})")
     if waiting:
         cost = {}
-        for r in rows:
-            e = int(r["episode"])
-            cost[e] = cost.get(e, 0.0) + float(r["waiting_vehicle_s"])
+        for e, _, wait, _ in windows:
+            cost[e] = cost.get(e, 0.0) + wait
     else:
-        cost = {int(r["episode"]): float(r["mean_queue"]) for r in curve}
+        cost = queue
     # Episodes with windows and a finite cost, costliest first (the first of equals).
-    have = {int(r["episode"]) for r in rows}
-    ranked = sorted((e for e in cost if e in have and cost[e] == cost[e]), key=lambda e: (-cost[e], e))
+    episodes = {e for e, _, _, _ in windows}
+    ranked = sorted((e for e in cost if e in episodes and math.isfinite(cost[e])), key=lambda e: (-cost[e], e))
     for e in ranked[:count]:
-        windows = sorted((r for r in rows if int(r["episode"]) == e), key=lambda r: int(r["window"]))
-        weights = "|".join(",".join(f"{float(r[g]):.6f}" for g in groups) for r in windows)
-        print(f"--mixture {label}-e{e}={weights}")
+        mine = sorted((w, weights) for ep, w, _, weights in windows if ep == e)
+        text = "|".join(",".join(f"{x:.6f}" for x in weights) for _, weights in mine)
+        print(f"--mixture {label}-e{e}={text}")
         print(f"{label}: episode {e} cost {cost[e]:.1f} during the search", file=sys.stderr)
-
 
 if __name__ == "__main__":
     main(sys.argv[1:])

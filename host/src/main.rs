@@ -477,11 +477,16 @@ struct AttackArgs {
     /// Search one mixture per window instead of one held over the episode.
     #[arg(long)]
     per_window: bool,
-    /// A Phase II or III folder: its CB-WCE's mean mixture (over its last episodes) and that of
-    /// its costliest round (by the objective) are measured in the final stage beside the
-    /// search's (repeatable).
+    /// A Phase II or III folder: its CB-WCE's mean mixture (over its last episodes), that of
+    /// its costliest round and its costliest episodes (by the objective; see
+    /// --estimator-finalists) are measured in the final stage beside the search's (repeatable).
     #[arg(long, num_args = 1)]
     estimator_from: Vec<PathBuf>,
+    /// How many of each --estimator-from folder's costliest episodes to replay, each with the
+    /// weights its windows ran, as the estimator's finalists [default: 3, as a search's; left
+    /// out with a warning when those episodes have another number of windows than --horizon's].
+    #[arg(long, value_name = "N", requires = "estimator_from")]
+    estimator_finalists: Option<usize>,
     /// A mixture to measure in the final stage (repeatable): [NAME=]W1,…,Wk in the training
     /// groups' order, or [NAME=]GROUP:W,… (the others 0); `|` between windows; each window's
     /// weights are scaled to sum to 1.

@@ -172,6 +172,8 @@ fn a_trained_checkpoint_is_attacked_and_bad_settings_are_refused_first() {
     // (one environment: a round is an episode), the mean of that episode's mean weights.
     let estimator: Vec<&serde_json::Value> = rows.iter().filter(|r| r["kind"] == "estimator").collect();
     assert_eq!(estimator.len(), 2, "{rows:?}");
+    // Its episodes ran 11 windows, this attack's one: its costliest episodes cannot be replayed.
+    assert!(err.contains("ran 11 windows, this attack's episodes have 1") && err.contains("left out"), "{err}");
     assert!(estimator[0]["name"].as_str().unwrap().starts_with("CB-WCE mean mixture"));
     let windows_csv = p2.join("windows.csv");
     let episode = integration_tests::csv_column(&windows_csv, "episode");
@@ -280,61 +282,79 @@ fn without_a_search_the_given_mixtures_and_an_earlier_attacks_worst_finds_are_me
     refused(&["--mixture", &format!("{0}|{0}", ["1"; 11].join(","))], "2 windows of weights");
 }
 
-/// scripts/estimator-finalists.py on a hand-made Phase II folder (2 groups, 3 windows, 4
-/// episodes): it names the costliest episodes in order (the first of equals first), prints the
-/// weights each window ran, in window order, in a form `host attack --mixture` parses, ranks by
-/// the summed waiting time with --waiting, and refuses a folder without a CB-WCE.
+/// A hand-made Phase II folder of the grid (5 episodes of one window, one environment): the
+/// attack replays its three costliest episodes by queue (the first of equals first), each with
+/// the weights its window ran, and gives each controller the worst of them as the estimator's
+/// worst find; episodes of another length are refused when asked for by number.
 #[test]
-fn the_estimator_finalists_script_prints_the_costliest_episodes_as_mixtures_the_host_parses() {
+fn an_attack_replays_the_estimators_costliest_episodes_and_reports_the_worst_of_them() {
     let dir = tempfile::tempdir().unwrap();
-    let phase = dir.path().join("p2");
-    std::fs::create_dir(&phase).unwrap();
-    std::fs::write(phase.join("phase.json"), r#"{"phase":"estimator","episodes":4,"envs":2}"#).unwrap();
-    let queue = [10.0, 40.0, 30.0, 40.0];
-    let mut curve = String::from("episode,steps,mean_queue\n");
-    for (e, q) in queue.iter().enumerate() {
-        curve.push_str(&format!("{},100,{q}\n", e + 1));
-    }
-    std::fs::write(phase.join("curve.csv"), curve).unwrap();
-    // Window w of episode e ran weights (a, 1 - a) with a = (10e + w) / 100, and waited 100 /
-    // e vehicle-seconds: episode 1 waits most.
-    let mut windows = String::from("episode,window,reward,waiting_vehicle_s,w_A,w_B,mean_w_A,mean_w_B\n");
-    for e in 1..=4 {
-        for w in 1..=3 {
-            let a = f64::from(10 * e + w) / 100.0;
-            windows.push_str(&format!("{e},{w},1,{},{a},{},0.5,0.5\n", 100.0 / f64::from(e), 1.0 - a));
-        }
-    }
-    std::fs::write(phase.join("windows.csv"), windows).unwrap();
-    let script = integration_tests::workspace_root().join("scripts/estimator-finalists.py");
-    let run = |args: &[&str]| {
-        let o = std::process::Command::new("python3").arg(&script).args(args).output().unwrap();
-        (
-            o.status.code(),
-            String::from_utf8_lossy(&o.stdout).into_owned(),
-            String::from_utf8_lossy(&o.stderr).into_owned(),
+    // Episode e ran weight 0.5 on group e and 0.05 on each other group, in each of its windows.
+    let weights = |e: usize| -> Vec<f64> { (0..11).map(|g| if g + 1 == e { 0.5 } else { 0.05 }).collect() };
+    let phase_folder = |name: &str, windows: usize| {
+        let p = dir.path().join(name);
+        std::fs::create_dir(&p).unwrap();
+        std::fs::write(
+            p.join("phase.json"),
+            r#"{"phase":"estimator","plugin":"ppo","plugin_version":"0","plugin_path":"","config":"",
+                "network":"grid5x5","seed":1,"episodes":5,"envs":1}"#,
         )
+        .unwrap();
+        let mut curve = String::from("episode,steps,mean_queue\n");
+        for (e, q) in [10.0, 40.0, 30.0, 40.0, 20.0].iter().enumerate() {
+            curve.push_str(&format!("{},100,{q}\n", e + 1));
+        }
+        std::fs::write(p.join("curve.csv"), curve).unwrap();
+        let groups = ["N_to_S", "S_to_N", "W_to_E", "E_to_W", "NW_to_SE", "SE_to_NW", "SW_to_NE", "NE_to_SW"]
+            .iter()
+            .chain(&["Periphery_to_Center", "Center_to_Periphery", "Uniform"])
+            .map(|g| g.to_string())
+            .collect::<Vec<_>>();
+        let head: Vec<String> =
+            groups.iter().map(|g| format!("w_{g}")).chain(groups.iter().map(|g| format!("mean_w_{g}"))).collect();
+        let mut csv = format!("episode,window,reward,waiting_vehicle_s,{}\n", head.join(","));
+        for e in 1..=5 {
+            for w in 1..=windows {
+                let text: Vec<String> = weights(e).iter().chain(&weights(e)).map(|x| x.to_string()).collect();
+                csv.push_str(&format!("{e},{w},1,1,{}\n", text.join(",")));
+            }
+        }
+        std::fs::write(p.join("windows.csv"), csv).unwrap();
+        p
     };
-    let groups = vec!["A".to_string(), "B".to_string()];
-    let (code, out, err) = run(&["--label", "cb", phase.to_str().unwrap()]);
-    assert_eq!(code, Some(0), "{err}");
-    let lines: Vec<&str> = out.lines().collect();
-    let names: Vec<&str> = lines.iter().map(|l| l.split('=').next().unwrap()).collect();
-    assert_eq!(names, ["--mixture cb-e2", "--mixture cb-e4", "--mixture cb-e3"]);
-    let arg = lines[0].strip_prefix("--mixture ").unwrap();
-    let m = host::attack::parse_mixture(arg, &groups).unwrap();
-    assert_eq!(m.name, "cb-e2");
-    assert_eq!(m.mixture.len(), 3, "one mixture per window");
-    for (w, weights) in m.mixture.iter().enumerate() {
-        let a = (20.0 + w as f64 + 1.0) / 100.0;
-        assert!((weights[0] - a).abs() < 1e-6 && (weights[1] - (1.0 - a)).abs() < 1e-6, "window {w}: {weights:?}");
+    let p2 = phase_folder("p2", 1);
+    let out = dir.path().join("att");
+    let (code, stdout, err) = fixed_time_smoke(&out, &["--no-search", "--estimator-from", p2.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let r = json(&out.join("attack.json"));
+    let rows = r["final_rows"].as_array().unwrap();
+    let mine: Vec<usize> = (0..rows.len()).filter(|&i| rows[i]["finalist_of"] == p2.to_str().unwrap()).collect();
+    // Queues 10, 40, 30, 40, 20: episodes 2 and 4 (equal, the first first), then 3.
+    assert_eq!(mine.len(), 3, "{rows:?}");
+    for (n, (&i, e)) in mine.iter().zip([2, 4, 3]).enumerate() {
+        let name = rows[i]["name"].as_str().unwrap();
+        assert!(name.starts_with(&format!("CB-WCE costliest episode #{}: episode {e} (", n + 1)), "{name}");
+        assert_eq!(rows[i]["kind"], "estimator");
+        let got: Vec<f64> = rows[i]["mixture"][0].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        assert_eq!(rows[i]["mixture"].as_array().unwrap().len(), 1, "one window");
+        assert_eq!(got, weights(e), "episode {e}");
     }
-    let (code, out, err) = run(&["--waiting", "--count", "1", phase.to_str().unwrap()]);
-    assert_eq!(code, Some(0), "{err}");
-    assert!(out.trim().starts_with("--mixture p2-e1="), "{out}");
-    assert_eq!(out.lines().count(), 1);
-    std::fs::write(phase.join("phase.json"), r#"{"phase":"baseline"}"#).unwrap();
-    let (code, out, err) = run(&[phase.to_str().unwrap()]);
-    assert_ne!(code, Some(0));
-    assert!(out.is_empty() && err.contains("baseline phase, without a CB-WCE"), "{err}");
+    // The worst of the three on the held-out seeds, like a search's worst find.
+    let queue = |i: usize| rows[i]["cost"][0]["queue"].as_f64().unwrap();
+    let worst = r["controllers"][0]["estimator_worst"][0].clone();
+    let row = worst["row"].as_u64().unwrap() as usize;
+    assert_eq!((worst["of"].as_str(), worst["rows"].as_u64()), (p2.to_str(), Some(3)));
+    assert_eq!(queue(row), mine.iter().map(|&i| queue(i)).fold(f64::NEG_INFINITY, f64::max));
+    let pick = mine.iter().position(|&i| i == row).unwrap() + 1;
+    assert_eq!(worst["pick"].as_u64(), Some(pick as u64));
+    assert!(stdout.contains("worst of CB-WCE's 3 costliest episodes ("), "{stdout}");
+    assert!(stdout.contains(&format!(" {:.2} (#{pick}) |", queue(row))), "{stdout}");
+
+    let refused = |args: &[&str], want: &str| refused(dir.path(), &["--plugin", "fixed-time"], args, want);
+    refused(&["--estimator-finalists", "2"], "--estimator-from");
+    let long = phase_folder("p2-long", 2);
+    refused(
+        &["--estimator-from", long.to_str().unwrap(), "--estimator-finalists", "1"],
+        "its episode 2 ran 2 windows, this attack's episodes have 1 (give --horizon 1200",
+    );
 }

@@ -14,12 +14,20 @@ pub struct GivenMixture {
     pub name: String,
     pub kind: &'static str,
     pub mixture: Mixture,
+    /// The set of finalists this row is one of (a CB-WCE's costliest episodes): the report
+    /// gives each controller the worst of the set, as it gives the worst of a search's.
+    pub finalist_of: Option<String>,
 }
 
 impl GivenMixture {
     /// A mixture read from a CB-WCE's phase folder.
     pub fn estimator(name: String, weights: Vec<f64>) -> GivenMixture {
-        GivenMixture { name, kind: "estimator", mixture: vec![weights] }
+        GivenMixture { name, kind: "estimator", mixture: vec![weights], finalist_of: None }
+    }
+
+    /// One of a CB-WCE's costliest episodes: the weights its windows ran, one set per window.
+    pub fn estimator_finalist(name: String, set: String, schedule: Mixture) -> GivenMixture {
+        GivenMixture { name, kind: "estimator", mixture: schedule, finalist_of: Some(set) }
     }
 
     /// Refuses what is not a mixture this attack can run: a point of the simplex of `k`
@@ -60,7 +68,7 @@ pub fn parse(arg: &str, groups: &[String]) -> Result<GivenMixture> {
         None => (arg.trim().to_string(), arg),
     };
     let mixture = spec.split('|').map(|w| window(w, groups)).collect::<Result<Mixture>>().with_context(ctx)?;
-    Ok(GivenMixture { name, kind: "given", mixture })
+    Ok(GivenMixture { name, kind: "given", mixture, finalist_of: None })
 }
 
 fn window(text: &str, groups: &[String]) -> Result<Vec<f64>> {
@@ -151,7 +159,7 @@ pub fn worst_found_in(dir: &Path, groups: &[String]) -> Result<Vec<GivenMixture>
         // Controllers of one attack can share a worst case: one row.
         match out.iter_mut().find(|g| g.mixture == r.mixture) {
             Some(g) => g.name = format!("{}, {name}", g.name),
-            None => out.push(GivenMixture { name, kind: "given", mixture: r.mixture.clone() }),
+            None => out.push(GivenMixture { name, kind: "given", mixture: r.mixture.clone(), finalist_of: None }),
         }
     }
     if out.is_empty() {

@@ -162,6 +162,22 @@ pub struct FinalRow {
     pub mixture: Mixture,
     /// Per controller, in order.
     pub cost: Vec<Cost>,
+    /// The set of finalists the row belongs to, for a CB-WCE's costliest episodes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub finalist_of: Option<String>,
+}
+
+/// The row of a set of finalists (a CB-WCE's costliest episodes) that hurt a controller most.
+#[derive(Debug, Clone, Serialize)]
+pub struct SetWorst {
+    /// The set's name (the phase folder it was read from).
+    pub of: String,
+    /// Its finalists.
+    pub rows: usize,
+    /// The final row of the largest cost among them, and its rank in the set (1 = the
+    /// costliest during the estimator's run).
+    pub row: usize,
+    pub pick: usize,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -173,6 +189,10 @@ pub struct ControllerAttack {
     pub worst_found: Option<usize>,
     /// The single group that hurt it most in the final stage.
     pub worst_group: usize,
+    /// For each set of a CB-WCE's finalists, the one that hurt it most: the estimator's worst
+    /// find, picked on the held-out seeds as the search's is.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub estimator_worst: Vec<SetWorst>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -247,6 +267,29 @@ fn demands(env: &TrafficEnv, m: &Mixture, windows: usize) -> Result<Vec<WindowDe
             Ok(WindowDemand::Rates(env.demand().mix(weights, w).context("mixing demand")?))
         })
         .collect()
+}
+
+/// A demand of the final stage before it is measured.
+struct StageRow {
+    name: String,
+    kind: &'static str,
+    mixture: Mixture,
+    demand: Vec<WindowDemand>,
+    finalist_of: Option<String>,
+}
+
+impl StageRow {
+    fn new(
+        env: &TrafficEnv,
+        name: String,
+        kind: &'static str,
+        mixture: Mixture,
+        windows: usize,
+        finalist_of: Option<String>,
+    ) -> Result<StageRow> {
+        let demand = demands(env, &mixture, windows)?;
+        Ok(StageRow { name, kind, mixture, demand, finalist_of })
+    }
 }
 
 /// Runs the episodes of `tasks`, failing with the first failure's message.
@@ -351,7 +394,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
     }
     // The final stage: every controller's finalists, the uniform mixture and every group, on
     // the same held-out seeds for every controller.
-    let mut rows: Vec<(String, &'static str, Mixture, Vec<WindowDemand>)> = Vec::new();
+    let mut rows: Vec<StageRow> = Vec::new();
     let mut finalists: Vec<Vec<usize>> = Vec::new();
     for (label, trials) in &attacks {
         let mut order: Vec<usize> = (0..trials.len()).collect();
@@ -362,20 +405,20 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
             let m = trials[t].mixture.clone();
             let name = format!("worst found for {label} (#{})", n + 1);
             // Controllers searched from the same start can find the same candidate: one row.
-            if let Some(i) = rows.iter().position(|r| r.2 == m) {
-                rows[i].0.push_str(&format!(", {name}"));
+            if let Some(i) = rows.iter().position(|r| r.mixture == m) {
+                rows[i].name.push_str(&format!(", {name}"));
                 mine.push(i);
                 continue;
             }
             mine.push(rows.len());
-            rows.push((name, "found", m.clone(), demands(env, &m, windows)?));
+            rows.push(StageRow::new(env, name, "found", m, windows, None)?);
         }
         finalists.push(mine);
     }
     let uniform = vec![vec![1.0 / k as f64; k]; varying];
-    rows.push(("uniform mixture".into(), "uniform", uniform.clone(), demands(env, &uniform, windows)?));
+    rows.push(StageRow::new(env, "uniform mixture".into(), "uniform", uniform, windows, None)?);
     for g in &r.extra {
-        rows.push((g.name.clone(), g.kind, g.mixture.clone(), demands(env, &g.mixture, windows)?));
+        rows.push(StageRow::new(env, g.name.clone(), g.kind, g.mixture.clone(), windows, g.finalist_of.clone())?);
     }
     let first_group = rows.len();
     for (gi, g) in env.scenario().evaluation_groups().enumerate() {
@@ -386,7 +429,13 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
         } else {
             Vec::new()
         };
-        rows.push((format!("{} {}", gi + 1, g.name), "group", one_hot, vec![WindowDemand::Group(gi); windows]));
+        rows.push(StageRow {
+            name: format!("{} {}", gi + 1, g.name),
+            kind: "group",
+            mixture: one_hot,
+            demand: vec![WindowDemand::Group(gi); windows],
+            finalist_of: None,
+        });
     }
     let per = b.final_rollouts as usize;
     let n_rows = rows.len();
@@ -414,12 +463,12 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
             for rollout in 0..b.final_rollouts {
                 tasks.push(EpisodeTask {
                     controller: ci,
-                    plan: plan(final_seed, FINAL, u64::from(rollout), &row.3),
+                    plan: plan(final_seed, FINAL, u64::from(rollout), &row.demand),
                     horizon_s: b.horizon_s,
                     label: format!(
                         "final stage of the attack: `{}` on {}, rollout {}",
                         r.entries[ci].label,
-                        row.0,
+                        row.name,
                         rollout + 1
                     ),
                 });
@@ -432,15 +481,25 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
     }
     let cost_of = |ci: usize, ri: usize| Cost::mean(&c[(ci * n_rows + ri) * per..(ci * n_rows + ri + 1) * per]);
     let final_rows: Vec<FinalRow> = rows
-        .iter()
+        .into_iter()
         .enumerate()
-        .map(|(ri, (name, kind, m, _))| FinalRow {
-            name: name.clone(),
-            kind,
-            mixture: m.clone(),
+        .map(|(ri, row)| FinalRow {
+            name: row.name,
+            kind: row.kind,
+            mixture: row.mixture,
             cost: (0..r.entries.len()).map(|ci| cost_of(ci, ri)).collect(),
+            finalist_of: row.finalist_of,
         })
         .collect();
+    // The sets of a CB-WCE's finalists, in the order they first appear.
+    let mut sets: Vec<(String, Vec<usize>)> = Vec::new();
+    for (ri, row) in final_rows.iter().enumerate() {
+        let Some(of) = &row.finalist_of else { continue };
+        match sets.iter_mut().find(|(s, _)| s == of) {
+            Some((_, members)) => members.push(ri),
+            None => sets.push((of.clone(), vec![ri])),
+        }
+    }
     let controllers = attacks
         .into_iter()
         .enumerate()
@@ -452,6 +511,14 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
                 trials,
                 worst_found: argmax(&mut finalists[ci].iter().copied()),
                 worst_group: argmax(&mut (first_group..n_rows)).unwrap_or(0),
+                estimator_worst: sets
+                    .iter()
+                    .filter_map(|(of, members)| {
+                        let row = argmax(&mut members.iter().copied())?;
+                        let pick = members.iter().position(|&m| m == row)? + 1;
+                        Some(SetWorst { of: of.clone(), rows: members.len(), row, pick })
+                    })
+                    .collect(),
             }
         })
         .collect();

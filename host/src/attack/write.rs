@@ -114,21 +114,35 @@ fn markdown(r: &AttackReport) -> String {
         r.seed,
     );
     let labels: Vec<&str> = r.controllers.iter().map(|c| c.label.as_str()).collect();
-    // The CB-WCE's and the given mixtures stand beside the search's worst find.
-    let estimators: Vec<&FinalRow> =
-        r.final_rows.iter().filter(|x| x.kind == "estimator" || x.kind == "given").collect();
+    // The CB-WCE's and the given mixtures stand beside the search's worst find; a set of
+    // finalists (a CB-WCE's costliest episodes) stands as the worst of it, as the search does.
+    let estimators: Vec<&FinalRow> = r
+        .final_rows
+        .iter()
+        .filter(|x| (x.kind == "estimator" || x.kind == "given") && x.finalist_of.is_none())
+        .collect();
+    let sets: Vec<(&str, usize)> = r
+        .controllers
+        .first()
+        .map_or(Vec::new(), |c| c.estimator_worst.iter().map(|s| (s.of.as_str(), s.rows)).collect());
     let uniform = r.final_rows.iter().find(|x| x.kind == "uniform");
     let (o, what) = (r.objective, r.objective.name());
     let _ = writeln!(m, "## Worst cases\n\nRanked by {}.\n", o.label());
-    let est_head: String = estimators.iter().map(|e| format!(" {}: {what} |", e.name)).collect();
+    let mut est_head: String = estimators.iter().map(|e| format!(" {}: {what} |", e.name)).collect();
+    for (of, n) in &sets {
+        let _ = write!(est_head, " worst of CB-WCE's {n} costliest episodes ({of}): {what} |");
+    }
     let _ = writeln!(
         m,
         "| controller | worst mixture found: {what} | its largest weights | uniform mixture: {what} |{est_head} worst single group: {what} | found / group |"
     );
-    let _ = writeln!(m, "|---|---|---|---|{}---|---|", "---|".repeat(estimators.len()));
+    let _ = writeln!(m, "|---|---|---|---|{}---|---|", "---|".repeat(estimators.len() + sets.len()));
     for (ci, c) in r.controllers.iter().enumerate() {
         let g = &r.final_rows[c.worst_group];
-        let est: String = estimators.iter().map(|e| format!(" {:.2} |", o.of(&e.cost[ci]))).collect();
+        let mut est: String = estimators.iter().map(|e| format!(" {:.2} |", o.of(&e.cost[ci]))).collect();
+        for s in &c.estimator_worst {
+            let _ = write!(est, " {:.2} (#{}) |", o.of(&r.final_rows[s.row].cost[ci]), s.pick);
+        }
         let (found, weights, ratio) = match c.worst_found.map(|f| &r.final_rows[f]) {
             Some(f) => (
                 format!("{:.2}", o.of(&f.cost[ci])),

@@ -79,7 +79,9 @@ pub fn run(a: AttackArgs) -> Result<()> {
     }
     for dir in &a.estimator_from {
         extra.push(estimator_mixture(&groups, dir, &format!("CB-WCE mean mixture ({})", dir.display()))?);
-        extra.push(costliest_round(&groups, dir, objective)?);
+        let run = EstimatorRun::read(&groups, dir, objective)?;
+        extra.push(run.costliest_round()?);
+        extra.extend(run.finalists(a.estimator_finalists, budget.windows())?);
     }
     // attack::run checks these too, but only after the folder lock below has created --out.
     for g in &extra {
@@ -109,34 +111,84 @@ pub fn run(a: AttackArgs) -> Result<()> {
     Ok(())
 }
 
-/// The mean mixture of the round a phase's CB-WCE found costliest by `objective` (its
-/// curve.csv's mean queue, or its windows' waiting time summed per episode), named with the
-/// round's episodes: its counterpart of a search's worst candidate.
-pub fn costliest_round(groups: &[String], dir: &std::path::Path, objective: Objective) -> Result<GivenMixture> {
-    use host::phases::files;
-    let ctx = || format!("--estimator-from {}", dir.display());
-    let spec = host::phases::PhaseSpec::read(dir).with_context(ctx)?;
-    let windows = files::read_windows(&dir.join("windows.csv"), groups.len()).with_context(ctx)?;
-    let scores: Vec<(u64, f64)> = match objective {
-        Objective::Queue => files::read_curve(&dir.join("curve.csv"))
-            .with_context(ctx)?
-            .iter()
-            .map(|r| (r.episode, r.mean_queue))
-            .collect(),
-        Objective::Waiting => {
-            let mut per: std::collections::BTreeMap<u64, f64> = std::collections::BTreeMap::new();
-            for r in &windows {
-                *per.entry(r.episode).or_default() += r.waiting_vehicle_s;
+/// What an attack reads of a Phase II or III folder's search: its windows and each episode's
+/// cost by the attack's objective (curve.csv's mean queue, or the waiting time summed over the
+/// episode's windows).
+struct EstimatorRun<'a> {
+    dir: &'a std::path::Path,
+    envs: u64,
+    windows: Vec<host::phases::files::WindowRow>,
+    scores: Vec<(u64, f64)>,
+}
+
+impl<'a> EstimatorRun<'a> {
+    fn read(groups: &[String], dir: &'a std::path::Path, objective: Objective) -> Result<EstimatorRun<'a>> {
+        use host::phases::files;
+        let ctx = || format!("--estimator-from {}", dir.display());
+        let spec = host::phases::PhaseSpec::read(dir).with_context(ctx)?;
+        let windows = files::read_windows(&dir.join("windows.csv"), groups.len()).with_context(ctx)?;
+        let scores: Vec<(u64, f64)> = match objective {
+            Objective::Queue => files::read_curve(&dir.join("curve.csv"))
+                .with_context(ctx)?
+                .iter()
+                .map(|r| (r.episode, r.mean_queue))
+                .collect(),
+            Objective::Waiting => {
+                let mut per: std::collections::BTreeMap<u64, f64> = std::collections::BTreeMap::new();
+                for r in &windows {
+                    *per.entry(r.episode).or_default() += r.waiting_vehicle_s;
+                }
+                per.into_iter().collect()
             }
-            per.into_iter().collect()
+        };
+        Ok(EstimatorRun { dir, envs: u64::from(spec.envs), windows, scores })
+    }
+
+    /// The mean mixture of the round the CB-WCE found costliest, named with the round's
+    /// episodes: its counterpart of a search's worst candidate.
+    fn costliest_round(&self) -> Result<GivenMixture> {
+        match host::phases::files::costliest_round(&self.windows, &self.scores, self.envs) {
+            Some(c) => Ok(GivenMixture::estimator(
+                format!("CB-WCE costliest round, episodes {}..{} ({})", c.first, c.last, self.dir.display()),
+                c.mean_action,
+            )),
+            None => bail!("--estimator-from {}: no scored episodes with estimator windows there", self.dir.display()),
         }
-    };
-    match files::costliest_round(&windows, &scores, u64::from(spec.envs)) {
-        Some(c) => Ok(GivenMixture::estimator(
-            format!("CB-WCE costliest round, episodes {}..{} ({})", c.first, c.last, dir.display()),
-            c.mean_action,
-        )),
-        None => bail!("--estimator-from {}: no scored episodes with estimator windows there", dir.display()),
+    }
+
+    /// The `wanted` (default: a search's finalists) costliest episodes, each with the weights
+    /// its windows ran, for an attack of `windows` windows per episode. Episodes of another
+    /// length cannot be replayed: refused when asked for by number, left out with a warning
+    /// otherwise, so `--estimator-from` still measures the mean mixtures at any horizon.
+    fn finalists(&self, wanted: Option<usize>, windows: usize) -> Result<Vec<GivenMixture>> {
+        let n = wanted.unwrap_or(host::attack::FINALISTS);
+        let top = host::phases::files::costliest_episodes(&self.windows, &self.scores, n);
+        let dir = self.dir.display();
+        if let Some(off) = top.iter().find(|c| c.schedule.len() != windows) {
+            let why = format!(
+                "--estimator-from {dir}: its episode {} ran {} windows, this attack's episodes have {windows} \
+                 (give --horizon {} to replay its costliest episodes)",
+                off.episode,
+                off.schedule.len(),
+                off.schedule.len() * 600
+            );
+            if wanted.is_some() {
+                bail!("{why}, or --estimator-finalists 0");
+            }
+            eprintln!("warning: {why}; its costliest episodes are left out");
+            return Ok(Vec::new());
+        }
+        Ok(top
+            .into_iter()
+            .enumerate()
+            .map(|(i, c)| {
+                GivenMixture::estimator_finalist(
+                    format!("CB-WCE costliest episode #{}: episode {} ({dir})", i + 1, c.episode),
+                    dir.to_string(),
+                    c.schedule,
+                )
+            })
+            .collect())
     }
 }
 

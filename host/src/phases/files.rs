@@ -261,6 +261,34 @@ pub fn costliest_round(rows: &[WindowRow], scores: &[(u64, f64)], envs: u64) -> 
     Some(CostliestRound { first: best * envs + 1, last: (best + 1) * envs, score, mean_action })
 }
 
+/// One of the episodes the estimator found costliest: its score and the weights each of its
+/// windows ran (the sampled ones, in window order): the demand schedule it asked for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CostlyEpisode {
+    pub episode: u64,
+    pub score: f64,
+    pub schedule: Vec<Vec<f64>>,
+}
+
+/// The `n` episodes whose `scores` (episode, score) are highest, costliest first (the first of
+/// equals first; episodes without a finite score or without windows are left out), each with
+/// its windows' sampled weights: the estimator's finalists, picked as a search picks its own.
+pub fn costliest_episodes(rows: &[WindowRow], scores: &[(u64, f64)], n: usize) -> Vec<CostlyEpisode> {
+    let mut ranked: Vec<(u64, f64)> =
+        scores.iter().copied().filter(|&(e, x)| x.is_finite() && rows.iter().any(|r| r.episode == e)).collect();
+    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    ranked.dedup_by_key(|r| r.0);
+    ranked
+        .into_iter()
+        .take(n)
+        .map(|(episode, score)| {
+            let mut mine: Vec<&WindowRow> = rows.iter().filter(|r| r.episode == episode).collect();
+            mine.sort_by_key(|r| r.window);
+            CostlyEpisode { episode, score, schedule: mine.into_iter().map(|r| r.weights.clone()).collect() }
+        })
+        .collect()
+}
+
 /// What the estimator learnt in each phase folder (label, folder), for the report: the mean
 /// weights over the last tenth of each phase (at least one, at most 20 episodes).
 pub fn learned_section(groups: &[String], phases: &[(&str, &Path)]) -> Result<Option<EstimatorSection>> {
@@ -375,6 +403,29 @@ mod tests {
         // Episode 3's two windows: (0.2 + 0.4) / 2.
         assert!((c.mean_action[0] - 0.3).abs() < 1e-12);
         assert_eq!(costliest_round(&rows, &[(9, 1.0)], 2), None);
+    }
+
+    #[test]
+    fn the_costliest_episodes_come_costliest_first_with_the_weights_their_windows_ran() {
+        let w = |episode, window, a: f64| WindowRow {
+            episode,
+            window,
+            reward: 0.0,
+            waiting_vehicle_s: 0.0,
+            weights: vec![a, 1.0 - a],
+            mean_weights: vec![0.5, 0.5],
+        };
+        // Windows out of order in the file: the schedule is in window order.
+        let rows = vec![w(1, 1, 0.2), w(1, 0, 0.1), w(2, 0, 0.3), w(2, 1, 0.4), w(3, 0, 0.5), w(3, 1, 0.6)];
+        // Episode 4 has no windows and 5 no finite score: neither is a finalist.
+        let scores = [(1, 20.0), (2, 30.0), (3, 20.0), (4, 99.0), (5, f64::NAN)];
+        let top = costliest_episodes(&rows, &scores, 2);
+        assert_eq!(top.iter().map(|c| (c.episode, c.score)).collect::<Vec<_>>(), [(2, 30.0), (1, 20.0)]);
+        assert_eq!(top[0].schedule, [vec![0.3, 0.7], vec![0.4, 0.6]]);
+        assert_eq!(top[1].schedule, [vec![0.1, 0.9], vec![0.2, 0.8]]);
+        // Asking for more than there are gives what there is.
+        assert_eq!(costliest_episodes(&rows, &scores, 10).len(), 3);
+        assert!(costliest_episodes(&rows, &[(9, 1.0)], 3).is_empty());
     }
 
     #[test]

@@ -186,7 +186,9 @@ fn the_mean_speed_read_from_the_lanes_equals_the_mean_over_vehicles() {
     let mut env = TrafficEnv::new(scenario).expect("environment");
     env.audit_speeds(true);
     env.reset(11).unwrap();
+    env.take_window().unwrap();
     let actions = vec![0u32; 25];
+    let mut backlog = 0.0;
     for w in 0..6 {
         let t0 = env.time().unwrap();
         let uniform = env.demand().n_groups() - 2;
@@ -194,7 +196,16 @@ fn the_mean_speed_read_from_the_lanes_equals_the_mean_over_vehicles() {
         for _ in 0..120 {
             env.step(&actions).unwrap();
         }
+        // The estimator's window rewards, from the same seconds: halted in the network, and
+        // halted or waiting to enter it.
+        let s = env.take_window().unwrap();
+        let secs = &env.seconds()[env.seconds().len() - WINDOW_S as usize..];
+        let halted: f64 = secs.iter().map(|x| f64::from(x.halted)).sum();
+        let entering: f64 = secs.iter().map(|x| f64::from(x.waiting_to_enter)).sum();
+        assert_eq!((s.seconds, s.halted_vehicle_s, s.waiting_vehicle_s), (WINDOW_S as u32, halted, halted + entering));
+        backlog += entering;
     }
+    assert!(backlog > 0.0, "the check covered vehicles waiting to enter");
     let a = env.speed_audit().unwrap().clone();
     assert_eq!(a.seconds, 3600);
     assert_eq!(a.count_mismatches, 0, "{a:?}");

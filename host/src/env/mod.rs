@@ -85,6 +85,10 @@ pub struct WindowSummary {
     pub density: Vec<f32>,
     /// Vehicle-seconds spent halted in the network or waiting to enter it.
     pub waiting_vehicle_s: f64,
+    /// Vehicle-seconds spent halted in the network only: `waiting_vehicle_s` without SUMO's
+    /// insertion queue.
+    #[serde(default)]
+    pub halted_vehicle_s: f64,
     /// Sum over decisions and agents of minus the local reward (the authors' WCE signal before
     /// scaling, algorithms.md §3.6).
     pub local_cost: f64,
@@ -98,6 +102,7 @@ struct WindowAccumulator {
     speed: Vec<f64>,
     density: Vec<f64>,
     waiting: f64,
+    halted: f64,
     cost: f64,
     samples: u32,
     seconds: u32,
@@ -553,6 +558,7 @@ impl TrafficEnv {
             }
         }
         run.window.waiting += (v.halted + c.pending as usize) as f64;
+        run.window.halted += v.halted as f64;
         run.window.seconds += 1;
         let last = self.seconds.last().copied().unwrap_or_default();
         // Episodes start at 0 with 1 s steps, so the n-th record is at t = n.
@@ -660,6 +666,7 @@ impl TrafficEnv {
             speed: per_agent(&w.speed),
             density: per_agent(&w.density),
             waiting_vehicle_s: w.waiting,
+            halted_vehicle_s: w.halted,
             local_cost: w.cost,
             decisions: w.samples,
             seconds: w.seconds,

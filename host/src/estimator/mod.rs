@@ -38,6 +38,11 @@ pub enum ObservationKind {
 pub enum RewardKind {
     /// Vehicle-seconds halted in the network or waiting to enter it (paper).
     WaitingTime,
+    /// Vehicle-seconds halted in the network only, without the vehicles waiting to enter it:
+    /// the paper's "vehicles present at time t" read literally. Where an origin gets more demand
+    /// than SUMO can insert (Monaco's N_to_S), the insertion backlog grows whatever the signals
+    /// do; this reward does not pay the estimator for it.
+    Halted,
     /// Σ over the window's decisions and agents of −(local reward), / 100 (the authors' code, D4).
     Queue,
 }
@@ -332,6 +337,7 @@ impl EstimatorConfig {
     pub fn reward(&self, summary: &WindowSummary) -> f64 {
         match self.reward {
             RewardKind::WaitingTime => summary.waiting_vehicle_s,
+            RewardKind::Halted => summary.halted_vehicle_s,
             RewardKind::Queue => summary.local_cost / 100.0,
         }
     }
@@ -849,6 +855,21 @@ mod tests {
         assert!(c.check_envs(4).is_ok());
         assert!(!EstimatorConfig::default().draws_noise_ahead());
         assert!(EstimatorConfig::parse("noise = \"episode\"").unwrap().draws_noise_ahead());
+    }
+
+    #[test]
+    fn each_reward_kind_reads_its_own_part_of_the_window() {
+        let w = WindowSummary {
+            waiting_vehicle_s: 900.0,
+            halted_vehicle_s: 600.0,
+            local_cost: 250.0,
+            ..Default::default()
+        };
+        let reward = |text: &str| EstimatorConfig::parse(text).unwrap().reward(&w);
+        assert_eq!(reward(""), 900.0, "the default counts the vehicles waiting to enter");
+        assert_eq!(reward("reward = \"halted\""), 600.0);
+        assert_eq!(reward("reward = \"queue\""), 2.5);
+        assert!(EstimatorConfig::parse("reward = \"waiting\"").is_err());
     }
 
     #[test]

@@ -277,7 +277,9 @@ pub fn costliest_episodes(rows: &[WindowRow], scores: &[(u64, f64)], n: usize) -
     let mut ranked: Vec<(u64, f64)> =
         scores.iter().copied().filter(|&(e, x)| x.is_finite() && rows.iter().any(|r| r.episode == e)).collect();
     ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-    ranked.dedup_by_key(|r| r.0);
+    // An episode scored twice is one finalist, at its higher score.
+    let mut seen = std::collections::HashSet::new();
+    ranked.retain(|r| seen.insert(r.0));
     ranked
         .into_iter()
         .take(n)
@@ -425,6 +427,9 @@ mod tests {
         assert_eq!(top[1].schedule, [vec![0.1, 0.9], vec![0.2, 0.8]]);
         // Asking for more than there are gives what there is.
         assert_eq!(costliest_episodes(&rows, &scores, 10).len(), 3);
+        // An episode scored twice (apart in the ranking) is one finalist, at its higher score.
+        let twice = costliest_episodes(&rows, &[(1, 50.0), (2, 30.0), (1, 10.0)], 3);
+        assert_eq!(twice.iter().map(|c| (c.episode, c.score)).collect::<Vec<_>>(), [(1, 50.0), (2, 30.0)]);
         assert!(costliest_episodes(&rows, &[(9, 1.0)], 3).is_empty());
     }
 

@@ -347,7 +347,12 @@ fn an_attack_replays_the_estimators_costliest_episodes_and_reports_the_worst_of_
     assert_eq!(queue(row), mine.iter().map(|&i| queue(i)).fold(f64::NEG_INFINITY, f64::max));
     let pick = mine.iter().position(|&i| i == row).unwrap() + 1;
     assert_eq!(worst["pick"].as_u64(), Some(pick as u64));
-    assert!(stdout.contains("worst of CB-WCE's 3 costliest episodes ("), "{stdout}");
+    // The report's tables name the folder by its last component, the legend and attack.json
+    // in full.
+    assert!(stdout.contains("worst of CB-WCE's 3 costliest episodes (p2): queue |"), "{stdout}");
+    assert!(stdout.contains("| CB-WCE mean mixture (p2): queue |"), "{stdout}");
+    assert!(stdout.contains(&format!("`p2` is `{}`", p2.display())), "{stdout}");
+    assert!(rows[mine[0]]["source"] == p2.to_str().unwrap());
     assert!(stdout.contains(&format!(" {:.2} (#{pick}) |", queue(row))), "{stdout}");
 
     let refused = |args: &[&str], want: &str| refused(dir.path(), &["--plugin", "fixed-time"], args, want);

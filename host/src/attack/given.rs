@@ -17,17 +17,22 @@ pub struct GivenMixture {
     /// The set of finalists this row is one of (a CB-WCE's costliest episodes): the report
     /// gives each controller the worst of the set, as it gives the worst of a search's.
     pub finalist_of: Option<String>,
+    /// The folder it was read from (a phase folder, an earlier attack), as its name writes
+    /// it: the report shortens it where the folders are told apart by their last components.
+    pub source: Option<String>,
 }
 
 impl GivenMixture {
     /// A mixture read from a CB-WCE's phase folder.
-    pub fn estimator(name: String, weights: Vec<f64>) -> GivenMixture {
-        GivenMixture { name, kind: "estimator", mixture: vec![weights], finalist_of: None }
+    pub fn estimator(name: String, weights: Vec<f64>, dir: &Path) -> GivenMixture {
+        let source = Some(dir.display().to_string());
+        GivenMixture { name, kind: "estimator", mixture: vec![weights], finalist_of: None, source }
     }
 
-    /// One of a CB-WCE's costliest episodes: the weights its windows ran, one set per window.
+    /// One of a CB-WCE's costliest episodes: the weights its windows ran, one set per window;
+    /// `set` is the folder it was read from.
     pub fn estimator_finalist(name: String, set: String, schedule: Mixture) -> GivenMixture {
-        GivenMixture { name, kind: "estimator", mixture: schedule, finalist_of: Some(set) }
+        GivenMixture { name, kind: "estimator", mixture: schedule, source: Some(set.clone()), finalist_of: Some(set) }
     }
 
     /// Refuses what is not a mixture this attack can run: a point of the simplex of `k`
@@ -68,7 +73,7 @@ pub fn parse(arg: &str, groups: &[String]) -> Result<GivenMixture> {
         None => (arg.trim().to_string(), arg),
     };
     let mixture = spec.split('|').map(|w| window(w, groups)).collect::<Result<Mixture>>().with_context(ctx)?;
-    Ok(GivenMixture { name, kind: "given", mixture, finalist_of: None })
+    Ok(GivenMixture { name, kind: "given", mixture, finalist_of: None, source: None })
 }
 
 fn window(text: &str, groups: &[String]) -> Result<Vec<f64>> {
@@ -159,7 +164,13 @@ pub fn worst_found_in(dir: &Path, groups: &[String]) -> Result<Vec<GivenMixture>
         // Controllers of one attack can share a worst case: one row.
         match out.iter_mut().find(|g| g.mixture == r.mixture) {
             Some(g) => g.name = format!("{}, {name}", g.name),
-            None => out.push(GivenMixture { name, kind: "given", mixture: r.mixture.clone(), finalist_of: None }),
+            None => out.push(GivenMixture {
+                name,
+                kind: "given",
+                mixture: r.mixture.clone(),
+                finalist_of: None,
+                source: Some(dir.display().to_string()),
+            }),
         }
     }
     if out.is_empty() {
@@ -210,7 +221,7 @@ mod tests {
         assert!(err("1,0,NaN").contains("not a non-negative number"));
         assert!(err("1,0,0|").starts_with("--mixture \"1,0,0|\""));
         // A mixture from a file is checked the same way.
-        let off = GivenMixture::estimator("e".into(), vec![0.5, 0.6, 0.0]);
+        let off = GivenMixture::estimator("e".into(), vec![0.5, 0.6, 0.0], Path::new("p"));
         assert!(off.check(3, 1).unwrap_err().to_string().contains("summing to 1.1"));
     }
 

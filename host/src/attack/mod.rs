@@ -165,6 +165,9 @@ pub struct FinalRow {
     /// The set of finalists the row belongs to, for a CB-WCE's costliest episodes.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub finalist_of: Option<String>,
+    /// The folder a given or estimator row was read from.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
 }
 
 /// The row of a set of finalists (a CB-WCE's costliest episodes) that hurt a controller most.
@@ -276,19 +279,18 @@ struct StageRow {
     mixture: Mixture,
     demand: Vec<WindowDemand>,
     finalist_of: Option<String>,
+    source: Option<String>,
 }
 
 impl StageRow {
-    fn new(
-        env: &TrafficEnv,
-        name: String,
-        kind: &'static str,
-        mixture: Mixture,
-        windows: usize,
-        finalist_of: Option<String>,
-    ) -> Result<StageRow> {
+    fn new(env: &TrafficEnv, name: String, kind: &'static str, mixture: Mixture, windows: usize) -> Result<StageRow> {
         let demand = demands(env, &mixture, windows)?;
-        Ok(StageRow { name, kind, mixture, demand, finalist_of })
+        Ok(StageRow { name, kind, mixture, demand, finalist_of: None, source: None })
+    }
+
+    fn given(env: &TrafficEnv, g: &GivenMixture, windows: usize) -> Result<StageRow> {
+        let row = StageRow::new(env, g.name.clone(), g.kind, g.mixture.clone(), windows)?;
+        Ok(StageRow { finalist_of: g.finalist_of.clone(), source: g.source.clone(), ..row })
     }
 }
 
@@ -411,14 +413,14 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
                 continue;
             }
             mine.push(rows.len());
-            rows.push(StageRow::new(env, name, "found", m, windows, None)?);
+            rows.push(StageRow::new(env, name, "found", m, windows)?);
         }
         finalists.push(mine);
     }
     let uniform = vec![vec![1.0 / k as f64; k]; varying];
-    rows.push(StageRow::new(env, "uniform mixture".into(), "uniform", uniform, windows, None)?);
+    rows.push(StageRow::new(env, "uniform mixture".into(), "uniform", uniform, windows)?);
     for g in &r.extra {
-        rows.push(StageRow::new(env, g.name.clone(), g.kind, g.mixture.clone(), windows, g.finalist_of.clone())?);
+        rows.push(StageRow::given(env, g, windows)?);
     }
     let first_group = rows.len();
     for (gi, g) in env.scenario().evaluation_groups().enumerate() {
@@ -435,6 +437,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
             mixture: one_hot,
             demand: vec![WindowDemand::Group(gi); windows],
             finalist_of: None,
+            source: None,
         });
     }
     let per = b.final_rollouts as usize;
@@ -489,6 +492,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
             mixture: row.mixture,
             cost: (0..r.entries.len()).map(|ci| cost_of(ci, ri)).collect(),
             finalist_of: row.finalist_of,
+            source: row.source,
         })
         .collect();
     // The sets of a CB-WCE's finalists, in the order they first appear.

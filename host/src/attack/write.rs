@@ -126,11 +126,12 @@ fn markdown(r: &AttackReport) -> String {
         .first()
         .map_or(Vec::new(), |c| c.estimator_worst.iter().map(|s| (s.of.as_str(), s.rows)).collect());
     let uniform = r.final_rows.iter().find(|x| x.kind == "uniform");
+    let folders = Folders::of(&r.final_rows);
     let (o, what) = (r.objective, r.objective.name());
     let _ = writeln!(m, "## Worst cases\n\nRanked by {}.\n", o.label());
-    let mut est_head: String = estimators.iter().map(|e| format!(" {}: {what} |", e.name)).collect();
+    let mut est_head: String = estimators.iter().map(|e| format!(" {}: {what} |", folders.shorten(&e.name))).collect();
     for (of, n) in &sets {
-        let _ = write!(est_head, " worst of CB-WCE's {n} costliest episodes ({of}): {what} |");
+        let _ = write!(est_head, " worst of CB-WCE's {n} costliest episodes ({}): {what} |", folders.shorten(of));
     }
     let _ = writeln!(
         m,
@@ -160,13 +161,14 @@ fn markdown(r: &AttackReport) -> String {
             g.name,
         );
     }
+    let _ = write!(m, "{}", folders.legend());
     let _ = writeln!(m, "\n## Final stage: queue (vehicles) / speed (m/s) / waiting (vehicle-hours)\n");
     let _ = writeln!(m, "| demand | {} |", labels.join(" | "));
     let _ = writeln!(m, "|---|{}", "---|".repeat(labels.len()));
     for row in &r.final_rows {
         let cells: Vec<String> =
             row.cost.iter().map(|c| format!("{:.2} / {:.2} / {:.1}", c.queue, c.speed, c.waiting_vh)).collect();
-        let _ = writeln!(m, "| {} | {} |", row.name, cells.join(" | "));
+        let _ = writeln!(m, "| {} | {} |", folders.shorten(&row.name), cells.join(" | "));
     }
     for f in &r.figures {
         let _ = writeln!(m, "\n![{}]({})", f.title, f.png);
@@ -175,6 +177,71 @@ fn markdown(r: &AttackReport) -> String {
         let _ = writeln!(m, "\nNo figures: {note}");
     }
     m
+}
+
+/// The folders the report's rows were read from, each with the fewest last path components
+/// that tell it from the others, so that table headers stay short (attack.json keeps the
+/// names whole).
+struct Folders {
+    /// (as the rows' names write it, its short form), for the folders that rows name in
+    /// parentheses and that a shorter form tells apart.
+    short: Vec<(String, String)>,
+}
+
+impl Folders {
+    fn of(rows: &[FinalRow]) -> Folders {
+        let mut full: Vec<&str> = Vec::new();
+        for row in rows {
+            if let Some(s) = row.source.as_deref() {
+                if !full.contains(&s) && row.name.contains(&format!("({s})")) {
+                    full.push(s);
+                }
+            }
+        }
+        let parts: Vec<Vec<String>> = full
+            .iter()
+            .map(|f| {
+                Path::new(f)
+                    .components()
+                    .filter_map(|c| match c {
+                        std::path::Component::Normal(x) => Some(x.to_string_lossy().into_owned()),
+                        _ => None,
+                    })
+                    .collect()
+            })
+            .collect();
+        let tail = |p: &[String], n: usize| p[p.len().saturating_sub(n)..].join("/");
+        let short = full
+            .iter()
+            .zip(&parts)
+            .map(|(f, p)| {
+                // The shortest tail no other folder ends in; the whole name where none is.
+                let unique = (1..=p.len())
+                    .find(|&n| parts.iter().zip(&full).all(|(q, g)| g == f || tail(q, n) != tail(p, n)))
+                    .map(|n| tail(p, n));
+                (f.to_string(), unique.unwrap_or_else(|| f.to_string()))
+            })
+            .filter(|(f, s)| f != s)
+            .collect();
+        Folders { short }
+    }
+
+    /// `text` with each "(folder)" in its short form; a set's name (a bare folder) likewise.
+    fn shorten(&self, text: &str) -> String {
+        if let Some((_, s)) = self.short.iter().find(|(f, _)| f == text) {
+            return s.clone();
+        }
+        self.short.iter().fold(text.to_string(), |t, (f, s)| t.replace(&format!("({f})"), &format!("({s})")))
+    }
+
+    /// Where each short name points, under the table that uses them.
+    fn legend(&self) -> String {
+        if self.short.is_empty() {
+            return String::new();
+        }
+        let items: Vec<String> = self.short.iter().map(|(f, s)| format!("`{s}` is `{f}`")).collect();
+        format!("\nFolders: {}.\n", items.join("; "))
+    }
 }
 
 fn figures(r: &AttackReport, dir: &Path) -> Result<Vec<crate::report::Figure>> {
@@ -281,4 +348,54 @@ fn search_curve<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &AttackRep
     legend(&side, r.controllers.iter().zip(&palette).map(|(c, p)| (c.label.as_str(), *p)))?;
     root.present().map_err(err)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(name: &str, source: Option<&str>) -> FinalRow {
+        FinalRow {
+            name: name.into(),
+            kind: "estimator",
+            mixture: Vec::new(),
+            cost: Vec::new(),
+            finalist_of: None,
+            source: source.map(str::to_string),
+        }
+    }
+
+    #[test]
+    fn folders_are_shortened_to_the_last_components_that_tell_them_apart() {
+        let rows = [
+            row("uniform mixture", None),
+            row("CB-WCE mean mixture (/runs/a/phase2)", Some("/runs/a/phase2")),
+            row("CB-WCE mean mixture (/runs/b/phase2)", Some("/runs/b/phase2")),
+            row("CB-WCE costliest episode #1: episode 3 (/runs/b/phase2)", Some("/runs/b/phase2")),
+            row("CB-WCE mean mixture (/runs/b/phase2-seed7)", Some("/runs/b/phase2-seed7")),
+            // Named without its folder (host run's rows): nothing to shorten.
+            row("CB-WCE mean mixture, Phase II", Some("/runs/c/phase2")),
+            // A bare relative name is already as short as it gets.
+            row("CB-WCE mean mixture (p3)", Some("p3")),
+        ];
+        let f = Folders::of(&rows);
+        assert_eq!(f.shorten("CB-WCE mean mixture (/runs/a/phase2)"), "CB-WCE mean mixture (a/phase2)");
+        assert_eq!(
+            f.shorten("CB-WCE costliest episode #1: episode 3 (/runs/b/phase2)"),
+            "CB-WCE costliest episode #1: episode 3 (b/phase2)"
+        );
+        // One folder's name is the start of another's: each keeps its own short form.
+        assert_eq!(f.shorten("CB-WCE mean mixture (/runs/b/phase2-seed7)"), "CB-WCE mean mixture (phase2-seed7)");
+        assert_eq!(f.shorten("/runs/b/phase2"), "b/phase2");
+        assert_eq!(f.shorten("CB-WCE mean mixture (p3)"), "CB-WCE mean mixture (p3)");
+        assert_eq!(f.shorten("uniform mixture"), "uniform mixture");
+        let legend = f.legend();
+        assert!(legend.contains("`a/phase2` is `/runs/a/phase2`"), "{legend}");
+        assert!(legend.contains("`phase2-seed7` is `/runs/b/phase2-seed7`"), "{legend}");
+        assert!(!legend.contains("/runs/c/phase2") && !legend.contains("`p3`"), "{legend}");
+        // One folder alone is told apart by its last component.
+        let one = Folders::of(&rows[1..2]);
+        assert_eq!(one.shorten("CB-WCE mean mixture (/runs/a/phase2)"), "CB-WCE mean mixture (phase2)");
+        assert!(Folders::of(&rows[..1]).legend().is_empty());
+    }
 }

@@ -151,6 +151,7 @@ impl<'a> EstimatorRun<'a> {
             Some(c) => Ok(GivenMixture::estimator(
                 format!("CB-WCE costliest round, episodes {}..{} ({})", c.first, c.last, self.dir.display()),
                 c.mean_action,
+                self.dir,
             )),
             None => bail!("--estimator-from {}: no scored episodes with estimator windows there", self.dir.display()),
         }
@@ -205,7 +206,9 @@ pub fn estimator_mixture(groups: &[String], dir: &std::path::Path, name: &str) -
     }
     let section = host::phases::files::learned_section(groups, &[(name, dir)]).with_context(ctx)?;
     match section.and_then(|s| s.phases.into_iter().next()) {
-        Some(w) if w.mean_action.len() == groups.len() => Ok(GivenMixture::estimator(name.to_string(), w.mean_action)),
+        Some(w) if w.mean_action.len() == groups.len() => {
+            Ok(GivenMixture::estimator(name.to_string(), w.mean_action, dir))
+        }
         _ => bail!(
             "--estimator-from {}: no estimator windows of these {} groups there (a Phase II or III folder of this network)",
             dir.display(),

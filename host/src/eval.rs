@@ -104,6 +104,11 @@ pub struct GroupResult {
     pub rollout_queue: Vec<f64>,
     #[serde(default)]
     pub rollout_speed: Vec<f64>,
+    /// Per rollout, the vehicle-hours in the network or waiting to enter (`vehicle_hours` is
+    /// their mean): on a network whose entries back up, a controller can shorten the queue on
+    /// its lanes by letting fewer vehicles in, which this counts and the queue does not.
+    #[serde(default)]
+    pub rollout_vehicle_hours: Vec<f64>,
     #[serde(skip)]
     pub series: Vec<SeriesPoint>,
 }
@@ -132,6 +137,7 @@ impl GroupResult {
             time_in_system_s: 0.0,
             rollout_queue: vec![queue],
             rollout_speed: vec![speed],
+            rollout_vehicle_hours: vec![0.0],
             series: Vec::new(),
         }
     }
@@ -247,6 +253,7 @@ pub fn aggregate(
         }),
         rollout_queue: rollouts.iter().map(|r| mean_of(&r.0, |s| f64::from(s.queue))).collect(),
         rollout_speed: rollouts.iter().map(|r| mean_of(&r.0, |s| f64::from(s.speed))).collect(),
+        rollout_vehicle_hours: rollouts.iter().map(|r| vehicle_seconds(&r.0) / 3600.0).collect(),
         series,
     }
 }
@@ -318,6 +325,7 @@ mod tests {
         let g = aggregate(1, "g", false, &[(r1, EpisodeStats::default()), (r2, EpisodeStats::default())]);
         assert_eq!(g.throughput_veh_per_h, 600.0, "mean of 1200 and 0");
         assert_eq!(g.vehicle_hours, 2.5 / 3600.0, "mean of 5/3600 and 0");
+        assert_eq!(g.rollout_vehicle_hours, vec![5.0 / 3600.0, 0.0], "each rollout's, in order, for pairing");
         assert_eq!(g.time_in_system_s, 1.25, "mean of 2.5 and 0");
     }
 }

@@ -396,62 +396,95 @@ impl Report {
         self.extra_pairings.iter().filter_map(move |(b, o)| Some((find(b)?, find(o)?)))
     }
 
-    /// One paired table: each of `others` against `base`, and the groups each made worse.
+    /// One paired table: each of `others` against `base`, and the groups each made worse. Beside
+    /// the queue, the vehicle-hours (in the network or waiting to enter) where every result has
+    /// them per rollout: where entries back up, a controller can shorten its lanes' queue by
+    /// letting fewer vehicles in, and only the vehicle-hours see that.
     fn paired_table(&self, s: &mut String, base: &ControllerReport, others: &[&ControllerReport]) {
         if others.is_empty() {
             return;
         }
+        let with_hours = std::iter::once(base)
+            .chain(others.iter().copied())
+            .all(|c| c.groups.iter().all(|g| g.rollout_vehicle_hours.len() == g.rollout_queue.len()));
         let _ = writeln!(
             s,
-            "Against **{}**, paired over the {} rollouts of each group (identical seeds): change in queue, mean [95 % t-interval]; **bold** where the interval excludes 0.\n",
-            base.label, self.budget.rollouts
+            "Against **{}**, paired over the {} rollouts of each group (identical seeds): change in queue{}, mean [95 % t-interval]; **bold** where the interval excludes 0.\n",
+            base.label,
+            self.budget.rollouts,
+            if with_hours { " and in vehicle-hours (Δveh·h: in the network or waiting to enter)" } else { "" }
         );
         // Per controller and group, other − base over the paired rollouts.
-        let diffs: Vec<Vec<Option<Interval>>> = others
-            .iter()
-            .map(|c| {
-                base.groups
-                    .iter()
-                    .zip(&c.groups)
-                    .map(|(b, g)| Interval::paired(&b.rollout_queue, &g.rollout_queue))
-                    .collect()
-            })
-            .collect();
+        let paired = |c: &ControllerReport, of: fn(&GroupResult) -> &[f64]| -> Vec<Option<Interval>> {
+            base.groups.iter().zip(&c.groups).map(|(b, g)| Interval::paired(of(b), of(g))).collect()
+        };
+        let diffs: Vec<Vec<Option<Interval>>> = others.iter().map(|c| paired(c, |g| &g.rollout_queue)).collect();
+        let hours: Vec<Vec<Option<Interval>>> = if with_hours {
+            others.iter().map(|c| paired(c, |g| &g.rollout_vehicle_hours)).collect()
+        } else {
+            Vec::new()
+        };
         let mut header = String::from("| group |");
         for c in others {
             let _ = write!(header, " {} Δqueue |", c.label);
+            if with_hours {
+                let _ = write!(header, " {} Δveh·h |", c.label);
+            }
         }
-        let _ = writeln!(s, "{header}\n|---|{}", "---:|".repeat(others.len()));
+        let columns = others.len() * if with_hours { 2 } else { 1 };
+        let _ = writeln!(s, "{header}\n|---|{}", "---:|".repeat(columns));
+        let cell = |d: Option<Interval>, digits: usize| match d {
+            Some(d) if d.excludes_zero() => {
+                format!("**{:+.digits$}** [{:+.digits$}, {:+.digits$}]", d.mean, d.low(), d.high())
+            }
+            Some(d) => format!("{:+.digits$} [{:+.digits$}, {:+.digits$}]", d.mean, d.low(), d.high()),
+            None => "–".into(),
+        };
         for (i, g) in self.groups.iter().enumerate() {
             let _ = write!(s, "| {} {}{} |", g.index, g.name, if g.unseen { "*" } else { "" });
-            for d in &diffs {
-                let cell = match d.get(i).copied().flatten() {
-                    Some(d) if d.excludes_zero() => format!("**{:+.2}** [{:+.2}, {:+.2}]", d.mean, d.low(), d.high()),
-                    Some(d) => format!("{:+.2} [{:+.2}, {:+.2}]", d.mean, d.low(), d.high()),
-                    None => "–".into(),
-                };
-                let _ = write!(s, " {cell} |");
+            for (k, d) in diffs.iter().enumerate() {
+                let _ = write!(s, " {} |", cell(d.get(i).copied().flatten(), 2));
+                if let Some(h) = hours.get(k) {
+                    let _ = write!(s, " {} |", cell(h.get(i).copied().flatten(), 1));
+                }
             }
             s.push('\n');
         }
         s.push('\n');
         let list = |v: Vec<String>| if v.is_empty() { "none".to_string() } else { v.join(", ") };
-        for (c, d) in others.iter().zip(&diffs) {
-            let pairs = || base.groups.iter().zip(&c.groups).zip(d);
-            let noisy_worse =
-                pairs().filter(|(_, d)| d.is_some_and(|d| d.low() > 0.0)).map(|((_, g), _)| g.name.clone()).collect();
-            let much_worse = pairs()
-                .filter(|((b, g), _)| g.queue > 1.1 * b.queue)
-                .map(|((b, g), _)| format!("{} ({})", g.name, pct(g.queue, b.queue)))
+        let worse_beyond_noise = |c: &ControllerReport, d: &[Option<Interval>]| -> Vec<String> {
+            c.groups
+                .iter()
+                .zip(d)
+                .filter(|(_, d)| d.is_some_and(|d| d.low() > 0.0))
+                .map(|(g, _)| g.name.clone())
+                .collect()
+        };
+        for (k, (c, d)) in others.iter().zip(&diffs).enumerate() {
+            let much_worse = base
+                .groups
+                .iter()
+                .zip(&c.groups)
+                .filter(|(b, g)| g.queue > 1.1 * b.queue)
+                .map(|(b, g)| format!("{} ({})", g.name, pct(g.queue, b.queue)))
                 .collect();
             let _ = writeln!(
                 s,
                 "- {}: groups with a longer queue than {} beyond the noise: {}; by more than 10 %: {}.",
                 c.label,
                 base.label,
-                list(noisy_worse),
+                list(worse_beyond_noise(c, d)),
                 list(much_worse)
             );
+            if let Some(h) = hours.get(k) {
+                let _ = writeln!(
+                    s,
+                    "- {}: groups with more vehicle-hours than {} beyond the noise: {}.",
+                    c.label,
+                    base.label,
+                    list(worse_beyond_noise(c, h))
+                );
+            }
         }
         s.push('\n');
     }
@@ -689,6 +722,36 @@ mod tests {
         // The pairing with a controller that is not in the report is left out, not an error.
         assert!(!md.contains("Against **gone**") && !md.contains("against **gone**"), "{md}");
         assert_eq!(md.matches("Against **").count(), 2, "{md}");
+    }
+
+    #[test]
+    fn vehicle_hours_pair_up_beside_the_queue_and_can_disagree_with_it() {
+        // G1, as on Monaco's backed-up entries: dr's queue is 2 longer on every rollout, but it
+        // lets more vehicles in, so its vehicle-hours are 10 lower on every rollout: −10.0
+        // [−10.0, −10.0], and G1 is not among the groups with more vehicle-hours.
+        // G2: vehicle-hours +10, +5, +8: mean 7.67, sd 2.517, half width 4.303 · 2.517 / √3 =
+        // 6.25, so [+1.4, +13.9] excludes 0, while G2's queue change is within the noise.
+        let mut r = three_rollouts();
+        let hours = [[[300.0, 310.0, 320.0], [100.0, 120.0, 110.0]], [[290.0, 300.0, 310.0], [110.0, 125.0, 118.0]]];
+        for (c, h) in r.controllers.iter_mut().zip(hours) {
+            for (g, h) in c.groups.iter_mut().zip(h) {
+                g.rollout_vehicle_hours = h.to_vec();
+            }
+        }
+        let md = r.markdown();
+        assert!(md.contains("change in queue and in vehicle-hours"), "{md}");
+        assert!(md.contains("| group | dr Δqueue | dr Δveh·h |\n|---|---:|---:|"), "{md}");
+        assert!(md.contains("| 1 G1 | **+2.00** [+2.00, +2.00] | **-10.0** [-10.0, -10.0] |"), "{md}");
+        assert!(md.contains("| 2 G2 | +1.00 [-14.51, +16.51] | **+7.7** [+1.4, +13.9] |"), "{md}");
+        assert!(
+            md.contains("- dr: groups with a longer queue than base beyond the noise: G1; by more than 10 %: G1 (+20.0 %).\n- dr: groups with more vehicle-hours than base beyond the noise: G2.\n"),
+            "{md}"
+        );
+        // A result without them (one stored before they were kept): the queue alone, as before.
+        r.controllers[1].groups[0].rollout_vehicle_hours.clear();
+        let md = r.markdown();
+        assert!(md.contains("| group | dr Δqueue |\n"), "{md}");
+        assert!(!md.contains("vehicle-hours than"), "{md}");
     }
 
     #[test]

@@ -12,9 +12,10 @@ use super::{Entry, Evaluation};
 use crate::eval::{GroupResult, SeriesPoint};
 
 /// Part of every identity: a result stored by a build whose `GroupResult` had other fields
-/// (before the per-rollout values) has another identity, so it is measured again, not misread.
-/// Bincode checks no field names, so the identity is decoded first and compared.
-const RESULT_FORMAT: &str = "result format 2\n";
+/// (before the per-rollout values, or before their vehicle-hours) has another identity, so it is
+/// measured again, not misread. Bincode checks no field names, so the identity is decoded first
+/// and compared.
+const RESULT_FORMAT: &str = "result format 3\n";
 
 #[derive(Serialize, Deserialize)]
 struct Stored {

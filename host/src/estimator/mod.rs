@@ -882,6 +882,15 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_halted_settings_are_the_papers_but_for_the_reward() {
+        let c = EstimatorConfig::parse(include_str!("../../../experiments/estimator/halted.toml")).unwrap();
+        assert_eq!(c.reward, RewardKind::Halted);
+        let paper = EstimatorConfig::default();
+        assert_ne!(paper.reward, RewardKind::Halted);
+        assert_eq!(EstimatorConfig { reward: paper.reward, ..c }, paper, "no other field set");
+    }
+
+    #[test]
     fn round_noise_is_shared_over_an_episode_and_mirrored_in_pairs() {
         let streams = |n: u64| (0..n).map(|i| rng(100 + i)).collect::<Vec<_>>();
         let per_window = EstimatorConfig::default();

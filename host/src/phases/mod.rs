@@ -121,6 +121,12 @@ impl Phase {
         matches!(self, Phase::Estimator | Phase::Robust)
     }
 
+    /// Whether the host-side estimator settings change the phase: every phase but Phase I (the
+    /// ablation runs no estimator, but paired rounds, `advantage = "paired"`, set its seeds).
+    pub fn reads_estimator_config(self) -> bool {
+        self != Phase::Baseline
+    }
+
     /// Whether the phase starts from a trained controller.
     pub fn starts_from_controller(self) -> bool {
         self != Phase::Baseline

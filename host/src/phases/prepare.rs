@@ -319,7 +319,8 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
         backbone: backbone.as_ref().map(|(b, _)| b.name().to_string()).unwrap_or_default(),
         backbone_path: backbone.as_ref().map(|(b, _)| b.lib.path.display().to_string()).unwrap_or_default(),
         backbone_config: backbone.as_ref().map(|(_, c)| c.clone()).unwrap_or_default(),
-        estimator_config: est_text,
+        // Not for Phase I, which does not read it (resuming checks what is recorded).
+        estimator_config: if phase.reads_estimator_config() { est_text } else { String::new() },
         controller_from: controller_from.as_ref().map(|p| p.display().to_string()).unwrap_or_default(),
         estimator_from: estimator_from.as_ref().map(|p| p.display().to_string()).unwrap_or_default(),
     };

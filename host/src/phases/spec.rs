@@ -94,6 +94,11 @@ impl PhaseSpec {
             ("estimator config", &self.estimator_config, &now.estimator_config),
         ];
         for (what, a, b) in fields {
+            // Phase I does not read the estimator settings, so a finished Phase I serves runs
+            // that try other ones (folders of older builds recorded them there too).
+            if what == "estimator config" && !self.phase.reads_estimator_config() {
+                continue;
+            }
             if a != b {
                 bail!("cannot resume: the run was started with {what} {a:?}, this command has {b:?}");
             }
@@ -190,6 +195,22 @@ mod tests {
         let mut d = spec();
         d.phase = Phase::Estimator;
         assert!(a.check_resume(&d).unwrap_err().to_string().contains("phase robust"));
+    }
+
+    #[test]
+    fn every_phase_but_phase_i_resumes_only_with_the_same_estimator_settings() {
+        let halted = "reward = \"halted\"\n".to_string();
+        for (phase, checked) in
+            [(Phase::Baseline, false), (Phase::RandomMixture, true), (Phase::Estimator, true), (Phase::Robust, true)]
+        {
+            let a = PhaseSpec { phase, ..spec() };
+            let b = PhaseSpec { estimator_config: halted.clone(), ..a.clone() };
+            let result = a.check_resume(&b);
+            assert_eq!(result.is_err(), checked, "{phase:?}: {result:?}");
+            if let Err(e) = result {
+                assert!(e.to_string().contains("estimator config \"\", this command has \"reward"), "{e}");
+            }
+        }
     }
 
     #[test]

@@ -62,6 +62,9 @@ fn an_attack_finds_worst_mixtures_and_sets_them_beside_every_group() {
     assert_eq!(q(&rows[worst_group]), longest);
     // Held-out seeds, not those of `eval`, but the same demand: every group row measured.
     assert!(groups.iter().all(|g| q(g).is_finite() && q(g) > 0.0));
+    // The final stage says how far it is, up to its last episode.
+    let n = rows.len() * r["budget"]["final_rollouts"].as_u64().unwrap() as usize;
+    assert!(err.contains(&format!("attack: final stage of `fixed-time` (1 of 1): {n}/{n} episodes, ")), "{err}");
     for f in ["search.csv", "final.csv", "attack.md", "plots/attack_worst_mixture.png", "plots/attack_search.svg"] {
         assert!(out.join(f).is_file(), "{f}");
     }

@@ -295,8 +295,25 @@ impl StageRow {
 }
 
 /// Runs the episodes of `tasks`, failing with the first failure's message.
-fn costs(r: &AttackRequest, sources: &[ControllerSource], tasks: &[EpisodeTask]) -> Result<Vec<Cost>> {
-    let outcomes = run_episodes(&r.workers, r.workers.workers, r.source, sources, tasks, &mut |_, _| {})?;
+/// Runs `tasks`; given `what`, says how far it is every tenth of them (a controller's final
+/// stage is 240 episodes at the paper's budget, most of an hour on Monaco, and is kept only
+/// whole).
+fn costs(
+    r: &AttackRequest,
+    sources: &[ControllerSource],
+    tasks: &[EpisodeTask],
+    what: Option<&str>,
+) -> Result<Vec<Cost>> {
+    let started = std::time::Instant::now();
+    let (n, mut finished) = (tasks.len(), 0);
+    let step = n.div_ceil(10).max(1);
+    let mut done = |_: usize, _: &TaskOutcome| {
+        finished += 1;
+        if let Some(what) = what.filter(|_| finished % step == 0 || finished == n) {
+            eprintln!("attack: {what}: {finished}/{n} episodes, {:.1} min", started.elapsed().as_secs_f64() / 60.0);
+        }
+    };
+    let outcomes = run_episodes(&r.workers, r.workers.workers, r.source, sources, tasks, &mut done)?;
     outcomes
         .into_iter()
         .zip(tasks)
@@ -369,7 +386,7 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
                     tasks.len()
                 ),
                 None => {
-                    let c = costs(r, &sources, &tasks)?;
+                    let c = costs(r, &sources, &tasks, None)?;
                     kept.generations[ci].push(c.clone());
                     kept.save(r.out)?;
                     c
@@ -477,7 +494,8 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
                 });
             }
         }
-        let mine = costs(r, &final_sources, &tasks)?;
+        let what = format!("final stage of `{}` ({} of {})", r.entries[ci].label, ci + 1, r.entries.len());
+        let mine = costs(r, &final_sources, &tasks, Some(&what))?;
         kept.finals[ci] = Some(mine.clone());
         kept.save(r.out)?;
         c.extend(mine);

@@ -220,6 +220,7 @@ pub fn aggregate(
     }
     let total: f64 = rollouts.iter().map(|r| r.0.len() as f64).sum::<f64>().max(1.0);
     let mean_stat = |f: &dyn Fn(&crate::env::EpisodeStats) -> f64| rollouts.iter().map(|r| f(&r.1)).sum::<f64>() / n;
+    let rollout_vehicle_hours: Vec<f64> = rollouts.iter().map(|r| vehicle_seconds(&r.0) / 3600.0).collect();
     GroupResult {
         index,
         name: name.to_string(),
@@ -241,7 +242,7 @@ pub fn aggregate(
             let last = sec.last().copied().unwrap_or_default();
             f64::from(last.arrived) * 3600.0 / sec.len().max(1) as f64
         }),
-        vehicle_hours: mean_over(rollouts, |sec| vehicle_seconds(sec) / 3600.0),
+        vehicle_hours: rollout_vehicle_hours.iter().sum::<f64>() / n,
         time_in_system_s: mean_over(rollouts, |sec| {
             let last = sec.last().copied().unwrap_or_default();
             let due = f64::from(last.departed + last.waiting_to_enter);
@@ -253,7 +254,7 @@ pub fn aggregate(
         }),
         rollout_queue: rollouts.iter().map(|r| mean_of(&r.0, |s| f64::from(s.queue))).collect(),
         rollout_speed: rollouts.iter().map(|r| mean_of(&r.0, |s| f64::from(s.speed))).collect(),
-        rollout_vehicle_hours: rollouts.iter().map(|r| vehicle_seconds(&r.0) / 3600.0).collect(),
+        rollout_vehicle_hours,
         series,
     }
 }

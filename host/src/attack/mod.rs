@@ -294,10 +294,9 @@ impl StageRow {
     }
 }
 
-/// Runs the episodes of `tasks`, failing with the first failure's message.
-/// Runs `tasks`; given `what`, says how far it is every tenth of them (a controller's final
-/// stage is 240 episodes at the paper's budget, most of an hour on Monaco, and is kept only
-/// whole).
+/// Runs the episodes of `tasks`, failing with the first failure's message; given `what`, says
+/// how far it is every tenth of them (a controller's final stage is 240 episodes at the paper's
+/// budget, most of an hour on Monaco, and is kept only whole).
 fn costs(
     r: &AttackRequest,
     sources: &[ControllerSource],

@@ -91,14 +91,15 @@ impl PhaseSpec {
             ("--demand-dir", &self.demand_dir, &now.demand_dir),
             ("estimator backbone", &self.backbone, &now.backbone),
             ("backbone config", &self.backbone_config, &now.backbone_config),
-            ("estimator config", &self.estimator_config, &now.estimator_config),
         ];
-        for (what, a, b) in fields {
-            // Phase I does not read the estimator settings, so a finished Phase I serves runs
-            // that try other ones (folders of older builds recorded them there too).
-            if what == "estimator config" && !self.phase.reads_estimator_config() {
-                continue;
-            }
+        // Phase I does not read the estimator settings, so a finished Phase I serves runs that
+        // try other ones (folders of older builds recorded them there too).
+        let estimator = self.phase.reads_estimator_config().then_some((
+            "estimator config",
+            &self.estimator_config,
+            &now.estimator_config,
+        ));
+        for (what, a, b) in fields.into_iter().chain(estimator) {
             if a != b {
                 bail!("cannot resume: the run was started with {what} {a:?}, this command has {b:?}");
             }

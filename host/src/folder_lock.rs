@@ -22,8 +22,9 @@ pub enum LockError {
     Busy { dir: PathBuf, holder: String },
     #[error("{} is a file, not a folder: an output folder (--out) was expected there", .0.display())]
     NotAFolder(PathBuf),
-    #[error("locking {}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    // The cause is part of the message, not a `source`: `{:#}` would print it twice.
+    #[error("locking {}: {error}", path.display())]
+    Io { path: PathBuf, error: std::io::Error },
 }
 
 /// Held while a command writes its folder; dropping it (or the process ending) releases it.
@@ -43,7 +44,7 @@ impl FolderLock {
     /// [`FolderLock::acquire`], recording `what` as the command.
     pub fn acquire_as(dir: &Path, what: &str) -> Result<FolderLock, LockError> {
         let path = dir.join(LOCK_FILE);
-        let io = |source| LockError::Io { path: path.clone(), source };
+        let io = |error| LockError::Io { path: path.clone(), error };
         if dir.exists() && !dir.is_dir() {
             return Err(LockError::NotAFolder(dir.to_path_buf()));
         }
@@ -211,6 +212,8 @@ mod tests {
         let e = FolderLock::acquire_as(&file.join("run"), "host run").unwrap_err();
         assert!(matches!(e, LockError::Io { .. }), "{e:?}");
         assert!(e.to_string().contains("plain-file"), "{e}");
+        let chain = format!("{:#}", anyhow::Error::from(e));
+        assert_eq!(chain.matches("Not a directory").count(), 1, "the cause once: {chain}");
         let e = FolderLock::acquire_as(&file, "host run").unwrap_err();
         assert!(matches!(e, LockError::NotAFolder(_)), "{e:?}");
         assert!(e.to_string().contains("plain-file is a file, not a folder"), "{e}");

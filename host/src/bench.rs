@@ -254,12 +254,11 @@ const FIXED_GREEN_S: f64 = 30.0;
 fn write_fixed_time_program(env: &TrafficEnv, path: &Path) -> Result<()> {
     let clear = env.spec().clearance_s;
     let mut s = String::from("<additional>\n");
-    for a in env.spec().agents.iter() {
-        let phases: Vec<&str> = a.phases.iter().map(|p| p.as_str()).collect();
-        let _ = writeln!(s, "  <tlLogic id=\"{}\" type=\"static\" programID=\"bench\" offset=\"{clear}\">", a.id);
+    for (id, phases) in env.signal_programs() {
+        let _ = writeln!(s, "  <tlLogic id=\"{id}\" type=\"static\" programID=\"bench\" offset=\"{clear}\">");
         for k in 0..phases.len() {
-            let prev = phases[(k + phases.len() - 1) % phases.len()];
-            match crate::env::clearance::clearance_state(prev, phases[k]) {
+            let prev = &phases[(k + phases.len() - 1) % phases.len()];
+            match crate::env::clearance::clearance_state(prev, &phases[k]) {
                 Some(c) if phases.len() > 1 => {
                     let _ = writeln!(s, "    <phase duration=\"{clear}\" state=\"{c}\"/>");
                     let _ = writeln!(s, "    <phase duration=\"{}\" state=\"{}\"/>", FIXED_GREEN_S - clear, phases[k]);

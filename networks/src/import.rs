@@ -3,9 +3,13 @@
 //! - Agents: one per `tlLogic` (the first program of an id), in lexicographic order of ids.
 //! - Actions: the program's green phases (a state with a `G`/`g` and no `y`/`Y`), duplicates
 //!   removed, in program order. Yellow and all-red phases are dropped: the environment applies its
-//!   own 2 s clearance between greens. A program with fewer than two distinct greens has nothing
-//!   to choose; it keeps running its own program and is listed in [`Imported::left_alone`].
-//! - Incoming lanes: the environment reads them from SUMO in controlled-link order.
+//!   own 2 s clearance between greens. Both tests read only the links vehicles use, not
+//!   pedestrian crossings, which carry nobody here: a pedestrian clearance phase duplicates the
+//!   green before it, and a scramble (only crossings green) is no green. A program with fewer
+//!   than two distinct greens has nothing to choose; it keeps running its own program and is
+//!   listed in [`Imported::left_alone`].
+//! - Incoming lanes: the environment reads them from SUMO in controlled-link order (crossings'
+//!   walking areas left out).
 //! - Neighbours: signals one road segment apart, i.e. reachable from one of the signal's junctions
 //!   over at most `neighbour_hops` road edges (either direction) without crossing another
 //!   signal's junction; ordered clockwise by bearing from north, as the grid's N, E, S, W.
@@ -70,11 +74,20 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
     // Junctions and link counts of each signal, from the connections it controls.
     let mut junctions: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
     let mut links: BTreeMap<&str, usize> = BTreeMap::new();
+    // The link indices of each signal that vehicles use: a pedestrian crossing's link starts on a
+    // walking area, an internal lane (SUMO's ':' ids).
+    let mut vehicle_links: BTreeMap<&str, BTreeSet<usize>> = BTreeMap::new();
+    let mut with_crossings: BTreeSet<&str> = BTreeSet::new();
     let edge_to: HashMap<&str, &str> = net.edges.iter().map(|e| (e.id.as_str(), e.to.as_str())).collect();
     for c in &net.connections {
         if let Some((tl, i)) = &c.tl {
             let n = links.entry(tl).or_default();
             *n = (*n).max(i + 1);
+            if is_internal(&c.from) {
+                with_crossings.insert(tl);
+            } else {
+                vehicle_links.entry(tl).or_default().insert(*i);
+            }
             if let Some(j) = edge_to.get(c.from.as_str()) {
                 junctions.entry(tl).or_default().insert(j);
             }
@@ -101,14 +114,31 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
                 });
             }
         }
-        let mut greens: Vec<String> = Vec::new();
-        for s in logic.phases.iter().filter(|s| is_green_phase(s)) {
-            if !greens.contains(s) {
+        // Greens and their duplicates are judged on the vehicles' links: no pedestrians are
+        // simulated, so a pedestrian clearance (crossings red, the same greens for vehicles) or a
+        // scramble (only crossings green) would be an action that changes nothing or stops all.
+        let vehicles = vehicle_links.get(logic.id.as_str());
+        let for_vehicles = |state: &str| -> String {
+            state.char_indices().filter(|(i, _)| vehicles.is_some_and(|v| v.contains(i))).map(|(_, c)| c).collect()
+        };
+        let (mut greens, mut seen_greens): (Vec<String>, Vec<String>) = (Vec::new(), Vec::new());
+        for s in &logic.phases {
+            let v = for_vehicles(s);
+            if is_green_phase(&v) && !seen_greens.contains(&v) {
+                seen_greens.push(v);
                 greens.push(s.clone());
             }
         }
         if greens.len() < 2 {
-            left_alone.push((logic.id.clone(), format!("{} distinct green phase(s)", greens.len())));
+            let why = if with_crossings.contains(logic.id.as_str()) {
+                format!(
+                    "{} distinct green phase(s) for vehicles (its other phases differ only on pedestrian crossings)",
+                    greens.len()
+                )
+            } else {
+                format!("{} distinct green phase(s)", greens.len())
+            };
+            left_alone.push((logic.id.clone(), why));
             continue;
         }
         let js: Vec<String> = junctions.get(logic.id.as_str()).into_iter().flatten().map(|s| s.to_string()).collect();
@@ -134,6 +164,12 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
         s.neighbours = n;
     }
     Ok(Imported { net, signals: candidates, left_alone })
+}
+
+/// Whether a SUMO edge or lane id names an internal one (inside a junction: its links, walking
+/// areas and crossings).
+fn is_internal(id: &str) -> bool {
+    id.starts_with(':')
 }
 
 /// Neighbours of each signal by the rule in the module comment.
@@ -324,6 +360,44 @@ mod tests {
         assert_eq!(imp.signals[0].neighbours, ["n", "e"], "clockwise from north");
         assert_eq!(imp.signals[1].neighbours, ["c"], "n is three edges from e, but only through signal c");
         assert_eq!(imp.signals[2].neighbours, ["c"]);
+    }
+
+    #[test]
+    fn pedestrian_crossings_add_no_actions() {
+        use crate::net_file::{Connection, TlLogic};
+        let mut net = plus_net(["GGr", "yyr", "rrG"]);
+        // Crossings: a link from a walking area (an internal lane) onto the crossing.
+        let crossing = |tl: &str, k: usize| Connection {
+            from: format!(":{tl}_w{k}"),
+            to: format!(":{tl}_c{k}"),
+            from_lane: 0,
+            to_lane: 0,
+            tl: Some((tl.into(), 2 + k)),
+        };
+        net.connections.extend([crossing("c", 0), crossing("c", 1)]);
+        net.connections.push(Connection { tl: Some(("e".into(), 3)), ..crossing("e", 1) });
+        let states = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        // c: two greens, each with a pedestrian clearance, and a scramble; e: a signal that stops
+        // its cars only to let pedestrians cross.
+        net.tl_logics[1] = TlLogic {
+            id: "c".into(),
+            program_id: "0".into(),
+            phases: states(&["GrGr", "Grrr", "yrrr", "rGrG", "rGrr", "rrGG"]),
+        };
+        net.tl_logics[2] =
+            TlLogic { id: "e".into(), program_id: "0".into(), phases: states(&["GGGr", "yyyr", "rrrG"]) };
+        let imp = import_net(net, &ImportConfig::default()).unwrap();
+        let c = imp.signals.iter().find(|s| s.id == "c").unwrap();
+        assert_eq!(c.phases, ["GrGr", "rGrG"], "the clearances duplicate a green, the scramble serves no vehicle");
+        assert_eq!(c.links, 4, "state strings keep the crossings' links");
+        assert_eq!(
+            imp.left_alone,
+            [(
+                "e".to_string(),
+                "1 distinct green phase(s) for vehicles (its other phases differ only on pedestrian crossings)"
+                    .to_string()
+            )]
+        );
     }
 
     #[test]

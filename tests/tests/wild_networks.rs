@@ -1,8 +1,8 @@
-//! Networks as they come from the wild, one per class that used to stop the import: a single
+//! Networks as they come from the wild, one per class that used to stop or mislead the import: a single
 //! junction with two entering approaches (one-way roads, so most generated groups have no pair),
 //! a gzip-compressed copy, a network without dead ends given its demand with --demand-dir, and
-//! connections SUMO marks uncontrolled with linkIndex -1. Each imports and evaluates fixed-time
-//! and max-pressure on real SUMO.
+//! connections SUMO marks uncontrolled with linkIndex -1, signalised pedestrian crossings. Each
+//! imports and evaluates fixed-time and max-pressure on real SUMO.
 use integration_tests::{run_host, sumo_tool};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -237,6 +237,43 @@ fn a_network_without_dead_ends_runs_on_demand_from_files() {
         run_host(&["run", "--plugin", "ppo", "--budget", "smoke", "--network", &n, "--demand-dir", &dd]);
     assert_eq!(code, 1, "{stderr}");
     assert!(stderr.contains("has 1: it needs at least 2") && !stderr.contains("episode 1"), "{stderr}");
+}
+
+/// The agents table of `host networks NET`: one line per agent (id, actions, lanes, neighbours).
+fn agent_rows(net: &Path) -> Vec<String> {
+    let (code, stdout, stderr) = run_host(&["networks", &net.display().to_string()]);
+    assert_eq!(code, 0, "{stderr}");
+    stdout
+        .lines()
+        .skip_while(|l| !l.starts_with("agent "))
+        .skip(1)
+        .take_while(|l| !l.is_empty())
+        .map(String::from)
+        .collect()
+}
+
+#[test]
+fn pedestrian_crossings_change_no_agent() {
+    // The same 3x3 grid with and without sidewalks and signalised crossings. Nobody walks, so a
+    // crossing's walking area is no incoming lane and its clearance phase no action: the agents
+    // are the same, and evaluation runs with the crossings' links left out of the plugins' view.
+    let dir = tempfile::tempdir().unwrap();
+    let grid = |out: &str, extra: &[&str]| {
+        let mut args = vec!["--grid", "--grid.number", "3", "--grid.attach-length", "150", "--tls.guess", "true"];
+        args.extend(["--tls.guess.threshold", "0", "--no-warnings", "true", "-o", out]);
+        args.extend(extra);
+        sumo_tool("netgenerate", dir.path(), &args);
+        dir.path().join(out)
+    };
+    let plain = grid("plain.net.xml", &[]);
+    let peds = grid("peds.net.xml", &["--sidewalks.guess", "true", "--crossings.guess", "true"]);
+    let text = std::fs::read_to_string(&peds).unwrap();
+    let signalised_crossing = |l: &&str| l.contains("<connection from=\":") && l.contains(" tl=\"") && l.contains("_w");
+    assert!(text.lines().any(|l| signalised_crossing(&l)), "the lights control the crossings");
+    let rows = agent_rows(&plain);
+    assert_eq!(rows.len(), 9, "{rows:?}");
+    assert_eq!(agent_rows(&peds), rows);
+    eval_both(&peds, &dir.path().join("eval"), &[]);
 }
 
 #[test]

@@ -55,10 +55,16 @@ impl TrafficEnv {
             }
             let (mut ins, mut outs): (Vec<String>, Vec<String>) = (Vec::new(), Vec::new());
             let mut link_specs = Vec::new();
-            for l in &links {
-                if l.from.is_empty() {
+            // The link indices the agent sees. Left out: an index no connection uses, and a
+            // pedestrian crossing's link (from a walking area, an internal ':' lane), where no
+            // vehicle ever waits. The plugin's state strings then lose those characters too, so
+            // that character k of an action is still link k.
+            let mut seen = Vec::new();
+            for (k, l) in links.iter().enumerate() {
+                if l.from.is_empty() || l.from.starts_with(':') {
                     continue;
                 }
+                seen.push(k);
                 let i = ins.iter().position(|x| *x == l.from).unwrap_or_else(|| {
                     ins.push(l.from.clone());
                     ins.len() - 1
@@ -87,7 +93,11 @@ impl TrafficEnv {
             });
             specs.push(AgentSpec {
                 id: sig.id.as_str().into(),
-                phases: sig.phases.iter().map(|p| p.as_str().into()).collect(),
+                phases: sig
+                    .phases
+                    .iter()
+                    .map(|p| seen.iter().map(|&k| char::from(p.as_bytes()[k])).collect::<String>().into())
+                    .collect(),
                 in_lanes: ins.iter().map(|s| s.as_str().into()).collect(),
                 out_lanes: outs.iter().map(|s| s.as_str().into()).collect(),
                 links: link_specs.into(),

@@ -273,6 +273,12 @@ impl TrafficEnv {
         &self.scenario
     }
 
+    /// Each agent's SUMO id and whole state strings, one per action: the plugins' strings
+    /// (`spec().agents`) leave out the links no vehicle uses; these are what SUMO is given.
+    pub fn signal_programs(&self) -> impl Iterator<Item = (&str, &[String])> {
+        self.agents.iter().map(|a| (a.id.as_str(), a.phases.as_slice()))
+    }
+
     pub fn demand(&self) -> &DemandTable {
         &self.demand
     }

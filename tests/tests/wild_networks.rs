@@ -1,8 +1,9 @@
-//! Networks as they come from the wild, one per class that used to stop or mislead the import: a single
-//! junction with two entering approaches (one-way roads, so most generated groups have no pair),
-//! a gzip-compressed copy, a network without dead ends given its demand with --demand-dir, and
-//! connections SUMO marks uncontrolled with linkIndex -1, signalised pedestrian crossings. Each
-//! imports and evaluates fixed-time and max-pressure on real SUMO.
+//! Networks as they come from the wild, one per class that used to stop or mislead the import:
+//! a single junction with two entering approaches (one-way roads, so most generated groups have
+//! no pair), a gzip-compressed copy, a network without dead ends given its demand with
+//! --demand-dir, connections SUMO marks uncontrolled with linkIndex -1, signalised pedestrian
+//! crossings, and a link index no connection uses. Each imports and evaluates fixed-time and
+//! max-pressure on real SUMO.
 use integration_tests::{run_host, sumo_tool};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -274,6 +275,61 @@ fn pedestrian_crossings_change_no_agent() {
     assert_eq!(rows.len(), 9, "{rows:?}");
     assert_eq!(agent_rows(&peds), rows);
     eval_both(&peds, &dir.path().join("eval"), &[]);
+}
+
+/// `text` with link index 2 of signal `tl` left unused: its later links move up one, and each
+/// phase gains an `r` there (SUMO accepts such programs; hand-edited ones have them).
+fn with_unused_link_index(text: &str, tl: &str) -> String {
+    let (mut out, mut in_logic) = (String::new(), false);
+    for line in text.lines() {
+        let mut line = line.to_string();
+        if line.contains("<connection ") && line.contains(&format!(" tl=\"{tl}\"")) {
+            let start = line.find("linkIndex=\"").unwrap() + "linkIndex=\"".len();
+            let end = start + line[start..].find('"').unwrap();
+            let k: usize = line[start..end].parse().unwrap();
+            line.replace_range(start..end, &(if k >= 2 { k + 1 } else { k }).to_string());
+        }
+        in_logic = (in_logic || line.contains(&format!("<tlLogic id=\"{tl}\""))) && !line.contains("</tlLogic>");
+        if in_logic && line.contains("<phase ") {
+            let at = line.find("state=\"").unwrap() + "state=\"".len() + 2;
+            line.insert(at, 'r');
+        }
+        out.push_str(&line);
+        out.push('\n');
+    }
+    out
+}
+
+#[test]
+fn an_unused_link_index_changes_nothing() {
+    // Max-pressure reads which links each action shows green; were the links after the unused
+    // index read against the wrong characters, its decisions at B1, and so the queues, would differ.
+    let dir = tempfile::tempdir().unwrap();
+    let plain = dir.path().join("plain.net.xml");
+    sumo_tool(
+        "netgenerate",
+        dir.path(),
+        &["--grid", "--grid.number", "3", "--grid.attach-length", "150", "--tls.guess", "true"]
+            .into_iter()
+            .chain(["--tls.guess.threshold", "0", "--no-warnings", "true", "-o", "plain.net.xml"])
+            .collect::<Vec<_>>(),
+    );
+    let gap = dir.path().join("gap.net.xml");
+    let edited = with_unused_link_index(&std::fs::read_to_string(&plain).unwrap(), "B1");
+    assert!(edited.contains("linkIndex=\"3\"") && !edited.lines().any(|l| l.contains("tl=\"B1\" linkIndex=\"2\"")));
+    std::fs::write(&gap, edited).unwrap();
+    let queues = |net: &Path, out: &str| -> Vec<f64> {
+        let o = dir.path().join(out);
+        let (n, os) = (net.display().to_string(), o.display().to_string());
+        let args =
+            ["eval", "--plugin", "max-pressure", "--budget", "smoke", "--workers", "1", "--network", &n, "--out", &os];
+        let (code, _, stderr) = run_host(&args);
+        assert_eq!(code, 0, "{n}: {stderr}");
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(o.join("report.json")).unwrap()).unwrap();
+        report["controllers"][0]["groups"].as_array().unwrap().iter().map(|g| g["queue"].as_f64().unwrap()).collect()
+    };
+    assert_eq!(queues(&gap, "gap"), queues(&plain, "plain"));
 }
 
 #[test]

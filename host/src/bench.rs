@@ -22,6 +22,7 @@ use crate::demand::sample_window;
 use crate::env::{TrafficEnv, WINDOW_S};
 use crate::eval::{eval_plan, EvalBudget};
 use crate::plugin::PluginLibrary;
+use crate::replay::xml;
 use crate::rollout::{run_episode, WindowDemand};
 use crate::seeds::{derive, Stream};
 
@@ -230,15 +231,20 @@ fn write_routes(env: &TrafficEnv, plan: &crate::rollout::EpisodePlan, path: &Pat
     let _ = writeln!(
         s,
         "  <vType id=\"{}\" length=\"{}\" accel=\"{}\" decel=\"{}\"/>",
-        vt.id, vt.length, vt.accel, vt.decel
+        xml(&vt.id),
+        vt.length,
+        vt.accel,
+        vt.decel
     );
     for (n, &i) in order.iter().enumerate() {
         let v = &vehicles[i];
-        let edges = routes[v.pair].as_ref().map(|e| e.join(" ")).unwrap_or_default();
+        let edges = routes[v.pair].as_ref().map(|e| xml(&e.join(" "))).unwrap_or_default();
         let _ = writeln!(
             s,
             "  <vehicle id=\"v{n}\" type=\"{}\" depart=\"{:.2}\" speedFactor=\"{:.4}\"><route edges=\"{edges}\"/></vehicle>",
-            vt.id, v.depart, v.speed_factor
+            xml(&vt.id),
+            v.depart,
+            v.speed_factor
         );
     }
     s.push_str("</routes>\n");
@@ -255,7 +261,7 @@ fn write_fixed_time_program(env: &TrafficEnv, path: &Path) -> Result<()> {
     let clear = env.spec().clearance_s;
     let mut s = String::from("<additional>\n");
     for (id, phases) in env.signal_programs() {
-        let _ = writeln!(s, "  <tlLogic id=\"{id}\" type=\"static\" programID=\"bench\" offset=\"{clear}\">");
+        let _ = writeln!(s, "  <tlLogic id=\"{}\" type=\"static\" programID=\"bench\" offset=\"{clear}\">", xml(id));
         for k in 0..phases.len() {
             let prev = &phases[(k + phases.len() - 1) % phases.len()];
             match crate::env::clearance::clearance_state(prev, &phases[k]) {

@@ -85,7 +85,7 @@ pub fn write(env: &TrafficEnv, rec: &Recorded, info: &ReplayInfo, out: &Path) ->
 }
 
 /// XML attribute text: the five predefined entities escaped.
-fn xml(s: &str) -> String {
+pub(crate) fn xml(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;").replace('\'', "&apos;")
 }
 

@@ -2,8 +2,8 @@
 //! a single junction with two entering approaches (one-way roads, so most generated groups have
 //! no pair), a gzip-compressed copy, a network without dead ends given its demand with
 //! --demand-dir, connections SUMO marks uncontrolled with linkIndex -1, signalised pedestrian
-//! crossings, and a link index no connection uses. Each imports and evaluates fixed-time and
-//! max-pressure on real SUMO.
+//! crossings, a link index no connection uses, and a signal id with XML's special characters.
+//! Each imports and evaluates fixed-time and max-pressure on real SUMO.
 use integration_tests::{run_host, sumo_tool};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -330,6 +330,40 @@ fn an_unused_link_index_changes_nothing() {
         report["controllers"][0]["groups"].as_array().unwrap().iter().map(|g| g["queue"].as_f64().unwrap()).collect()
     };
     assert_eq!(queues(&gap, "gap"), queues(&plain, "plain"));
+}
+
+#[test]
+fn a_signal_id_with_xml_special_characters_is_written_escaped() {
+    // OSM imports name signals freely; the files drmarl writes for bare sumo (bench, replay)
+    // must escape what XML reserves, or sumo cannot read them.
+    let dir = tempfile::tempdir().unwrap();
+    sumo_tool(
+        "netgenerate",
+        dir.path(),
+        &["--grid", "--grid.number", "3", "--grid.attach-length", "150", "--tls.guess", "true"]
+            .into_iter()
+            .chain(["--tls.guess.threshold", "0", "--no-warnings", "true", "-o", "plain.net.xml"])
+            .collect::<Vec<_>>(),
+    );
+    let text = std::fs::read_to_string(dir.path().join("plain.net.xml")).unwrap();
+    let odd = "B1 &amp; &lt;&quot;x&apos;&gt;";
+    let text = text
+        .replace("tl=\"B1\"", &format!("tl=\"{odd}\""))
+        .replace("<tlLogic id=\"B1\"", &format!("<tlLogic id=\"{odd}\""));
+    let net = dir.path().join("odd.net.xml");
+    std::fs::write(&net, text).unwrap();
+    let n = net.display().to_string();
+    let (code, stdout, stderr) = run_host(&["networks", &n]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("B1 & <\"x'>"), "{stdout}");
+    let out = |name: &str| dir.path().join(name).display().to_string();
+    let bench = ["bench", "--network", &n, "--horizon", "600", "--repeat", "1", "--memory-episodes", "0"];
+    let (code, _, stderr) = run_host(&[&bench[..], &["--out", &out("bench")]].concat());
+    assert_eq!(code, 0, "bench: {stderr}");
+    let replay = ["replay", "--plugin", "max-pressure", "--group", "1", "--budget", "smoke", "--network", &n];
+    let (code, stdout, stderr) = run_host(&[&replay[..], &["--out", &out("replay")]].concat());
+    assert_eq!(code, 0, "replay: {stderr}");
+    assert!(stdout.contains("matches the episode in all 600 seconds"), "{stdout}");
 }
 
 #[test]

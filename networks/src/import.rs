@@ -3,13 +3,13 @@
 //! - Agents: one per `tlLogic` (the first program of an id), in lexicographic order of ids.
 //! - Actions: the program's green phases (a state with a `G`/`g` and no `y`/`Y`), duplicates
 //!   removed, in program order. Yellow and all-red phases are dropped: the environment applies its
-//!   own 2 s clearance between greens. Both tests read only the links vehicles use, not
-//!   pedestrian crossings, which carry nobody here: a pedestrian clearance phase duplicates the
-//!   green before it, and a scramble (only crossings green) is no green. A program with fewer
-//!   than two distinct greens has nothing to choose; it keeps running its own program and is
-//!   listed in [`Imported::left_alone`].
-//! - Incoming lanes: the environment reads them from SUMO in controlled-link order (crossings'
-//!   walking areas left out).
+//!   own 2 s clearance between greens. Both tests read only the links cars use (every vehicle
+//!   here is one), not pedestrian crossings or bike and bus lanes: a pedestrian clearance phase
+//!   duplicates the green before it, and a scramble (only crossings green) is no green. A
+//!   program with fewer than two distinct greens has nothing to choose; it keeps running its
+//!   own program and is listed in [`Imported::left_alone`].
+//! - Incoming lanes: the environment reads them from SUMO in controlled-link order, the links no
+//!   car uses left out ([`ImportedSignal::idle_links`]).
 //! - Neighbours: signals one road segment apart, i.e. reachable from one of the signal's junctions
 //!   over at most `neighbour_hops` road edges (either direction) without crossing another
 //!   signal's junction; ordered clockwise by bearing from north, as the grid's N, E, S, W.
@@ -74,19 +74,27 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
     // Junctions and link counts of each signal, from the connections it controls.
     let mut junctions: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
     let mut links: BTreeMap<&str, usize> = BTreeMap::new();
-    // The link indices of each signal that vehicles use: a pedestrian crossing's link starts on a
-    // walking area, an internal lane (SUMO's ':' ids).
-    let mut vehicle_links: BTreeMap<&str, BTreeSet<usize>> = BTreeMap::new();
-    let mut with_crossings: BTreeSet<&str> = BTreeSet::new();
+    // The link indices of each signal that cars use (every vehicle here is one): from a road
+    // lane that admits passenger cars. A pedestrian crossing's link starts on a walking area,
+    // an internal edge, which is no road; a bike, bus or tram lane admits no cars.
+    let car_lane: HashMap<(&str, usize), bool> = net
+        .edges
+        .iter()
+        .flat_map(|e| e.lanes.iter().enumerate().map(move |(i, l)| ((e.id.as_str(), i), l.passenger)))
+        .collect();
+    let mut car_links: BTreeMap<&str, BTreeSet<usize>> = BTreeMap::new();
+    let mut with_idle: BTreeSet<&str> = BTreeSet::new();
     let edge_to: HashMap<&str, &str> = net.edges.iter().map(|e| (e.id.as_str(), e.to.as_str())).collect();
     for c in &net.connections {
         if let Some((tl, i)) = &c.tl {
             let n = links.entry(tl).or_default();
             *n = (*n).max(i + 1);
-            if is_internal(&c.from) {
-                with_crossings.insert(tl);
+            // A lane the file does not list counts as a car's, unless it is internal.
+            let car = car_lane.get(&(c.from.as_str(), c.from_lane)).copied().unwrap_or(!c.from.starts_with(':'));
+            if car {
+                car_links.entry(tl).or_default().insert(*i);
             } else {
-                vehicle_links.entry(tl).or_default().insert(*i);
+                with_idle.insert(tl);
             }
             if let Some(j) = edge_to.get(c.from.as_str()) {
                 junctions.entry(tl).or_default().insert(j);
@@ -114,13 +122,13 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
                 });
             }
         }
-        // Greens and their duplicates are judged on the vehicles' links: no pedestrians are
-        // simulated, so a pedestrian clearance (crossings red, the same greens for vehicles) or a
+        // Greens and their duplicates are judged on the cars' links: no pedestrian, bike or bus
+        // is simulated, so a pedestrian clearance (crossings red, the same greens for cars) or a
         // scramble (only crossings green) would be an action that changes nothing or stops all.
-        let vehicles = vehicle_links.get(logic.id.as_str());
-        let for_vehicles = |state: &str| -> String {
-            state.char_indices().filter(|(i, _)| vehicles.is_some_and(|v| v.contains(i))).map(|(_, c)| c).collect()
-        };
+        let cars = car_links.get(logic.id.as_str());
+        let used = |i: &usize| cars.is_some_and(|v| v.contains(i));
+        let for_vehicles =
+            |state: &str| -> String { state.char_indices().filter(|(i, _)| used(i)).map(|(_, c)| c).collect() };
         let (mut greens, mut seen_greens): (Vec<String>, Vec<String>) = (Vec::new(), Vec::new());
         for s in &logic.phases {
             let v = for_vehicles(s);
@@ -130,9 +138,9 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
             }
         }
         if greens.len() < 2 {
-            let why = if with_crossings.contains(logic.id.as_str()) {
+            let why = if with_idle.contains(logic.id.as_str()) {
                 format!(
-                    "{} distinct green phase(s) for vehicles (its other phases differ only on pedestrian crossings)",
+                    "{} distinct green phase(s) for cars (its other phases differ only on links no car uses: crossings, bike or bus lanes)",
                     greens.len()
                 )
             } else {
@@ -153,6 +161,7 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
             links: n_links,
             phases: greens,
             neighbours: vec![],
+            idle_links: (0..n_links).filter(|i| !used(i)).collect(),
         });
     }
     if candidates.is_empty() {
@@ -164,12 +173,6 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
         s.neighbours = n;
     }
     Ok(Imported { net, signals: candidates, left_alone })
-}
-
-/// Whether a SUMO edge or lane id names an internal one (inside a junction: its links, walking
-/// areas and crossings).
-fn is_internal(id: &str) -> bool {
-    id.starts_with(':')
 }
 
 /// Neighbours of each signal by the rule in the module comment.
@@ -363,7 +366,7 @@ mod tests {
     }
 
     #[test]
-    fn pedestrian_crossings_add_no_actions() {
+    fn links_no_car_uses_add_no_actions() {
         use crate::net_file::{Connection, TlLogic};
         let mut net = plus_net(["GGr", "yyr", "rrG"]);
         // Crossings: a link from a walking area (an internal lane) onto the crossing.
@@ -386,18 +389,17 @@ mod tests {
         };
         net.tl_logics[2] =
             TlLogic { id: "e".into(), program_id: "0".into(), phases: states(&["GGGr", "yyyr", "rrrG"]) };
-        let imp = import_net(net, &ImportConfig::default()).unwrap();
+        let why = "1 distinct green phase(s) for cars (its other phases differ only on links no car uses: crossings, bike or bus lanes)";
+        let imp = import_net(net.clone(), &ImportConfig::default()).unwrap();
         let c = imp.signals.iter().find(|s| s.id == "c").unwrap();
         assert_eq!(c.phases, ["GrGr", "rGrG"], "the clearances duplicate a green, the scramble serves no vehicle");
         assert_eq!(c.links, 4, "state strings keep the crossings' links");
-        assert_eq!(
-            imp.left_alone,
-            [(
-                "e".to_string(),
-                "1 distinct green phase(s) for vehicles (its other phases differ only on pedestrian crossings)"
-                    .to_string()
-            )]
-        );
+        assert_eq!(c.idle_links, [2, 3]);
+        assert_eq!(imp.left_alone, [("e".to_string(), why.to_string())]);
+        // A bike lane is no car's either: with w's approach to c one, c's greens differ only there.
+        net.edges.iter_mut().find(|e| e.id == "wc").unwrap().lanes[0].passenger = false;
+        let imp = import_net(net, &ImportConfig::default()).unwrap();
+        assert!(imp.left_alone.contains(&("c".to_string(), why.to_string())), "{:?}", imp.left_alone);
     }
 
     #[test]

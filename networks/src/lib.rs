@@ -121,6 +121,10 @@ pub struct SignalSpec {
     pub neighbours: Vec<String>,
     /// (row, column) when the network is a grid; row 0 is the south row.
     pub grid_pos: Option<(u32, u32)>,
+    /// Link indices no vehicle of drmarl's can use: a pedestrian crossing's, or one from a lane
+    /// that admits no passenger cars (bike, bus or tram lanes; every vehicle here is a car).
+    /// Left out of the agent's lanes and of its plugins' state strings.
+    pub idle_links: Vec<usize>,
 }
 
 /// Shape of the network, for estimators that read it as an image.

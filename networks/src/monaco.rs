@@ -105,6 +105,7 @@ pub fn build_from(dir: &Path) -> Result<Scenario, NetworkError> {
             phases: c.phases.clone(),
             neighbours: c.neighbours.clone(),
             grid_pos: None,
+            idle_links: imp.signals.iter().find(|s| s.id == c.id).map(|s| s.idle_links.clone()).unwrap_or_default(),
         });
     }
     if let Some(s) = imp.signals.iter().find(|s| !controllers.iter().any(|c| c.id == s.id)) {

@@ -15,6 +15,8 @@ pub struct ImportedSignal {
     pub links: usize,
     pub phases: Vec<String>,
     pub neighbours: Vec<String>,
+    /// Link indices no car uses (see [`SignalSpec::idle_links`]).
+    pub idle_links: Vec<usize>,
 }
 
 /// The result of importing a network file.
@@ -56,6 +58,7 @@ impl Imported {
                 phases: s.phases.clone(),
                 neighbours: s.neighbours.clone(),
                 grid_pos: None,
+                idle_links: s.idle_links.clone(),
             })
             .collect()
     }

@@ -9,15 +9,15 @@ pub struct AgentSpec {
     /// The SUMO traffic-light id.
     pub id: RString,
     /// The actions: one SUMO state string per action, one character per entry of `links`
-    /// (character k is link k's state). Links no vehicle uses, a pedestrian crossing's or a
-    /// link index no connection has, are left out, so on such lights these are shorter than the
-    /// states SUMO is given.
+    /// (character k is link k's state). Links no car uses (pedestrian crossings, bike and bus
+    /// lanes) and link indices no connection has are left out, so on such lights these are
+    /// shorter than the states SUMO is given.
     pub phases: RVec<RString>,
     /// Incoming controlled lanes in link order, each once. Observations follow this order.
     pub in_lanes: RVec<RString>,
     /// Outgoing lanes of the controlled links, each once, in link order.
     pub out_lanes: RVec<RString>,
-    /// Controlled links vehicles use, in link-index order: indices into `in_lanes` and
+    /// Controlled links cars use, in link-index order: indices into `in_lanes` and
     /// `out_lanes`.
     pub links: RVec<LinkSpec>,
     /// Neighbour agents (indices into `EnvSpec::agents`), in the order the network defines.

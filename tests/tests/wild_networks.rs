@@ -254,10 +254,11 @@ fn agent_rows(net: &Path) -> Vec<String> {
 }
 
 #[test]
-fn pedestrian_crossings_change_no_agent() {
-    // The same 3x3 grid with and without sidewalks and signalised crossings. Nobody walks, so a
-    // crossing's walking area is no incoming lane and its clearance phase no action: the agents
-    // are the same, and evaluation runs with the crossings' links left out of the plugins' view.
+fn pedestrian_crossings_and_bike_lanes_change_no_agent() {
+    // The same 3x3 grid plain, with sidewalks and signalised crossings, and with bike lanes.
+    // Every vehicle is a car, so a crossing's walking area and a bike lane are no incoming lane,
+    // and a pedestrian clearance phase is no action: the agents are the same, and evaluation
+    // runs with those links left out of the plugins' view.
     let dir = tempfile::tempdir().unwrap();
     let grid = |out: &str, extra: &[&str]| {
         let mut args = vec!["--grid", "--grid.number", "3", "--grid.attach-length", "150", "--tls.guess", "true"];
@@ -275,6 +276,11 @@ fn pedestrian_crossings_change_no_agent() {
     assert_eq!(rows.len(), 9, "{rows:?}");
     assert_eq!(agent_rows(&peds), rows);
     eval_both(&peds, &dir.path().join("eval"), &[]);
+    let bikes = grid("bikes.net.xml", &["--bikelanes.guess", "true", "--bikelanes.guess.min-speed", "0"]);
+    let text = std::fs::read_to_string(&bikes).unwrap();
+    assert!(text.contains("allow=\"bicycle\""), "bike lanes built");
+    assert_eq!(agent_rows(&bikes), rows);
+    eval_both(&bikes, &dir.path().join("eval-bikes"), &[]);
 }
 
 /// `text` with link index 2 of signal `tl` left unused: its later links move up one, and each

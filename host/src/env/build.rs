@@ -55,13 +55,13 @@ impl TrafficEnv {
             }
             let (mut ins, mut outs): (Vec<String>, Vec<String>) = (Vec::new(), Vec::new());
             let mut link_specs = Vec::new();
-            // The link indices the agent sees. Left out: an index no connection uses, and a
-            // pedestrian crossing's link (from a walking area, an internal ':' lane), where no
-            // vehicle ever waits. The plugin's state strings then lose those characters too, so
-            // that character k of an action is still link k.
+            // The link indices the agent sees. Left out: an index no connection uses, and the
+            // links no car uses (the scenario's `idle_links`: crossings, bike and bus lanes),
+            // where no vehicle ever waits. The plugin's state strings lose those characters too,
+            // so that character k of an action is still link k.
             let mut seen = Vec::new();
             for (k, l) in links.iter().enumerate() {
-                if l.from.is_empty() || l.from.starts_with(':') {
+                if l.from.is_empty() || sig.idle_links.contains(&k) {
                     continue;
                 }
                 seen.push(k);

@@ -275,6 +275,7 @@ pub fn signals() -> Vec<SignalSpec> {
                 phases: PHASES.iter().map(|s| s.to_string()).collect(),
                 neighbours,
                 grid_pos: Some((r, c)),
+                idle_links: Vec::new(),
             });
         }
     }

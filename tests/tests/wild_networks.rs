@@ -240,6 +240,15 @@ fn a_network_without_dead_ends_runs_on_demand_from_files() {
     assert!(stderr.contains("has 1: it needs at least 2") && !stderr.contains("episode 1"), "{stderr}");
 }
 
+/// A 3x3 grid with every junction signalised (netgenerate, and `extra`), written to `dir/out`.
+fn grid3(dir: &Path, out: &str, extra: &[&str]) -> PathBuf {
+    let mut args = vec!["--grid", "--grid.number", "3", "--grid.attach-length", "150", "--tls.guess", "true"];
+    args.extend(["--tls.guess.threshold", "0", "--no-warnings", "true", "-o", out]);
+    args.extend(extra);
+    sumo_tool("netgenerate", dir, &args);
+    dir.join(out)
+}
+
 /// The agents table of `host networks NET`: one line per agent (id, actions, lanes, neighbours).
 fn agent_rows(net: &Path) -> Vec<String> {
     let (code, stdout, stderr) = run_host(&["networks", &net.display().to_string()]);
@@ -260,13 +269,7 @@ fn pedestrian_crossings_and_bike_lanes_change_no_agent() {
     // and a pedestrian clearance phase is no action: the agents are the same, and evaluation
     // runs with those links left out of the plugins' view.
     let dir = tempfile::tempdir().unwrap();
-    let grid = |out: &str, extra: &[&str]| {
-        let mut args = vec!["--grid", "--grid.number", "3", "--grid.attach-length", "150", "--tls.guess", "true"];
-        args.extend(["--tls.guess.threshold", "0", "--no-warnings", "true", "-o", out]);
-        args.extend(extra);
-        sumo_tool("netgenerate", dir.path(), &args);
-        dir.path().join(out)
-    };
+    let grid = |out: &str, extra: &[&str]| grid3(dir.path(), out, extra);
     let plain = grid("plain.net.xml", &[]);
     let peds = grid("peds.net.xml", &["--sidewalks.guess", "true", "--crossings.guess", "true"]);
     let text = std::fs::read_to_string(&peds).unwrap();
@@ -311,15 +314,7 @@ fn an_unused_link_index_changes_nothing() {
     // Max-pressure reads which links each action shows green; were the links after the unused
     // index read against the wrong characters, its decisions at B1, and so the queues, would differ.
     let dir = tempfile::tempdir().unwrap();
-    let plain = dir.path().join("plain.net.xml");
-    sumo_tool(
-        "netgenerate",
-        dir.path(),
-        &["--grid", "--grid.number", "3", "--grid.attach-length", "150", "--tls.guess", "true"]
-            .into_iter()
-            .chain(["--tls.guess.threshold", "0", "--no-warnings", "true", "-o", "plain.net.xml"])
-            .collect::<Vec<_>>(),
-    );
+    let plain = grid3(dir.path(), "plain.net.xml", &[]);
     let gap = dir.path().join("gap.net.xml");
     let edited = with_unused_link_index(&std::fs::read_to_string(&plain).unwrap(), "B1");
     assert!(edited.contains("linkIndex=\"3\"") && !edited.lines().any(|l| l.contains("tl=\"B1\" linkIndex=\"2\"")));
@@ -343,15 +338,7 @@ fn a_signal_id_with_xml_special_characters_is_written_escaped() {
     // OSM imports name signals freely; the files drmarl writes for bare sumo (bench, replay)
     // must escape what XML reserves, or sumo cannot read them.
     let dir = tempfile::tempdir().unwrap();
-    sumo_tool(
-        "netgenerate",
-        dir.path(),
-        &["--grid", "--grid.number", "3", "--grid.attach-length", "150", "--tls.guess", "true"]
-            .into_iter()
-            .chain(["--tls.guess.threshold", "0", "--no-warnings", "true", "-o", "plain.net.xml"])
-            .collect::<Vec<_>>(),
-    );
-    let text = std::fs::read_to_string(dir.path().join("plain.net.xml")).unwrap();
+    let text = std::fs::read_to_string(grid3(dir.path(), "plain.net.xml", &[])).unwrap();
     let odd = "B1 &amp; &lt;&quot;x&apos;&gt;";
     let text = text
         .replace("tl=\"B1\"", &format!("tl=\"{odd}\""))

@@ -277,6 +277,10 @@ fn pedestrian_crossings_and_bike_lanes_change_no_agent() {
     assert!(text.lines().any(|l| signalised_crossing(&l)), "the lights control the crossings");
     let rows = agent_rows(&plain);
     assert_eq!(rows.len(), 9, "{rows:?}");
+    let said = |net: &Path| run_host(&["networks", &net.display().to_string()]).1;
+    assert!(!said(&plain).contains("no car uses"));
+    // 3x3 grid: every agent has 4 approaches with a crossing each.
+    assert!(said(&peds).contains("36 signal links at 9 agents no car uses"), "{}", said(&peds));
     assert_eq!(agent_rows(&peds), rows);
     eval_both(&peds, &dir.path().join("eval"), &[]);
     let bikes = grid("bikes.net.xml", &["--bikelanes.guess", "true", "--bikelanes.guess.min-speed", "0"]);

@@ -16,6 +16,14 @@ pub fn describe(network: &str, demand_dir: Option<&Path>, env_config: Option<&Pa
         spec.graph.len(),
         spec.lane_features.iter().map(|f| f.as_str()).collect::<Vec<_>>().join(", ")
     );
+    let idle: usize = sc.signals.iter().map(|s| s.idle_links.len()).sum();
+    if idle > 0 {
+        let at = sc.signals.iter().filter(|s| !s.idle_links.is_empty()).count();
+        println!(
+            "{idle} signal links at {at} agents no car uses (pedestrian crossings; bike, bus or tram lanes) are \
+             left out of their lanes and actions"
+        );
+    }
     println!("\n{:24} {:>7} {:>5}  neighbours", "agent", "actions", "lanes");
     for a in spec.agents.iter() {
         let names: Vec<&str> = a.neighbours.iter().map(|&n| spec.agents[n as usize].id.as_str()).collect();

@@ -83,7 +83,7 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
         .flat_map(|e| e.lanes.iter().enumerate().map(move |(i, l)| ((e.id.as_str(), i), l.passenger)))
         .collect();
     let mut car_links: BTreeMap<&str, BTreeSet<usize>> = BTreeMap::new();
-    let mut with_idle: BTreeSet<&str> = BTreeSet::new();
+    let mut other_links: BTreeMap<&str, BTreeSet<usize>> = BTreeMap::new();
     let edge_to: HashMap<&str, &str> = net.edges.iter().map(|e| (e.id.as_str(), e.to.as_str())).collect();
     for c in &net.connections {
         if let Some((tl, i)) = &c.tl {
@@ -91,11 +91,7 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
             *n = (*n).max(i + 1);
             // A lane the file does not list counts as a car's, unless it is internal.
             let car = car_lane.get(&(c.from.as_str(), c.from_lane)).copied().unwrap_or(!c.from.starts_with(':'));
-            if car {
-                car_links.entry(tl).or_default().insert(*i);
-            } else {
-                with_idle.insert(tl);
-            }
+            (if car { &mut car_links } else { &mut other_links }).entry(tl).or_default().insert(*i);
             if let Some(j) = edge_to.get(c.from.as_str()) {
                 junctions.entry(tl).or_default().insert(j);
             }
@@ -127,18 +123,21 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
         // scramble (only crossings green) would be an action that changes nothing or stops all.
         let cars = car_links.get(logic.id.as_str());
         let used = |i: &usize| cars.is_some_and(|v| v.contains(i));
-        let for_vehicles =
+        let for_cars =
             |state: &str| -> String { state.char_indices().filter(|(i, _)| used(i)).map(|(_, c)| c).collect() };
+        // Links with a connection, none of it a car's (an index no connection has is no link).
+        let idle: Vec<usize> =
+            other_links.get(logic.id.as_str()).into_iter().flatten().copied().filter(|i| !used(i)).collect();
         let (mut greens, mut seen_greens): (Vec<String>, Vec<String>) = (Vec::new(), Vec::new());
         for s in &logic.phases {
-            let v = for_vehicles(s);
+            let v = for_cars(s);
             if is_green_phase(&v) && !seen_greens.contains(&v) {
                 seen_greens.push(v);
                 greens.push(s.clone());
             }
         }
         if greens.len() < 2 {
-            let why = if with_idle.contains(logic.id.as_str()) {
+            let why = if !idle.is_empty() {
                 format!(
                     "{} distinct green phase(s) for cars (its other phases differ only on links no car uses: crossings, bike or bus lanes)",
                     greens.len()
@@ -161,7 +160,7 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
             links: n_links,
             phases: greens,
             neighbours: vec![],
-            idle_links: (0..n_links).filter(|i| !used(i)).collect(),
+            idle_links: idle,
         });
     }
     if candidates.is_empty() {

@@ -2,7 +2,8 @@
 //! a single junction with two entering approaches (one-way roads, so most generated groups have
 //! no pair), a gzip-compressed copy, a network without dead ends given its demand with
 //! --demand-dir, connections SUMO marks uncontrolled with linkIndex -1, signalised pedestrian
-//! crossings, a link index no connection uses, and a signal id with XML's special characters.
+//! crossings, a link index no connection uses, a signal id with XML's special characters, and
+//! right turns on red.
 //! Each imports and evaluates fixed-time and max-pressure on real SUMO.
 use integration_tests::{run_host, sumo_tool};
 use std::path::{Path, PathBuf};
@@ -361,6 +362,35 @@ fn a_signal_id_with_xml_special_characters_is_written_escaped() {
     let (code, stdout, stderr) = run_host(&[&replay[..], &["--out", &out("replay")]].concat());
     assert_eq!(code, 0, "replay: {stderr}");
     assert!(stdout.contains("matches the episode in all 600 seconds"), "{stdout}");
+}
+
+#[test]
+fn a_right_turn_on_red_is_cleared_with_yellow() {
+    // netconvert's right on red gives each right turn `s` (stop, then go) where it is not green.
+    // A green that turns into `s` needs its yellow as much as one that turns red; the replay's
+    // program lists every state the episode showed, in order.
+    let dir = tempfile::tempdir().unwrap();
+    let net = grid3(dir.path(), "ror.net.xml", &["-j", "traffic_light_right_on_red"]);
+    assert!(std::fs::read_to_string(&net).unwrap().contains("GGggsrrr"), "a right-on-red program");
+    let (n, out) = (net.display().to_string(), dir.path().join("replay"));
+    let replay = ["replay", "--plugin", "max-pressure", "--group", "1", "--budget", "smoke", "--network", &n];
+    let (code, stdout, stderr) = run_host(&[&replay[..], &["--out", &out.display().to_string()]].concat());
+    assert_eq!(code, 0, "replay: {stderr}");
+    assert!(stdout.contains("matches the episode in all 600 seconds"), "{stdout}");
+    let program = std::fs::read_to_string(out.join("signals.add.xml")).unwrap();
+    let green = |c: u8| c == b'G' || c == b'g';
+    let (mut changes, mut cleared_stops) = (0, 0);
+    for logic in program.split("<tlLogic ").skip(1) {
+        let states: Vec<&str> = logic.split("state=\"").skip(1).map(|s| &s[..s.find('"').unwrap()]).collect();
+        for pair in states.windows(2) {
+            for (&a, &b) in pair[0].as_bytes().iter().zip(pair[1].as_bytes()) {
+                assert!(!green(a) || green(b) || b == b'y', "{} -> {}: a green ends without yellow", pair[0], pair[1]);
+                changes += usize::from(a == b'y');
+                cleared_stops += usize::from(a == b'y' && b == b's');
+            }
+        }
+    }
+    assert!(changes > 0 && cleared_stops > 0, "the episode changed phases and cleared right turns");
 }
 
 #[test]

@@ -1,8 +1,11 @@
 //! The clearance rule applied when an agent changes phase (environment.md §1.6).
 //!
-//! For 2 s, every movement that was green (`G`/`g`) and turns red in the new phase shows yellow;
-//! movements that turn green stay red; every other movement already shows its new state. Then the
-//! new phase runs for the rest of the 5 s interval. If no movement loses its green, there is
+//! For 2 s, every movement that was green (`G`/`g`) and loses its green in the new phase shows
+//! yellow; movements that turn green keep their old state (red, or `s` where a right turn on red
+//! is allowed); every other movement already shows its new state. Then the new phase runs for the
+//! rest of the 5 s interval. A green that turns into `s` (stop, then go: netconvert's right on
+//! red) is cleared like one that turns red, as the network's own programs do (`GGggs…` →
+//! `yyyys…` → `srrr…`). If no movement loses its green, there is
 //! nothing to clear and the new phase starts at once (as in the authors' code). An unchanged
 //! phase stays green for the whole interval.
 
@@ -19,11 +22,11 @@ pub fn clearance_state(old: &str, new: &str) -> Option<String> {
         .iter()
         .zip(n)
         .map(|(&a, &b)| {
-            if is_green(a) && b == b'r' {
+            if is_green(a) && !is_green(b) {
                 any_yellow = true;
                 b'y'
-            } else if a == b'r' && is_green(b) {
-                b'r'
+            } else if !is_green(a) && is_green(b) {
+                a
             } else {
                 b
             }
@@ -56,6 +59,19 @@ mod tests {
         assert_eq!(clearance_state("gG", "GG"), None);
         assert_eq!(clearance_state("Gr", "GG"), None, "only gaining greens needs no clearance");
         assert_eq!(clearance_state("gr", "rG").as_deref(), Some("yr"));
+    }
+
+    #[test]
+    fn right_on_red_is_cleared_like_red() {
+        // netconvert's right-on-red program (3x3 grid, B1): GGggsrrrGGggsrrr, its yellow
+        // yyyysrrryyyysrrr, then srrrGGggsrrrGGgg. Link 0 (right turn) goes from G to s, so it
+        // shows yellow; link 4 goes from s to G, so it stays s until the clearance ends.
+        assert_eq!(
+            clearance_state("GGggsrrrGGggsrrr", "srrrGGggsrrrGGgg").as_deref(),
+            Some("yyyysrrryyyysrrr")
+        );
+        assert_eq!(clearance_state("Gs", "Gs"), None);
+        assert_eq!(clearance_state("sG", "GG"), None, "only gaining greens needs no clearance");
     }
 
     #[test]

@@ -75,6 +75,67 @@ fn attr(e: &quick_xml::events::BytesStart, name: &str) -> Option<String> {
     crate::net_file::attr(e, name.as_bytes())
 }
 
+/// A day: SUMO's end for a flow that gives neither `end` nor a `number` to stop at.
+const FLOW_DEFAULT_S: f64 = 24.0 * 3600.0;
+
+/// A `<flow>`'s end and its vehicles by SUMO's rules: one of `vehsPerHour` (or `perHour`),
+/// `period` (`exp(rate)`: Poisson), `probability` gives its rate; with a rate, `end` or `number`
+/// (not both) says when it stops; `number` alone spreads that many vehicles over begin..end; an
+/// end given by neither is begin + 24 h, as in SUMO. Means, not draws: the host samples its own
+/// arrivals from the rates.
+fn flow_span(e: &quick_xml::events::BytesStart, begin: f64) -> Result<(f64, f64), String> {
+    let parse = |name: &str, v: &str| -> Result<f64, String> {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && *x >= 0.0)
+            .ok_or_else(|| format!("<flow> {name} = {v:?} is not a non-negative number"))
+    };
+    let given: Vec<(&str, String)> =
+        ["vehsPerHour", "perHour", "period", "probability"].iter().filter_map(|&a| Some((a, attr(e, a)?))).collect();
+    if let [(a, _), (b, _), ..] = given.as_slice() {
+        return Err(format!("<flow> gives both {a} and {b}; SUMO takes one of them"));
+    }
+    // Vehicles per second.
+    let rate = match given.first() {
+        None => None,
+        Some((name @ ("vehsPerHour" | "perHour"), v)) => Some(parse(name, v)? / 3600.0),
+        Some(("period", v)) if v.trim_start().starts_with("exp(") => {
+            Some(parse("period", v.trim().trim_start_matches("exp(").trim_end_matches(')'))?)
+        }
+        Some(("period", v)) => match parse("period", v)? {
+            p if p > 0.0 => Some(1.0 / p),
+            _ => return Err("<flow> period must be positive".into()),
+        },
+        Some((_, v)) => match parse("probability", v)? {
+            p if p <= 1.0 => Some(p),
+            p => return Err(format!("<flow> probability = {p} is above 1 (a chance per second)")),
+        },
+    };
+    let number = attr(e, "number").map(|v| parse("number", &v)).transpose()?;
+    let end = match attr(e, "end") {
+        Some(v) => Some(v.trim().parse::<f64>().ok().filter(|t| t.is_finite() && *t >= 0.0).ok_or_else(|| {
+            format!("<flow> end = {v:?} is not a time in seconds (\"triggered\" and the like are not supported)")
+        })?),
+        None => None,
+    };
+    match (rate, number, end) {
+        (Some(_), Some(_), Some(_)) => {
+            Err("<flow> gives a rate, an end and a number; SUMO takes the rate with one of end and number".into())
+        }
+        (Some(r), None, end) => {
+            let end = end.unwrap_or(begin + FLOW_DEFAULT_S);
+            Ok((end, r * (end - begin).max(0.0)))
+        }
+        (Some(r), Some(k), None) if k > 0.0 && r <= 0.0 => {
+            Err(format!("<flow> asks for {k} vehicles at a rate of 0, so it never ends"))
+        }
+        (Some(r), Some(k), None) => Ok((if k > 0.0 { begin + k / r } else { begin }, k)),
+        (None, Some(k), end) => Ok((end.unwrap_or(begin + FLOW_DEFAULT_S), k)),
+        (None, None, _) => Err("<flow> needs vehsPerHour, period, number or probability".into()),
+    }
+}
+
 /// Reads a route file as a demand group named after the file (`peak.rou.xml` → `peak`).
 pub fn read(path: &Path) -> Result<DemandGroup, NetworkError> {
     let text = crate::net_file::read_text(path).map_err(|e| NetworkError::Demand {
@@ -228,39 +289,10 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
                 }
                 let (from, to, n) = if tag == "flow" {
                     let begin = time("begin", attr(&e, "begin").unwrap_or_else(|| "0".into()))?;
-                    let end = time("end", need("end")?)?;
-                    if end <= begin {
+                    let (end, n) = flow_span(&e, begin).map_err(|m| bad(pos, m))?;
+                    if end <= begin && n > 0.0 {
                         return Err(bad(pos, format!("<flow> ends at {end} s, not after its begin at {begin} s")));
                     }
-                    let span_h = (end - begin) / 3600.0;
-                    let number = |x: f64| -> Result<f64, NetworkError> {
-                        if x.is_finite() && x >= 0.0 {
-                            Ok(x)
-                        } else {
-                            Err(bad(pos, "<flow> with a negative or non-finite amount".into()))
-                        }
-                    };
-                    let parse = |name: &str, v: &str| {
-                        v.parse::<f64>().map_err(|_| bad(pos, format!("<flow> {name} = {v:?} is not a number")))
-                    };
-                    let n = if let Some(v) = attr(&e, "vehsPerHour") {
-                        number(parse("vehsPerHour", &v)?)? * span_h
-                    } else if let Some(v) = attr(&e, "period") {
-                        let p = parse("period", v.trim_start_matches("exp(").trim_end_matches(')'))?;
-                        if v.starts_with("exp(") {
-                            number(p)? * (end - begin) // exp(rate): a Poisson rate per second
-                        } else if p > 0.0 {
-                            (end - begin) / p
-                        } else {
-                            return Err(bad(pos, "<flow> period must be positive".into()));
-                        }
-                    } else if let Some(v) = attr(&e, "number") {
-                        number(parse("number", &v)?)?
-                    } else if let Some(v) = attr(&e, "probability") {
-                        number(parse("probability", &v)?)? * (end - begin)
-                    } else {
-                        return Err(bad(pos, "<flow> needs vehsPerHour, period, number or probability".into()));
-                    };
                     (begin, end, n)
                 } else {
                     let t = time("depart", need("depart")?)?;
@@ -368,6 +400,28 @@ mod tests {
     }
 
     #[test]
+    fn a_flow_ends_where_sumo_ends_it() {
+        let rates = |t: &str| group(&format!("<routes>{t}</routes>")).unwrap().profile;
+        // With a rate, `number` stops the flow: 10 vehicles 60 s apart fill 0..600, so window 0
+        // carries 10 vehicles = 60 veh/h, and there is no window 1.
+        assert_eq!(rates(r#"<flow id="f" number="10" period="60" from="a" to="b"/>"#), [vec![60.0]]);
+        // 30 vehicles at 180 veh/h: 600 s again.
+        assert_eq!(rates(r#"<flow id="f" begin="0" number="30" vehsPerHour="180" from="a" to="b"/>"#), [vec![180.0]]);
+        // SUMO's `perHour` is vehsPerHour under its generic name; 30 vehicles over 1200 s.
+        assert_eq!(rates(r#"<flow id="f" number="30" perHour="90" from="a" to="b"/>"#), [vec![90.0], vec![90.0]]);
+        // Neither end nor number: a day, 144 windows of 600 s.
+        let day = rates(r#"<flow id="f" begin="0" vehsPerHour="60" from="a" to="b"/>"#);
+        assert_eq!(day.len(), 144);
+        assert!(day.iter().all(|w| (w[0] - 60.0).abs() < 1e-9), "{:?}", &day[..3]);
+        // `number` alone spreads its vehicles over the day: 12 / 144 per window = 0.5 veh/h.
+        let spread = rates(r#"<flow id="f" number="12" from="a" to="b"/>"#);
+        assert_eq!(spread.len(), 144);
+        assert!(spread.iter().all(|w| (w[0] - 0.5).abs() < 1e-9));
+        // A Poisson flow stopped by its number: 6 vehicles at 0.01 per second take 600 s on average.
+        assert_eq!(rates(r#"<flow id="f" number="6" period="exp(0.01)" from="a" to="b"/>"#), [vec![36.0]]);
+    }
+
+    #[test]
     fn what_it_cannot_read_is_named() {
         let err = |t: &str| group(t).unwrap_err();
         assert!(err("<additional/>").contains("not a SUMO route file"));
@@ -378,6 +432,12 @@ mod tests {
         assert!(err(r#"<routes><flow id="f" begin="5" end="5" number="1" from="a" to="b"/></routes>"#)
             .contains("not after"));
         assert!(err(r#"<routes><flow id="f" end="60" from="a" to="b"/></routes>"#).contains("vehsPerHour, period"));
+        let flow = |attrs: &str| err(&format!(r#"<routes><flow id="f" {attrs} from="a" to="b"/></routes>"#));
+        assert!(flow(r#"end="60" period="5" vehsPerHour="60""#).contains("both vehsPerHour and period"));
+        assert!(flow(r#"end="60" number="3" period="5""#).contains("one of end and number"));
+        assert!(flow(r#"end="60" probability="2""#).contains("above 1"));
+        assert!(flow(r#"number="3" vehsPerHour="0""#).contains("never ends"));
+        assert!(flow(r#"end="soon" number="3""#).contains("not a time"));
         assert!(err(r#"<routes><flow id="f" end="3600" vehsPerHour="1e9" from="a" to="b"/></routes>"#)
             .contains("above the limit"));
         assert!(err("<routes><vehicle id=").contains("malformed XML"));

@@ -66,10 +66,7 @@ mod tests {
         // netconvert's right-on-red program (3x3 grid, B1): GGggsrrrGGggsrrr, its yellow
         // yyyysrrryyyysrrr, then srrrGGggsrrrGGgg. Link 0 (right turn) goes from G to s, so it
         // shows yellow; link 4 goes from s to G, so it stays s until the clearance ends.
-        assert_eq!(
-            clearance_state("GGggsrrrGGggsrrr", "srrrGGggsrrrGGgg").as_deref(),
-            Some("yyyysrrryyyysrrr")
-        );
+        assert_eq!(clearance_state("GGggsrrrGGggsrrr", "srrrGGggsrrrGGgg").as_deref(), Some("yyyysrrryyyysrrr"));
         assert_eq!(clearance_state("Gs", "Gs"), None);
         assert_eq!(clearance_state("sG", "GG"), None, "only gaining greens needs no clearance");
     }

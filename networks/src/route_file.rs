@@ -1,6 +1,7 @@
 //! Demand groups from SUMO route files: `<vehicle>`s (with a route), `<trip>`s (from/to) and
-//! `<flow>`s (from/to or a route; vehsPerHour, period, number or probability over begin..end),
-//! read as origin–destination rates per 600 s window, so a file's time profile (a peak inside
+//! `<flow>`s (from/to or a route; vehsPerHour, period, number or probability over begin..end,
+//! ended by SUMO's rules), on a route, a route distribution (split by its probabilities) or
+//! from/to edges, read as origin–destination rates per 600 s window, so a file's time profile (a peak inside
 //! the hour) survives. The host routes every vehicle itself between the origin and destination
 //! edges; a file's own routes, via points and vehicle types are not kept.
 use quick_xml::events::Event;
@@ -81,9 +82,9 @@ const FLOW_DEFAULT_S: f64 = 24.0 * 3600.0;
 /// A `<flow>`'s end and its vehicles by SUMO's rules: one of `vehsPerHour` (or `perHour`),
 /// `period` (`exp(rate)`: Poisson), `probability` gives its rate; with a rate, `end` or `number`
 /// (not both) says when it stops; `number` alone spreads that many vehicles over begin..end; an
-/// end given by neither is begin + 24 h, as in SUMO. Means, not draws: the host samples its own
+/// end given by neither is its `<interval>`'s end (`default_end`), else begin + 24 h, as in SUMO. Means, not draws: the host samples its own
 /// arrivals from the rates.
-fn flow_span(e: &quick_xml::events::BytesStart, begin: f64) -> Result<(f64, f64), String> {
+fn flow_span(e: &quick_xml::events::BytesStart, begin: f64, default_end: Option<f64>) -> Result<(f64, f64), String> {
     let parse = |name: &str, v: &str| -> Result<f64, String> {
         v.trim()
             .parse::<f64>()
@@ -124,14 +125,22 @@ fn flow_span(e: &quick_xml::events::BytesStart, begin: f64) -> Result<(f64, f64)
             Err("<flow> gives a rate, an end and a number; SUMO takes the rate with one of end and number".into())
         }
         (Some(r), None, end) => {
-            let end = end.unwrap_or(begin + FLOW_DEFAULT_S);
+            let end = end.or(default_end).unwrap_or(begin + FLOW_DEFAULT_S);
             Ok((end, r * (end - begin).max(0.0)))
         }
-        (Some(r), Some(k), None) if k > 0.0 && r <= 0.0 => {
+        (Some(r), Some(k), None) if k > 0.0 && r <= 0.0 && default_end.is_none() => {
             Err(format!("<flow> asks for {k} vehicles at a rate of 0, so it never ends"))
         }
-        (Some(r), Some(k), None) => Ok((if k > 0.0 { begin + k / r } else { begin }, k)),
-        (None, Some(k), end) => Ok((end.unwrap_or(begin + FLOW_DEFAULT_S), k)),
+        // Stopped by its number, or by the end of its <interval> if that comes first.
+        (Some(r), Some(k), None) => {
+            let natural = if k > 0.0 && r > 0.0 { begin + k / r } else { f64::INFINITY };
+            match default_end {
+                Some(d) if d < natural => Ok((d, r * (d - begin).max(0.0))),
+                _ if k == 0.0 => Ok((begin, 0.0)),
+                _ => Ok((natural, k)),
+            }
+        }
+        (None, Some(k), end) => Ok((end.or(default_end).unwrap_or(begin + FLOW_DEFAULT_S), k)),
         (None, None, _) => Err("<flow> needs vehsPerHour, period, number or probability".into()),
     }
 }
@@ -224,16 +233,36 @@ pub fn group_name(path: &Path) -> Option<String> {
         .map(str::to_string)
 }
 
+/// Where a vehicle goes: (origin, destination, share) per route it may take; the shares sum to 1
+/// (several for a route distribution).
+type Destinations = Vec<(String, String, f64)>;
+
+/// A `<routeDistribution>`'s routes, each with its share (probabilities normalised).
+fn normalised(id: &str, routes: Destinations) -> Result<Destinations, String> {
+    let total: f64 = routes.iter().map(|r| r.2).sum();
+    if !(total > 0.0 && total.is_finite()) {
+        return Err(format!("<routeDistribution> {id:?} has no route with a positive probability"));
+    }
+    Ok(routes.into_iter().map(|(o, d, p)| (o, d, p / total)).collect())
+}
+
 /// Parses route-file text; `path` names it in errors.
 pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
     let line_of = |pos: usize| text[..pos.min(text.len())].bytes().filter(|&b| b == b'\n').count() as u64 + 1;
     let bad = |pos: usize, msg: String| NetworkError::Demand { path: path.to_path_buf(), line: line_of(pos), msg };
     let mut reader = quick_xml::Reader::from_str(text);
-    let mut routes: HashMap<String, Vec<String>> = HashMap::new();
+    // Named routes and route distributions, by id: only where they start and end matters.
+    let mut routes: HashMap<String, (String, String)> = HashMap::new();
+    let mut distributions: HashMap<String, Destinations> = HashMap::new();
     let mut counts = Counts::default();
-    // A <vehicle> or <flow> whose route is given inside it: (origin, dest) filled by the route.
+    // A <vehicle> or <flow> whose route is given inside it: its destinations filled by the route
+    // (or route distribution) inside.
     let mut open: Option<(String, f64, f64, f64)> = None; // (tag, from_s, to_s, vehicles)
-    let mut open_od: Option<(String, String)> = None;
+    let mut open_od: Option<Destinations> = None;
+    // The <routeDistribution> being read: its id and routes so far.
+    let mut distribution: Option<(String, Destinations)> = None;
+    // An <interval>'s begin and end: the defaults of the flows inside it, as in SUMO.
+    let mut interval: Option<(f64, Option<f64>)> = None;
     let mut saw_routes = false;
     loop {
         let pos = reader.buffer_position() as usize;
@@ -244,12 +273,28 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
             Event::Empty(e) => (e, true),
             Event::End(end) => {
                 let tag = String::from_utf8_lossy(end.name().as_ref()).into_owned();
+                match tag.as_str() {
+                    "interval" => interval = None,
+                    "routeDistribution" => {
+                        if let Some((id, list)) = distribution.take() {
+                            let list = normalised(&id, list).map_err(|m| bad(pos, m))?;
+                            if open.is_some() {
+                                open_od = Some(list);
+                            } else {
+                                distributions.insert(id, list);
+                            }
+                        }
+                    }
+                    _ => {}
+                }
                 if let Some((open_tag, from, to, n)) = open.take() {
                     if open_tag == tag {
-                        let (o, d) = open_od
+                        let od = open_od
                             .take()
                             .ok_or_else(|| bad(pos, format!("<{tag}> has neither a route nor from/to edges")))?;
-                        counts.add(&o, &d, from, to, n).map_err(|m| bad(pos, m))?;
+                        for (o, d, share) in od {
+                            counts.add(&o, &d, from, to, n * share).map_err(|m| bad(pos, m))?;
+                        }
                     } else {
                         open = Some((open_tag, from, to, n));
                     }
@@ -271,16 +316,64 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
             let first = it.next()?;
             Some((first.to_string(), it.last().unwrap_or(first).to_string()))
         };
+        let named_route = |r: &str| -> Result<(String, String), NetworkError> {
+            routes
+                .get(r)
+                .cloned()
+                .ok_or_else(|| bad(pos, format!("<{tag}> refers to route {r:?}, which is not defined before it")))
+        };
+        let probability = |v: Option<String>| -> Result<f64, NetworkError> {
+            let Some(v) = v else { return Ok(1.0) };
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|p| p.is_finite() && *p >= 0.0)
+                .ok_or_else(|| bad(pos, format!("<{tag}> probability {v:?} is not a non-negative number")))
+        };
         match tag.as_str() {
             "routes" => saw_routes = true,
+            "interval" => {
+                let begin = time("begin", attr(&e, "begin").unwrap_or_else(|| "0".into()))?;
+                let end = attr(&e, "end").map(|v| time("end", v)).transpose()?;
+                interval = (!empty).then_some((begin, end));
+            }
             "route" => {
-                let edges = need("edges")?;
-                let od = edges_od(&edges).ok_or_else(|| bad(pos, "<route> with no edges".into()))?;
-                if open.is_some() {
-                    open_od = Some(od);
+                let od = match attr(&e, "refId") {
+                    Some(r) => named_route(&r)?,
+                    None => edges_od(&need("edges")?).ok_or_else(|| bad(pos, "<route> with no edges".into()))?,
+                };
+                let id = attr(&e, "id");
+                if let Some((_, list)) = distribution.as_mut() {
+                    list.push((od.0.clone(), od.1.clone(), probability(attr(&e, "probability"))?));
+                    if let Some(id) = id {
+                        routes.insert(id, od);
+                    }
+                } else if open.is_some() {
+                    open_od = Some(vec![(od.0, od.1, 1.0)]);
                 } else {
-                    let id = need("id")?;
-                    routes.insert(id, edges.split_whitespace().map(str::to_string).collect());
+                    routes.insert(id.ok_or_else(|| bad(pos, "<route> without an id attribute".into()))?, od);
+                }
+            }
+            "routeDistribution" => {
+                let id = attr(&e, "id").unwrap_or_default();
+                if id.is_empty() && open.is_none() {
+                    return Err(bad(pos, "<routeDistribution> without an id attribute".into()));
+                }
+                // Its routes may be listed as attributes: routes="r1 r2" probabilities="0.3 0.7".
+                let mut list = Destinations::new();
+                if let Some(names) = attr(&e, "routes") {
+                    let probs = attr(&e, "probabilities").unwrap_or_default();
+                    let mut probs = probs.split_whitespace();
+                    for r in names.split_whitespace() {
+                        let (o, d) = named_route(r)?;
+                        list.push((o, d, probability(probs.next().map(str::to_string))?));
+                    }
+                }
+                if empty {
+                    let list = normalised(&id, list).map_err(|m| bad(pos, m))?;
+                    distributions.insert(id, list);
+                } else {
+                    distribution = Some((id, list));
                 }
             }
             "vehicle" | "trip" | "flow" => {
@@ -288,8 +381,11 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
                     return Err(bad(pos, format!("<{tag}> from a TAZ or junction is not supported; use edges")));
                 }
                 let (from, to, n) = if tag == "flow" {
-                    let begin = time("begin", attr(&e, "begin").unwrap_or_else(|| "0".into()))?;
-                    let (end, n) = flow_span(&e, begin).map_err(|m| bad(pos, m))?;
+                    let begin = match attr(&e, "begin") {
+                        Some(v) => time("begin", v)?,
+                        None => interval.map_or(0.0, |i| i.0),
+                    };
+                    let (end, n) = flow_span(&e, begin, interval.and_then(|i| i.1)).map_err(|m| bad(pos, m))?;
                     if end <= begin && n > 0.0 {
                         return Err(bad(pos, format!("<flow> ends at {end} s, not after its begin at {begin} s")));
                     }
@@ -299,17 +395,22 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
                     (t, t, 1.0)
                 };
                 let od = match (attr(&e, "from"), attr(&e, "to"), attr(&e, "route")) {
-                    (Some(f), Some(t), _) => Some((f, t)),
-                    (_, _, Some(r)) => {
-                        let edges = routes.get(&r).ok_or_else(|| {
-                            bad(pos, format!("<{tag}> uses route {r:?}, which is not defined before it"))
-                        })?;
-                        Some((edges[0].clone(), edges[edges.len() - 1].clone()))
-                    }
+                    (Some(f), Some(t), _) => Some(vec![(f, t, 1.0)]),
+                    (_, _, Some(r)) => match distributions.get(&r) {
+                        Some(list) => Some(list.clone()),
+                        None => {
+                            let (o, d) = named_route(&r)?;
+                            Some(vec![(o, d, 1.0)])
+                        }
+                    },
                     _ => None,
                 };
                 match (od, empty) {
-                    (Some((o, d)), _) => counts.add(&o, &d, from, to, n).map_err(|m| bad(pos, m))?,
+                    (Some(od), _) => {
+                        for (o, d, share) in od {
+                            counts.add(&o, &d, from, to, n * share).map_err(|m| bad(pos, m))?;
+                        }
+                    }
                     (None, false) => {
                         open = Some((tag.clone(), from, to, n));
                         open_od = None;
@@ -419,6 +520,47 @@ mod tests {
         assert!(spread.iter().all(|w| (w[0] - 0.5).abs() < 1e-9));
         // A Poisson flow stopped by its number: 6 vehicles at 0.01 per second take 600 s on average.
         assert_eq!(rates(r#"<flow id="f" number="6" period="exp(0.01)" from="a" to="b"/>"#), [vec![36.0]]);
+    }
+
+    #[test]
+    fn route_distributions_split_their_vehicles_and_intervals_bound_their_flows() {
+        let g = group(
+            r#"<routes>
+  <route id="ab" edges="a m b"/>
+  <routeDistribution id="d">
+    <route id="ac" edges="a c" probability="3"/>
+    <route refId="ab" probability="1"/>
+  </routeDistribution>
+  <routeDistribution id="e" routes="ab ac" probabilities="1 1"/>
+  <vehicle id="v1" depart="0" route="d"/>
+  <flow id="f" begin="0" end="600" number="40" route="e"/>
+  <vehicle id="v2" depart="10"><routeDistribution><route edges="x y" probability="1"/><route edges="x z" probability="1"/></routeDistribution></vehicle>
+  <interval begin="600" end="1200">
+    <flow id="g" number="12" from="p" to="q"/>
+    <flow id="h" vehsPerHour="3600" number="10000" from="q" to="p"/>
+  </interval>
+</routes>"#,
+        )
+        .unwrap();
+        // By hand, vehicles per window (veh/h = vehicles x 6):
+        //   a->c: v1 3/4 + f 20 = 20.75 in w0;  a->b: v1 1/4 + f 20 = 20.25 in w0
+        //   x->y, x->z: 1/2 each in w0
+        //   p->q: 12 over the interval 600..1200, all in w1
+        //   q->p: 3600 veh/h until 10 000 vehicles or the interval's end: 600 in w1
+        let rates = |o: &str, d: &str| -> Vec<f64> {
+            let p = g.pairs.iter().position(|x| x.origin == o && x.dest == d).unwrap();
+            g.profile.iter().map(|w| w[p]).collect()
+        };
+        let close = |a: Vec<f64>, b: [f64; 2]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+        assert!(close(rates("a", "c"), [124.5, 0.0]), "{:?}", rates("a", "c"));
+        assert!(close(rates("a", "b"), [121.5, 0.0]), "{:?}", rates("a", "b"));
+        assert!(close(rates("x", "z"), [3.0, 0.0]));
+        assert!(close(rates("p", "q"), [0.0, 72.0]));
+        assert!(close(rates("q", "p"), [0.0, 3600.0]), "{:?}", rates("q", "p"));
+        let err = |t: &str| group(&format!("<routes>{t}</routes>")).unwrap_err();
+        assert!(err(r#"<routeDistribution id="d"><route edges="a" probability="0"/></routeDistribution>"#)
+            .contains("no route with a positive probability"));
+        assert!(err(r#"<routeDistribution id="d" routes="nope"/>"#).contains("\"nope\", which is not defined"));
     }
 
     #[test]

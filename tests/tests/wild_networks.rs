@@ -250,17 +250,19 @@ fn grid3(dir: &Path, out: &str, extra: &[&str]) -> PathBuf {
     dir.join(out)
 }
 
-/// The agents table of `host networks NET`: one line per agent (id, actions, lanes, neighbours).
-fn agent_rows(net: &Path) -> Vec<String> {
+/// `host networks NET`'s description, and its agents table: one line per agent (id, actions,
+/// lanes, neighbours).
+fn describe(net: &Path) -> (String, Vec<String>) {
     let (code, stdout, stderr) = run_host(&["networks", &net.display().to_string()]);
     assert_eq!(code, 0, "{stderr}");
-    stdout
+    let rows = stdout
         .lines()
         .skip_while(|l| !l.starts_with("agent "))
         .skip(1)
         .take_while(|l| !l.is_empty())
         .map(String::from)
-        .collect()
+        .collect();
+    (stdout, rows)
 }
 
 #[test]
@@ -276,18 +278,18 @@ fn pedestrian_crossings_and_bike_lanes_change_no_agent() {
     let text = std::fs::read_to_string(&peds).unwrap();
     let signalised_crossing = |l: &&str| l.contains("<connection from=\":") && l.contains(" tl=\"") && l.contains("_w");
     assert!(text.lines().any(|l| signalised_crossing(&l)), "the lights control the crossings");
-    let rows = agent_rows(&plain);
+    let (said, rows) = describe(&plain);
     assert_eq!(rows.len(), 9, "{rows:?}");
-    let said = |net: &Path| run_host(&["networks", &net.display().to_string()]).1;
-    assert!(!said(&plain).contains("no car uses"));
+    assert!(!said.contains("no car uses"));
     // 3x3 grid: every agent has 4 approaches with a crossing each.
-    assert!(said(&peds).contains("36 signal links at 9 agents no car uses"), "{}", said(&peds));
-    assert_eq!(agent_rows(&peds), rows);
+    let (said, peds_rows) = describe(&peds);
+    assert!(said.contains("36 signal links at 9 agents no car uses"), "{said}");
+    assert_eq!(peds_rows, rows);
     eval_both(&peds, &dir.path().join("eval"), &[]);
     let bikes = grid("bikes.net.xml", &["--bikelanes.guess", "true", "--bikelanes.guess.min-speed", "0"]);
     let text = std::fs::read_to_string(&bikes).unwrap();
     assert!(text.contains("allow=\"bicycle\""), "bike lanes built");
-    assert_eq!(agent_rows(&bikes), rows);
+    assert_eq!(describe(&bikes).1, rows);
     eval_both(&bikes, &dir.path().join("eval-bikes"), &[]);
 }
 

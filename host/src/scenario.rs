@@ -98,5 +98,8 @@ fn load_plain(network: &str, demand_dir: Option<&Path>, import: &ImportConfig) -
     for (name, why) in &scenario.dropped_groups {
         eprintln!("warning: {network}: demand group {name} left out: {why}");
     }
+    for (name, what) in &scenario.demand_left_out {
+        eprintln!("warning: demand group {name}: {what}");
+    }
     Ok(scenario)
 }

@@ -1,12 +1,12 @@
 //! Any SUMO network as a scenario: its traffic-light programs become agents.
 //!
-//! - Agents: one per `tlLogic` (the first program of an id), in lexicographic order of ids.
-//! - Actions: the program's green phases (a state with a `G`/`g` and no `y`/`Y`), duplicates
-//!   removed, in program order. Yellow and all-red phases are dropped: the environment applies its
+//! - Agents: one per traffic light (`tlLogic` id), in lexicographic order of ids.
+//! - Actions: the green phases of its programs (a state with a `G`/`g` and no `y`/`Y`),
+//!   duplicates removed, in program order (the file's order of programs, then of phases). Yellow and all-red phases are dropped: the environment applies its
 //!   own 2 s clearance between greens. Both tests read only the links cars use (every vehicle
 //!   here is one), not pedestrian crossings or bike and bus lanes: a pedestrian clearance phase
 //!   duplicates the green before it, and a scramble (only crossings green) is no green. A
-//!   program with fewer than two distinct greens has nothing to choose; it keeps running its
+//!   light with fewer than two distinct greens has nothing to choose; it keeps running its
 //!   own program and is listed in [`Imported::left_alone`].
 //! - Incoming lanes: the environment reads them from SUMO in controlled-link order, the links no
 //!   car uses left out ([`ImportedSignal::idle_links`]).
@@ -48,9 +48,9 @@ pub enum ImportError {
     #[error("{path}: the network has no traffic lights, so there is nothing to control")]
     NoSignals { path: PathBuf },
     #[error(
-        "{path}: phase {phase} of traffic light {tls} is {state:?} ({len} states) but the light controls {links} links"
+        "{path}: phase {phase} of traffic light {tls} (program {program:?}) is {state:?} ({len} states) but the light controls {links} links"
     )]
-    PhaseLength { path: PathBuf, tls: String, phase: usize, state: String, len: usize, links: usize },
+    PhaseLength { path: PathBuf, tls: String, program: String, phase: usize, state: String, len: usize, links: usize },
     #[error("{path}: traffic light {tls} controls no lane (no connection names it)")]
     NoLinks { path: PathBuf, tls: String },
     #[error("{path}: no traffic light has two green phases to choose between ({details})")]
@@ -97,27 +97,34 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
             }
         }
     }
-    let mut seen = BTreeSet::new();
     let mut candidates = Vec::new();
     let mut left_alone = Vec::new();
-    let mut logics: Vec<_> = net.tl_logics.iter().filter(|l| seen.insert(l.id.clone())).collect();
-    logics.sort_by(|a, b| a.id.cmp(&b.id));
-    for logic in logics {
-        let n_links = *links
-            .get(logic.id.as_str())
-            .ok_or_else(|| ImportError::NoLinks { path: path.clone(), tls: logic.id.clone() })?;
-        for (k, state) in logic.phases.iter().enumerate() {
-            if state.len() != n_links {
-                return Err(ImportError::PhaseLength {
-                    path: path.clone(),
-                    tls: logic.id.clone(),
-                    phase: k,
-                    state: state.clone(),
-                    len: state.len(),
-                    links: n_links,
-                });
+    // Every program of a signal, in file order: a network may carry several (day and night
+    // plans, or one program per green as in SUMO's game scenarios), all over the same links, so
+    // the signal's actions are the greens of all of them.
+    let mut programs: BTreeMap<&str, Vec<&crate::net_file::TlLogic>> = BTreeMap::new();
+    for l in &net.tl_logics {
+        programs.entry(l.id.as_str()).or_default().push(l);
+    }
+    for (id, logics) in programs {
+        let n_links = *links.get(id).ok_or_else(|| ImportError::NoLinks { path: path.clone(), tls: id.to_string() })?;
+        let phases: Vec<&String> = logics.iter().flat_map(|l| &l.phases).collect();
+        for logic in &logics {
+            for (k, state) in logic.phases.iter().enumerate() {
+                if state.len() != n_links {
+                    return Err(ImportError::PhaseLength {
+                        path: path.clone(),
+                        tls: id.to_string(),
+                        program: logic.program_id.clone(),
+                        phase: k,
+                        state: state.clone(),
+                        len: state.len(),
+                        links: n_links,
+                    });
+                }
             }
         }
+        let logic = logics[0];
         // Greens and their duplicates are judged on the cars' links: no pedestrian, bike or bus
         // is simulated, so a pedestrian clearance (crossings red, the same greens for cars) or a
         // scramble (only crossings green) would be an action that changes nothing or stops all.
@@ -129,7 +136,7 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
         let idle: Vec<usize> =
             other_links.get(logic.id.as_str()).into_iter().flatten().copied().filter(|i| !used(i)).collect();
         let (mut greens, mut seen_greens): (Vec<String>, Vec<String>) = (Vec::new(), Vec::new());
-        for s in &logic.phases {
+        for s in phases {
             let v = for_cars(s);
             if is_green_phase(&v) && !seen_greens.contains(&v) {
                 seen_greens.push(v);
@@ -137,7 +144,9 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
             }
         }
         if greens.len() < 2 {
-            let why = if !idle.is_empty() {
+            let why = if cars.is_none() {
+                "controls no link a car uses (a rail, bike or pedestrian signal)".to_string()
+            } else if !idle.is_empty() {
                 format!(
                     "{} distinct green phase(s) for cars (its other phases differ only on links no car uses: crossings, bike or bus lanes)",
                     greens.len()
@@ -258,6 +267,7 @@ pub fn scenario(path: &Path, config: &ImportConfig, generate_demand: bool) -> Re
         training_groups: generated.groups,
         unseen_groups: Vec::new(),
         dropped_groups: generated.dropped,
+        demand_left_out: Vec::new(),
     })
 }
 
@@ -402,6 +412,42 @@ mod tests {
     }
 
     #[test]
+    fn a_light_with_several_programs_chooses_among_all_their_greens() {
+        use crate::net_file::TlLogic;
+        let states = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        // e's first program has one green; a second program (SUMO's game scenarios carry one per
+        // green) adds the other, and a third repeats the first with other durations.
+        let mut net = plus_net(["GGr", "yyr", "GGr"]);
+        let program =
+            |id: &str, phases: &[&str]| TlLogic { id: "e".into(), program_id: id.into(), phases: states(phases) };
+        net.tl_logics.push(program("1", &["yyr", "rrG"]));
+        net.tl_logics.push(program("2", &["GGr", "yyr"]));
+        let imp = import_net(net.clone(), &ImportConfig::default()).unwrap();
+        let e = imp.signals.iter().find(|s| s.id == "e").expect("e is an agent");
+        assert_eq!(e.phases, ["GGr", "rrG"], "first program's green, then the second's");
+        assert!(imp.left_alone.is_empty());
+        // A program of another length is named with its program id.
+        net.tl_logics.push(program("night", &["GG"]));
+        let err = import_net(net, &ImportConfig::default()).unwrap_err().to_string();
+        assert!(err.contains("traffic light e (program \"night\") is \"GG\""), "{err}");
+    }
+
+    #[test]
+    fn a_light_no_car_passes_says_so() {
+        // A rail signal: its only link starts on a lane no car may use.
+        let mut net = plus_net(["GGr", "yyr", "rrG"]);
+        for e in net.edges.iter_mut().filter(|e| e.id == "mn" || e.id == "nnn") {
+            e.lanes[0].passenger = false;
+        }
+        for c in net.connections.iter_mut().filter(|c| c.from == "nnnn") {
+            c.from = "nnn".into();
+        }
+        let imp = import_net(net, &ImportConfig::default()).unwrap();
+        let why = "controls no link a car uses (a rail, bike or pedestrian signal)";
+        assert_eq!(imp.left_alone, [("n".to_string(), why.to_string())]);
+    }
+
+    #[test]
     fn junctions_sumo_marks_as_outer_fringe_are_fringe() {
         let rules = crate::directional::DirectionalRules::default();
         let origins = |net: NetFile| -> BTreeSet<String> {
@@ -421,7 +467,9 @@ mod tests {
     fn uncontrollable_networks_are_errors_naming_the_problem() {
         let err = import_net(plus_net(["GG", "yy", "rG"]), &ImportConfig::default()).unwrap_err().to_string();
         assert!(
-            err.contains("phase 0 of traffic light e is \"GG\" (2 states) but the light controls 3 links"),
+            err.contains(
+                "phase 0 of traffic light e (program \"0\") is \"GG\" (2 states) but the light controls 3 links"
+            ),
             "{err}"
         );
         let mut net = plus_net(["GGr", "yyr", "rrG"]);

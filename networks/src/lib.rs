@@ -157,6 +157,9 @@ pub struct Scenario {
     /// Generated demand groups the network cannot carry, left out with the reason (an
     /// imported one-way network has no S_to_N, say).
     pub dropped_groups: Vec<(String, String)>,
+    /// What the route files of `--demand-dir` hold that their groups leave out (vehicles of
+    /// classes other than cars), per group: (group, description).
+    pub demand_left_out: Vec<(String, String)>,
 }
 
 /// The environment settings a user may override with `--env-config` (TOML with the tables
@@ -243,14 +246,19 @@ impl Scenario {
                 return Err(bad(format!("{} and {} are both group {:?}", q.display(), p.display(), stem(p))));
             }
         }
-        let read = |p: &Path| -> Result<DemandGroup, NetworkError> {
-            if p.extension().is_some_and(|x| x == "csv") {
-                DemandGroup::read_csv(p)
+        let mut left_out = Vec::new();
+        let mut read = |p: &Path| -> Result<DemandGroup, NetworkError> {
+            let (group, left) = if p.extension().is_some_and(|x| x == "csv") {
+                (DemandGroup::read_csv(p)?, route_file::LeftOut::default())
             } else if p.extension().is_some_and(|x| x == "sumocfg") {
-                route_file::read_sumocfg(p)
+                route_file::read_sumocfg(p)?
             } else {
-                route_file::read(p)
+                route_file::read(p)?
+            };
+            if let Some(d) = left.describe() {
+                left_out.push((group.name.clone(), d));
             }
+            Ok(group)
         };
         let manifest = dir.join(DEMAND_MANIFEST);
         let names: Vec<String> = if manifest.exists() {
@@ -292,6 +300,7 @@ impl Scenario {
             files.iter().filter(|p| !names.contains(&stem(p))).map(|p| read(p)).collect::<Result<Vec<_>, _>>()?;
         self.training_groups = training;
         self.unseen_groups = unseen;
+        self.demand_left_out = left_out;
         Ok(())
     }
 }
@@ -365,6 +374,7 @@ mod tests {
             signals: Vec::new(),
             left_alone: Vec::new(),
             dropped_groups: Vec::new(),
+            demand_left_out: Vec::new(),
             observation: ObservationConfig::default(),
             reward: RewardConfig::default(),
             vehicle_type: VehicleTypeSpec { id: "v".into(), length: 5.0, accel: 5.0, decel: 10.0, speed_dev: None },

@@ -2,8 +2,10 @@
 //! `<flow>`s (from/to or a route; vehsPerHour, period, number or probability over begin..end,
 //! ended by SUMO's rules), on a route, a route distribution (split by its probabilities) or
 //! from/to edges, read as origin–destination rates per 600 s window, so a file's time profile (a peak inside
-//! the hour) survives. The host routes every vehicle itself between the origin and destination
-//! edges; a file's own routes, via points and vehicle types are not kept.
+//! the hour) survives, from the window of its first departure (or a configuration's `<begin>`).
+//! The host routes every vehicle itself between the origin and destination edges; a file's own
+//! routes, via points and vehicle types are not kept, except that vehicles of a class that does
+//! not drive among cars (bicycles, trams…) are left out, and counted.
 use quick_xml::events::Event;
 use std::collections::HashMap;
 use std::path::Path;
@@ -145,41 +147,107 @@ fn flow_span(e: &quick_xml::events::BytesStart, begin: f64, default_end: Option<
     }
 }
 
-/// Reads a route file as a demand group named after the file (`peak.rou.xml` → `peak`).
-pub fn read(path: &Path) -> Result<DemandGroup, NetworkError> {
+/// Reads a route file as a demand group named after the file (`peak.rou.xml` → `peak`), with
+/// what it leaves out.
+pub fn read(path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError> {
     let text = crate::net_file::read_text(path).map_err(|e| NetworkError::Demand {
         path: path.to_path_buf(),
         line: 0,
         msg: e.msg,
     })?;
-    parse(&text, path)
+    let (mut g, mut left) = parse(&text, path)?;
+    // Published scenarios keep clock times (a morning peak from 07:00): an episode starts where
+    // the file's demand does.
+    let start = first_busy_window(&g);
+    drop_windows(&mut g, start);
+    left.starts_at_s = start as f64 * WINDOW_S;
+    Ok((g, left))
 }
 
 /// Reads the route files a SUMO configuration names (`<route-files value="a.rou.xml,b.rou.xml"/>`,
 /// relative to the configuration's folder) as one group named after the configuration.
-pub fn read_sumocfg(path: &Path) -> Result<DemandGroup, NetworkError> {
-    let groups = sumocfg_route_files(path)?.iter().map(|f| read(f)).collect::<Result<Vec<_>, _>>()?;
+pub fn read_sumocfg(path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError> {
+    // SUMO loads the additional files first and the route files in order, each seeing the
+    // vehicle types defined before it.
+    let mut types = VehicleTypes::builtin();
+    for f in sumocfg_files(path, "additional-files")? {
+        if f.exists() {
+            types.read_file(&f)?;
+        }
+    }
+    let read = sumocfg_route_files(path)?
+        .iter()
+        .map(|f| {
+            let text = crate::net_file::read_text(f).map_err(|e| NetworkError::Demand {
+                path: f.to_path_buf(),
+                line: 0,
+                msg: e.msg,
+            })?;
+            parse_with(&text, f, &mut types)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let (groups, left): (Vec<DemandGroup>, Vec<LeftOut>) = read.into_iter().unzip();
     let mut g = merge(&groups);
     g.name = group_name(path).unwrap_or_else(|| "routes".into());
-    Ok(g)
+    let all = LeftOut { vehicles: left.iter().map(|l| l.vehicles).sum(), ..Default::default() };
+    require_cars(&g, &LeftOut { classes: left.iter().flat_map(|l| l.classes.clone()).collect(), ..all }, path)?;
+    let mut classes: Vec<String> = left.iter().flat_map(|l| l.classes.clone()).collect();
+    classes.sort();
+    classes.dedup();
+    // The simulation starts at the configuration's <begin>, else where the demand does.
+    let start = match sumocfg_value(path, "begin")? {
+        Some(v) => {
+            let t = clock_seconds(&v).ok_or_else(|| NetworkError::Demand {
+                path: path.to_path_buf(),
+                line: 0,
+                msg: format!("<begin value={v:?}> is not a time (seconds, or h:m:s)"),
+            })?;
+            (t / WINDOW_S).floor() as usize
+        }
+        None => first_busy_window(&g),
+    };
+    if start >= g.profile.len() {
+        return Err(NetworkError::Demand {
+            path: path.to_path_buf(),
+            line: 0,
+            msg: "no departure after its <begin>".into(),
+        });
+    }
+    drop_windows(&mut g, start);
+    let vehicles = left.iter().map(|l| l.vehicles).sum();
+    Ok((g, LeftOut { vehicles, classes, starts_at_s: start as f64 * WINDOW_S }))
 }
 
 /// The route files a SUMO configuration names, relative to its folder.
 pub fn sumocfg_route_files(path: &Path) -> Result<Vec<std::path::PathBuf>, NetworkError> {
+    let files = sumocfg_files(path, "route-files")?;
+    if files.is_empty() {
+        return Err(NetworkError::Demand { path: path.to_path_buf(), line: 0, msg: "names no <route-files>".into() });
+    }
+    Ok(files)
+}
+
+/// The value of a SUMO configuration's option `option` (`<begin value="…"/>`), if it sets it.
+fn sumocfg_value(path: &Path, option: &str) -> Result<Option<String>, NetworkError> {
     let bad = |msg: String| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg };
     let text = crate::net_file::read_text(path).map_err(|e| bad(e.msg))?;
     let mut reader = quick_xml::Reader::from_str(&text);
-    let mut files = None;
+    let mut value = None;
     loop {
         match reader.read_event().map_err(|e| bad(format!("malformed XML: {e}")))? {
-            Event::Eof => break,
-            Event::Start(e) | Event::Empty(e) if e.name().as_ref() == b"route-files" => files = attr(&e, "value"),
+            Event::Eof => return Ok(value),
+            Event::Start(e) | Event::Empty(e) if e.name().as_ref() == option.as_bytes() => value = attr(&e, "value"),
             _ => {}
         }
     }
-    let files = files.ok_or_else(|| bad("names no <route-files>".into()))?;
+}
+
+/// The files of a SUMO configuration's list option `option` (`route-files`,
+/// `additional-files`), relative to its folder; none when it does not set it.
+fn sumocfg_files(path: &Path, option: &str) -> Result<Vec<std::path::PathBuf>, NetworkError> {
+    let files = sumocfg_value(path, option)?;
     let dir = path.parent().unwrap_or(Path::new("."));
-    Ok(files.split(',').map(str::trim).filter(|f| !f.is_empty()).map(|f| dir.join(f)).collect())
+    Ok(files.unwrap_or_default().split(',').map(str::trim).filter(|f| !f.is_empty()).map(|f| dir.join(f)).collect())
 }
 
 /// One group with the demand of all `groups`, window by window.
@@ -233,6 +301,203 @@ pub fn group_name(path: &Path) -> Option<String> {
         .map(str::to_string)
 }
 
+/// SUMO's vehicle classes that do not drive on roads among cars; drmarl simulates cars only,
+/// so a route file's vehicles of these classes are left out of its demand.
+const NOT_ROAD_CLASSES: [&str; 15] = [
+    "pedestrian",
+    "bicycle",
+    "tram",
+    "rail_urban",
+    "rail",
+    "rail_electric",
+    "rail_fast",
+    "ship",
+    "container",
+    "cable_car",
+    "subway",
+    "aircraft",
+    "wheelchair",
+    "scooter",
+    "drone",
+];
+
+/// SUMO's built-in vehicle types that are no road vehicle.
+const NOT_ROAD_DEFAULT_TYPES: [(&str, &str); 3] =
+    [("DEFAULT_BIKETYPE", "bicycle"), ("DEFAULT_PEDTYPE", "pedestrian"), ("DEFAULT_RAILTYPE", "rail")];
+
+/// What a route file holds beyond the demand drmarl keeps.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LeftOut {
+    /// Vehicles (expected numbers, for flows) whose type is no road vehicle.
+    pub vehicles: f64,
+    /// Their vehicle classes, sorted.
+    pub classes: Vec<String>,
+    /// The file's time where an episode's t = 0 falls (s): the start of the window of its first
+    /// departure, or a configuration's `<begin>`; the windows before it are left out.
+    pub starts_at_s: f64,
+}
+
+impl LeftOut {
+    /// One line for the user, or `None` when nothing was left out.
+    pub fn describe(&self) -> Option<String> {
+        let mut parts = Vec::new();
+        if self.starts_at_s > 0.0 {
+            let t = self.starts_at_s as u64;
+            parts.push(format!(
+                "its demand starts at {:02}:{:02}:{:02}, which is t = 0 of every episode",
+                t / 3600,
+                t / 60 % 60,
+                t % 60
+            ));
+        }
+        if self.vehicles > 0.0 {
+            parts.push(format!(
+                "{:.0} vehicles of class {} left out (drmarl simulates cars only)",
+                self.vehicles,
+                self.classes.join(", ")
+            ));
+        }
+        (!parts.is_empty()).then(|| parts.join("; "))
+    }
+}
+
+/// Drops the first `windows` windows of a route file's profile (the time before its demand
+/// starts), so that window 0 of an episode is the file's window `windows`.
+fn drop_windows(g: &mut DemandGroup, windows: usize) {
+    let windows = windows.min(g.profile.len());
+    if windows == 0 {
+        return;
+    }
+    g.profile.drain(..windows);
+    let n = g.profile.len().max(1) as f64;
+    for (i, p) in g.pairs.iter_mut().enumerate() {
+        p.veh_per_hour = g.profile.iter().map(|w| w[i]).sum::<f64>() / n;
+    }
+}
+
+/// The index of the first window holding a departure.
+fn first_busy_window(g: &DemandGroup) -> usize {
+    g.profile.iter().position(|w| w.iter().any(|v| *v > 0.0)).unwrap_or(0)
+}
+
+/// A SUMO time: seconds, or `h:m:s` / `d:h:m:s`.
+fn clock_seconds(v: &str) -> Option<f64> {
+    let parts: Vec<f64> = v.trim().split(':').map(|x| x.trim().parse::<f64>().ok()).collect::<Option<_>>()?;
+    let factors: &[f64] = match parts.len() {
+        1 => &[1.0],
+        3 => &[3600.0, 60.0, 1.0],
+        4 => &[86400.0, 3600.0, 60.0, 1.0],
+        _ => return None,
+    };
+    let t: f64 = parts.iter().zip(factors).map(|(x, f)| x * f).sum();
+    (t.is_finite() && t >= 0.0).then_some(t)
+}
+
+/// The vehicle types a scenario's files define: for each, the share of its vehicles that are
+/// road vehicles (1 or 0 for a type, the members' probability-weighted share for a
+/// `<vTypeDistribution>`), and the class of those that are none. A type no file defines counts
+/// as a car.
+#[derive(Debug, Clone, Default)]
+pub struct VehicleTypes {
+    road_share: HashMap<String, f64>,
+    not_road_class: HashMap<String, String>,
+    /// The `<vTypeDistribution>` being read: its id and (road share, probability) per member.
+    open: Option<(String, Vec<(f64, f64)>)>,
+}
+
+impl VehicleTypes {
+    /// SUMO's built-in types.
+    pub fn builtin() -> Self {
+        let mut t = VehicleTypes::default();
+        for (id, class) in NOT_ROAD_DEFAULT_TYPES {
+            t.road_share.insert(id.into(), 0.0);
+            t.not_road_class.insert(id.into(), class.into());
+        }
+        t
+    }
+
+    fn road_share(&self, id: &str) -> f64 {
+        self.road_share.get(id).copied().unwrap_or(1.0)
+    }
+
+    fn class(&self, id: &str) -> String {
+        self.not_road_class.get(id).cloned().unwrap_or_else(|| format!("mixed ({id})"))
+    }
+
+    /// A `<vType>` or `<vTypeDistribution>` start tag.
+    fn start(&mut self, tag: &str, e: &quick_xml::events::BytesStart, empty: bool) -> Result<(), String> {
+        let probability = |v: Option<String>| -> Result<f64, String> {
+            let Some(v) = v else { return Ok(1.0) };
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|p| p.is_finite() && *p >= 0.0)
+                .ok_or_else(|| format!("<{tag}> probability {v:?} is not a non-negative number"))
+        };
+        if tag == "vType" {
+            let class = attr(e, "vClass").unwrap_or_default();
+            let share = if NOT_ROAD_CLASSES.contains(&class.as_str()) { 0.0 } else { 1.0 };
+            if let Some(id) = attr(e, "id") {
+                if share == 0.0 {
+                    self.not_road_class.insert(id.clone(), class);
+                }
+                self.road_share.insert(id, share);
+            }
+            if let Some((_, members)) = self.open.as_mut() {
+                members.push((share, probability(attr(e, "probability"))?));
+            }
+            return Ok(());
+        }
+        let id = attr(e, "id").ok_or_else(|| "<vTypeDistribution> without an id attribute".to_string())?;
+        // Its members may be listed as attributes: vTypes="a b" probabilities="0.3 0.7".
+        let mut members = Vec::new();
+        if let Some(names) = attr(e, "vTypes") {
+            let probs = attr(e, "probabilities").unwrap_or_default();
+            let mut probs = probs.split_whitespace();
+            for t in names.split_whitespace() {
+                members.push((self.road_share(t), probability(probs.next().map(str::to_string))?));
+            }
+        }
+        self.open = Some((id, members));
+        if empty {
+            self.end_distribution();
+        }
+        Ok(())
+    }
+
+    /// The end of a `<vTypeDistribution>`.
+    fn end_distribution(&mut self) {
+        if let Some((id, members)) = self.open.take() {
+            let total: f64 = members.iter().map(|m| m.1).sum();
+            let share = if total > 0.0 { members.iter().map(|m| m.0 * m.1).sum::<f64>() / total } else { 1.0 };
+            self.road_share.insert(id, share);
+        }
+    }
+
+    /// Adds the types an additional file (or any SUMO XML) defines.
+    pub fn read_file(&mut self, path: &Path) -> Result<(), NetworkError> {
+        let bad = |msg: String| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg };
+        let text = crate::net_file::read_text(path).map_err(|e| bad(e.msg))?;
+        let mut reader = quick_xml::Reader::from_str(&text);
+        loop {
+            let (e, empty) = match reader.read_event().map_err(|e| bad(format!("malformed XML: {e}")))? {
+                Event::Eof => return Ok(()),
+                Event::Start(e) => (e, false),
+                Event::Empty(e) => (e, true),
+                Event::End(end) if end.name().as_ref() == b"vTypeDistribution" => {
+                    self.end_distribution();
+                    continue;
+                }
+                _ => continue,
+            };
+            let tag = String::from_utf8_lossy(e.name().as_ref()).into_owned();
+            if tag == "vType" || tag == "vTypeDistribution" {
+                self.start(&tag, &e, empty).map_err(bad)?;
+            }
+        }
+    }
+}
+
 /// Where a vehicle goes: (origin, destination, share) per route it may take; the shares sum to 1
 /// (several for a route distribution).
 type Destinations = Vec<(String, String, f64)>;
@@ -247,7 +512,32 @@ fn normalised(id: &str, routes: Destinations) -> Result<Destinations, String> {
 }
 
 /// Parses route-file text; `path` names it in errors.
-pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
+pub fn parse(text: &str, path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError> {
+    let (g, left) = parse_with(text, path, &mut VehicleTypes::builtin())?;
+    require_cars(&g, &left, path)?;
+    Ok((g, left))
+}
+
+/// An error unless the group holds a car.
+fn require_cars(g: &DemandGroup, left: &LeftOut, path: &Path) -> Result<(), NetworkError> {
+    if g.profile.iter().flatten().any(|v| *v > 0.0) || (g.profile.is_empty() && g.total() > 0.0) {
+        return Ok(());
+    }
+    let only = if left.vehicles > 0.0 {
+        format!(": all {:.0} are of class {}, and drmarl simulates cars only", left.vehicles, left.classes.join(", "))
+    } else {
+        String::new()
+    };
+    Err(NetworkError::Demand {
+        path: path.to_path_buf(),
+        line: 0,
+        msg: format!("no vehicles, trips or flows of cars{only}"),
+    })
+}
+
+/// Parses route-file text with the vehicle types known so far (SUMO's built-in ones, and those
+/// of the files loaded before it), adding its own.
+fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(DemandGroup, LeftOut), NetworkError> {
     let line_of = |pos: usize| text[..pos.min(text.len())].bytes().filter(|&b| b == b'\n').count() as u64 + 1;
     let bad = |pos: usize, msg: String| NetworkError::Demand { path: path.to_path_buf(), line: line_of(pos), msg };
     let mut reader = quick_xml::Reader::from_str(text);
@@ -263,6 +553,7 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
     let mut distribution: Option<(String, Destinations)> = None;
     // An <interval>'s begin and end: the defaults of the flows inside it, as in SUMO.
     let mut interval: Option<(f64, Option<f64>)> = None;
+    let mut left_out = LeftOut::default();
     let mut saw_routes = false;
     loop {
         let pos = reader.buffer_position() as usize;
@@ -275,6 +566,7 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
                 let tag = String::from_utf8_lossy(end.name().as_ref()).into_owned();
                 match tag.as_str() {
                     "interval" => interval = None,
+                    "vTypeDistribution" => types.end_distribution(),
                     "routeDistribution" => {
                         if let Some((id, list)) = distribution.take() {
                             let list = normalised(&id, list).map_err(|m| bad(pos, m))?;
@@ -291,7 +583,7 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
                     if open_tag == tag {
                         let od = open_od
                             .take()
-                            .ok_or_else(|| bad(pos, format!("<{tag}> has neither a route nor from/to edges")))?;
+                            .ok_or_else(|| bad(pos, format!("<{tag}> has neither a route nor from/to edges (one given only by its stops is not supported)")))?;
                         for (o, d, share) in od {
                             counts.add(&o, &d, from, to, n * share).map_err(|m| bad(pos, m))?;
                         }
@@ -332,6 +624,7 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
         };
         match tag.as_str() {
             "routes" => saw_routes = true,
+            "vType" | "vTypeDistribution" => types.start(&tag, &e, empty).map_err(|m| bad(pos, m))?,
             "interval" => {
                 let begin = time("begin", attr(&e, "begin").unwrap_or_else(|| "0".into()))?;
                 let end = attr(&e, "end").map(|v| time("end", v)).transpose()?;
@@ -394,6 +687,17 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
                     let t = time("depart", need("depart")?)?;
                     (t, t, 1.0)
                 };
+                // Only road vehicles are demand: a bicycle flow is no car flow.
+                let vtype = attr(&e, "type").unwrap_or_default();
+                let share = types.road_share(&vtype);
+                if share < 1.0 {
+                    left_out.vehicles += n * (1.0 - share);
+                    let class = types.class(&vtype);
+                    if !left_out.classes.contains(&class) {
+                        left_out.classes.push(class);
+                    }
+                }
+                let n = n * share;
                 let od = match (attr(&e, "from"), attr(&e, "to"), attr(&e, "route")) {
                     (Some(f), Some(t), _) => Some(vec![(f, t, 1.0)]),
                     (_, _, Some(r)) => match distributions.get(&r) {
@@ -415,7 +719,7 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
                         open = Some((tag.clone(), from, to, n));
                         open_od = None;
                     }
-                    (None, true) => return Err(bad(pos, format!("<{tag}> has neither a route nor from/to edges"))),
+                    (None, true) => return Err(bad(pos, format!("<{tag}> has neither a route nor from/to edges (one given only by its stops is not supported)"))),
                 }
             }
             _ => {}
@@ -424,8 +728,11 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
     if !saw_routes {
         return Err(bad(0, "no <routes> element: not a SUMO route file".into()));
     }
+    left_out.classes.sort();
     if counts.pairs.is_empty() {
-        return Err(bad(0, "no vehicles, trips or flows".into()));
+        // Persons only, say: a configuration may list such a file beside its vehicles.
+        let name = group_name(path).unwrap_or_else(|| "routes".into());
+        return Ok((DemandGroup { name, pairs: Vec::new(), profile: Vec::new() }, left_out));
     }
     // veh/h per window and pair; pairs' own rates are the means over the file's windows.
     let windows = counts.per_window.len();
@@ -451,7 +758,7 @@ pub fn parse(text: &str, path: &Path) -> Result<DemandGroup, NetworkError> {
         return Err(bad(0, format!("a window's rates add up past {MAX_GROUP_VEH_PER_HOUR} veh/h")));
     }
     let name = group_name(path).unwrap_or_else(|| "routes".into());
-    Ok(DemandGroup { name, pairs, profile })
+    Ok((DemandGroup { name, pairs, profile }, left_out))
 }
 
 #[cfg(test)]
@@ -459,7 +766,7 @@ mod tests {
     use super::*;
 
     fn group(text: &str) -> Result<DemandGroup, String> {
-        parse(text, Path::new("peak.rou.xml")).map_err(|e| e.to_string())
+        parse(text, Path::new("peak.rou.xml")).map(|(g, _)| g).map_err(|e| e.to_string())
     }
 
     #[test]
@@ -564,6 +871,36 @@ mod tests {
     }
 
     #[test]
+    fn vehicles_that_are_no_car_are_left_out() {
+        let text = r#"<routes>
+  <vTypeDistribution id="mix"><vType id="car" probability="3"/><vType id="bike" vClass="bicycle" probability="1"/></vTypeDistribution>
+  <vType id="bus" vClass="bus"/>
+  <flow id="m" end="600" number="40" type="mix" from="a" to="b"/>
+  <flow id="u" end="600" number="10" type="bus" from="a" to="b"/>
+  <flow id="t" end="600" number="8" type="DEFAULT_BIKETYPE" from="a" to="b"/>
+</routes>"#;
+        let (g, left) = parse(text, Path::new("x.rou.xml")).unwrap();
+        // By hand: 3/4 of the mix's 40 are cars (30), the bus's 10 are road vehicles, the 8
+        // bicycles and the mix's 10 are not: 40 vehicles in the window = 240 veh/h.
+        assert_eq!(g.profile, [vec![240.0]]);
+        assert_eq!(left.vehicles, 18.0);
+        assert_eq!(left.classes, ["bicycle", "mixed (mix)"]);
+        assert_eq!(
+            left.describe().as_deref(),
+            Some("18 vehicles of class bicycle, mixed (mix) left out (drmarl simulates cars only)")
+        );
+    }
+
+    #[test]
+    fn sumo_clock_times() {
+        assert_eq!(clock_seconds("7:0:0"), Some(25200.0));
+        assert_eq!(clock_seconds("1:00:00:30"), Some(86430.0));
+        assert_eq!(clock_seconds(" 90.5 "), Some(90.5));
+        assert_eq!(clock_seconds("7:00"), None);
+        assert_eq!(clock_seconds("soon"), None);
+    }
+
+    #[test]
     fn what_it_cannot_read_is_named() {
         let err = |t: &str| group(t).unwrap_err();
         assert!(err("<additional/>").contains("not a SUMO route file"));
@@ -600,7 +937,7 @@ mod tests {
         )
         .unwrap();
         std::fs::write(d.join("city.sumocfg"), r#"<configuration><input><net-file value="n.net.xml"/><route-files value="a.rou.xml, b.rou.xml"/></input></configuration>"#).unwrap();
-        let g = read_sumocfg(&d.join("city.sumocfg")).unwrap();
+        let (g, _) = read_sumocfg(&d.join("city.sumocfg")).unwrap();
         assert_eq!(g.name, "city");
         // By hand: x->y 60 veh/h in both windows plus one trip (6 veh/h) in window 0; y->x one
         // trip in window 0 only (b.rou.xml spans one window).

@@ -2,8 +2,9 @@
 //! a single junction with two entering approaches (one-way roads, so most generated groups have
 //! no pair), a gzip-compressed copy, a network without dead ends given its demand with
 //! --demand-dir, connections SUMO marks uncontrolled with linkIndex -1, signalised pedestrian
-//! crossings, a link index no connection uses, a signal id with XML's special characters, and
-//! right turns on red.
+//! crossings, a link index no connection uses, a signal id with XML's special characters, right
+//! turns on red, a light with one program per green, and a published scenario's demand (clock
+//! times, bicycles and pedestrians).
 //! Each imports and evaluates fixed-time and max-pressure on real SUMO.
 use integration_tests::{run_host, sumo_tool};
 use std::path::{Path, PathBuf};
@@ -293,6 +294,40 @@ fn pedestrian_crossings_and_bike_lanes_change_no_agent() {
     eval_both(&bikes, &dir.path().join("eval-bikes"), &[]);
 }
 
+#[test]
+fn a_light_with_one_program_per_green_chooses_among_them() {
+    // SUMO's own game scenarios give a light one program per green (the player switches
+    // programs). Split every program of the 3x3 grid so: each light keeps its two actions.
+    let dir = tempfile::tempdir().unwrap();
+    let plain = grid3(dir.path(), "plain.net.xml", &[]);
+    let text = std::fs::read_to_string(&plain).unwrap();
+    let mut split = String::new();
+    let mut phases = Vec::new();
+    for line in text.lines() {
+        if line.contains("<tlLogic ") || line.contains("<phase ") {
+            phases.push(line.to_string());
+            continue;
+        }
+        if line.contains("</tlLogic>") {
+            // Program 0: the first green and its yellow; program 1: the rest.
+            let (head, rest) = phases.split_first().unwrap();
+            let (first, second) = rest.split_at(2);
+            split += &format!("{head}\n{}\n{line}\n", first.join("\n"));
+            split +=
+                &format!("{}\n{}\n{line}\n", head.replace("programID=\"0\"", "programID=\"1\""), second.join("\n"));
+            phases.clear();
+            continue;
+        }
+        split += line;
+        split += "\n";
+    }
+    assert_eq!(split.matches("<tlLogic ").count(), 18, "two programs per light");
+    let net = dir.path().join("split.net.xml");
+    std::fs::write(&net, split).unwrap();
+    assert_eq!(describe(&net).1, describe(&plain).1);
+    eval_both(&net, &dir.path().join("eval"), &[]);
+}
+
 /// `text` with link index 2 of signal `tl` left unused: its later links move up one, and each
 /// phase gains an `r` there (SUMO accepts such programs; hand-edited ones have them).
 fn with_unused_link_index(text: &str, tl: &str) -> String {
@@ -526,6 +561,80 @@ fn a_route_file_keeps_its_time_profile() {
     // Every group evaluates, and the DR pipeline mixes the profiled groups window by window.
     eval_both(&net, &dir.path().join("eval"), &["--demand-dir", &dd]);
     ppo_pipeline(&net, &dir.path().join("dr"), &["--demand-dir", &dd]);
+}
+
+#[test]
+fn a_published_scenario_starts_at_its_clock_time_and_keeps_only_cars() {
+    // Published scenarios keep clock times (departures from 07:00) and mix cars with bicycles
+    // and pedestrians, their vehicle types in an additional file. An episode starts where the
+    // demand does, and only the cars are demand: drmarl inserts cars only.
+    let dir = tempfile::tempdir().unwrap();
+    let net = single_junction(dir.path());
+    let demand = dir.path().join("demand");
+    std::fs::create_dir(&demand).unwrap();
+    let write = |name: &str, text: &str| std::fs::write(demand.join(name), text).unwrap();
+    write(
+        "types.add.xml",
+        r#"<additional><vType id="car" vClass="passenger"/><vType id="bike" vClass="bicycle"/></additional>"#,
+    );
+    write(
+        "cars.rou.xml",
+        r#"<routes><flow id="c" begin="25200" end="25800" vehsPerHour="600" type="car" from="W2C" to="C2E"/></routes>"#,
+    );
+    write(
+        "bikes.rou.xml",
+        r#"<routes><flow id="b" begin="25200" end="25800" vehsPerHour="300" type="bike" from="S2C" to="C2N"/></routes>"#,
+    );
+    write("people.rou.xml", r#"<routes><person id="p" depart="25200"><walk from="W2C" to="C2E"/></person></routes>"#);
+    write(
+        "city.sumocfg",
+        r#"<configuration><input><route-files value="cars.rou.xml,bikes.rou.xml,people.rou.xml"/>
+        <additional-files value="types.add.xml"/></input><time><begin value="7:0:0"/></time></configuration>"#,
+    );
+    write(
+        "late.rou.xml",
+        r#"<routes><flow id="l" begin="25210" end="25800" number="60" from="S2C" to="C2N"/></routes>"#,
+    );
+    write("groups.toml", "training = [\"city\", \"late\"]\n");
+    let (n, dd) = (net.display().to_string(), demand.display().to_string());
+    let (code, stdout, stderr) = run_host(&["networks", &n, "--demand-dir", &dd]);
+    assert_eq!(code, 0, "{stderr}");
+    let total = |group: &str| -> f64 {
+        let line =
+            stdout.lines().find(|l| l.split_whitespace().nth(1) == Some(group)).unwrap_or_else(|| panic!("{stdout}"));
+        line.split_whitespace().last().unwrap().parse().unwrap()
+    };
+    // By hand: the cars' 600 veh/h over their one window; the bicycles' 50 are left out. `late`
+    // (60 vehicles in 07:00–07:10) starts at its first departure's window, 07:00.
+    assert_eq!((total("city"), total("late")), (600.0, 360.0), "{stdout}");
+    let note = |group: &str| stdout.lines().find(|l| l.trim_start().starts_with(&format!("{group}:"))).unwrap_or("");
+    assert!(
+        note("city").contains("starts at 07:00:00") && note("city").contains("50 vehicles of class bicycle left out"),
+        "{stdout}"
+    );
+    assert!(note("late").contains("starts at 07:00:00") && !note("late").contains("left out"), "{stdout}");
+    assert!(stderr.contains("warning: demand group city:"), "every command warns: {stderr}");
+    // The cars reach the episode: vehicles arrive in both groups within its first 600 s.
+    let out = dir.path().join("eval");
+    let eval = ["eval", "--plugin", "fixed-time", "--budget", "smoke", "--network", &n, "--demand-dir", &dd];
+    let (code, _, stderr) = run_host(&[&eval[..], &["--out", &out.display().to_string()]].concat());
+    assert_eq!(code, 0, "{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    for g in report["controllers"][0]["groups"].as_array().unwrap() {
+        assert!(g["arrived"].as_f64().unwrap() > 10.0, "{g}");
+    }
+    // A file of bicycles only is refused by name.
+    write(
+        "bikes-only.rou.xml",
+        r#"<routes><flow id="b" end="600" vehsPerHour="300" type="DEFAULT_BIKETYPE" from="S2C" to="C2N"/></routes>"#,
+    );
+    let (code, _, stderr) = run_host(&["networks", &n, "--demand-dir", &dd]);
+    assert_ne!(code, 0);
+    assert!(
+        stderr.contains("bikes-only.rou.xml") && stderr.contains("of class bicycle, and drmarl simulates cars only"),
+        "{stderr}"
+    );
 }
 
 #[test]

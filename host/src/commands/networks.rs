@@ -41,6 +41,9 @@ pub fn describe(network: &str, demand_dir: Option<&Path>, env_config: Option<&Pa
     for (name, why) in &sc.dropped_groups {
         println!("{:4} {name:24} left out: {why}", "-");
     }
+    for (name, what) in &sc.demand_left_out {
+        println!("     {name}: {what}");
+    }
     let unroutable = env.unroutable_pairs();
     if !unroutable.is_empty() {
         println!("\n{} demand pair(s) have no route and will be skipped:", unroutable.len());

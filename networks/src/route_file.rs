@@ -393,6 +393,16 @@ fn clock_seconds(v: &str) -> Option<f64> {
     (t.is_finite() && t >= 0.0).then_some(t)
 }
 
+/// A `probability` attribute (1 when absent): a finite number >= 0.
+fn probability(tag: &str, v: Option<String>) -> Result<f64, String> {
+    let Some(v) = v else { return Ok(1.0) };
+    v.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|p| p.is_finite() && *p >= 0.0)
+        .ok_or_else(|| format!("<{tag}> probability {v:?} is not a non-negative number"))
+}
+
 /// The vehicle types a scenario's files define: for each, the share of its vehicles that are
 /// road vehicles (1 or 0 for a type, the members' probability-weighted share for a
 /// `<vTypeDistribution>`), and the class of those that are none. A type no file defines counts
@@ -426,14 +436,7 @@ impl VehicleTypes {
 
     /// A `<vType>` or `<vTypeDistribution>` start tag.
     fn start(&mut self, tag: &str, e: &quick_xml::events::BytesStart, empty: bool) -> Result<(), String> {
-        let probability = |v: Option<String>| -> Result<f64, String> {
-            let Some(v) = v else { return Ok(1.0) };
-            v.trim()
-                .parse::<f64>()
-                .ok()
-                .filter(|p| p.is_finite() && *p >= 0.0)
-                .ok_or_else(|| format!("<{tag}> probability {v:?} is not a non-negative number"))
-        };
+        let probability = |v: Option<String>| probability(tag, v);
         if tag == "vType" {
             let class = attr(e, "vClass").unwrap_or_default();
             let share = if NOT_ROAD_CLASSES.contains(&class.as_str()) { 0.0 } else { 1.0 };
@@ -614,14 +617,7 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
                 .cloned()
                 .ok_or_else(|| bad(pos, format!("<{tag}> refers to route {r:?}, which is not defined before it")))
         };
-        let probability = |v: Option<String>| -> Result<f64, NetworkError> {
-            let Some(v) = v else { return Ok(1.0) };
-            v.trim()
-                .parse::<f64>()
-                .ok()
-                .filter(|p| p.is_finite() && *p >= 0.0)
-                .ok_or_else(|| bad(pos, format!("<{tag}> probability {v:?} is not a non-negative number")))
-        };
+        let probability = |v: Option<String>| probability(&tag, v).map_err(|m| bad(pos, m));
         match tag.as_str() {
             "routes" => saw_routes = true,
             "vType" | "vTypeDistribution" => types.start(&tag, &e, empty).map_err(|m| bad(pos, m))?,

@@ -637,6 +637,64 @@ fn a_published_scenario_starts_at_its_clock_time_and_keeps_only_cars() {
     );
 }
 
+/// A `--demand-dir` for one of SUMO's own scenarios (`tools/game/NAME.sumocfg`, its files in
+/// `tools/game/NAME/`, as the configuration names them).
+fn game_demand(dir: &Path, name: &str) -> PathBuf {
+    let game = libsumo::sumo_home().join("tools/game");
+    let dd = dir.join(format!("demand-{name}"));
+    std::fs::create_dir_all(&dd).unwrap();
+    std::fs::copy(game.join(format!("{name}.sumocfg")), dd.join(format!("{name}.sumocfg"))).unwrap();
+    std::os::unix::fs::symlink(game.join(name), dd.join(name)).unwrap();
+    dd
+}
+
+#[test]
+fn sumo_s_own_scenarios_import_and_run_on_their_own_demand() {
+    // The scenarios the SUMO wheel ships (tools/game): OSM imports with crossings and bike
+    // lanes, a light with one program per green, rail signals, a 15:00 demand of cars,
+    // bicycles and pedestrians. Every network imports or says why, and those with signals to
+    // choose run on their own configuration's demand.
+    let dir = tempfile::tempdir().unwrap();
+    let game = libsumo::sumo_home().join("tools/game");
+    let mut nets: Vec<PathBuf> = Vec::new();
+    for entry in std::fs::read_dir(&game).unwrap().flatten().filter(|e| e.path().is_dir()) {
+        for f in std::fs::read_dir(entry.path()).unwrap().flatten() {
+            let name = f.file_name().to_string_lossy().into_owned();
+            if name.ends_with(".net.xml") || name.ends_with(".net.xml.gz") {
+                nets.push(f.path());
+            }
+        }
+    }
+    assert!(nets.len() >= 10, "the SUMO wheel's scenarios: {nets:?}");
+    let mut agents = 0;
+    for net in &nets {
+        let (code, stdout, stderr) = run_host(&["networks", &net.display().to_string()]);
+        assert!(code == 0 || stderr.starts_with("error: "), "{}: {stderr}", net.display());
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        agents += stdout.lines().filter(|l| l.contains(" agents, ")).count();
+    }
+    assert!(agents >= 10, "most of them have lights to choose");
+    // bs3d: one light, four programs of one green each.
+    let bs = game.join("bs3d/bs.net.xml");
+    let (code, stdout, stderr) = run_host(&["networks", &bs.display().to_string()]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("1 agents,"), "{stdout}");
+    // fokr_bs_demo: its configuration begins at 15:00; bicycles (typed in an additional file)
+    // and pedestrians are no demand; the cars run.
+    let net = game.join("fokr_bs_demo/fokr_bs.net.xml.gz").display().to_string();
+    let dd = game_demand(dir.path(), "fokr_bs_demo").display().to_string();
+    let (code, stdout, stderr) = run_host(&["networks", &net, "--demand-dir", &dd]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("starts at 15:00:00") && stdout.contains("of class bicycle left out"), "{stdout}");
+    let out = dir.path().join("eval-fokr").display().to_string();
+    let eval = ["eval", "--plugin", "max-pressure", "--budget", "smoke", "--network", &net, "--demand-dir", &dd];
+    let (code, _, stderr) = run_host(&[&eval[..], &["--out", &out]].concat());
+    assert_eq!(code, 0, "{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(Path::new(&out).join("report.json")).unwrap()).unwrap();
+    assert!(report["controllers"][0]["groups"][0]["arrived"].as_f64().unwrap() > 100.0, "the 15:00 cars arrive");
+}
+
 #[test]
 fn generated_demand_takes_a_time_profile_and_chosen_entries() {
     let dir = tempfile::tempdir().unwrap();

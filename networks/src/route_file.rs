@@ -78,6 +78,9 @@ fn attr(e: &quick_xml::events::BytesStart, name: &str) -> Option<String> {
     crate::net_file::attr(e, name.as_bytes())
 }
 
+/// Why a vehicle without a route or from/to edges is refused.
+const NO_ROUTE: &str = "has neither a route nor from/to edges (one given only by its stops is not supported)";
+
 /// A day: SUMO's end for a flow that gives neither `end` nor a `number` to stop at.
 const FLOW_DEFAULT_S: f64 = 24.0 * 3600.0;
 
@@ -147,15 +150,15 @@ fn flow_span(e: &quick_xml::events::BytesStart, begin: f64, default_end: Option<
     }
 }
 
+/// A route file's text; its errors name the file.
+fn read_route_text(path: &Path) -> Result<String, NetworkError> {
+    crate::net_file::read_text(path).map_err(|e| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg: e.msg })
+}
+
 /// Reads a route file as a demand group named after the file (`peak.rou.xml` → `peak`), with
 /// what it leaves out.
 pub fn read(path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError> {
-    let text = crate::net_file::read_text(path).map_err(|e| NetworkError::Demand {
-        path: path.to_path_buf(),
-        line: 0,
-        msg: e.msg,
-    })?;
-    let (mut g, mut left) = parse(&text, path)?;
+    let (mut g, mut left) = parse(&read_route_text(path)?, path)?;
     // Published scenarios keep clock times (a morning peak from 07:00): an episode starts where
     // the file's demand does.
     let start = first_busy_window(&g);
@@ -167,87 +170,81 @@ pub fn read(path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError> {
 /// Reads the route files a SUMO configuration names (`<route-files value="a.rou.xml,b.rou.xml"/>`,
 /// relative to the configuration's folder) as one group named after the configuration.
 pub fn read_sumocfg(path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError> {
+    let bad = |msg: String| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg };
+    let options = sumocfg_options(path)?;
     // SUMO loads the additional files first and the route files in order, each seeing the
     // vehicle types defined before it.
     let mut types = VehicleTypes::builtin();
-    for f in sumocfg_files(path, "additional-files")? {
+    for f in sumocfg_files(path, &options, "additional-files") {
         if f.exists() {
             types.read_file(&f)?;
         }
     }
-    let read = sumocfg_route_files(path)?
-        .iter()
-        .map(|f| {
-            let text = crate::net_file::read_text(f).map_err(|e| NetworkError::Demand {
-                path: f.to_path_buf(),
-                line: 0,
-                msg: e.msg,
-            })?;
-            parse_with(&text, f, &mut types)
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let route_files = sumocfg_files(path, &options, "route-files");
+    if route_files.is_empty() {
+        return Err(bad("names no <route-files>".into()));
+    }
+    let read =
+        route_files.iter().map(|f| parse_with(&read_route_text(f)?, f, &mut types)).collect::<Result<Vec<_>, _>>()?;
     let (groups, left): (Vec<DemandGroup>, Vec<LeftOut>) = read.into_iter().unzip();
     let mut g = merge(&groups);
     g.name = group_name(path).unwrap_or_else(|| "routes".into());
-    let all = LeftOut { vehicles: left.iter().map(|l| l.vehicles).sum(), ..Default::default() };
-    require_cars(&g, &LeftOut { classes: left.iter().flat_map(|l| l.classes.clone()).collect(), ..all }, path)?;
     let mut classes: Vec<String> = left.iter().flat_map(|l| l.classes.clone()).collect();
     classes.sort();
     classes.dedup();
+    let mut left = LeftOut { vehicles: left.iter().map(|l| l.vehicles).sum(), classes, starts_at_s: 0.0 };
+    require_cars(&g, &left, path)?;
     // The simulation starts at the configuration's <begin>, else where the demand does.
-    let start = match sumocfg_value(path, "begin")? {
+    let start = match options.get("begin") {
         Some(v) => {
-            let t = clock_seconds(&v).ok_or_else(|| NetworkError::Demand {
-                path: path.to_path_buf(),
-                line: 0,
-                msg: format!("<begin value={v:?}> is not a time (seconds, or h:m:s)"),
-            })?;
+            let t = clock_seconds(v)
+                .ok_or_else(|| bad(format!("<begin value={v:?}> is not a time (seconds, or h:m:s)")))?;
             (t / WINDOW_S).floor() as usize
         }
         None => first_busy_window(&g),
     };
     if start >= g.profile.len() {
-        return Err(NetworkError::Demand {
-            path: path.to_path_buf(),
-            line: 0,
-            msg: "no departure after its <begin>".into(),
-        });
+        return Err(bad("no departure after its <begin>".into()));
     }
     drop_windows(&mut g, start);
-    let vehicles = left.iter().map(|l| l.vehicles).sum();
-    Ok((g, LeftOut { vehicles, classes, starts_at_s: start as f64 * WINDOW_S }))
+    left.starts_at_s = start as f64 * WINDOW_S;
+    Ok((g, left))
 }
 
 /// The route files a SUMO configuration names, relative to its folder.
 pub fn sumocfg_route_files(path: &Path) -> Result<Vec<std::path::PathBuf>, NetworkError> {
-    let files = sumocfg_files(path, "route-files")?;
+    let files = sumocfg_files(path, &sumocfg_options(path)?, "route-files");
     if files.is_empty() {
         return Err(NetworkError::Demand { path: path.to_path_buf(), line: 0, msg: "names no <route-files>".into() });
     }
     Ok(files)
 }
 
-/// The value of a SUMO configuration's option `option` (`<begin value="…"/>`), if it sets it.
-fn sumocfg_value(path: &Path, option: &str) -> Result<Option<String>, NetworkError> {
+/// The options a SUMO configuration sets: `<begin value="…"/>` gives `begin` → `…`.
+fn sumocfg_options(path: &Path) -> Result<HashMap<String, String>, NetworkError> {
     let bad = |msg: String| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg };
     let text = crate::net_file::read_text(path).map_err(|e| bad(e.msg))?;
     let mut reader = quick_xml::Reader::from_str(&text);
-    let mut value = None;
+    let mut options = HashMap::new();
     loop {
         match reader.read_event().map_err(|e| bad(format!("malformed XML: {e}")))? {
-            Event::Eof => return Ok(value),
-            Event::Start(e) | Event::Empty(e) if e.name().as_ref() == option.as_bytes() => value = attr(&e, "value"),
+            Event::Eof => return Ok(options),
+            Event::Start(e) | Event::Empty(e) => {
+                if let Some(v) = attr(&e, "value") {
+                    options.insert(String::from_utf8_lossy(e.name().as_ref()).into_owned(), v);
+                }
+            }
             _ => {}
         }
     }
 }
 
-/// The files of a SUMO configuration's list option `option` (`route-files`,
-/// `additional-files`), relative to its folder; none when it does not set it.
-fn sumocfg_files(path: &Path, option: &str) -> Result<Vec<std::path::PathBuf>, NetworkError> {
-    let files = sumocfg_value(path, option)?;
+/// The files of a configuration's list option `option` (`route-files`, `additional-files`),
+/// relative to its folder; none when it does not set it.
+fn sumocfg_files(path: &Path, options: &HashMap<String, String>, option: &str) -> Vec<std::path::PathBuf> {
     let dir = path.parent().unwrap_or(Path::new("."));
-    Ok(files.unwrap_or_default().split(',').map(str::trim).filter(|f| !f.is_empty()).map(|f| dir.join(f)).collect())
+    let list = options.get(option).map(String::as_str).unwrap_or_default();
+    list.split(',').map(str::trim).filter(|f| !f.is_empty()).map(|f| dir.join(f)).collect()
 }
 
 /// One group with the demand of all `groups`, window by window.
@@ -393,6 +390,14 @@ fn clock_seconds(v: &str) -> Option<f64> {
     (t.is_finite() && t >= 0.0).then_some(t)
 }
 
+/// The ids an element lists in `list_attr` (`routes="r1 r2"`, `vTypes="a b"`), each with its
+/// entry of `probabilities` (1 where it has none).
+fn listed(tag: &str, e: &quick_xml::events::BytesStart, list_attr: &str) -> Result<Vec<(String, f64)>, String> {
+    let (names, probs) = (attr(e, list_attr).unwrap_or_default(), attr(e, "probabilities").unwrap_or_default());
+    let mut probs = probs.split_whitespace();
+    names.split_whitespace().map(|n| Ok((n.to_string(), probability(tag, probs.next().map(str::to_string))?))).collect()
+}
+
 /// A `probability` attribute (1 when absent): a finite number >= 0.
 fn probability(tag: &str, v: Option<String>) -> Result<f64, String> {
     let Some(v) = v else { return Ok(1.0) };
@@ -453,14 +458,7 @@ impl VehicleTypes {
         }
         let id = attr(e, "id").ok_or_else(|| "<vTypeDistribution> without an id attribute".to_string())?;
         // Its members may be listed as attributes: vTypes="a b" probabilities="0.3 0.7".
-        let mut members = Vec::new();
-        if let Some(names) = attr(e, "vTypes") {
-            let probs = attr(e, "probabilities").unwrap_or_default();
-            let mut probs = probs.split_whitespace();
-            for t in names.split_whitespace() {
-                members.push((self.road_share(t), probability(probs.next().map(str::to_string))?));
-            }
-        }
+        let members = listed(tag, e, "vTypes")?.into_iter().map(|(t, p)| (self.road_share(&t), p)).collect();
         self.open = Some((id, members));
         if empty {
             self.end_distribution();
@@ -584,9 +582,7 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
                 }
                 if let Some((open_tag, from, to, n)) = open.take() {
                     if open_tag == tag {
-                        let od = open_od
-                            .take()
-                            .ok_or_else(|| bad(pos, format!("<{tag}> has neither a route nor from/to edges (one given only by its stops is not supported)")))?;
+                        let od = open_od.take().ok_or_else(|| bad(pos, format!("<{tag}> {NO_ROUTE}")))?;
                         for (o, d, share) in od {
                             counts.add(&o, &d, from, to, n * share).map_err(|m| bad(pos, m))?;
                         }
@@ -650,13 +646,9 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
                 }
                 // Its routes may be listed as attributes: routes="r1 r2" probabilities="0.3 0.7".
                 let mut list = Destinations::new();
-                if let Some(names) = attr(&e, "routes") {
-                    let probs = attr(&e, "probabilities").unwrap_or_default();
-                    let mut probs = probs.split_whitespace();
-                    for r in names.split_whitespace() {
-                        let (o, d) = named_route(r)?;
-                        list.push((o, d, probability(probs.next().map(str::to_string))?));
-                    }
+                for (r, p) in listed(&tag, &e, "routes").map_err(|m| bad(pos, m))? {
+                    let (o, d) = named_route(&r)?;
+                    list.push((o, d, p));
                 }
                 if empty {
                     let list = normalised(&id, list).map_err(|m| bad(pos, m))?;
@@ -715,7 +707,7 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
                         open = Some((tag.clone(), from, to, n));
                         open_od = None;
                     }
-                    (None, true) => return Err(bad(pos, format!("<{tag}> has neither a route nor from/to edges (one given only by its stops is not supported)"))),
+                    (None, true) => return Err(bad(pos, format!("<{tag}> {NO_ROUTE}"))),
                 }
             }
             _ => {}

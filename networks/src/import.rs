@@ -2,8 +2,9 @@
 //!
 //! - Agents: one per traffic light (`tlLogic` id), in lexicographic order of ids.
 //! - Actions: the green phases of its programs (a state with a `G`/`g` and no `y`/`Y`),
-//!   duplicates removed, in program order (the file's order of programs, then of phases). Yellow and all-red phases are dropped: the environment applies its
-//!   own 2 s clearance between greens. Both tests read only the links cars use (every vehicle
+//!   duplicates removed, in program order (the file's order of programs, then of phases).
+//!   Yellow and all-red phases are dropped: the environment applies its own 2 s clearance
+//!   between greens. Both tests read only the links cars use (every vehicle
 //!   here is one), not pedestrian crossings or bike and bus lanes: a pedestrian clearance phase
 //!   duplicates the green before it, and a scramble (only crossings green) is no green. A
 //!   light with fewer than two distinct greens has nothing to choose; it keeps running its
@@ -108,7 +109,6 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
     }
     for (id, logics) in programs {
         let n_links = *links.get(id).ok_or_else(|| ImportError::NoLinks { path: path.clone(), tls: id.to_string() })?;
-        let phases: Vec<&String> = logics.iter().flat_map(|l| &l.phases).collect();
         for logic in &logics {
             for (k, state) in logic.phases.iter().enumerate() {
                 if state.len() != n_links {
@@ -124,19 +124,17 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
                 }
             }
         }
-        let logic = logics[0];
         // Greens and their duplicates are judged on the cars' links: no pedestrian, bike or bus
         // is simulated, so a pedestrian clearance (crossings red, the same greens for cars) or a
         // scramble (only crossings green) would be an action that changes nothing or stops all.
-        let cars = car_links.get(logic.id.as_str());
+        let cars = car_links.get(id);
         let used = |i: &usize| cars.is_some_and(|v| v.contains(i));
         let for_cars =
             |state: &str| -> String { state.char_indices().filter(|(i, _)| used(i)).map(|(_, c)| c).collect() };
         // Links with a connection, none of it a car's (an index no connection has is no link).
-        let idle: Vec<usize> =
-            other_links.get(logic.id.as_str()).into_iter().flatten().copied().filter(|i| !used(i)).collect();
+        let idle: Vec<usize> = other_links.get(id).into_iter().flatten().copied().filter(|i| !used(i)).collect();
         let (mut greens, mut seen_greens): (Vec<String>, Vec<String>) = (Vec::new(), Vec::new());
-        for s in phases {
+        for s in logics.iter().flat_map(|l| &l.phases) {
             let v = for_cars(s);
             if is_green_phase(&v) && !seen_greens.contains(&v) {
                 seen_greens.push(v);
@@ -154,15 +152,15 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
             } else {
                 format!("{} distinct green phase(s)", greens.len())
             };
-            left_alone.push((logic.id.clone(), why));
+            left_alone.push((id.to_string(), why));
             continue;
         }
-        let js: Vec<String> = junctions.get(logic.id.as_str()).into_iter().flatten().map(|s| s.to_string()).collect();
+        let js: Vec<String> = junctions.get(id).into_iter().flatten().map(|s| s.to_string()).collect();
         let pts: Vec<(f64, f64)> = js.iter().filter_map(|j| net.junction(j)).map(|j| (j.x, j.y)).collect();
         let n = pts.len().max(1) as f64;
         let (x, y) = pts.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
         candidates.push(ImportedSignal {
-            id: logic.id.clone(),
+            id: id.to_string(),
             junctions: js,
             x,
             y,

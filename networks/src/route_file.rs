@@ -1,8 +1,9 @@
 //! Demand groups from SUMO route files: `<vehicle>`s (with a route), `<trip>`s (from/to) and
 //! `<flow>`s (from/to or a route; vehsPerHour, period, number or probability over begin..end,
 //! ended by SUMO's rules), on a route, a route distribution (split by its probabilities) or
-//! from/to edges, read as origin–destination rates per 600 s window, so a file's time profile (a peak inside
-//! the hour) survives, from the window of its first departure (or a configuration's `<begin>`).
+//! from/to edges, read as origin–destination rates per 600 s window, so a file's time profile
+//! (a peak inside the hour) survives, from the window of its first departure (or a
+//! configuration's `<begin>`).
 //! The host routes every vehicle itself between the origin and destination edges; a file's own
 //! routes, via points and vehicle types are not kept, except that vehicles of a class that does
 //! not drive among cars (bicycles, trams…) are left out, and counted.
@@ -87,8 +88,8 @@ const FLOW_DEFAULT_S: f64 = 24.0 * 3600.0;
 /// A `<flow>`'s end and its vehicles by SUMO's rules: one of `vehsPerHour` (or `perHour`),
 /// `period` (`exp(rate)`: Poisson), `probability` gives its rate; with a rate, `end` or `number`
 /// (not both) says when it stops; `number` alone spreads that many vehicles over begin..end; an
-/// end given by neither is its `<interval>`'s end (`default_end`), else begin + 24 h, as in SUMO. Means, not draws: the host samples its own
-/// arrivals from the rates.
+/// end given by neither is its `<interval>`'s end (`default_end`), else begin + 24 h, as in
+/// SUMO. Means, not draws: the host samples its own arrivals from the rates.
 fn flow_span(e: &quick_xml::events::BytesStart, begin: f64, default_end: Option<f64>) -> Result<(f64, f64), String> {
     let parse = |name: &str, v: &str| -> Result<f64, String> {
         v.trim()

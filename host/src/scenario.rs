@@ -95,6 +95,9 @@ fn load_plain(network: &str, demand_dir: Option<&Path>, import: &ImportConfig) -
     if let Some(dir) = demand_dir {
         scenario.load_demand_dir(dir)?;
     }
+    for note in &scenario.demand_notes {
+        eprintln!("note: {network}: {note}");
+    }
     for (name, why) in &scenario.dropped_groups {
         eprintln!("warning: {network}: demand group {name} left out: {why}");
     }

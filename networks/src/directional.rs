@@ -146,6 +146,11 @@ pub struct Sets {
     pub fringe_out: Vec<BTreeSet<String>>,
     pub centre_in: BTreeSet<String>,
     pub centre_out: BTreeSet<String>,
+    /// No junction is fringe by the rules, so the fringe is the boundary: the junctions on the
+    /// road network's convex hull, agents included.
+    pub boundary: bool,
+    /// The agents that form the centre.
+    pub centre_agents: usize,
 }
 
 fn in_sector(b: f64, centre: f64) -> bool {
@@ -160,14 +165,31 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
     let (cx, cy) = imp.signals.iter().fold((0.0, 0.0), |(a, b), s| (a + s.x / n, b + s.y / n));
     let owned: HashSet<&str> = imp.signals.iter().flat_map(|s| s.junctions.iter().map(String::as_str)).collect();
     let adj = junction_graph(net);
-    let fringe: HashMap<&str, f64> = net
+    let roads: Vec<_> = net.edges.iter().filter(|e| e.passenger()).collect();
+    let mut fringe: HashMap<&str, f64> = net
         .junctions
         .iter()
         .filter(|j| !owned.contains(j.id.as_str()))
         .filter(|j| j.outer_fringe || j.kind == "dead_end" || adj.get(j.id.as_str()).is_some_and(|a| a.len() == 1))
         .map(|j| (j.id.as_str(), bearing(j.x - cx, j.y - cy)))
         .collect();
-    let roads: Vec<_> = net.edges.iter().filter(|e| e.passenger()).collect();
+    // A closed network (every border junction a light, a ring) has no such junction: its
+    // boundary, the junctions on the convex hull of the road network, is where traffic enters.
+    let serves = |f: &HashMap<&str, f64>| {
+        roads.iter().any(|e| f.contains_key(e.from.as_str())) && roads.iter().any(|e| f.contains_key(e.to.as_str()))
+    };
+    let mut boundary = false;
+    if !serves(&fringe) && (rules.origins.is_empty() || rules.destinations.is_empty()) {
+        let on_roads: Vec<_> = net.junctions.iter().filter(|j| adj.contains_key(j.id.as_str())).collect();
+        let hull = on_hull(&on_roads.iter().map(|j| (j.x, j.y)).collect::<Vec<_>>());
+        fringe = on_roads
+            .iter()
+            .zip(hull)
+            .filter(|(_, h)| *h)
+            .map(|(j, _)| (j.id.as_str(), bearing(j.x - cx, j.y - cy)))
+            .collect();
+        boundary = serves(&fringe);
+    }
     // Given origin or destination edges replace the fringe's: their start (end) junction's
     // bearing places them in directions.
     let at: HashMap<&str, f64> = net.junctions.iter().map(|j| (j.id.as_str(), bearing(j.x - cx, j.y - cy))).collect();
@@ -238,7 +260,43 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
             GroupSets { name, origins, dests }
         })
         .collect();
-    Sets { groups, fringe_in, fringe_out, centre_in, centre_out }
+    let centre_agents = centre.len();
+    Sets { groups, fringe_in, fringe_out, centre_in, centre_out, boundary, centre_agents }
+}
+
+/// Which of `points` lie on the boundary of their convex hull (vertices, and points within 1 m
+/// of an edge: a grid's border junctions between its corners).
+fn on_hull(points: &[(f64, f64)]) -> Vec<bool> {
+    let mut order: Vec<usize> = (0..points.len()).collect();
+    order.sort_by(|&a, &b| points[a].0.total_cmp(&points[b].0).then(points[a].1.total_cmp(&points[b].1)));
+    let cross = |o: usize, a: usize, b: usize| {
+        let (o, a, b) = (points[o], points[a], points[b]);
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
+    // Andrew's monotone chain, strict: collinear points are dropped here and found by distance.
+    let mut hull: Vec<usize> = Vec::new();
+    for pass in [order.clone(), order.iter().rev().copied().collect()] {
+        let start = hull.len();
+        for i in pass {
+            while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], i) <= 0.0 {
+                hull.pop();
+            }
+            hull.push(i);
+        }
+        hull.pop();
+    }
+    if hull.len() < 3 {
+        return vec![true; points.len()];
+    }
+    let near_edge = |p: (f64, f64), a: (f64, f64), b: (f64, f64)| {
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        let t = (((p.0 - a.0) * dx + (p.1 - a.1) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
+        (p.0 - a.0 - t * dx).hypot(p.1 - a.1 - t * dy) <= 1.0
+    };
+    points
+        .iter()
+        .map(|&p| (0..hull.len()).any(|k| near_edge(p, points[hull[k]], points[hull[(k + 1) % hull.len()]])))
+        .collect()
 }
 
 /// Road edges each edge can continue onto over passenger lanes.
@@ -263,6 +321,8 @@ fn successors(imp: &Imported) -> HashMap<&str, Vec<&str>> {
 pub struct Generated {
     pub groups: Vec<DemandGroup>,
     pub dropped: Vec<(String, String)>,
+    /// How the entries and exits were found, where not by the fringe rules.
+    pub notes: Vec<String>,
 }
 
 /// The fewest groups a network must keep: the estimator mixes groups, and one is no mixture.
@@ -299,7 +359,8 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
     let sets = sets(imp, rules);
     if sets.fringe_in.iter().all(BTreeSet::is_empty) || sets.fringe_out.iter().all(BTreeSet::is_empty) {
         return Err(bad(
-            "no fringe edges (dead ends) where vehicles could enter and leave, so no demand can be generated; name \
+            "no road edges for cars at the fringe (dead ends) or the boundary where vehicles could enter and leave, \
+             so no demand can be generated; name \
              them in [import.demand] origins and destinations, or give the demand with --demand-dir"
                 .into(),
         ));
@@ -348,7 +409,13 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
             .collect();
         if main.is_empty() {
             let centre_group = g.name.contains("Center");
-            let why = if centre_group && no_centre {
+            let why = if centre_group && no_centre && sets.centre_agents > 0 {
+                format!(
+                    "no centre: no road edge enters or leaves the junctions of the {} centre agent(s) from another \
+                     junction (one program controls them and all their neighbours)",
+                    sets.centre_agents
+                )
+            } else if centre_group && no_centre {
                 format!(
                     "no centre: no agent lies within [import.demand] centre_fraction = {} of the farthest agent's \
                      distance from the centroid (agents equally far out, as in a 2x2 layout); centre_fraction = 1.0 \
@@ -389,12 +456,43 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
             list.join("; ")
         )));
     }
-    Ok(Generated { groups: out, dropped })
+    let notes = if sets.boundary {
+        let junctions: BTreeSet<&String> = imp
+            .net
+            .edges
+            .iter()
+            .filter(|e| sets.fringe_in.iter().any(|s| s.contains(&e.id)))
+            .map(|e| &e.from)
+            .collect();
+        vec![format!(
+            "no dead ends or unsignalised border junctions: traffic enters and leaves at the {} junctions on the \
+             network's boundary (its convex hull), signals included; [import.demand] origins and destinations \
+             choose others",
+            junctions.len()
+        )]
+    } else {
+        Vec::new()
+    };
+    Ok(Generated { groups: out, dropped, notes })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_hull_keeps_vertices_and_points_on_its_edges() {
+        // A 3x3 lattice: the centre is inside, the eight others on the square's boundary.
+        let lattice: Vec<(f64, f64)> = (0..9).map(|k| ((k % 3) as f64 * 100.0, (k / 3) as f64 * 100.0)).collect();
+        let on = on_hull(&lattice);
+        assert_eq!(on.iter().filter(|b| **b).count(), 8);
+        assert!(!on[4]);
+        // A triangle with a point 0.5 m inside its bottom side (kept) and one 5 m inside (not).
+        let tri = [(0.0, 0.0), (100.0, 0.0), (0.0, 100.0), (50.0, 0.5), (50.0, 5.0)];
+        assert_eq!(on_hull(&tri), [true, true, true, true, false]);
+        // Fewer than three distinct points: all of them.
+        assert_eq!(on_hull(&[(1.0, 1.0), (1.0, 1.0), (3.0, 3.0)]), [true, true, true]);
+    }
 
     #[test]
     fn sectors_are_ninety_degrees_wide_and_inclusive() {

@@ -246,7 +246,7 @@ pub fn scenario(path: &Path, config: &ImportConfig, generate_demand: bool) -> Re
     } else {
         let named =
             crate::directional::GROUP_NAMES.iter().map(|n| DemandGroup { name: n.to_string(), ..Default::default() });
-        crate::directional::Generated { groups: named.collect(), dropped: Vec::new() }
+        crate::directional::Generated { groups: named.collect(), dropped: Vec::new(), notes: Vec::new() }
     };
     let (observation, reward, vehicle_type, time_to_teleport) = real_network_settings();
     let name = path.file_name().map(|n| {
@@ -265,6 +265,7 @@ pub fn scenario(path: &Path, config: &ImportConfig, generate_demand: bool) -> Re
         training_groups: generated.groups,
         unseen_groups: Vec::new(),
         dropped_groups: generated.dropped,
+        demand_notes: generated.notes,
         demand_left_out: Vec::new(),
     })
 }

@@ -157,6 +157,9 @@ pub struct Scenario {
     /// Generated demand groups the network cannot carry, left out with the reason (an
     /// imported one-way network has no S_to_N, say).
     pub dropped_groups: Vec<(String, String)>,
+    /// How generated demand chose its entries and exits, where the network needed something
+    /// other than the fringe rules (a closed network's boundary).
+    pub demand_notes: Vec<String>,
     /// What the route files of `--demand-dir` hold that their groups leave out (vehicles of
     /// classes other than cars), per group: (group, description).
     pub demand_left_out: Vec<(String, String)>,
@@ -231,9 +234,15 @@ impl Scenario {
     pub fn load_demand_dir(&mut self, dir: &Path) -> Result<(), NetworkError> {
         let bad = |msg: String| NetworkError::DemandDir { dir: dir.to_path_buf(), msg };
         let entries = std::fs::read_dir(dir).map_err(|e| bad(e.to_string()))?;
-        let mut files: Vec<PathBuf> =
-            entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| route_file::group_name(p).is_some()).collect();
+        let mut files: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
         files.sort();
+        // Vehicle types the folder's additional files define hold for its route files, as
+        // for SUMO given them with `-a` (a configuration names its own).
+        let mut types = route_file::VehicleTypes::builtin();
+        for p in files.iter().filter(|p| route_file::is_additional(p)) {
+            types.read_file(p)?;
+        }
+        files.retain(|p| route_file::group_name(p).is_some());
         // Route files a .sumocfg of the folder names belong to that group, not to one of their own.
         let mut named = Vec::new();
         for p in files.iter().filter(|p| p.extension().is_some_and(|x| x == "sumocfg")) {
@@ -253,7 +262,7 @@ impl Scenario {
             } else if p.extension().is_some_and(|x| x == "sumocfg") {
                 route_file::read_sumocfg(p)?
             } else {
-                route_file::read(p)?
+                route_file::read(p, &types)?
             };
             if let Some(d) = left.describe() {
                 left_out.push((group.name.clone(), d));
@@ -374,6 +383,7 @@ mod tests {
             signals: Vec::new(),
             left_alone: Vec::new(),
             dropped_groups: Vec::new(),
+            demand_notes: Vec::new(),
             demand_left_out: Vec::new(),
             observation: ObservationConfig::default(),
             reward: RewardConfig::default(),
@@ -382,6 +392,35 @@ mod tests {
             training_groups: Vec::new(),
             unseen_groups: Vec::new(),
         }
+    }
+
+    #[test]
+    fn a_demand_folder_s_additional_files_type_its_route_files() {
+        // The bicycle type lives in an additional file beside the routes, as SUMO's `-a` would
+        // load it: its 10 vehicles are left out, the 20 cars stay (120 veh/h in the window).
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        std::fs::write(d.join("types.add.xml"), r#"<additional><vType id="bike" vClass="bicycle"/></additional>"#)
+            .unwrap();
+        std::fs::write(
+            d.join("am.rou.xml"),
+            r#"<routes><flow id="b" end="600" number="10" type="bike" from="a" to="b"/>
+<flow id="c" end="600" number="20" from="a" to="b"/></routes>"#,
+        )
+        .unwrap();
+        let mut s = scenario();
+        s.load_demand_dir(d).unwrap();
+        let names: Vec<&str> = s.training_groups.iter().map(|g| g.name.as_str()).collect();
+        assert_eq!(names, ["am"], "the additional file is no group");
+        assert_eq!(s.training_groups[0].profile, [vec![120.0]]);
+        assert_eq!(
+            s.demand_left_out,
+            [("am".into(), "10 vehicles of class bicycle left out (drmarl simulates cars only)".into())]
+        );
+        // Without it, the type is unknown and counts as a car.
+        std::fs::remove_file(d.join("types.add.xml")).unwrap();
+        s.load_demand_dir(d).unwrap();
+        assert_eq!(s.training_groups[0].profile, [vec![180.0]]);
     }
 
     #[test]

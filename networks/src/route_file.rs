@@ -80,7 +80,7 @@ fn attr(e: &quick_xml::events::BytesStart, name: &str) -> Option<String> {
 }
 
 /// Why a vehicle without a route or from/to edges is refused.
-const NO_ROUTE: &str = "has neither a route nor from/to edges (one given only by its stops is not supported)";
+const NO_ROUTE: &str = "has neither a route nor from/to edges, nor stops";
 
 /// A day: SUMO's end for a flow that gives neither `end` nor a `number` to stop at.
 const FLOW_DEFAULT_S: f64 = 24.0 * 3600.0;
@@ -121,8 +121,10 @@ fn flow_span(e: &quick_xml::events::BytesStart, begin: f64, default_end: Option<
     };
     let number = attr(e, "number").map(|v| parse("number", &v)).transpose()?;
     let end = match attr(e, "end") {
-        Some(v) => Some(v.trim().parse::<f64>().ok().filter(|t| t.is_finite() && *t >= 0.0).ok_or_else(|| {
-            format!("<flow> end = {v:?} is not a time in seconds (\"triggered\" and the like are not supported)")
+        Some(v) => Some(clock_seconds(&v).ok_or_else(|| {
+            format!(
+                "<flow> end = {v:?} is not a time in seconds or h:m:s (\"triggered\" and the like are not supported)"
+            )
         })?),
         None => None,
     };
@@ -157,9 +159,10 @@ fn read_route_text(path: &Path) -> Result<String, NetworkError> {
 }
 
 /// Reads a route file as a demand group named after the file (`peak.rou.xml` → `peak`), with
-/// what it leaves out.
-pub fn read(path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError> {
-    let (mut g, mut left) = parse(&read_route_text(path)?, path)?;
+/// what it leaves out; `types` are the vehicle types defined outside it (additional files).
+pub fn read(path: &Path, types: &VehicleTypes) -> Result<(DemandGroup, LeftOut), NetworkError> {
+    let (mut g, mut left) = parse_with(&read_route_text(path)?, path, &mut types.clone())?;
+    require_cars(&g, &left, path)?;
     // Published scenarios keep clock times (a morning peak from 07:00): an episode starts where
     // the file's demand does.
     let start = first_busy_window(&g);
@@ -193,7 +196,12 @@ pub fn read_sumocfg(path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError>
     let mut classes: Vec<String> = left.iter().flat_map(|l| l.classes.clone()).collect();
     classes.sort();
     classes.dedup();
-    let mut left = LeftOut { vehicles: left.iter().map(|l| l.vehicles).sum(), classes, starts_at_s: 0.0 };
+    let mut left = LeftOut {
+        vehicles: left.iter().map(|l| l.vehicles).sum(),
+        classes,
+        by_stops: left.iter().map(|l| l.by_stops).sum(),
+        starts_at_s: 0.0,
+    };
     require_cars(&g, &left, path)?;
     // The simulation starts at the configuration's <begin>, else where the demand does.
     let start = match options.get("begin") {
@@ -288,11 +296,17 @@ pub fn merge(groups: &[DemandGroup]) -> DemandGroup {
     DemandGroup { name: String::new(), pairs, profile }
 }
 
+/// Whether a file is a SUMO additional file (`.add.xml`, gzip allowed), where vehicle types
+/// may live apart from the routes.
+pub fn is_additional(path: &Path) -> bool {
+    path.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(".add.xml") || n.ends_with(".add.xml.gz"))
+}
+
 /// The group name of a demand file: `.csv`, `.rou.xml`, `.trips.xml` or `.sumocfg` stripped
 /// (`None` for other files).
 pub fn group_name(path: &Path) -> Option<String> {
     let name = path.file_name()?.to_str()?;
-    [".csv", ".rou.xml", ".trips.xml", ".rou.xml.gz", ".sumocfg"]
+    [".csv", ".rou.xml", ".trips.xml", ".rou.xml.gz", ".trips.xml.gz", ".sumocfg"]
         .iter()
         .find_map(|ext| name.strip_suffix(ext))
         .filter(|s| !s.is_empty())
@@ -330,6 +344,9 @@ pub struct LeftOut {
     pub vehicles: f64,
     /// Their vehicle classes, sorted.
     pub classes: Vec<String>,
+    /// Vehicles given only by their stops (demand-responsive buses, taxis, a bus line without a
+    /// route): SUMO routes them between stops of additional files at run time.
+    pub by_stops: f64,
     /// The file's time where an episode's t = 0 falls (s): the start of the window of its first
     /// departure, or a configuration's `<begin>`; the windows before it are left out.
     pub starts_at_s: f64,
@@ -353,6 +370,12 @@ impl LeftOut {
                 "{:.0} vehicles of class {} left out (drmarl simulates cars only)",
                 self.vehicles,
                 self.classes.join(", ")
+            ));
+        }
+        if self.by_stops > 0.0 {
+            parts.push(format!(
+                "{:.0} vehicles given only by their stops (demand-responsive buses, taxis) left out",
+                self.by_stops
             ));
         }
         (!parts.is_empty()).then(|| parts.join("; "))
@@ -525,11 +548,18 @@ fn require_cars(g: &DemandGroup, left: &LeftOut, path: &Path) -> Result<(), Netw
     if g.profile.iter().flatten().any(|v| *v > 0.0) || (g.profile.is_empty() && g.total() > 0.0) {
         return Ok(());
     }
-    let only = if left.vehicles > 0.0 {
-        format!(": all {:.0} are of class {}, and drmarl simulates cars only", left.vehicles, left.classes.join(", "))
-    } else {
-        String::new()
-    };
+    let mut why = Vec::new();
+    if left.vehicles > 0.0 {
+        why.push(format!(
+            "{:.0} are of class {}, and drmarl simulates cars only",
+            left.vehicles,
+            left.classes.join(", ")
+        ));
+    }
+    if left.by_stops > 0.0 {
+        why.push(format!("{:.0} are given only by their stops, which drmarl does not route", left.by_stops));
+    }
+    let only = if why.is_empty() { String::new() } else { format!(": {}", why.join("; ")) };
     Err(NetworkError::Demand {
         path: path.to_path_buf(),
         line: 0,
@@ -551,6 +581,8 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
     // (or route distribution) inside.
     let mut open: Option<(String, f64, f64, f64)> = None; // (tag, from_s, to_s, vehicles)
     let mut open_od: Option<Destinations> = None;
+    // Whether the open vehicle or flow has a <stop> inside (its route may be its stops).
+    let mut open_stops = false;
     // The <routeDistribution> being read: its id and routes so far.
     let mut distribution: Option<(String, Destinations)> = None;
     // An <interval>'s begin and end: the defaults of the flows inside it, as in SUMO.
@@ -583,9 +615,16 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
                 }
                 if let Some((open_tag, from, to, n)) = open.take() {
                     if open_tag == tag {
-                        let od = open_od.take().ok_or_else(|| bad(pos, format!("<{tag}> {NO_ROUTE}")))?;
-                        for (o, d, share) in od {
-                            counts.add(&o, &d, from, to, n * share).map_err(|m| bad(pos, m))?;
+                        match open_od.take() {
+                            Some(od) => {
+                                for (o, d, share) in od {
+                                    counts.add(&o, &d, from, to, n * share).map_err(|m| bad(pos, m))?;
+                                }
+                            }
+                            // Its route comes from stops SUMO resolves at run time: not an
+                            // origin-destination demand.
+                            None if open_stops => left_out.by_stops += n,
+                            None => return Err(bad(pos, format!("<{tag}> {NO_ROUTE}"))),
                         }
                     } else {
                         open = Some((open_tag, from, to, n));
@@ -598,10 +637,9 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
         let tag = String::from_utf8_lossy(e.name().as_ref()).into_owned();
         let need = |name: &str| attr(&e, name).ok_or_else(|| bad(pos, format!("<{tag}> without a {name} attribute")));
         let time = |name: &str, v: String| -> Result<f64, NetworkError> {
-            v.parse::<f64>()
-                .ok()
-                .filter(|t| t.is_finite() && *t >= 0.0)
-                .ok_or_else(|| bad(pos, format!("<{tag}> {name} = {v:?} is not a time in seconds (\"triggered\" and the like are not supported)")))
+            // Seconds, or SUMO's clock form (h:m:s, d:h:m:s).
+            clock_seconds(&v)
+                .ok_or_else(|| bad(pos, format!("<{tag}> {name} = {v:?} is not a time in seconds or h:m:s (\"triggered\" and the like are not supported)")))
         };
         let edges_od = |edges: &str| -> Option<(String, String)> {
             let mut it = edges.split_whitespace();
@@ -617,6 +655,7 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
         let probability = |v: Option<String>| probability(&tag, v).map_err(|m| bad(pos, m));
         match tag.as_str() {
             "routes" => saw_routes = true,
+            "stop" => open_stops |= open.is_some(),
             "vType" | "vTypeDistribution" => types.start(&tag, &e, empty).map_err(|m| bad(pos, m))?,
             "interval" => {
                 let begin = time("begin", attr(&e, "begin").unwrap_or_else(|| "0".into()))?;
@@ -707,6 +746,7 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
                     (None, false) => {
                         open = Some((tag.clone(), from, to, n));
                         open_od = None;
+                        open_stops = false;
                     }
                     (None, true) => return Err(bad(pos, format!("<{tag}> {NO_ROUTE}"))),
                 }
@@ -881,6 +921,43 @@ mod tests {
     }
 
     #[test]
+    fn vehicles_given_only_by_their_stops_are_left_out() {
+        // A DRT bus and a line of 6 buses routed by their stops, beside 12 cars: the cars stay
+        // (12 in the window = 72 veh/h), the 7 others are counted; a person's stops are no vehicle.
+        let text = r#"<routes>
+  <trip id="drt" depart="0" type="bus"><stop busStop="bs1" duration="60"/><stop busStop="bs2"/></trip>
+  <flow id="line" begin="0" end="600" number="6"><stop busStop="bs1"/></flow>
+  <flow id="cars" begin="0" end="600" number="12" from="a" to="b"/>
+  <flow id="bus2" begin="0" end="600" number="3" from="a" to="b"><stop busStop="bs1"/></flow>
+  <person id="p" depart="5"><stop busStop="bs1" duration="5"/><ride lines="drt"/></person>
+</routes>"#;
+        let (g, left) = parse(text, Path::new("x.rou.xml")).unwrap();
+        assert_eq!(g.profile, [vec![90.0]], "12 cars and the 3 buses with from/to");
+        assert_eq!(left.by_stops, 7.0);
+        assert_eq!(
+            left.describe().as_deref(),
+            Some("7 vehicles given only by their stops (demand-responsive buses, taxis) left out")
+        );
+        // With nothing else, there is no demand, and the message says why.
+        let only = r#"<routes><trip id="drt" depart="0"><stop busStop="bs1"/></trip></routes>"#;
+        let err = parse(only, Path::new("drt.rou.xml")).unwrap_err().to_string();
+        assert!(err.contains("1 are given only by their stops"), "{err}");
+        // Without stops either, the vehicle has nowhere to go.
+        let err = group(r#"<routes><trip id="t" depart="0"><param key="k" value="v"/></trip></routes>"#).unwrap_err();
+        assert!(err.contains("neither a route nor from/to edges, nor stops"), "{err}");
+    }
+
+    #[test]
+    fn times_may_be_written_as_clock_times() {
+        // As SUMO reads them: a trip at 0:10:30 is in window 1 (630 s), a flow from 0:20:00 to
+        // 0:30:00 fills window 2. By hand: 1 vehicle in window 1 = 6 veh/h, 5 in window 2 = 30.
+        let text = r#"<routes><trip id="t" depart="0:10:30" from="a" to="b"/>
+<flow id="f" begin="0:20:00" end="0:30:00" number="5" from="a" to="b"/></routes>"#;
+        let g = group(text).unwrap();
+        assert_eq!(g.profile, [vec![0.0], vec![6.0], vec![30.0]]);
+    }
+
+    #[test]
     fn sumo_clock_times() {
         assert_eq!(clock_seconds("7:0:0"), Some(25200.0));
         assert_eq!(clock_seconds("1:00:00:30"), Some(86430.0));
@@ -896,6 +973,7 @@ mod tests {
         assert!(err("<routes/>").contains("no vehicles"));
         assert!(err(r#"<routes><vehicle id="v" depart="triggered" route="r"/></routes>"#).contains("triggered"));
         assert!(err(r#"<routes><vehicle id="v" depart="1" route="r"/></routes>"#).contains("not defined before it"));
+        assert!(err(r#"<routes><trip id="t" depart="7:00" from="a" to="b"/></routes>"#).contains("or h:m:s"));
         assert!(err(r#"<routes><trip id="t" depart="1" fromTaz="z" toTaz="y"/></routes>"#).contains("TAZ"));
         assert!(err(r#"<routes><flow id="f" begin="5" end="5" number="1" from="a" to="b"/></routes>"#)
             .contains("not after"));

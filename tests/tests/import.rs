@@ -116,6 +116,56 @@ fn the_grid_goes_through_the_import_and_its_directional_sets_are_the_papers() {
 }
 
 #[test]
+fn a_closed_network_enters_and_leaves_at_its_boundary() {
+    // netgenerate's 4x4 grid with a light at every junction has no dead end and no junction
+    // outside the signals: the rules' fringe is empty, so the twelve border junctions (corners
+    // and sides, on the convex hull) are the entries and exits, and the four inner ones are not.
+    let dir = tempfile::tempdir().unwrap();
+    let net = netgenerate(
+        dir.path(),
+        "closed.net.xml",
+        &["--grid", "--grid.number", "4", "--grid.length", "150", "-j", "traffic_light"],
+    );
+    let config = ImportConfig::default();
+    let imp = import::import(&net, &config).unwrap();
+    let sets = directional::sets(&imp, &config.demand);
+    assert!(sets.boundary);
+    let border = |id: &str| {
+        let (col, row) = (id.as_bytes()[0], id[1..].parse::<u32>().unwrap());
+        col == b'A' || col == b'D' || row == 0 || row == 3
+    };
+    let road_edges: Vec<_> = imp.net.edges.iter().filter(|e| e.passenger()).collect();
+    let want_in: BTreeSet<&str> = road_edges.iter().filter(|e| border(&e.from)).map(|e| e.id.as_str()).collect();
+    let want_out: BTreeSet<&str> = road_edges.iter().filter(|e| border(&e.to)).map(|e| e.id.as_str()).collect();
+    let got_in: BTreeSet<&str> = sets.fringe_in.iter().flatten().map(String::as_str).collect();
+    let got_out: BTreeSet<&str> = sets.fringe_out.iter().flatten().map(String::as_str).collect();
+    // 4 corners with 2 edges out, 8 sides with 3: 32 entering and 32 leaving edges.
+    assert_eq!((got_in.len(), got_out.len()), (32, 32));
+    assert_eq!((got_in, got_out), (want_in, want_out));
+    // North of the centroid: the top row B3, C3 (and the corners A3, D3 on the diagonals).
+    let north: BTreeSet<&str> = sets.fringe_in[0].iter().map(String::as_str).collect();
+    let top_row: BTreeSet<&str> = road_edges.iter().filter(|e| e.from.ends_with('3')).map(|e| e.id.as_str()).collect();
+    assert_eq!(north, top_row);
+    let generated = directional::groups(&imp, &config.demand).unwrap();
+    assert_eq!(generated.groups.len(), 11, "{:?}", generated.dropped);
+    assert!(
+        generated.notes.iter().any(|n| n.contains("12 junctions on the network's boundary")),
+        "{:?}",
+        generated.notes
+    );
+    // Named entries replace the boundary, as they replace the fringe.
+    let rules = DirectionalRules {
+        origins: vec!["A0B0".into(), "D3C3".into()],
+        destinations: vec!["B0A0".into(), "C3D3".into()],
+        ..Default::default()
+    };
+    let named = directional::sets(&imp, &rules);
+    assert!(!named.boundary);
+    let named_in: BTreeSet<&str> = named.fringe_in.iter().flatten().map(String::as_str).collect();
+    assert_eq!(named_in, BTreeSet::from(["A0B0", "D3C3"]));
+}
+
+#[test]
 fn uncontrollable_networks_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let plain = netgenerate(dir.path(), "plain.net.xml", &["--grid", "--grid.number", "3"]);

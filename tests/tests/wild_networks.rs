@@ -183,13 +183,15 @@ fn a_one_way_junction_keeps_the_groups_it_can_carry() {
 }
 
 #[test]
-fn a_network_without_dead_ends_runs_on_demand_from_files() {
+fn a_network_without_dead_ends_runs_on_its_boundary_or_on_demand_from_files() {
     let dir = tempfile::tempdir().unwrap();
     let (net, edges) = ring(dir.path());
-    // The rules find no fringe: the generated groups are impossible, and say so.
-    let (code, _, stderr) = run_host(&["networks", &net.display().to_string()]);
-    assert_eq!(code, 1);
-    assert!(stderr.contains("no fringe edges") && stderr.contains("--demand-dir"), "{stderr}");
+    // The rules find no fringe (no dead end, every junction a light): the generated groups
+    // enter and leave at the outer ring's four junctions, the boundary, and say so.
+    let (code, stdout, stderr) = run_host(&["networks", &net.display().to_string()]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("at the 4 junctions on the network's boundary"), "{stdout}");
+    assert!(stdout.contains("11 Uniform") && !stdout.contains("left out"), "{stdout}");
     // Demand between edges of the ring in three files of the user's own names; a manifest says
     // which two are training groups (in window order), the third is unseen.
     assert!(edges.len() >= 8, "{edges:?}");

@@ -24,19 +24,29 @@ pub fn describe(network: &str, demand_dir: Option<&Path>, env_config: Option<&Pa
              left out of their lanes and actions"
         );
     }
-    println!("\n{:24} {:>7} {:>5}  neighbours", "agent", "actions", "lanes");
+    // OSM ids (`cluster_104171179_…`) run long: the id column fits the longest.
+    let w = spec
+        .agents
+        .iter()
+        .map(|a| a.id.as_str().len())
+        .chain(sc.left_alone.iter().map(|l| l.0.len()))
+        .fold(24, usize::max);
+    println!("\n{:w$} {:>7} {:>5}  neighbours", "agent", "actions", "lanes");
     for a in spec.agents.iter() {
         let names: Vec<&str> = a.neighbours.iter().map(|&n| spec.agents[n as usize].id.as_str()).collect();
-        println!("{:24} {:>7} {:>5}  {}", a.id.as_str(), a.phases.len(), a.in_lanes.len(), names.join(" "));
+        println!("{:w$} {:>7} {:>5}  {}", a.id.as_str(), a.phases.len(), a.in_lanes.len(), names.join(" "));
     }
     for (id, why) in &sc.left_alone {
-        println!("{id:24} not an agent: {why} (runs its own program)");
+        println!("{id:w$} not an agent: {why} (runs its own program)");
     }
     println!("\n{:4} {:24} {:>6} {:>10}", "", "demand group", "pairs", "veh/h");
     for (k, g) in sc.evaluation_groups().enumerate() {
         let unseen = if k >= sc.training_groups.len() { " (unseen)" } else { "" };
         let active = g.pairs.iter().filter(|p| p.veh_per_hour > 0.0).count();
         println!("{:4} {:24} {active:>6} {:>10.1}{unseen}", k + 1, g.name, g.total());
+    }
+    for note in &sc.demand_notes {
+        println!("     {note}");
     }
     for (name, why) in &sc.dropped_groups {
         println!("{:4} {name:24} left out: {why}", "-");

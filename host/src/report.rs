@@ -55,6 +55,10 @@ pub struct ControllerReport {
     /// report.json, whose bytes depend only on the seeds and the controllers.
     #[serde(skip)]
     pub wall_s: f64,
+    /// Groups whose results an earlier, interrupted run of the same evaluation left (their
+    /// episodes' time is not in `wall_s`).
+    #[serde(skip)]
+    pub kept_groups: usize,
 }
 
 impl ControllerReport {
@@ -62,7 +66,17 @@ impl ControllerReport {
         let (average, worst) = summarise(&groups);
         let training: Vec<GroupResult> = groups.iter().filter(|g| !g.unseen).cloned().collect();
         let (average_training, worst_training) = summarise(&training);
-        ControllerReport { label, plugin, groups, average, worst, average_training, worst_training, wall_s }
+        ControllerReport {
+            label,
+            plugin,
+            groups,
+            average,
+            worst,
+            average_training,
+            worst_training,
+            wall_s,
+            kept_groups: 0,
+        }
     }
 }
 
@@ -363,9 +377,14 @@ impl Report {
         }
         let _ = writeln!(s, "\nPlugins:\n");
         for c in &self.controllers {
+            let kept = match c.kept_groups {
+                0 => String::new(),
+                k if k == c.groups.len() => " (every group's result kept from an earlier run)".to_string(),
+                k => format!(" (and {k} of {} groups kept from an earlier run)", c.groups.len()),
+            };
             let _ = writeln!(
                 s,
-                "- **{}**: `{}` {} (plugin-api {}), {}, evaluated in {:.1} s",
+                "- **{}**: `{}` {} (plugin-api {}), {}, evaluated in {:.1} s{kept}",
                 c.label, c.plugin.name, c.plugin.version, c.plugin.abi_version, c.plugin.path, c.wall_s
             );
         }

@@ -337,6 +337,10 @@ fn a_failing_controller_leaves_the_others_report_and_a_rerun_resumes() {
         let (code, _, stderr) = run(&out);
         assert_eq!(code, 0, "{stderr}");
         assert!(stderr.contains("24 finished group result(s) kept"), "{stderr}");
+        // report.md says whose time it counts: the two that finished before ran no episode now.
+        let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+        let kept = md.lines().filter(|l| l.contains("(every group's result kept from an earlier run)")).count();
+        assert_eq!(kept, 2, "{md}");
         let (code, _, stderr) = run(&fresh);
         assert_eq!(code, 0, "{stderr}");
         for f in ["report.json", "groups.csv", "timeseries.csv"] {

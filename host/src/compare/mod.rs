@@ -277,7 +277,8 @@ pub fn run(env: &mut TrafficEnv, entries: &[Entry], e: Evaluation, observer: &mu
         store,
         sink,
     };
-    let reused = progress.groups.iter().flatten().filter(|g| g.is_some()).count();
+    let kept: Vec<usize> = progress.groups.iter().map(|g| g.iter().filter(|r| r.is_some()).count()).collect();
+    let reused: usize = kept.iter().sum();
     if reused > 0 {
         eprintln!("{}: {reused} finished group result(s) kept from an earlier run of this evaluation", out.display());
     }
@@ -304,7 +305,8 @@ pub fn run(env: &mut TrafficEnv, entries: &[Entry], e: Evaluation, observer: &mu
             }
             None => {
                 let groups: Vec<GroupResult> = progress.groups[i].iter().flatten().cloned().collect();
-                let c = ControllerReport::new(entry.label.clone(), info, groups, progress.wall_s[i]);
+                let mut c = ControllerReport::new(entry.label.clone(), info, groups, progress.wall_s[i]);
+                c.kept_groups = kept[i];
                 progress
                     .sink
                     .write(&ControllerDone { controller: &c.label, wall_s: c.wall_s })

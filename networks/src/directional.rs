@@ -166,12 +166,29 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
     let owned: HashSet<&str> = imp.signals.iter().flat_map(|s| s.junctions.iter().map(String::as_str)).collect();
     let adj = junction_graph(net);
     let roads: Vec<_> = net.edges.iter().filter(|e| e.passenger()).collect();
+    // Each part of the network (junctions joined by roads) is seen from the centroid of its own
+    // agents: a file of two unconnected areas gives each its own directions and centre. A part
+    // without agents is seen from the centroid of all of them.
+    let part = parts(&adj);
+    let signal_part = |s: &ImportedSignal| s.junctions.iter().find_map(|j| part.get(j.as_str()).copied());
+    let mut sums: HashMap<usize, (f64, f64, f64)> = HashMap::new();
+    for s in &imp.signals {
+        if let Some(p) = signal_part(s) {
+            let e = sums.entry(p).or_default();
+            *e = (e.0 + s.x, e.1 + s.y, e.2 + 1.0);
+        }
+    }
+    let centroid = |p: Option<usize>| p.and_then(|p| sums.get(&p)).map_or((cx, cy), |(x, y, n)| (x / n, y / n));
+    let seen = |j: &crate::net_file::Junction| {
+        let (x, y) = centroid(part.get(j.id.as_str()).copied());
+        bearing(j.x - x, j.y - y)
+    };
     let mut fringe: HashMap<&str, f64> = net
         .junctions
         .iter()
         .filter(|j| !owned.contains(j.id.as_str()))
         .filter(|j| j.outer_fringe || j.kind == "dead_end" || adj.get(j.id.as_str()).is_some_and(|a| a.len() == 1))
-        .map(|j| (j.id.as_str(), bearing(j.x - cx, j.y - cy)))
+        .map(|j| (j.id.as_str(), seen(j)))
         .collect();
     // A closed network (every border junction a light, a ring) has no such junction: its
     // boundary, the junctions on the convex hull of the road network, is where traffic enters.
@@ -180,19 +197,22 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
     };
     let mut boundary = false;
     if !serves(&fringe) && (rules.origins.is_empty() || rules.destinations.is_empty()) {
-        let on_roads: Vec<_> = net.junctions.iter().filter(|j| adj.contains_key(j.id.as_str())).collect();
-        let hull = on_hull(&on_roads.iter().map(|j| (j.x, j.y)).collect::<Vec<_>>());
-        fringe = on_roads
-            .iter()
-            .zip(hull)
-            .filter(|(_, h)| *h)
-            .map(|(j, _)| (j.id.as_str(), bearing(j.x - cx, j.y - cy)))
-            .collect();
+        fringe.clear();
+        let mut by_part: HashMap<usize, Vec<&crate::net_file::Junction>> = HashMap::new();
+        for j in &net.junctions {
+            if let Some(p) = part.get(j.id.as_str()) {
+                by_part.entry(*p).or_default().push(j);
+            }
+        }
+        for on_roads in by_part.values() {
+            let hull = on_hull(&on_roads.iter().map(|j| (j.x, j.y)).collect::<Vec<_>>());
+            fringe.extend(on_roads.iter().zip(hull).filter(|(_, h)| *h).map(|(j, _)| (j.id.as_str(), seen(j))));
+        }
         boundary = serves(&fringe);
     }
     // Given origin or destination edges replace the fringe's: their start (end) junction's
     // bearing places them in directions.
-    let at: HashMap<&str, f64> = net.junctions.iter().map(|j| (j.id.as_str(), bearing(j.x - cx, j.y - cy))).collect();
+    let at: HashMap<&str, f64> = net.junctions.iter().map(|j| (j.id.as_str(), seen(j))).collect();
     let given_from = |ids: &[String], end: fn(&crate::net_file::Edge) -> &str| -> HashMap<String, f64> {
         roads
             .iter()
@@ -224,9 +244,20 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
             }
         }
     }
-    let dist = |s: &ImportedSignal| ((s.x - cx).powi(2) + (s.y - cy).powi(2)).sqrt();
-    let far = imp.signals.iter().map(dist).fold(0.0, f64::max);
-    let centre: Vec<_> = imp.signals.iter().filter(|s| dist(s) <= rules.centre_fraction * far + 1e-6).collect();
+    let dist = |s: &ImportedSignal| {
+        let (x, y) = centroid(signal_part(s));
+        (s.x - x).hypot(s.y - y)
+    };
+    let mut far: HashMap<Option<usize>, f64> = HashMap::new();
+    for s in &imp.signals {
+        let f = far.entry(signal_part(s)).or_default();
+        *f = f.max(dist(s));
+    }
+    let centre: Vec<_> = imp
+        .signals
+        .iter()
+        .filter(|s| dist(s) <= rules.centre_fraction * far.get(&signal_part(s)).copied().unwrap_or(0.0) + 1e-6)
+        .collect();
     let junction_of: HashMap<&str, usize> =
         centre.iter().enumerate().flat_map(|(i, s)| s.junctions.iter().map(move |j| (j.as_str(), i))).collect();
     let (mut centre_in, mut centre_out) = (BTreeSet::new(), BTreeSet::new());
@@ -262,6 +293,31 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
         .collect();
     let centre_agents = centre.len();
     Sets { groups, fringe_in, fringe_out, centre_in, centre_out, boundary, centre_agents }
+}
+
+/// The connected parts of a junction graph: a part number per junction.
+fn parts<'a>(adj: &HashMap<&'a str, BTreeSet<&'a str>>) -> HashMap<&'a str, usize> {
+    let mut part: HashMap<&str, usize> = HashMap::new();
+    let mut starts: Vec<&str> = adj.keys().copied().collect();
+    starts.sort_unstable();
+    let mut next = 0;
+    for start in starts {
+        if part.contains_key(start) {
+            continue;
+        }
+        let p = next;
+        next += 1;
+        let mut queue = VecDeque::from([start]);
+        part.insert(start, p);
+        while let Some(j) = queue.pop_front() {
+            for &k in adj.get(j).into_iter().flatten() {
+                if part.insert(k, p).is_none() {
+                    queue.push_back(k);
+                }
+            }
+        }
+    }
+    part
 }
 
 /// Which of `points` lie on the boundary of their convex hull (vertices, and points within 1 m
@@ -432,8 +488,11 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
             dropped.push((g.name.to_string(), why));
             continue;
         }
-        let main_rate = total * rules.main_share / main.len() as f64;
         let rest = keys.len() - main.len();
+        // A group holding every pair of the key set (Uniform without a centre) has no
+        // background to give the rest to: all of its total is its own.
+        let share = if rest == 0 { 1.0 } else { rules.main_share };
+        let main_rate = total * share / main.len() as f64;
         let background = if rest == 0 { 0.0 } else { total * (1.0 - rules.main_share) / rest as f64 };
         let pairs = keys
             .iter()

@@ -166,6 +166,54 @@ fn a_closed_network_enters_and_leaves_at_its_boundary() {
 }
 
 #[test]
+fn two_unconnected_areas_each_get_their_directions_and_centre() {
+    // Two signalised 3x3 grids with 100 m arms, 1 km apart in one file: seen from the centroid
+    // of all 18 lights both lie W and E of it, so N_to_S had no pair and W_to_E no route. Each
+    // is now seen from its own lights' centroid: N_to_S runs from each grid's top arms to the
+    // bottom arms of the same grid, and all eleven groups carry 80 veh/h per entering lane (24).
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let grid =
+        ["--grid", "--grid.number", "3", "--grid.length", "100", "--grid.attach-length", "100", "-j", "traffic_light"];
+    integration_tests::sumo_tool("netgenerate", d, &[&grid[..], &["-o", "a.net.xml"]].concat());
+    integration_tests::sumo_tool(
+        "netconvert",
+        d,
+        &["-s", "a.net.xml", "--offset.x", "1000", "--prefix", "B_", "-o", "b.net.xml"],
+    );
+    integration_tests::sumo_tool("netconvert", d, &["-s", "a.net.xml,b.net.xml", "-o", "two.net.xml"]);
+    let config = ImportConfig::default();
+    let imp = import::import(&d.join("two.net.xml"), &config).unwrap();
+    assert_eq!(imp.signals.len(), 18);
+    let generated = directional::groups(&imp, &config.demand).unwrap();
+    assert!(generated.dropped.is_empty(), "{:?}", generated.dropped);
+    let ends: std::collections::HashMap<&str, (&str, &str)> =
+        imp.net.edges.iter().map(|e| (e.id.as_str(), (e.from.as_str(), e.to.as_str()))).collect();
+    for g in &generated.groups {
+        assert!((g.total() - 80.0 * 24.0).abs() < 1e-6, "{}: {}", g.name, g.total());
+    }
+    let n_to_s = &generated.groups[0];
+    let top = n_to_s.pairs.iter().map(|p| p.veh_per_hour).fold(0.0, f64::max);
+    let own: BTreeSet<(&str, &str)> = n_to_s
+        .pairs
+        .iter()
+        .filter(|p| p.veh_per_hour == top)
+        .map(|p| (ends[p.origin.as_str()].0, ends[p.dest.as_str()].1))
+        .collect();
+    // From each of a grid's three top arm ends to each of its three bottom ones.
+    let mut want = BTreeSet::new();
+    for prefix in ["", "B_"] {
+        for i in 0..3 {
+            for j in 0..3 {
+                want.insert((format!("{prefix}top{i}"), format!("{prefix}bottom{j}")));
+            }
+        }
+    }
+    let want: BTreeSet<(&str, &str)> = want.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+    assert_eq!(own, want);
+}
+
+#[test]
 fn uncontrollable_networks_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let plain = netgenerate(dir.path(), "plain.net.xml", &["--grid", "--grid.number", "3"]);

@@ -460,6 +460,13 @@ fn a_symmetric_two_by_two_grid_says_which_setting_finds_its_centre() {
     // Four agents at the same distance from the centroid: none lies within half of it.
     let line = stdout.lines().find(|l| l.contains("Periphery_to_Center")).unwrap();
     assert!(line.contains("left out") && line.contains("centre_fraction = 1.0"), "{line}");
+    // Without a centre, Uniform holds every pair of the key set and keeps all of its total,
+    // 80 veh/h on each of the 8 entering lanes, as every other group does.
+    let rate = |name: &str| -> String {
+        let line = stdout.lines().find(|l| l.contains(name)).unwrap();
+        line.split_whitespace().last().unwrap().to_string()
+    };
+    assert_eq!((rate("N_to_S"), rate("Uniform")), ("640.0".to_string(), "640.0".to_string()), "{stdout}");
     // With every agent as the centre, the group is there.
     let cfg = dir.path().join("env.toml");
     std::fs::write(&cfg, "[import.demand]\ncentre_fraction = 1.0\n").unwrap();

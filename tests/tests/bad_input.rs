@@ -143,6 +143,8 @@ fn bad_plugins_configs_numbers_and_files_are_refused_clearly() {
         // Plugin files and names.
         case(&["run", "--plugin", "no-such-plugin", "--budget", "smoke", "--out", "o"], &["libno_such_plugin.so"]),
         case(&["run", "--plugin", "/no/such/libx.so", "--out", "o"], &["/no/such/libx.so", "not found"]),
+        case(&["eval", "--plugin", "./folder.so", "--budget", "smoke", "--out", "o"], &["folder.so", "is a folder"]),
+        case(&["eval", "--plugin", "", "--budget", "smoke", "--out", "o"], &["plugin name is empty"]),
         case(&["plugins", "./truncated.so"], &["truncated.so", "truncated"]),
         case(&["run", "--plugin", "./truncated.so", "--budget", "smoke", "--out", "o"], &["truncated"]),
         case(&["plugins", "./foreign.so"], &["foreign.so", "this host runs on"]),

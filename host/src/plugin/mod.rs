@@ -23,6 +23,10 @@ pub use handles::{Backbone, Controller};
 pub enum LoadError {
     #[error("plugin {name:?} not found; looked for {}", .tried.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))]
     NotFound { name: String, tried: Vec<PathBuf> },
+    #[error("plugin {0}: is a folder, not a plugin library (give the lib….so file, or a plugin name)")]
+    Folder(PathBuf),
+    #[error("the plugin name is empty (give a name such as `fixed-time`, or a library path)")]
+    Empty,
     #[error("{path}: cannot be opened as a shared library: {message}")]
     Open { path: PathBuf, message: String },
     #[error("{path}: not a drmarl plugin (it exports no abi_stable root module)")]
@@ -78,9 +82,15 @@ pub fn is_path(name_or_path: &str) -> bool {
 /// Resolves `--plugin` to a file: a path as given, else a plugin name in the search folders.
 pub fn resolve(name_or_path: &str) -> Result<PathBuf, LoadError> {
     let p = Path::new(name_or_path);
+    if name_or_path.trim().is_empty() {
+        return Err(LoadError::Empty);
+    }
     if is_path(name_or_path) {
         if p.is_file() {
             return Ok(p.to_path_buf());
+        }
+        if p.is_dir() {
+            return Err(LoadError::Folder(p.to_path_buf()));
         }
         return Err(LoadError::NotFound { name: name_or_path.into(), tried: vec![p.to_path_buf()] });
     }

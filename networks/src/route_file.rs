@@ -365,6 +365,13 @@ impl LeftOut {
                 t % 60
             ));
         }
+        parts.extend(self.vehicles_left_out());
+        (!parts.is_empty()).then(|| parts.join("; "))
+    }
+
+    /// The vehicles left out, one phrase per reason.
+    fn vehicles_left_out(&self) -> Vec<String> {
+        let mut parts = Vec::new();
         if self.vehicles > 0.0 {
             parts.push(format!(
                 "{:.0} vehicles of class {} left out (drmarl simulates cars only)",
@@ -378,7 +385,7 @@ impl LeftOut {
                 self.by_stops
             ));
         }
-        (!parts.is_empty()).then(|| parts.join("; "))
+        parts
     }
 }
 
@@ -548,17 +555,7 @@ fn require_cars(g: &DemandGroup, left: &LeftOut, path: &Path) -> Result<(), Netw
     if g.profile.iter().flatten().any(|v| *v > 0.0) || (g.profile.is_empty() && g.total() > 0.0) {
         return Ok(());
     }
-    let mut why = Vec::new();
-    if left.vehicles > 0.0 {
-        why.push(format!(
-            "{:.0} are of class {}, and drmarl simulates cars only",
-            left.vehicles,
-            left.classes.join(", ")
-        ));
-    }
-    if left.by_stops > 0.0 {
-        why.push(format!("{:.0} are given only by their stops, which drmarl does not route", left.by_stops));
-    }
+    let why = left.vehicles_left_out();
     let only = if why.is_empty() { String::new() } else { format!(": {}", why.join("; ")) };
     Err(NetworkError::Demand {
         path: path.to_path_buf(),
@@ -941,7 +938,7 @@ mod tests {
         // With nothing else, there is no demand, and the message says why.
         let only = r#"<routes><trip id="drt" depart="0"><stop busStop="bs1"/></trip></routes>"#;
         let err = parse(only, Path::new("drt.rou.xml")).unwrap_err().to_string();
-        assert!(err.contains("1 are given only by their stops"), "{err}");
+        assert!(err.contains("cars: 1 vehicles given only by their stops"), "{err}");
         // Without stops either, the vehicle has nowhere to go.
         let err = group(r#"<routes><trip id="t" depart="0"><param key="k" value="v"/></trip></routes>"#).unwrap_err();
         assert!(err.contains("neither a route nor from/to edges, nor stops"), "{err}");

@@ -641,7 +641,8 @@ fn a_published_scenario_starts_at_its_clock_time_and_keeps_only_cars() {
     let (code, _, stderr) = run_host(&["networks", &n, "--demand-dir", &dd]);
     assert_ne!(code, 0);
     assert!(
-        stderr.contains("bikes-only.rou.xml") && stderr.contains("of class bicycle, and drmarl simulates cars only"),
+        stderr.contains("bikes-only.rou.xml")
+            && stderr.contains("of class bicycle left out (drmarl simulates cars only)"),
         "{stderr}"
     );
 }

@@ -22,7 +22,7 @@
 //!   evenly over a group's own pairs, the rest evenly over every other pair of the key set (the
 //!   Monaco files' rule, §3.3).
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeSet, HashMap, HashSet, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
 
 use crate::topology::{bearing, junction_graph, Imported, ImportedSignal};
 use crate::{DemandGroup, OdRate};
@@ -146,9 +146,9 @@ pub struct Sets {
     pub fringe_out: Vec<BTreeSet<String>>,
     pub centre_in: BTreeSet<String>,
     pub centre_out: BTreeSet<String>,
-    /// No junction is fringe by the rules, so the fringe is the boundary: the junctions on the
-    /// road network's convex hull, agents included.
-    pub boundary: bool,
+    /// Junctions that are fringe as their part's boundary (the convex hull of its roads, agents
+    /// included), in parts where no junction is fringe by the rules.
+    pub boundary: usize,
     /// The agents that form the centre.
     pub centre_agents: usize,
 }
@@ -167,8 +167,8 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
     let adj = junction_graph(net);
     let roads: Vec<_> = net.edges.iter().filter(|e| e.passenger()).collect();
     // Each part of the network (junctions joined by roads) is seen from the centroid of its own
-    // agents: a file of two unconnected areas gives each its own directions and centre. A part
-    // without agents is seen from the centroid of all of them.
+    // agents: a file of two unconnected areas gives each its own directions and centre. Traffic
+    // entering a part without agents (a car park, an island) never meets a signal: no fringe.
     let part = parts(&adj);
     let signal_part = |s: &ImportedSignal| s.junctions.iter().find_map(|j| part.get(j.as_str()).copied());
     let mut sums: HashMap<usize, (f64, f64, f64)> = HashMap::new();
@@ -183,32 +183,34 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
         let (x, y) = centroid(part.get(j.id.as_str()).copied());
         bearing(j.x - x, j.y - y)
     };
-    let mut fringe: HashMap<&str, f64> = net
-        .junctions
-        .iter()
-        .filter(|j| !owned.contains(j.id.as_str()))
-        .filter(|j| j.outer_fringe || j.kind == "dead_end" || adj.get(j.id.as_str()).is_some_and(|a| a.len() == 1))
-        .map(|j| (j.id.as_str(), seen(j)))
-        .collect();
-    // A closed network (every border junction a light, a ring) has no such junction: its
-    // boundary, the junctions on the convex hull of the road network, is where traffic enters.
-    let serves = |f: &HashMap<&str, f64>| {
-        roads.iter().any(|e| f.contains_key(e.from.as_str())) && roads.iter().any(|e| f.contains_key(e.to.as_str()))
+    let mut by_part: BTreeMap<usize, Vec<&crate::net_file::Junction>> = BTreeMap::new();
+    for j in &net.junctions {
+        if let Some(p) = part.get(j.id.as_str()).filter(|p| sums.contains_key(p)) {
+            by_part.entry(*p).or_default().push(j);
+        }
+    }
+    let is_fringe = |j: &&&crate::net_file::Junction| {
+        !owned.contains(j.id.as_str())
+            && (j.outer_fringe || j.kind == "dead_end" || adj.get(j.id.as_str()).is_some_and(|a| a.len() == 1))
     };
-    let mut boundary = false;
-    if !serves(&fringe) && (rules.origins.is_empty() || rules.destinations.is_empty()) {
-        fringe.clear();
-        let mut by_part: HashMap<usize, Vec<&crate::net_file::Junction>> = HashMap::new();
-        for j in &net.junctions {
-            if let Some(p) = part.get(j.id.as_str()) {
-                by_part.entry(*p).or_default().push(j);
+    // A closed part (every border junction a light, a ring) has no such junction: its boundary,
+    // the junctions on the convex hull of its roads, is where traffic enters and leaves.
+    let serves = |f: &[&crate::net_file::Junction]| {
+        let ids: HashSet<&str> = f.iter().map(|j| j.id.as_str()).collect();
+        roads.iter().any(|e| ids.contains(e.from.as_str())) && roads.iter().any(|e| ids.contains(e.to.as_str()))
+    };
+    let mut fringe: HashMap<&str, f64> = HashMap::new();
+    let mut boundary = 0;
+    for junctions in by_part.values() {
+        let mut entries: Vec<&crate::net_file::Junction> = junctions.iter().filter(is_fringe).copied().collect();
+        if !serves(&entries) && (rules.origins.is_empty() || rules.destinations.is_empty()) {
+            let hull = on_hull(&junctions.iter().map(|j| (j.x, j.y)).collect::<Vec<_>>());
+            entries = junctions.iter().zip(hull).filter(|(_, h)| *h).map(|(j, _)| *j).collect();
+            if serves(&entries) {
+                boundary += entries.len();
             }
         }
-        for on_roads in by_part.values() {
-            let hull = on_hull(&on_roads.iter().map(|j| (j.x, j.y)).collect::<Vec<_>>());
-            fringe.extend(on_roads.iter().zip(hull).filter(|(_, h)| *h).map(|(j, _)| (j.id.as_str(), seen(j))));
-        }
-        boundary = serves(&fringe);
+        fringe.extend(entries.iter().map(|j| (j.id.as_str(), seen(j))));
     }
     // Given origin or destination edges replace the fringe's: their start (end) junction's
     // bearing places them in directions.
@@ -515,19 +517,12 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
             list.join("; ")
         )));
     }
-    let notes = if sets.boundary {
-        let junctions: BTreeSet<&String> = imp
-            .net
-            .edges
-            .iter()
-            .filter(|e| sets.fringe_in.iter().any(|s| s.contains(&e.id)))
-            .map(|e| &e.from)
-            .collect();
+    let notes = if sets.boundary > 0 {
         vec![format!(
             "no dead ends or unsignalised border junctions: traffic enters and leaves at the {} junctions on the \
              network's boundary (its convex hull), signals included; [import.demand] origins and destinations \
              choose others",
-            junctions.len()
+            sets.boundary
         )]
     } else {
         Vec::new()

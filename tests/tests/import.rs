@@ -129,7 +129,7 @@ fn a_closed_network_enters_and_leaves_at_its_boundary() {
     let config = ImportConfig::default();
     let imp = import::import(&net, &config).unwrap();
     let sets = directional::sets(&imp, &config.demand);
-    assert!(sets.boundary);
+    assert_eq!(sets.boundary, 12);
     let border = |id: &str| {
         let (col, row) = (id.as_bytes()[0], id[1..].parse::<u32>().unwrap());
         col == b'A' || col == b'D' || row == 0 || row == 3
@@ -160,7 +160,7 @@ fn a_closed_network_enters_and_leaves_at_its_boundary() {
         ..Default::default()
     };
     let named = directional::sets(&imp, &rules);
-    assert!(!named.boundary);
+    assert_eq!(named.boundary, 0);
     let named_in: BTreeSet<&str> = named.fringe_in.iter().flatten().map(String::as_str).collect();
     assert_eq!(named_in, BTreeSet::from(["A0B0", "D3C3"]));
 }
@@ -211,6 +211,40 @@ fn two_unconnected_areas_each_get_their_directions_and_centre() {
     }
     let want: BTreeSet<(&str, &str)> = want.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
     assert_eq!(own, want);
+}
+
+#[test]
+fn each_area_finds_its_own_entries_and_an_island_without_signals_has_none() {
+    // One file, three unconnected areas: a 3x3 grid with arms (dead ends: 12 entering edges),
+    // a closed 3x3 grid lit at every junction 1 km north (no dead end: its 8 border junctions,
+    // with 20 edges leaving them, are its entries), and an unsignalised 2x2 grid with arms 1 km
+    // south, whose traffic would meet no signal. By hand: 80 veh/h × (12 + 20) per group.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let tool = |t: &str, args: &[&str]| integration_tests::sumo_tool(t, d, args);
+    let g = ["--grid", "--grid.length", "100", "--grid.number"];
+    tool(
+        "netgenerate",
+        &[&g[..], &["3", "--grid.attach-length", "100", "-j", "traffic_light", "-o", "a.net.xml"]].concat(),
+    );
+    tool("netgenerate", &[&g[..], &["3", "-j", "traffic_light", "-o", "c0.net.xml"]].concat());
+    tool("netconvert", &["-s", "c0.net.xml", "--offset.y", "1000", "--prefix", "C_", "-o", "c.net.xml"]);
+    tool("netgenerate", &[&g[..], &["2", "--grid.attach-length", "100", "-o", "i0.net.xml"]].concat());
+    tool("netconvert", &["-s", "i0.net.xml", "--offset.y", "-1000", "--prefix", "I_", "-o", "i.net.xml"]);
+    tool("netconvert", &["-s", "a.net.xml,c.net.xml,i.net.xml", "-o", "three.net.xml"]);
+    let config = ImportConfig::default();
+    let imp = import::import(&d.join("three.net.xml"), &config).unwrap();
+    let sets = directional::sets(&imp, &config.demand);
+    assert_eq!(sets.boundary, 8, "the closed grid's border");
+    let entries: BTreeSet<&str> = sets.fringe_in.iter().flatten().map(String::as_str).collect();
+    assert_eq!(entries.len(), 32, "{entries:?}");
+    assert!(!entries.iter().any(|e| e.starts_with("I_")), "the island has no signal: {entries:?}");
+    assert!(entries.iter().any(|e| e.starts_with("C_")) && entries.iter().any(|e| !e.starts_with("C_")));
+    let generated = directional::groups(&imp, &config.demand).unwrap();
+    assert!(generated.dropped.is_empty(), "{:?}", generated.dropped);
+    for g in &generated.groups {
+        assert!((g.total() - 80.0 * 32.0).abs() < 1e-6, "{}: {}", g.name, g.total());
+    }
 }
 
 #[test]

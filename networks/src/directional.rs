@@ -189,7 +189,7 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
             by_part.entry(*p).or_default().push(j);
         }
     }
-    let is_fringe = |j: &&&crate::net_file::Junction| {
+    let is_fringe = |j: &crate::net_file::Junction| {
         !owned.contains(j.id.as_str())
             && (j.outer_fringe || j.kind == "dead_end" || adj.get(j.id.as_str()).is_some_and(|a| a.len() == 1))
     };
@@ -202,7 +202,7 @@ pub fn sets(imp: &Imported, rules: &DirectionalRules) -> Sets {
     let mut fringe: HashMap<&str, f64> = HashMap::new();
     let mut boundary = 0;
     for junctions in by_part.values() {
-        let mut entries: Vec<&crate::net_file::Junction> = junctions.iter().filter(is_fringe).copied().collect();
+        let mut entries: Vec<&crate::net_file::Junction> = junctions.iter().copied().filter(|j| is_fringe(j)).collect();
         if !serves(&entries) && (rules.origins.is_empty() || rules.destinations.is_empty()) {
             let hull = on_hull(&junctions.iter().map(|j| (j.x, j.y)).collect::<Vec<_>>());
             entries = junctions.iter().zip(hull).filter(|(_, h)| *h).map(|(j, _)| *j).collect();
@@ -493,9 +493,11 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
         let rest = keys.len() - main.len();
         // A group holding every pair of the key set (Uniform without a centre) has no
         // background to give the rest to: all of its total is its own.
-        let share = if rest == 0 { 1.0 } else { rules.main_share };
-        let main_rate = total * share / main.len() as f64;
-        let background = if rest == 0 { 0.0 } else { total * (1.0 - rules.main_share) / rest as f64 };
+        let (main_rate, background) = if rest == 0 {
+            (total / main.len() as f64, 0.0)
+        } else {
+            (total * rules.main_share / main.len() as f64, total * (1.0 - rules.main_share) / rest as f64)
+        };
         let pairs = keys
             .iter()
             .enumerate()

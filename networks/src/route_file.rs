@@ -161,8 +161,7 @@ fn read_route_text(path: &Path) -> Result<String, NetworkError> {
 /// Reads a route file as a demand group named after the file (`peak.rou.xml` → `peak`), with
 /// what it leaves out; `types` are the vehicle types defined outside it (additional files).
 pub fn read(path: &Path, types: &VehicleTypes) -> Result<(DemandGroup, LeftOut), NetworkError> {
-    let (mut g, mut left) = parse_with(&read_route_text(path)?, path, &mut types.clone())?;
-    require_cars(&g, &left, path)?;
+    let (mut g, mut left) = parse_typed(&read_route_text(path)?, path, types)?;
     // Published scenarios keep clock times (a morning peak from 07:00): an episode starts where
     // the file's demand does.
     let start = first_busy_window(&g);
@@ -545,7 +544,12 @@ fn normalised(id: &str, routes: Destinations) -> Result<Destinations, String> {
 
 /// Parses route-file text; `path` names it in errors.
 pub fn parse(text: &str, path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError> {
-    let (g, left) = parse_with(text, path, &mut VehicleTypes::builtin())?;
+    parse_typed(text, path, &VehicleTypes::builtin())
+}
+
+/// Parses route-file text that sees `types` besides its own, and must hold a car.
+fn parse_typed(text: &str, path: &Path, types: &VehicleTypes) -> Result<(DemandGroup, LeftOut), NetworkError> {
+    let (g, left) = parse_with(text, path, &mut types.clone())?;
     require_cars(&g, &left, path)?;
     Ok((g, left))
 }

@@ -305,7 +305,7 @@ mod tests {
             id: format!("{from}{to}"),
             from: from.into(),
             to: to.into(),
-            lanes: vec![Lane { id: format!("{from}{to}_0"), length: 100.0, passenger: true }],
+            lanes: vec![Lane { id: format!("{from}{to}_0"), length: 100.0, speed: 13.89, passenger: true }],
         };
         let pairs = [("c", "m"), ("m", "n"), ("c", "e"), ("c", "s"), ("c", "w"), ("n", "nn"), ("e", "ee")];
         let mut edges = Vec::new();

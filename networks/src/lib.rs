@@ -13,6 +13,7 @@ pub mod grid5x5;
 pub mod import;
 pub mod monaco;
 pub mod net_file;
+pub mod places;
 pub mod route_file;
 pub mod topology;
 
@@ -239,8 +240,10 @@ impl Scenario {
         // Vehicle types the folder's additional files define hold for its route files, as
         // for SUMO given them with `-a` (a configuration names its own).
         let mut types = route_file::VehicleTypes::builtin();
+        let mut places = route_file::Places::of_network(&self.net_file);
         for p in files.iter().filter(|p| route_file::is_additional(p)) {
             types.read_file(p)?;
+            places.read_tazs(p)?;
         }
         files.retain(|p| route_file::group_name(p).is_some());
         // Route files a .sumocfg of the folder names belong to that group, not to one of their own.
@@ -260,9 +263,9 @@ impl Scenario {
             let (group, left) = if p.extension().is_some_and(|x| x == "csv") {
                 (DemandGroup::read_csv(p)?, route_file::LeftOut::default())
             } else if p.extension().is_some_and(|x| x == "sumocfg") {
-                route_file::read_sumocfg(p)?
+                route_file::read_sumocfg(p, &places)?
             } else {
-                route_file::read(p, &types)?
+                route_file::read(p, &types, &mut places)?
             };
             if let Some(d) = left.describe() {
                 left_out.push((group.name.clone(), d));

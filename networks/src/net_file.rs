@@ -21,6 +21,8 @@ pub struct Junction {
 pub struct Lane {
     pub id: String,
     pub length: f64,
+    /// Its speed limit (m/s).
+    pub speed: f64,
     /// Whether passenger cars may use it (`allow` / `disallow`).
     pub passenger: bool,
 }
@@ -189,7 +191,12 @@ impl NetFile {
                             if let Some(ed) = edge.as_mut() {
                                 let passenger =
                                     admits_passenger(attr(&e, b"allow").as_deref(), attr(&e, b"disallow").as_deref());
-                                ed.lanes.push(Lane { id: need(b"id")?, length: number(b"length")?, passenger });
+                                // SUMO writes every lane's speed; 13.89 m/s is its default.
+                                let speed = match attr(&e, b"speed") {
+                                    Some(_) => number(b"speed")?,
+                                    None => 13.89,
+                                };
+                                ed.lanes.push(Lane { id: need(b"id")?, length: number(b"length")?, speed, passenger });
                             }
                         }
                         b"connection" => {

@@ -1,9 +1,9 @@
 //! Demand groups from SUMO route files: `<vehicle>`s (with a route), `<trip>`s (from/to) and
 //! `<flow>`s (from/to or a route; vehsPerHour, period, number or probability over begin..end,
 //! ended by SUMO's rules), on a route, a route distribution (split by its probabilities) or
-//! from/to edges, read as origin–destination rates per 600 s window, so a file's time profile
-//! (a peak inside the hour) survives, from the window of its first departure (or a
-//! configuration's `<begin>`).
+//! from/to edges (or junctions and TAZs, [`crate::places`]), read as origin–destination rates
+//! per 600 s window, so a file's time profile (a peak inside the hour) survives, from the
+//! window of its first departure (or a configuration's `<begin>`).
 //! The host routes every vehicle itself between the origin and destination edges; a file's own
 //! routes, via points and vehicle types are not kept, except that vehicles of a class that does
 //! not drive among cars (bicycles, trams…) are left out, and counted.
@@ -12,6 +12,8 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use crate::demand::{MAX_GROUP_VEH_PER_HOUR, MAX_PAIR_VEH_PER_HOUR};
+use crate::places::Place;
+pub use crate::places::Places;
 use crate::{DemandGroup, NetworkError, OdRate};
 
 /// Seconds per demand window (the host's window).
@@ -159,9 +161,10 @@ fn read_route_text(path: &Path) -> Result<String, NetworkError> {
 }
 
 /// Reads a route file as a demand group named after the file (`peak.rou.xml` → `peak`), with
-/// what it leaves out; `types` are the vehicle types defined outside it (additional files).
-pub fn read(path: &Path, types: &VehicleTypes) -> Result<(DemandGroup, LeftOut), NetworkError> {
-    let (mut g, mut left) = parse_typed(&read_route_text(path)?, path, types)?;
+/// what it leaves out; `types` are the vehicle types defined outside it (additional files), and
+/// `places` the network's junctions and the TAZs defined outside it.
+pub fn read(path: &Path, types: &VehicleTypes, places: &mut Places) -> Result<(DemandGroup, LeftOut), NetworkError> {
+    let (mut g, mut left) = parse_typed(&read_route_text(path)?, path, types, places)?;
     // Published scenarios keep clock times (a morning peak from 07:00): an episode starts where
     // the file's demand does.
     let start = first_busy_window(&g);
@@ -171,24 +174,29 @@ pub fn read(path: &Path, types: &VehicleTypes) -> Result<(DemandGroup, LeftOut),
 }
 
 /// Reads the route files a SUMO configuration names (`<route-files value="a.rou.xml,b.rou.xml"/>`,
-/// relative to the configuration's folder) as one group named after the configuration.
-pub fn read_sumocfg(path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError> {
+/// relative to the configuration's folder) as one group named after the configuration; its
+/// additional files add vehicle types and TAZs to `places`'.
+pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOut), NetworkError> {
     let bad = |msg: String| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg };
     let options = sumocfg_options(path)?;
     // SUMO loads the additional files first and the route files in order, each seeing the
     // vehicle types defined before it.
     let mut types = VehicleTypes::builtin();
+    let mut places = places.clone();
     for f in sumocfg_files(path, &options, "additional-files") {
         if f.exists() {
             types.read_file(&f)?;
+            places.read_tazs(&f)?;
         }
     }
     let route_files = sumocfg_files(path, &options, "route-files");
     if route_files.is_empty() {
         return Err(bad("names no <route-files>".into()));
     }
-    let read =
-        route_files.iter().map(|f| parse_with(&read_route_text(f)?, f, &mut types)).collect::<Result<Vec<_>, _>>()?;
+    let read = route_files
+        .iter()
+        .map(|f| parse_with(&read_route_text(f)?, f, &mut types, &mut places))
+        .collect::<Result<Vec<_>, _>>()?;
     let (groups, left): (Vec<DemandGroup>, Vec<LeftOut>) = read.into_iter().unzip();
     let mut g = merge(&groups);
     g.name = group_name(path).unwrap_or_else(|| "routes".into());
@@ -199,6 +207,7 @@ pub fn read_sumocfg(path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError>
         vehicles: left.iter().map(|l| l.vehicles).sum(),
         classes,
         by_stops: left.iter().map(|l| l.by_stops).sum(),
+        unconnected: left.iter().map(|l| l.unconnected).sum(),
         starts_at_s: 0.0,
     };
     require_cars(&g, &left, path)?;
@@ -295,10 +304,12 @@ pub fn merge(groups: &[DemandGroup]) -> DemandGroup {
     DemandGroup { name: String::new(), pairs, profile }
 }
 
-/// Whether a file is a SUMO additional file (`.add.xml`, gzip allowed), where vehicle types
-/// may live apart from the routes.
+/// Whether a file is a SUMO additional file (`.add.xml`, or `.taz.xml` for traffic assignment
+/// zones; gzip allowed), where vehicle types and TAZs may live apart from the routes.
 pub fn is_additional(path: &Path) -> bool {
-    path.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(".add.xml") || n.ends_with(".add.xml.gz"))
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+    let name = name.strip_suffix(".gz").unwrap_or(name);
+    name.ends_with(".add.xml") || name.ends_with(".taz.xml")
 }
 
 /// The group name of a demand file: `.csv`, `.rou.xml`, `.trips.xml` or `.sumocfg` stripped
@@ -346,6 +357,8 @@ pub struct LeftOut {
     /// Vehicles given only by their stops (demand-responsive buses, taxis, a bus line without a
     /// route): SUMO routes them between stops of additional files at run time.
     pub by_stops: f64,
+    /// Vehicles between junctions or TAZs that no road for cars connects.
+    pub unconnected: f64,
     /// The file's time where an episode's t = 0 falls (s): the start of the window of its first
     /// departure, or a configuration's `<begin>`; the windows before it are left out.
     pub starts_at_s: f64,
@@ -382,6 +395,12 @@ impl LeftOut {
             parts.push(format!(
                 "{:.0} vehicles given only by their stops (demand-responsive buses, taxis) left out",
                 self.by_stops
+            ));
+        }
+        if self.unconnected > 0.0 {
+            parts.push(format!(
+                "{:.0} vehicles between junctions or TAZs that no road for cars connects left out",
+                self.unconnected
             ));
         }
         parts
@@ -533,6 +552,28 @@ impl VehicleTypes {
 /// (several for a route distribution).
 type Destinations = Vec<(String, String, f64)>;
 
+/// What a vehicle, trip or flow drives.
+enum Drives {
+    Routes(Destinations),
+    /// Between places (junctions, TAZs) that no road for cars joins: SUMO would not insert it.
+    Unconnected,
+}
+
+impl Drives {
+    /// Counts `n` vehicles departing over `from_s..to_s`.
+    fn count(self, counts: &mut Counts, left_out: &mut LeftOut, from_s: f64, to_s: f64, n: f64) -> Result<(), String> {
+        match self {
+            Drives::Routes(od) => {
+                for (o, d, share) in od {
+                    counts.add(&o, &d, from_s, to_s, n * share)?;
+                }
+            }
+            Drives::Unconnected => left_out.unconnected += n,
+        }
+        Ok(())
+    }
+}
+
 /// A `<routeDistribution>`'s routes, each with its share (probabilities normalised).
 fn normalised(id: &str, routes: Destinations) -> Result<Destinations, String> {
     let total: f64 = routes.iter().map(|r| r.2).sum();
@@ -542,14 +583,20 @@ fn normalised(id: &str, routes: Destinations) -> Result<Destinations, String> {
     Ok(routes.into_iter().map(|(o, d, p)| (o, d, p / total)).collect())
 }
 
-/// Parses route-file text; `path` names it in errors.
+/// Parses route-file text; `path` names it in errors. Without a network, trips between junctions
+/// or TAZs are refused.
 pub fn parse(text: &str, path: &Path) -> Result<(DemandGroup, LeftOut), NetworkError> {
-    parse_typed(text, path, &VehicleTypes::builtin())
+    parse_typed(text, path, &VehicleTypes::builtin(), &mut Places::without_network())
 }
 
 /// Parses route-file text that sees `types` besides its own, and must hold a car.
-fn parse_typed(text: &str, path: &Path, types: &VehicleTypes) -> Result<(DemandGroup, LeftOut), NetworkError> {
-    let (g, left) = parse_with(text, path, &mut types.clone())?;
+fn parse_typed(
+    text: &str,
+    path: &Path,
+    types: &VehicleTypes,
+    places: &mut Places,
+) -> Result<(DemandGroup, LeftOut), NetworkError> {
+    let (g, left) = parse_with(text, path, &mut types.clone(), places)?;
     require_cars(&g, &left, path)?;
     Ok((g, left))
 }
@@ -569,8 +616,14 @@ fn require_cars(g: &DemandGroup, left: &LeftOut, path: &Path) -> Result<(), Netw
 }
 
 /// Parses route-file text with the vehicle types known so far (SUMO's built-in ones, and those
-/// of the files loaded before it), adding its own.
-fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(DemandGroup, LeftOut), NetworkError> {
+/// of the files loaded before it), adding its own; `places` turns trips between junctions or
+/// TAZs into edge pairs.
+fn parse_with(
+    text: &str,
+    path: &Path,
+    types: &mut VehicleTypes,
+    places: &mut Places,
+) -> Result<(DemandGroup, LeftOut), NetworkError> {
     let line_of = |pos: usize| text[..pos.min(text.len())].bytes().filter(|&b| b == b'\n').count() as u64 + 1;
     let bad = |pos: usize, msg: String| NetworkError::Demand { path: path.to_path_buf(), line: line_of(pos), msg };
     let mut reader = quick_xml::Reader::from_str(text);
@@ -578,10 +631,11 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
     let mut routes: HashMap<String, (String, String)> = HashMap::new();
     let mut distributions: HashMap<String, Destinations> = HashMap::new();
     let mut counts = Counts::default();
-    // A <vehicle> or <flow> whose route is given inside it: its destinations filled by the route
-    // (or route distribution) inside.
+    // A <vehicle> or <flow> with elements inside: its destinations filled by the route (or route
+    // distribution) inside, else those of its attributes.
     let mut open: Option<(String, f64, f64, f64)> = None; // (tag, from_s, to_s, vehicles)
     let mut open_od: Option<Destinations> = None;
+    let mut open_attrs: Option<Drives> = None;
     // Whether the open vehicle or flow has a <stop> inside (its route may be its stops).
     let mut open_stops = false;
     // The <routeDistribution> being read: its id and routes so far.
@@ -616,11 +670,9 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
                 }
                 if let Some((open_tag, from, to, n)) = open.take() {
                     if open_tag == tag {
-                        match open_od.take() {
-                            Some(od) => {
-                                for (o, d, share) in od {
-                                    counts.add(&o, &d, from, to, n * share).map_err(|m| bad(pos, m))?;
-                                }
+                        match open_od.take().map(Drives::Routes).or(open_attrs.take()) {
+                            Some(drives) => {
+                                drives.count(&mut counts, &mut left_out, from, to, n).map_err(|m| bad(pos, m))?
                             }
                             // Its route comes from stops SUMO resolves at run time: not an
                             // origin-destination demand.
@@ -699,9 +751,6 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
                 }
             }
             "vehicle" | "trip" | "flow" => {
-                if attr(&e, "fromTaz").is_some() || attr(&e, "fromJunction").is_some() {
-                    return Err(bad(pos, format!("<{tag}> from a TAZ or junction is not supported; use edges")));
-                }
                 let (from, to, n) = if tag == "flow" {
                     let begin = match attr(&e, "begin") {
                         Some(v) => time("begin", v)?,
@@ -727,26 +776,32 @@ fn parse_with(text: &str, path: &Path, types: &mut VehicleTypes) -> Result<(Dema
                     }
                 }
                 let n = n * share;
-                let od = match (attr(&e, "from"), attr(&e, "to"), attr(&e, "route")) {
-                    (Some(f), Some(t), _) => Some(vec![(f, t, 1.0)]),
-                    (_, _, Some(r)) => match distributions.get(&r) {
-                        Some(list) => Some(list.clone()),
+                // Edges from/to, else a named route (or distribution), else the places its ends
+                // name (junctions, TAZs) joined by the fastest road.
+                let drives = match (Place::of(&e, "from"), Place::of(&e, "to"), attr(&e, "route")) {
+                    (Some(Place::Edge(f)), Some(Place::Edge(t)), _) => Some(Drives::Routes(vec![(f, t, 1.0)])),
+                    (_, _, Some(r)) => Some(Drives::Routes(match distributions.get(&r) {
+                        Some(list) => list.clone(),
                         None => {
                             let (o, d) = named_route(&r)?;
-                            Some(vec![(o, d, 1.0)])
+                            vec![(o, d, 1.0)]
                         }
-                    },
+                    })),
+                    (Some(f), Some(t), None) => Some(match places.resolve(&f, &t).map_err(|m| bad(pos, m))? {
+                        Some((o, d)) => Drives::Routes(vec![(o, d, 1.0)]),
+                        None => Drives::Unconnected,
+                    }),
                     _ => None,
                 };
-                match (od, empty) {
-                    (Some(od), _) => {
-                        for (o, d, share) in od {
-                            counts.add(&o, &d, from, to, n * share).map_err(|m| bad(pos, m))?;
-                        }
+                match (drives, empty) {
+                    (Some(drives), true) => {
+                        drives.count(&mut counts, &mut left_out, from, to, n).map_err(|m| bad(pos, m))?
                     }
-                    (None, false) => {
+                    // A route inside it overrides its attributes.
+                    (drives, false) => {
                         open = Some((tag.clone(), from, to, n));
                         open_od = None;
+                        open_attrs = drives;
                         open_stops = false;
                     }
                     (None, true) => return Err(bad(pos, format!("<{tag}> {NO_ROUTE}"))),
@@ -968,6 +1023,42 @@ mod tests {
     }
 
     #[test]
+    fn trips_between_junctions_and_tazs_drive_the_fastest_edge_pair() {
+        // crate::places::TEST_NET: from w to e over a takes 10 + 10 s, over b 5 + 30 s.
+        let dir = tempfile::tempdir().unwrap();
+        let net = dir.path().join("n.net.xml");
+        std::fs::write(&net, crate::places::TEST_NET).unwrap();
+        let zones = dir.path().join("zones.taz.xml");
+        std::fs::write(
+            &zones,
+            r#"<additional><taz id="west" edges="w_a w_b"/><taz id="east" edges="a_e b_e"/></additional>"#,
+        )
+        .unwrap();
+        let mut places = Places::of_network(&net);
+        places.read_tazs(&zones).unwrap();
+        let text = r#"<routes>
+  <trip id="j" depart="0" fromJunction="w" toJunction="e"/>
+  <trip id="z" depart="10" fromTaz="west" toTaz="east"/>
+  <trip id="od2trips" depart="20" from="w_b" to="b_e" fromTaz="west" toTaz="east" departLane="free"/>
+  <vehicle id="duarouter" depart="30" fromTaz="west" toTaz="east"><route edges="w_b b_e"/></vehicle>
+  <flow id="back" begin="0" end="600" number="6" from="b_e" toJunction="w"/>
+</routes>"#;
+        let path = Path::new("peak.trips.xml");
+        let (g, left) = parse_typed(text, path, &VehicleTypes::builtin(), &mut places).unwrap();
+        let rate = |o: &str, d: &str| g.pairs.iter().find(|p| p.origin == o && p.dest == d).map(|p| p.veh_per_hour);
+        // Two vehicles in one 600 s window each: 12 veh/h. Edges beside a TAZ win (od2trips
+        // writes both), and so does a route inside the vehicle.
+        assert_eq!((rate("w_a", "a_e"), rate("w_b", "b_e"), g.pairs.len()), (Some(12.0), Some(12.0), 2));
+        // Nothing leads from b_e back to w: the flow's 6 vehicles are left out, and said so.
+        assert_eq!(left.unconnected, 6.0);
+        assert!(left.describe().unwrap().contains("6 vehicles between junctions or TAZs"));
+        let bad = r#"<routes>
+  <trip id="z" depart="10" fromTaz="north" toTaz="east"/></routes>"#;
+        let err = parse_typed(bad, path, &VehicleTypes::builtin(), &mut places).unwrap_err().to_string();
+        assert!(err.contains("line 2") && err.contains("TAZ \"north\" is not defined"), "{err}");
+    }
+
+    #[test]
     fn what_it_cannot_read_is_named() {
         let err = |t: &str| group(t).unwrap_err();
         assert!(err("<additional/>").contains("not a SUMO route file"));
@@ -975,7 +1066,9 @@ mod tests {
         assert!(err(r#"<routes><vehicle id="v" depart="triggered" route="r"/></routes>"#).contains("triggered"));
         assert!(err(r#"<routes><vehicle id="v" depart="1" route="r"/></routes>"#).contains("not defined before it"));
         assert!(err(r#"<routes><trip id="t" depart="7:00" from="a" to="b"/></routes>"#).contains("or h:m:s"));
-        assert!(err(r#"<routes><trip id="t" depart="1" fromTaz="z" toTaz="y"/></routes>"#).contains("TAZ"));
+        assert!(
+            err(r#"<routes><trip id="t" depart="1" fromTaz="z" toTaz="y"/></routes>"#).contains("needs the network")
+        );
         assert!(err(r#"<routes><flow id="f" begin="5" end="5" number="1" from="a" to="b"/></routes>"#)
             .contains("not after"));
         assert!(err(r#"<routes><flow id="f" end="60" from="a" to="b"/></routes>"#).contains("vehsPerHour, period"));
@@ -1005,14 +1098,17 @@ mod tests {
         )
         .unwrap();
         std::fs::write(d.join("city.sumocfg"), r#"<configuration><input><net-file value="n.net.xml"/><route-files value="a.rou.xml, b.rou.xml"/></input></configuration>"#).unwrap();
-        let (g, _) = read_sumocfg(&d.join("city.sumocfg")).unwrap();
+        let (g, _) = read_sumocfg(&d.join("city.sumocfg"), &Places::without_network()).unwrap();
         assert_eq!(g.name, "city");
         // By hand: x->y 60 veh/h in both windows plus one trip (6 veh/h) in window 0; y->x one
         // trip in window 0 only (b.rou.xml spans one window).
         assert_eq!(g.profile, [vec![66.0, 6.0], vec![60.0, 0.0]]);
         assert_eq!(g.pairs[0].veh_per_hour, 63.0);
         std::fs::write(d.join("bad.sumocfg"), "<configuration/>").unwrap();
-        assert!(read_sumocfg(&d.join("bad.sumocfg")).unwrap_err().to_string().contains("no <route-files>"));
+        assert!(read_sumocfg(&d.join("bad.sumocfg"), &Places::without_network())
+            .unwrap_err()
+            .to_string()
+            .contains("no <route-files>"));
     }
 
     #[test]

@@ -573,6 +573,64 @@ fn a_route_file_keeps_its_time_profile() {
 }
 
 #[test]
+fn trips_between_junctions_and_zones_drive_between_their_roads() {
+    // randomTrips.py --junction-taz writes fromJunction/toJunction; od2trips writes from/to
+    // edges beside fromTaz/toTaz, and a TAZ file holds the zones.
+    let dir = tempfile::tempdir().unwrap();
+    let net = single_junction(dir.path());
+    let demand = dir.path().join("demand");
+    std::fs::create_dir(&demand).unwrap();
+    std::fs::write(
+        demand.join("districts.taz.xml"),
+        r#"<additional><taz id="south" edges="S2C"/><taz id="north"><tazSink id="C2N" weight="1"/></taz></additional>"#,
+    )
+    .unwrap();
+    std::fs::write(
+        demand.join("zones.trips.xml"),
+        r#"<routes>
+  <flow id="we" begin="0" end="600" vehsPerHour="300" fromJunction="W" toJunction="E"/>
+  <flow id="sn" begin="0" end="600" vehsPerHour="120" fromTaz="south" toTaz="north"/>
+  <trip id="od" depart="10" from="W2C" to="C2N" fromTaz="west" toTaz="north"/>
+</routes>"#,
+    )
+    .unwrap();
+    std::fs::write(
+        demand.join("steady.csv"),
+        "origin_edge,dest_edge,veh_per_hour
+W2C,C2E,100
+S2C,C2N,100
+",
+    )
+    .unwrap();
+    let (n, dd) = (net.display().to_string(), demand.display().to_string());
+    let (code, stdout, stderr) = run_host(&["networks", &n, "--demand-dir", &dd]);
+    assert_eq!(code, 0, "{stderr}");
+    // 300 + 120 veh/h and one trip in a 600 s window (6 veh/h), over three pairs.
+    let zones = stdout.lines().find(|l| l.contains(" zones ")).unwrap_or_else(|| panic!("{stdout}"));
+    let cols: Vec<&str> = zones.split_whitespace().collect();
+    assert_eq!(cols[cols.len() - 2..], ["3", "426.0"], "{zones}");
+    // SUMO routes all three, and both controllers run the group.
+    let all = eval_both(&net, &dir.path().join("eval"), &["--demand-dir", &dd]);
+    assert!(!all.contains("no route"), "{all}");
+
+    // A zone no file defines is named, with where the zones came from, before any episode.
+    std::fs::write(
+        demand.join("zones.trips.xml"),
+        r#"<routes>
+  <trip id="x" depart="0" fromTaz="east" toTaz="north"/></routes>"#,
+    )
+    .unwrap();
+    let (code, _, stderr) = run_host(&["networks", &n, "--demand-dir", &dd]);
+    assert_ne!(code, 0);
+    assert!(
+        stderr.contains("zones.trips.xml, line 2")
+            && stderr.contains("TAZ \"east\" is not defined")
+            && stderr.contains("districts.taz.xml"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn a_published_scenario_starts_at_its_clock_time_and_keeps_only_cars() {
     // Published scenarios keep clock times (departures from 07:00) and mix cars with bicycles
     // and pedestrians, their vehicle types in an additional file. An episode starts where the

@@ -1,0 +1,413 @@
+//! Trips between junctions and traffic assignment zones (`fromJunction`/`toJunction`, as
+//! `randomTrips.py --junction-taz` writes them, and `fromTaz`/`toTaz`): SUMO routes such a
+//! vehicle from whichever of the place's source edges to whichever of its sink edges is fastest
+//! on the network. drmarl's demand is a rate per edge pair, so each pair of places becomes the
+//! edge pair of the fastest route at free flow (length / speed limit, edge by edge, its first and
+//! last edge included), found once on the empty network; ties go to the edges listed first.
+//!
+//! A junction's sources are the road edges for cars leaving it and its sinks those entering it
+//! (SUMO's `--junction-taz`); a `<taz>`'s are its `edges`, or its `<tazSource>` / `<tazSink>`
+//! children (weights only matter to od2trips, which picks an edge itself).
+use quick_xml::events::Event;
+use std::cmp::Ordering;
+use std::collections::{BinaryHeap, HashMap};
+use std::path::{Path, PathBuf};
+
+use crate::net_file::{attr, NetFile};
+use crate::NetworkError;
+
+/// One end of a trip as a route file gives it.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum Place {
+    Edge(String),
+    Junction(String),
+    Taz(String),
+}
+
+impl Place {
+    /// The end `side` ("from" or "to") of a `<trip>`, `<vehicle>` or `<flow>`: its edge, else its
+    /// junction, else its TAZ (SUMO's precedence: edges win over a TAZ given beside them, as
+    /// od2trips writes both).
+    pub fn of(e: &quick_xml::events::BytesStart, side: &str) -> Option<Place> {
+        let get = |suffix: &str| attr(e, format!("{side}{suffix}").as_bytes());
+        get("").map(Place::Edge).or_else(|| get("Junction").map(Place::Junction)).or_else(|| get("Taz").map(Place::Taz))
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            Place::Edge(id) => format!("edge {id:?}"),
+            Place::Junction(id) => format!("junction {id:?}"),
+            Place::Taz(id) => format!("TAZ {id:?}"),
+        }
+    }
+}
+
+/// A `<taz>`: the edges a trip from it may start on and those a trip to it may end on.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct Taz {
+    sources: Vec<String>,
+    sinks: Vec<String>,
+}
+
+/// The road graph for cars: per edge its free-flow time and the edges it continues onto.
+struct Graph {
+    index: HashMap<String, usize>,
+    ids: Vec<String>,
+    seconds: Vec<f64>,
+    next: Vec<Vec<usize>>,
+    /// Per junction: road edges for cars leaving it, and entering it, in file order.
+    leaving: HashMap<String, Vec<String>>,
+    entering: HashMap<String, Vec<String>>,
+}
+
+impl Graph {
+    fn new(net: &NetFile) -> Graph {
+        let roads: Vec<_> = net.edges.iter().filter(|e| e.passenger()).collect();
+        let index: HashMap<String, usize> = roads.iter().enumerate().map(|(i, e)| (e.id.clone(), i)).collect();
+        let seconds = roads
+            .iter()
+            .map(|e| {
+                let cars = e.lanes.iter().filter(|l| l.passenger);
+                let length = cars.clone().map(|l| l.length).fold(0.0, f64::max);
+                let speed = cars.map(|l| l.speed).fold(0.0, f64::max);
+                if speed > 0.0 {
+                    length / speed
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .collect();
+        let lane_ok = |edge: &str, lane: usize| {
+            index.get(edge).is_some_and(|&i| roads[i].lanes.get(lane).is_some_and(|l| l.passenger))
+        };
+        let mut next = vec![Vec::new(); roads.len()];
+        for c in &net.connections {
+            if lane_ok(&c.from, c.from_lane) && lane_ok(&c.to, c.to_lane) {
+                let (a, b) = (index[&c.from], index[&c.to]);
+                if !next[a].contains(&b) {
+                    next[a].push(b);
+                }
+            }
+        }
+        let mut leaving: HashMap<String, Vec<String>> = HashMap::new();
+        let mut entering: HashMap<String, Vec<String>> = HashMap::new();
+        for e in &roads {
+            leaving.entry(e.from.clone()).or_default().push(e.id.clone());
+            entering.entry(e.to.clone()).or_default().push(e.id.clone());
+        }
+        Graph { ids: roads.iter().map(|e| e.id.clone()).collect(), index, seconds, next, leaving, entering }
+    }
+
+    /// The fastest (origin, destination) among `origins` × `destinations`, or `None` when no
+    /// origin leads to any destination. Multi-source Dijkstra; ties keep the earlier-listed edge.
+    fn fastest(&self, origins: &[usize], destinations: &[usize]) -> Option<(usize, usize)> {
+        #[derive(PartialEq)]
+        struct Item(f64, usize, usize); // (time so far, origin rank, edge)
+        impl Eq for Item {}
+        impl Ord for Item {
+            fn cmp(&self, o: &Self) -> Ordering {
+                // A min-heap on time, then on the origin's rank.
+                o.0.total_cmp(&self.0).then(o.1.cmp(&self.1)).then(o.2.cmp(&self.2))
+            }
+        }
+        impl PartialOrd for Item {
+            fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+                Some(self.cmp(o))
+            }
+        }
+        let mut best: Vec<Option<(f64, usize)>> = vec![None; self.ids.len()];
+        let mut heap = BinaryHeap::new();
+        for (rank, &o) in origins.iter().enumerate() {
+            heap.push(Item(self.seconds[o], rank, o));
+        }
+        while let Some(Item(t, rank, e)) = heap.pop() {
+            if best[e].is_some() {
+                continue;
+            }
+            best[e] = Some((t, rank));
+            for &n in &self.next[e] {
+                if best[n].is_none() {
+                    heap.push(Item(t + self.seconds[n], rank, n));
+                }
+            }
+        }
+        let mut found: Option<(f64, usize, usize)> = None;
+        for &d in destinations {
+            if let Some((t, rank)) = best[d] {
+                if found.is_none_or(|f| t < f.0) {
+                    found = Some((t, rank, d));
+                }
+            }
+        }
+        found.map(|(_, rank, d)| (origins[rank], d))
+    }
+}
+
+/// The places trips may name: the network's junctions and road edges, and the TAZs of the
+/// additional files read (and of the network file). The network is read when a trip first names
+/// a junction or a TAZ.
+pub struct Places {
+    net_path: Option<PathBuf>,
+    graph: Option<Graph>,
+    tazs: HashMap<String, Taz>,
+    /// Where each TAZ was defined, for messages.
+    taz_files: Vec<PathBuf>,
+    resolved: HashMap<(Place, Place), Option<(String, String)>>,
+}
+
+impl Clone for Places {
+    // The graph is rebuilt on demand rather than cloned: a clone reads more TAZs, then resolves.
+    fn clone(&self) -> Self {
+        Places {
+            net_path: self.net_path.clone(),
+            graph: None,
+            tazs: self.tazs.clone(),
+            taz_files: self.taz_files.clone(),
+            resolved: HashMap::new(),
+        }
+    }
+}
+
+impl Places {
+    /// The places of the network at `net_path`.
+    pub fn of_network(net_path: &Path) -> Places {
+        Places { net_path: Some(net_path.to_path_buf()), ..Places::without_network() }
+    }
+
+    /// No network: trips between junctions or TAZs are refused (parsing a route file alone).
+    pub fn without_network() -> Places {
+        Places { net_path: None, graph: None, tazs: HashMap::new(), taz_files: Vec::new(), resolved: HashMap::new() }
+    }
+
+    /// Adds the `<taz>` elements of a SUMO XML file (an additional file, a network).
+    pub fn read_tazs(&mut self, path: &Path) -> Result<(), NetworkError> {
+        let text = crate::net_file::read_text(path).map_err(|e| NetworkError::Demand {
+            path: path.to_path_buf(),
+            line: 0,
+            msg: e.msg,
+        })?;
+        self.add_tazs(&text, path)
+    }
+
+    fn add_tazs(&mut self, text: &str, path: &Path) -> Result<(), NetworkError> {
+        let bad = |msg: String| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg };
+        let mut reader = quick_xml::Reader::from_str(text);
+        let mut open: Option<(String, Taz)> = None;
+        let mut found = false;
+        loop {
+            let (e, empty) = match reader.read_event().map_err(|e| bad(format!("malformed XML: {e}")))? {
+                Event::Eof => break,
+                Event::Start(e) => (e, false),
+                Event::Empty(e) => (e, true),
+                Event::End(end) if end.name().as_ref() == b"taz" => {
+                    if let Some((id, taz)) = open.take() {
+                        self.tazs.insert(id, taz);
+                    }
+                    continue;
+                }
+                _ => continue,
+            };
+            match e.name().as_ref() {
+                b"taz" => {
+                    let id = attr(&e, b"id").ok_or_else(|| bad("<taz> without an id attribute".into()))?;
+                    let edges: Vec<String> =
+                        attr(&e, b"edges").unwrap_or_default().split_whitespace().map(str::to_string).collect();
+                    let taz = Taz { sources: edges.clone(), sinks: edges };
+                    found = true;
+                    if empty {
+                        self.tazs.insert(id, taz);
+                    } else {
+                        open = Some((id, taz));
+                    }
+                }
+                tag @ (b"tazSource" | b"tazSink") => {
+                    let Some((id, taz)) = open.as_mut() else { continue };
+                    let edge = attr(&e, b"id").ok_or_else(|| bad(format!("<taz> {id:?}: an edge without an id")))?;
+                    let list = if tag == b"tazSource" { &mut taz.sources } else { &mut taz.sinks };
+                    if !list.contains(&edge) {
+                        list.push(edge);
+                    }
+                }
+                _ => {}
+            }
+        }
+        if found {
+            self.taz_files.push(path.to_path_buf());
+        }
+        Ok(())
+    }
+
+    /// The network's graph, read on first use (with the TAZs the network file holds).
+    fn graph(&mut self) -> Result<&Graph, String> {
+        if self.graph.is_none() {
+            let Some(path) = self.net_path.clone() else {
+                return Err("a trip between junctions or TAZs needs the network; give the route file with \
+                            --demand-dir beside a network"
+                    .into());
+            };
+            let text = crate::net_file::read_text(&path).map_err(|e| e.to_string())?;
+            let net = NetFile::parse(&text, &path).map_err(|e| e.to_string())?;
+            // A TAZ an additional file defines wins over the network's of the same id (read later
+            // by SUMO).
+            let mut own = Places::without_network();
+            own.add_tazs(&text, &path).map_err(|e| e.to_string())?;
+            for (id, taz) in own.tazs {
+                self.tazs.entry(id).or_insert(taz);
+            }
+            self.taz_files.extend(own.taz_files);
+            self.graph = Some(Graph::new(&net));
+        }
+        Ok(self.graph.as_ref().expect("just built"))
+    }
+
+    /// The edges a trip may start on (`origin`) or end on at `place`, as graph indices.
+    fn edges(&mut self, place: &Place, origin: bool) -> Result<Vec<usize>, String> {
+        let list = match place {
+            Place::Edge(id) => vec![id.clone()],
+            Place::Junction(id) => {
+                let g = self.graph()?;
+                let (map, way) = if origin { (&g.leaving, "leaving") } else { (&g.entering, "entering") };
+                match map.get(id) {
+                    Some(list) => list.clone(),
+                    None if g.leaving.contains_key(id) || g.entering.contains_key(id) => {
+                        return Err(format!("junction {id:?} has no road for cars {way} it"))
+                    }
+                    None => return Err(format!("{id:?} is no junction with roads for cars in the network")),
+                }
+            }
+            Place::Taz(id) => {
+                self.graph()?;
+                let Some(taz) = self.tazs.get(id) else {
+                    let files: Vec<String> = self.taz_files.iter().map(|p| p.display().to_string()).collect();
+                    let looked = if files.is_empty() {
+                        "no file read defines a TAZ (put the TAZ file, named *.taz.xml or *.add.xml, beside the route files)".to_string()
+                    } else {
+                        format!("the TAZs come from {}", files.join(", "))
+                    };
+                    return Err(format!("TAZ {id:?} is not defined: {looked}"));
+                };
+                let list = if origin { taz.sources.clone() } else { taz.sinks.clone() };
+                if list.is_empty() {
+                    let what = if origin { "source" } else { "sink" };
+                    return Err(format!("TAZ {id:?} has no {what} edge"));
+                }
+                list
+            }
+        };
+        let g = self.graph()?;
+        list.iter()
+            .map(|e| {
+                g.index.get(e).copied().ok_or_else(|| {
+                    format!("{} names edge {e:?}, which is no road for cars in the network", place.describe())
+                })
+            })
+            .collect()
+    }
+
+    /// The edge pair a trip from `from` to `to` drives, or `None` when no road for cars connects
+    /// them (SUMO would not insert it).
+    pub fn resolve(&mut self, from: &Place, to: &Place) -> Result<Option<(String, String)>, String> {
+        if let (Place::Edge(o), Place::Edge(d)) = (from, to) {
+            return Ok(Some((o.clone(), d.clone())));
+        }
+        let key = (from.clone(), to.clone());
+        if let Some(found) = self.resolved.get(&key) {
+            return Ok(found.clone());
+        }
+        let origins = self.edges(from, true)?;
+        let destinations = self.edges(to, false)?;
+        let g = self.graph()?;
+        let found = g.fastest(&origins, &destinations).map(|(o, d)| (g.ids[o].clone(), g.ids[d].clone()));
+        self.resolved.insert(key, found.clone());
+        Ok(found)
+    }
+}
+
+/// Junction w has two roads out: `w_a` (100 m at 10 m/s, 10 s) and `w_b` (100 m at 20 m/s,
+/// 5 s); both lead to e, over `a_e` (100 m at 10 m/s, 10 s) and `b_e` (300 m at 10 m/s, 30 s).
+/// From w to e: via a 10 + 10 = 20 s, via b 5 + 30 = 35 s, so w_a then a_e, though w_b is
+/// the faster first edge. `x_w` leaves dead end x; `e_w` is a bus lane.
+#[cfg(test)]
+pub(crate) const TEST_NET: &str = r#"<net>
+  <junction id="w" type="priority" x="0" y="0"/><junction id="a" type="priority" x="1" y="1"/>
+  <junction id="b" type="priority" x="1" y="-1"/><junction id="e" type="priority" x="2" y="0"/>
+  <junction id="x" type="dead_end" x="-1" y="0"/>
+  <edge id="x_w" from="x" to="w"><lane id="x_w_0" index="0" speed="10" length="50"/></edge>
+  <edge id="w_a" from="w" to="a"><lane id="w_a_0" index="0" speed="10" length="100"/></edge>
+  <edge id="w_b" from="w" to="b"><lane id="w_b_0" index="0" speed="20" length="100"/></edge>
+  <edge id="a_e" from="a" to="e"><lane id="a_e_0" index="0" speed="10" length="100"/></edge>
+  <edge id="b_e" from="b" to="e"><lane id="b_e_0" index="0" speed="10" length="300"/></edge>
+  <edge id="e_w" from="e" to="w"><lane id="e_w_0" index="0" allow="bus" speed="10" length="200"/></edge>
+  <connection from="x_w" to="w_a" fromLane="0" toLane="0"/><connection from="x_w" to="w_b" fromLane="0" toLane="0"/>
+  <connection from="w_a" to="a_e" fromLane="0" toLane="0"/><connection from="w_b" to="b_e" fromLane="0" toLane="0"/>
+  <connection from="a_e" to="e_w" fromLane="0" toLane="0"/>
+  <taz id="net_taz" edges="b_e"/>
+</net>"#;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn places(dir: &tempfile::TempDir, tazs: &str) -> Places {
+        let net = dir.path().join("n.net.xml");
+        std::fs::write(&net, TEST_NET).unwrap();
+        let mut p = Places::of_network(&net);
+        let add = dir.path().join("zones.taz.xml");
+        std::fs::write(&add, tazs).unwrap();
+        p.read_tazs(&add).unwrap();
+        p
+    }
+
+    fn pair(o: &str, d: &str) -> Option<(String, String)> {
+        Some((o.into(), d.into()))
+    }
+
+    #[test]
+    fn a_junction_trip_takes_the_fastest_route_not_the_fastest_first_edge() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut p = places(&dir, "<additional/>");
+        let (w, e) = (Place::Junction("w".into()), Place::Junction("e".into()));
+        assert_eq!(p.resolve(&w, &e).unwrap(), pair("w_a", "a_e"));
+        // From x the origin is its one road, x_w, then the same choice.
+        assert_eq!(p.resolve(&Place::Junction("x".into()), &e).unwrap(), pair("x_w", "a_e"));
+        // Mixed ends: an edge to a junction.
+        assert_eq!(p.resolve(&Place::Edge("w_b".into()), &e).unwrap(), pair("w_b", "b_e"));
+        // Nothing leads on from b_e for cars (e_w is a bus lane): no pair back to w.
+        assert_eq!(p.resolve(&Place::Edge("b_e".into()), &w).unwrap(), None);
+    }
+
+    #[test]
+    fn a_taz_trip_starts_on_its_sources_and_ends_on_its_sinks() {
+        let dir = tempfile::tempdir().unwrap();
+        let tazs = r#"<additional>
+  <taz id="west"><tazSource id="w_b" weight="0.9"/><tazSource id="w_a" weight="0.1"/><tazSink id="x_w" weight="1"/></taz>
+  <taz id="east" edges="b_e a_e"/>
+</additional>"#;
+        let mut p = places(&dir, tazs);
+        let (west, east) = (Place::Taz("west".into()), Place::Taz("east".into()));
+        assert_eq!(p.resolve(&west, &east).unwrap(), pair("w_a", "a_e"));
+        // The network file's own TAZ: its one edge both starts and ends trips.
+        assert_eq!(p.resolve(&Place::Taz("net_taz".into()), &east).unwrap(), pair("b_e", "b_e"));
+    }
+
+    #[test]
+    fn unknown_places_and_edges_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut p = places(&dir, r#"<additional><taz id="bad" edges="nowhere"/><taz id="empty"/></additional>"#);
+        let e = Place::Junction("e".into());
+        let err = |p: &mut Places, from: &str| p.resolve(&Place::Taz(from.into()), &e).unwrap_err();
+        assert!(err(&mut p, "bad").contains("TAZ \"bad\" names edge \"nowhere\""), "{}", err(&mut p, "bad"));
+        assert!(err(&mut p, "empty").contains("TAZ \"empty\" has no source edge"));
+        let unknown = err(&mut p, "mars");
+        assert!(unknown.contains("TAZ \"mars\" is not defined") && unknown.contains("zones.taz.xml"), "{unknown}");
+        let j = p.resolve(&Place::Junction("q".into()), &e).unwrap_err();
+        assert!(j.contains("\"q\" is no junction"), "{j}");
+        // x is a dead end that roads leave and none enter; no road for cars leaves e.
+        let sink = p.resolve(&Place::Junction("w".into()), &Place::Junction("x".into())).unwrap_err();
+        assert!(sink.contains("junction \"x\" has no road for cars entering it"), "{sink}");
+        let source = p.resolve(&e, &Place::Junction("w".into())).unwrap_err();
+        assert!(source.contains("junction \"e\" has no road for cars leaving it"), "{source}");
+        let none = Places::without_network().resolve(&e, &e).unwrap_err();
+        assert!(none.contains("needs the network"), "{none}");
+    }
+}

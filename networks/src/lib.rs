@@ -26,8 +26,12 @@ pub enum NetworkError {
     Io { path: PathBuf, cause: std::io::Error },
     #[error("netconvert failed on {config}: {message}")]
     Netconvert { config: PathBuf, message: String },
-    #[error("{path}, line {line}: {msg}")]
+    /// `line` 0: the file as a whole.
+    #[error("{path}{}: {msg}", at_line(*line))]
     Demand { path: PathBuf, line: u64, msg: String },
+    /// A demand file whose vehicles are none of them cars (bicycles, pedestrians only).
+    #[error("{path}: no vehicles, trips or flows of cars{}", if why.is_empty() { String::new() } else { format!(": {why}") })]
+    NoCars { path: PathBuf, why: String },
     #[error("demand directory {dir}: {msg}")]
     DemandDir { dir: PathBuf, msg: String },
     #[error("unknown network {name:?}; built-in networks: {known}, or the path of a SUMO .net.xml file")]
@@ -36,6 +40,14 @@ pub enum NetworkError {
     Import(#[from] import::ImportError),
     #[error("{0}")]
     Data(String),
+}
+
+fn at_line(line: u64) -> String {
+    if line == 0 {
+        String::new()
+    } else {
+        format!(", line {line}")
+    }
 }
 
 /// How per-lane observations are measured and normalised.
@@ -273,6 +285,10 @@ impl Scenario {
             Ok(group)
         };
         let manifest = dir.join(DEMAND_MANIFEST);
+        // Whether the training groups are named (by groups.toml or the scenario's names): a
+        // named group must have cars; a file nobody named that has none (a published folder's
+        // bicycles or pedestrians) is left out with the reason.
+        let named = manifest.exists() || self.training_groups.iter().any(|g| files.iter().any(|p| stem(p) == g.name));
         let names: Vec<String> = if manifest.exists() {
             #[derive(Deserialize)]
             #[serde(deny_unknown_fields)]
@@ -299,6 +315,18 @@ impl Scenario {
             return Err(bad("no demand group: the folder has no .csv, .rou.xml or .trips.xml file".into()));
         }
         let mut training = Vec::new();
+        let mut dropped = Vec::new();
+        let mut keep = |read: Result<DemandGroup, NetworkError>, name: &str, into: &mut Vec<DemandGroup>, may_drop| {
+            match read {
+                Ok(g) => into.push(g),
+                Err(NetworkError::NoCars { why, .. }) if may_drop => {
+                    let why = if why.is_empty() { String::new() } else { format!(": {why}") };
+                    dropped.push((name.to_string(), format!("no vehicles, trips or flows of cars{why}")));
+                }
+                Err(e) => return Err(e),
+            }
+            Ok(())
+        };
         for name in &names {
             let Some(path) = files.iter().find(|p| stem(p) == *name) else {
                 return Err(bad(format!(
@@ -306,12 +334,19 @@ impl Scenario {
                      with training = [\"a\", \"b\"] names other training groups)"
                 )));
             };
-            training.push(read(path)?);
+            keep(read(path), name, &mut training, !named)?;
         }
-        let unseen =
-            files.iter().filter(|p| !names.contains(&stem(p))).map(|p| read(p)).collect::<Result<Vec<_>, _>>()?;
+        let mut unseen = Vec::new();
+        for path in files.iter().filter(|p| !names.contains(&stem(p))) {
+            keep(read(path), &stem(path), &mut unseen, true)?;
+        }
+        if training.is_empty() {
+            let why: Vec<String> = dropped.iter().map(|(n, w)| format!("{n}: {w}")).collect();
+            return Err(bad(format!("no training group holds cars: {}", why.join("; "))));
+        }
         self.training_groups = training;
         self.unseen_groups = unseen;
+        self.dropped_groups = dropped;
         self.demand_left_out = left_out;
         Ok(())
     }
@@ -424,6 +459,44 @@ mod tests {
         std::fs::remove_file(d.join("types.add.xml")).unwrap();
         s.load_demand_dir(d).unwrap();
         assert_eq!(s.training_groups[0].profile, [vec![180.0]]);
+    }
+
+    #[test]
+    fn a_file_nobody_named_that_has_no_cars_is_left_out_with_the_reason() {
+        // A published folder: the cars' trips beside the bicycles' and the pedestrians'.
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let write = |name: &str, text: &str| std::fs::write(d.join(name), text).unwrap();
+        write("cars.trips.xml", r#"<routes><trip id="c" depart="1" from="a" to="b"/></routes>"#);
+        write(
+            "bikes.trips.xml",
+            r#"<routes><vType id="bike" vClass="bicycle"/><trip id="b" depart="1" type="bike" from="a" to="b"/></routes>"#,
+        );
+        write("walks.rou.xml", r#"<routes><person id="p" depart="1"><walk edges="a b"/></person></routes>"#);
+        let mut s = scenario();
+        s.load_demand_dir(d).unwrap();
+        let names: Vec<&str> = s.training_groups.iter().map(|g| g.name.as_str()).collect();
+        assert_eq!(names, ["cars"]);
+        let dropped: Vec<(&str, &str)> = s.dropped_groups.iter().map(|(n, w)| (n.as_str(), w.as_str())).collect();
+        assert_eq!(
+            dropped,
+            [
+                ("bikes", "no vehicles, trips or flows of cars: 1 vehicles of class bicycle left out (drmarl simulates cars only)"),
+                ("walks", "no vehicles, trips or flows of cars"),
+            ]
+        );
+        // A group groups.toml names must have cars.
+        write(DEMAND_MANIFEST, "training = [\"cars\", \"bikes\"]\n");
+        let err = s.load_demand_dir(d).unwrap_err().to_string();
+        assert!(
+            err.contains("bikes.trips.xml: no vehicles, trips or flows of cars: 1 vehicles of class bicycle"),
+            "{err}"
+        );
+        // Nothing with cars at all.
+        std::fs::remove_file(d.join(DEMAND_MANIFEST)).unwrap();
+        std::fs::remove_file(d.join("cars.trips.xml")).unwrap();
+        let err = s.load_demand_dir(d).unwrap_err().to_string();
+        assert!(err.contains("no training group holds cars: bikes: no vehicles"), "{err}");
     }
 
     #[test]

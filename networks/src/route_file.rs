@@ -606,13 +606,7 @@ fn require_cars(g: &DemandGroup, left: &LeftOut, path: &Path) -> Result<(), Netw
     if g.profile.iter().flatten().any(|v| *v > 0.0) || (g.profile.is_empty() && g.total() > 0.0) {
         return Ok(());
     }
-    let why = left.vehicles_left_out();
-    let only = if why.is_empty() { String::new() } else { format!(": {}", why.join("; ")) };
-    Err(NetworkError::Demand {
-        path: path.to_path_buf(),
-        line: 0,
-        msg: format!("no vehicles, trips or flows of cars{only}"),
-    })
+    Err(NetworkError::NoCars { path: path.to_path_buf(), why: left.vehicles_left_out().join("; ") })
 }
 
 /// Parses route-file text with the vehicle types known so far (SUMO's built-in ones, and those

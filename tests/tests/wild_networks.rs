@@ -691,16 +691,25 @@ fn a_published_scenario_starts_at_its_clock_time_and_keeps_only_cars() {
     for g in report["controllers"][0]["groups"].as_array().unwrap() {
         assert!(g["arrived"].as_f64().unwrap() > 10.0, "{g}");
     }
-    // A file of bicycles only is refused by name.
+    // A file of bicycles only is left out as a group, with the reason; named as a training
+    // group, it is refused by name.
     write(
         "bikes-only.rou.xml",
         r#"<routes><flow id="b" end="600" vehsPerHour="300" type="DEFAULT_BIKETYPE" from="S2C" to="C2N"/></routes>"#,
     );
+    let (code, stdout, stderr) = run_host(&["networks", &n, "--demand-dir", &dd]);
+    assert_eq!(code, 0, "{stderr}");
+    let why = "50 vehicles of class bicycle left out (drmarl simulates cars only)";
+    assert!(
+        stderr.contains(&format!("demand group bikes-only left out: no vehicles, trips or flows of cars: {why}")),
+        "{stderr}"
+    );
+    assert!(stdout.lines().any(|l| l.contains("bikes-only") && l.contains("left out")), "{stdout}");
+    write("groups.toml", "training = [\"city\", \"bikes-only\"]\n");
     let (code, _, stderr) = run_host(&["networks", &n, "--demand-dir", &dd]);
     assert_ne!(code, 0);
     assert!(
-        stderr.contains("bikes-only.rou.xml")
-            && stderr.contains("of class bicycle left out (drmarl simulates cars only)"),
+        stderr.contains("bikes-only.rou.xml: no vehicles, trips or flows of cars") && stderr.contains(why),
         "{stderr}"
     );
 }

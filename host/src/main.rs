@@ -82,8 +82,9 @@ enum Command {
 #[derive(Args, Clone, Default)]
 pub struct ScenarioArgs {
     /// Network: a built-in name (`grid5x5`, `monaco`; see `host networks`) or the path of a SUMO
-    /// .net.xml file, imported with its traffic lights as agents and generated demand groups
-    /// [default: grid5x5; a resumed run keeps its own].
+    /// .net.xml file, imported with its traffic lights as agents and generated demand groups, or
+    /// of a .sumocfg: its network so, and its own demand one more (unseen) group [default:
+    /// grid5x5; a resumed run keeps its own].
     #[arg(long)]
     pub network: Option<String>,
     /// Read demand groups from this folder: <group>.csv for each training group, every other
@@ -351,7 +352,7 @@ struct ReplayArgs {
 
 #[derive(Args)]
 struct NetworksArgs {
-    /// A built-in name or a .net.xml file to describe.
+    /// A built-in name, a .net.xml file or a .sumocfg to describe.
     network: Option<String>,
     /// Read demand groups from this folder (as for `run`).
     #[arg(long)]

@@ -1,5 +1,6 @@
-//! Turning `--network` into a scenario: a built-in name (`grid5x5`, `monaco`) or the path of any
-//! SUMO `.net.xml` file, which is imported (networks::import).
+//! Turning `--network` into a scenario: a built-in name (`grid5x5`, `monaco`), the path of any
+//! SUMO `.net.xml` file, which is imported (networks::import), or of a `.sumocfg`, whose network
+//! is imported and whose demand is one more group.
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 
@@ -34,7 +35,7 @@ pub fn load(network: &str, demand_dir: Option<&Path>) -> Result<Scenario> {
 
 /// Whether `--network` names a file to import rather than a built-in network.
 pub fn is_file(network: &str) -> bool {
-    network.ends_with(".xml") || network.ends_with(".xml.gz") || network.contains('/')
+    network.ends_with(".xml") || network.ends_with(".xml.gz") || network.ends_with(".sumocfg") || network.contains('/')
 }
 
 /// [`load`], then the overrides of an `--env-config` file: `[observation]` and `[reward]` for
@@ -87,10 +88,15 @@ fn load_plain(network: &str, demand_dir: Option<&Path>, import: &ImportConfig) -
     } else {
         let path = Path::new(network);
         if !path.exists() {
-            bail!("network file {network} does not exist");
+            bail!("{network} does not exist");
         }
-        networks::import::scenario(path, import, demand_dir.is_none())
-            .with_context(|| format!("importing {network}"))?
+        if network.ends_with(".sumocfg") {
+            networks::import::config_scenario(path, import, demand_dir.is_none())
+                .with_context(|| format!("importing the network and demand of {network}"))?
+        } else {
+            networks::import::scenario(path, import, demand_dir.is_none())
+                .with_context(|| format!("importing {network}"))?
+        }
     };
     if let Some(dir) = demand_dir {
         scenario.load_demand_dir(dir)?;

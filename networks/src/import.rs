@@ -270,6 +270,48 @@ pub fn scenario(path: &Path, config: &ImportConfig, generate_demand: bool) -> Re
     })
 }
 
+/// A SUMO configuration (`.sumocfg`) as a scenario: its `<net-file>` imported as [`scenario`]
+/// imports a network file, and, when demand is generated, the configuration's own demand (its
+/// `<route-files>`, read as `--demand-dir` reads a configuration) as one more group, unseen in
+/// training and evaluated beside the generated ones. A configuration whose files hold no cars
+/// keeps the generated groups, its own listed as left out.
+pub fn config_scenario(
+    cfg: &Path,
+    config: &ImportConfig,
+    generate_demand: bool,
+) -> Result<Scenario, crate::NetworkError> {
+    let net = crate::route_file::sumocfg_net_file(cfg)?;
+    if !net.exists() {
+        return Err(crate::NetworkError::Demand {
+            path: cfg.to_path_buf(),
+            line: 0,
+            msg: format!("its <net-file> {} does not exist", net.display()),
+        });
+    }
+    let mut s = scenario(&net, config, generate_demand)?;
+    if !generate_demand {
+        return Ok(s);
+    }
+    match crate::route_file::read_sumocfg(cfg, &crate::places::Places::of_network(&net)) {
+        Ok((mut g, left)) => {
+            if s.training_groups.iter().any(|t| t.name == g.name) {
+                g.name = format!("{}.sumocfg", g.name);
+            }
+            if let Some(d) = left.describe() {
+                s.demand_left_out.push((g.name.clone(), d));
+            }
+            s.unseen_groups.push(g);
+        }
+        Err(crate::NetworkError::NoCars { why, .. }) => {
+            let name = crate::route_file::group_name(cfg).unwrap_or_else(|| "sumocfg".into());
+            let why = if why.is_empty() { String::new() } else { format!(": {why}") };
+            s.dropped_groups.push((name, format!("no vehicles, trips or flows of cars{why}")));
+        }
+        Err(e) => return Err(e),
+    }
+    Ok(s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -189,11 +189,7 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
             places.read_tazs(&f)?;
         }
     }
-    let route_files = sumocfg_files(path, &options, "route-files");
-    if route_files.is_empty() {
-        return Err(bad("names no <route-files>".into()));
-    }
-    let read = route_files
+    let read = sumocfg_sources(path, &options)?
         .iter()
         .map(|f| parse_with(&read_route_text(f)?, f, &mut types, &mut places))
         .collect::<Result<Vec<_>, _>>()?;
@@ -228,13 +224,49 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
     Ok((g, left))
 }
 
-/// The route files a SUMO configuration names, relative to its folder.
+/// The name of the first element of an XML text.
+fn root_element(text: &str) -> Option<String> {
+    let mut reader = quick_xml::Reader::from_str(text);
+    loop {
+        match reader.read_event().ok()? {
+            Event::Start(e) | Event::Empty(e) => return Some(String::from_utf8_lossy(e.name().as_ref()).into_owned()),
+            Event::Eof => return None,
+            _ => {}
+        }
+    }
+}
+
+/// The files of a SUMO configuration that hold its vehicles, in SUMO's loading order: the
+/// additional files that are route files (`<routes>`; SUMO loads vehicles from those too), then
+/// its route files; relative to its folder.
 pub fn sumocfg_route_files(path: &Path) -> Result<Vec<std::path::PathBuf>, NetworkError> {
-    let files = sumocfg_files(path, &sumocfg_options(path)?, "route-files");
+    sumocfg_sources(path, &sumocfg_options(path)?)
+}
+
+fn sumocfg_sources(path: &Path, options: &HashMap<String, String>) -> Result<Vec<std::path::PathBuf>, NetworkError> {
+    let mut files = Vec::new();
+    for f in sumocfg_files(path, options, "additional-files") {
+        if f.exists() && root_element(&read_route_text(&f)?).as_deref() == Some("routes") {
+            files.push(f);
+        }
+    }
+    files.extend(sumocfg_files(path, options, "route-files"));
     if files.is_empty() {
-        return Err(NetworkError::Demand { path: path.to_path_buf(), line: 0, msg: "names no <route-files>".into() });
+        let msg = "names no <route-files> (nor an additional file of <routes>)".into();
+        return Err(NetworkError::Demand { path: path.to_path_buf(), line: 0, msg });
     }
     Ok(files)
+}
+
+/// The network file a SUMO configuration names (`<net-file value="…"/>`, relative to its folder).
+pub fn sumocfg_net_file(path: &Path) -> Result<std::path::PathBuf, NetworkError> {
+    let bad = |msg: String| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg };
+    let mut files = sumocfg_files(path, &sumocfg_options(path)?, "net-file");
+    match files.len() {
+        1 => Ok(files.remove(0)),
+        0 => Err(bad("names no <net-file>".into())),
+        _ => Err(bad("names more than one <net-file>".into())),
+    }
 }
 
 /// The options a SUMO configuration sets: `<begin value="…"/>` gives `begin` → `…`.

@@ -573,6 +573,45 @@ fn a_route_file_keeps_its_time_profile() {
 }
 
 #[test]
+fn a_sumo_configuration_is_a_network_with_its_own_demand_as_one_more_group() {
+    // A scenario as published: a .sumocfg naming the network, a route file, and vehicles in a
+    // file listed among its additional files (SUMO loads those too).
+    let dir = tempfile::tempdir().unwrap();
+    single_junction(dir.path());
+    let write = |name: &str, text: &str| std::fs::write(dir.path().join(name), text).unwrap();
+    write(
+        "we.rou.xml",
+        r#"<routes><flow id="we" begin="0" end="600" vehsPerHour="240" from="W2C" to="C2E"/></routes>"#,
+    );
+    write("sn.rou.xml", r#"<routes><flow id="sn" begin="0" end="600" vehsPerHour="60" from="S2C" to="C2N"/></routes>"#);
+    write("tls.add.xml", r#"<additional><tlLogic id="C" type="static" programID="x" offset="0"/></additional>"#);
+    write(
+        "town.sumocfg",
+        r#"<configuration><input><net-file value="junction.net.xml"/><route-files value="we.rou.xml"/>
+        <additional-files value="tls.add.xml,sn.rou.xml"/></input></configuration>"#,
+    );
+    let cfg = dir.path().join("town.sumocfg");
+    let (code, stdout, stderr) = run_host(&["networks", &cfg.display().to_string()]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("network junction"), "{stdout}");
+    // Beside the generated groups, the configuration's 240 + 60 veh/h as an unseen group.
+    let town = stdout.lines().find(|l| l.contains(" town ")).unwrap_or_else(|| panic!("{stdout}"));
+    assert!(town.split_whitespace().rev().take(3).eq(["(unseen)", "300.0", "2"]), "{town}");
+    assert!(stdout.lines().any(|l| l.contains("W_to_E")), "generated groups stay: {stdout}");
+    let all = eval_both(&cfg, &dir.path().join("eval"), &[]);
+    assert!(all.contains("town*"), "the evaluation reports the configuration's group: {all}");
+
+    // A configuration without a network, or with one that is not there, says so.
+    write("nonet.sumocfg", r#"<configuration><input><route-files value="we.rou.xml"/></input></configuration>"#);
+    write("gone.sumocfg", r#"<configuration><input><net-file value="gone.net.xml"/></input></configuration>"#);
+    for (file, needle) in [("nonet.sumocfg", "names no <net-file>"), ("gone.sumocfg", "gone.net.xml does not exist")] {
+        let (code, _, stderr) = run_host(&["networks", &dir.path().join(file).display().to_string()]);
+        assert_ne!(code, 0);
+        assert!(stderr.contains(file) && stderr.contains(needle), "{stderr}");
+    }
+}
+
+#[test]
 fn trips_between_junctions_and_zones_drive_between_their_roads() {
     // randomTrips.py --junction-taz writes fromJunction/toJunction; od2trips writes from/to
     // edges beside fromTaz/toTaz, and a TAZ file holds the zones.

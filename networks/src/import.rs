@@ -304,8 +304,7 @@ pub fn config_scenario(
         }
         Err(crate::NetworkError::NoCars { why, .. }) => {
             let name = crate::route_file::group_name(cfg).unwrap_or_else(|| "sumocfg".into());
-            let why = if why.is_empty() { String::new() } else { format!(": {why}") };
-            s.dropped_groups.push((name, format!("no vehicles, trips or flows of cars{why}")));
+            s.dropped_groups.push((name, crate::no_cars(&why)));
         }
         Err(e) => return Err(e),
     }

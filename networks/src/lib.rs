@@ -30,7 +30,7 @@ pub enum NetworkError {
     #[error("{path}{}: {msg}", at_line(*line))]
     Demand { path: PathBuf, line: u64, msg: String },
     /// A demand file whose vehicles are none of them cars (bicycles, pedestrians only).
-    #[error("{path}: no vehicles, trips or flows of cars{}", if why.is_empty() { String::new() } else { format!(": {why}") })]
+    #[error("{path}: {}", no_cars(why))]
     NoCars { path: PathBuf, why: String },
     #[error("demand directory {dir}: {msg}")]
     DemandDir { dir: PathBuf, msg: String },
@@ -40,6 +40,15 @@ pub enum NetworkError {
     Import(#[from] import::ImportError),
     #[error("{0}")]
     Data(String),
+}
+
+/// Why a demand file is no group: it has no cars, with what it has instead (`why`, may be empty).
+pub fn no_cars(why: &str) -> String {
+    if why.is_empty() {
+        "no vehicles, trips or flows of cars".into()
+    } else {
+        format!("no vehicles, trips or flows of cars: {why}")
+    }
 }
 
 fn at_line(line: u64) -> String {
@@ -319,10 +328,7 @@ impl Scenario {
         let mut keep = |read: Result<DemandGroup, NetworkError>, name: &str, into: &mut Vec<DemandGroup>, may_drop| {
             match read {
                 Ok(g) => into.push(g),
-                Err(NetworkError::NoCars { why, .. }) if may_drop => {
-                    let why = if why.is_empty() { String::new() } else { format!(": {why}") };
-                    dropped.push((name.to_string(), format!("no vehicles, trips or flows of cars{why}")));
-                }
+                Err(NetworkError::NoCars { why, .. }) if may_drop => dropped.push((name.to_string(), no_cars(&why))),
                 Err(e) => return Err(e),
             }
             Ok(())

@@ -189,9 +189,10 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
             places.read_tazs(&f)?;
         }
     }
+    let mut named = NamedRoutes::default();
     let read = sumocfg_sources(path, &options)?
         .iter()
-        .map(|f| parse_with(&read_route_text(f)?, f, &mut types, &mut places))
+        .map(|f| parse_with(&read_route_text(f)?, f, &mut types, &mut places, &mut named))
         .collect::<Result<Vec<_>, _>>()?;
     let (groups, left): (Vec<DemandGroup>, Vec<LeftOut>) = read.into_iter().unzip();
     let mut g = merge(&groups);
@@ -584,6 +585,14 @@ impl VehicleTypes {
 /// (several for a route distribution).
 type Destinations = Vec<(String, String, f64)>;
 
+/// Named routes and route distributions, by id (only where they start and end matters): a
+/// file sees those of the files SUMO loaded before it.
+#[derive(Default)]
+struct NamedRoutes {
+    routes: HashMap<String, (String, String)>,
+    distributions: HashMap<String, Destinations>,
+}
+
 /// What a vehicle, trip or flow drives.
 enum Drives {
     Routes(Destinations),
@@ -628,7 +637,7 @@ fn parse_typed(
     types: &VehicleTypes,
     places: &mut Places,
 ) -> Result<(DemandGroup, LeftOut), NetworkError> {
-    let (g, left) = parse_with(text, path, &mut types.clone(), places)?;
+    let (g, left) = parse_with(text, path, &mut types.clone(), places, &mut NamedRoutes::default())?;
     require_cars(&g, &left, path)?;
     Ok((g, left))
 }
@@ -649,13 +658,12 @@ fn parse_with(
     path: &Path,
     types: &mut VehicleTypes,
     places: &mut Places,
+    named: &mut NamedRoutes,
 ) -> Result<(DemandGroup, LeftOut), NetworkError> {
+    let NamedRoutes { routes, distributions } = named;
     let line_of = |pos: usize| text[..pos.min(text.len())].bytes().filter(|&b| b == b'\n').count() as u64 + 1;
     let bad = |pos: usize, msg: String| NetworkError::Demand { path: path.to_path_buf(), line: line_of(pos), msg };
     let mut reader = quick_xml::Reader::from_str(text);
-    // Named routes and route distributions, by id: only where they start and end matters.
-    let mut routes: HashMap<String, (String, String)> = HashMap::new();
-    let mut distributions: HashMap<String, Destinations> = HashMap::new();
     let mut counts = Counts::default();
     // A <vehicle> or <flow> with elements inside: its destinations filled by the route (or route
     // distribution) inside, else those of its attributes.
@@ -1115,21 +1123,23 @@ mod tests {
         let d = dir.path();
         std::fs::write(
             d.join("a.rou.xml"),
-            r#"<routes><flow id="f" begin="0" end="1200" vehsPerHour="60" from="x" to="y"/></routes>"#,
+            r#"<routes><route id="r" edges="x m y"/><flow id="f" begin="0" end="1200" vehsPerHour="60" from="x" to="y"/></routes>"#,
         )
         .unwrap();
         std::fs::write(
             d.join("b.rou.xml"),
-            r#"<routes><trip id="t" depart="5" from="x" to="y"/><trip id="u" depart="9" from="y" to="x"/></routes>"#,
+            r#"<routes><trip id="t" depart="5" from="x" to="y"/><trip id="u" depart="9" from="y" to="x"/>
+<vehicle id="v" depart="7" route="r"/></routes>"#,
         )
         .unwrap();
         std::fs::write(d.join("city.sumocfg"), r#"<configuration><input><net-file value="n.net.xml"/><route-files value="a.rou.xml, b.rou.xml"/></input></configuration>"#).unwrap();
         let (g, _) = read_sumocfg(&d.join("city.sumocfg"), &Places::without_network()).unwrap();
         assert_eq!(g.name, "city");
-        // By hand: x->y 60 veh/h in both windows plus one trip (6 veh/h) in window 0; y->x one
-        // trip in window 0 only (b.rou.xml spans one window).
-        assert_eq!(g.profile, [vec![66.0, 6.0], vec![60.0, 0.0]]);
-        assert_eq!(g.pairs[0].veh_per_hour, 63.0);
+        // By hand: x->y 60 veh/h in both windows plus one trip and one vehicle on a.rou.xml's
+        // route r (6 veh/h each) in window 0; y->x one trip in window 0 only (b.rou.xml spans
+        // one window).
+        assert_eq!(g.profile, [vec![72.0, 6.0], vec![60.0, 0.0]]);
+        assert_eq!(g.pairs[0].veh_per_hour, 66.0);
         std::fs::write(d.join("bad.sumocfg"), "<configuration/>").unwrap();
         assert!(read_sumocfg(&d.join("bad.sumocfg"), &Places::without_network())
             .unwrap_err()

@@ -369,6 +369,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let plan = eval_plan(args.seed, group, 0, budget);
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let routes = args.out.join("bench.rou.xml");
+    // Bare sumo gets every route written out, so a lazily routed table is routed now.
+    env.route_every_pair().context("routing the demand pairs")?;
     let vehicles = write_routes(&env, &plan, &routes)?;
     let program = args.out.join("bench.tls.add.xml");
     write_fixed_time_program(&env, &program)?;

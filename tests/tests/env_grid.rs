@@ -215,3 +215,34 @@ fn the_mean_speed_read_from_the_lanes_equals_the_mean_over_vehicles() {
     let last = env.seconds().last().copied().unwrap();
     assert!(last.teleports > 0 && last.halted > 100, "a gridlocked hour: {last:?}");
 }
+
+#[test]
+fn a_demand_table_routed_as_vehicles_come_runs_the_episode_of_one_routed_up_front() {
+    // Past host::env::EAGER_ROUTING_MAX_PAIRS each pair is routed when a vehicle first uses
+    // it; forced here on the grid (limit 0), the episode is that of the table routed on the
+    // empty network, second by second, and the routes are the same.
+    let scenario = host::scenario::load("grid5x5", None).expect("grid builds");
+    let mut eager = TrafficEnv::new(scenario.clone()).unwrap();
+    let mut lazy = TrafficEnv::with_routing_limit(scenario, 0).unwrap();
+    assert!(eager.routed_up_front() && !lazy.routed_up_front());
+    let run = |env: &mut TrafficEnv| {
+        env.reset(3).unwrap();
+        let rates = env.demand().rates[2].clone();
+        env.insert(&sample_window(&rates, 0.0, WINDOW_S, 5)).unwrap();
+        for step in 0..60u32 {
+            env.step(&[step / 6 % 5; 25]).unwrap();
+        }
+        let seconds = env.seconds().to_vec();
+        // One SUMO per process: the episode ends before the other starts.
+        env.finish().unwrap();
+        seconds
+    };
+    assert_eq!(run(&mut eager), run(&mut lazy));
+    let n = eager.routes().len();
+    let used: Vec<usize> = (0..n).filter(|&p| lazy.routes()[p].is_some()).collect();
+    assert!(!used.is_empty() && used.len() < n, "{} of {n} pairs used", used.len());
+    assert!(used.iter().all(|&p| lazy.routes()[p] == eager.routes()[p]));
+    lazy.route_every_pair().unwrap();
+    assert!(lazy.routed_up_front());
+    assert_eq!(lazy.routes(), eager.routes());
+}

@@ -573,6 +573,30 @@ fn a_route_file_keeps_its_time_profile() {
 }
 
 #[test]
+fn a_city_of_144_lights_starts_without_routing_its_64656_pairs_first() {
+    // netgenerate's 12x12 grid with a light at every junction: 64,656 origin-destination pairs,
+    // past host::env::EAGER_ROUTING_MAX_PAIRS, so each is routed when a vehicle first uses it.
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["--grid", "--grid.number", "12", "--grid.attach-length", "150", "-j", "traffic_light"];
+    sumo_tool("netgenerate", dir.path(), &[&args[..], &["--no-warnings", "true", "-o", "city.net.xml"]].concat());
+    let net = dir.path().join("city.net.xml");
+    let (code, stdout, stderr) = run_host(&["networks", &net.display().to_string()]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("144 agents"), "{stdout}");
+    assert!(stdout.contains("64656 demand pairs (more than 20000): each is routed when a vehicle first uses it"));
+    let out = dir.path().join("eval");
+    let (n, o) = (net.display().to_string(), out.display().to_string());
+    let args = ["eval", "--plugin", "fixed-time", "--budget", "smoke", "--workers", "1", "--network", &n, "--out", &o];
+    let (code, _, stderr) = run_host(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    for g in report["controllers"][0]["groups"].as_array().unwrap() {
+        assert!(g["arrived"].as_f64().unwrap() > 10.0 && g["queue"].as_f64().unwrap().is_finite(), "{g}");
+    }
+}
+
+#[test]
 fn a_sumo_configuration_is_a_network_with_its_own_demand_as_one_more_group() {
     // A scenario as published: a .sumocfg naming the network, a route file, and vehicles in a
     // file listed among its additional files (SUMO loads those too).

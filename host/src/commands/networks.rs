@@ -54,6 +54,14 @@ pub fn describe(network: &str, demand_dir: Option<&Path>, env_config: Option<&Pa
     for (name, what) in &sc.demand_left_out {
         println!("     {name}: {what}");
     }
+    if !env.routed_up_front() {
+        println!(
+            "\n{} demand pairs (more than {}): each is routed when a vehicle first uses it, and a pair without a \
+             route is found then",
+            env.demand().pairs.len(),
+            host::env::EAGER_ROUTING_MAX_PAIRS
+        );
+    }
     let unroutable = env.unroutable_pairs();
     if !unroutable.is_empty() {
         println!("\n{} demand pair(s) have no route and will be skipped:", unroutable.len());

@@ -1,5 +1,6 @@
 //! Building an environment: the scenario's signals checked against SUMO's, lanes and links
-//! read once, every demand pair routed on the empty network.
+//! read once, every demand pair routed on the empty network (or, past
+//! [`EAGER_ROUTING_MAX_PAIRS`], as vehicles first use it).
 use libsumo::Simulation;
 use networks::{Layout as NetLayout, Scenario};
 use plugin_api::abi_stable::std_types::{RNone, RSome};
@@ -12,10 +13,23 @@ use crate::demand::DemandTable;
 
 const VALID_STATE_CHARS: &str = "rRyYgGsuoO";
 
+/// Up to this many demand pairs, every pair is routed when the environment is built. A city of
+/// hundreds of lights has 10^5 pairs or more (a 20x20 grid of lights: 449,136), and SUMO's
+/// router took minutes for them, in every process; past the limit each pair is routed when a
+/// vehicle first uses it, by the episode's SUMO, whose routing on static travel times gives the
+/// route of the empty network.
+pub const EAGER_ROUTING_MAX_PAIRS: usize = 20_000;
+
 impl TrafficEnv {
     /// Inspects the network once (signals, links, lanes) and routes every demand pair on the
-    /// empty network.
+    /// empty network (past [`EAGER_ROUTING_MAX_PAIRS`], checks that their edges exist and
+    /// routes them as vehicles first use them).
     pub fn new(scenario: Scenario) -> Result<TrafficEnv, EnvError> {
+        Self::with_routing_limit(scenario, EAGER_ROUTING_MAX_PAIRS)
+    }
+
+    /// [`TrafficEnv::new`] with every pair routed up front when there are at most `eager_max`.
+    pub fn with_routing_limit(scenario: Scenario, eager_max: usize) -> Result<TrafficEnv, EnvError> {
         let net_err = |message: String| EnvError::Network { network: scenario.name.clone(), message };
         if !scenario.net_file.exists() {
             return Err(net_err(format!("network file {} does not exist", scenario.net_file.display())));
@@ -128,7 +142,21 @@ impl TrafficEnv {
         // returns an empty route when the edges exist but do not connect (skipped and reported).
         let mut routes = Vec::with_capacity(demand.pairs.len());
         let mut unknown = Vec::new();
+        let eager = demand.pairs.len() <= eager_max;
+        // Lane ids are `<edge>_<index>`: the network's edges, for the check of a lazy table.
+        let edges: BTreeSet<&str> = if eager {
+            BTreeSet::new()
+        } else {
+            all_lanes.iter().filter_map(|l| l.rsplit_once('_')).map(|e| e.0).collect()
+        };
         for (p, (o, d)) in demand.pairs.iter().enumerate() {
+            if !eager {
+                if let Some(e) = [o, d].into_iter().find(|e| !edges.contains(e.as_str())) {
+                    unknown.push(format!("{o} -> {d}: edge {e} is not in the network"));
+                }
+                routes.push(None);
+                continue;
+            }
             routes.push(match sim.find_route(o, d, &vt.id) {
                 Ok(edges) if !edges.is_empty() => Some(edges),
                 Ok(_) => None,
@@ -154,8 +182,9 @@ impl TrafficEnv {
             )));
         }
         sim.close().doing(|| "closing the inspection run".into())?;
-        // A group none of whose demand can be routed would run empty windows: say so instead.
-        for (g, name) in demand.group_names.iter().enumerate() {
+        // A group none of whose demand can be routed would run empty windows: say so instead
+        // (a lazy table finds out as it runs).
+        for (g, name) in demand.group_names.iter().enumerate().filter(|_| eager) {
             let routable: f64 = demand.rates[g].iter().zip(&routes).filter(|(_, r)| r.is_some()).map(|(x, _)| x).sum();
             if routable <= 0.0 {
                 return Err(net_err(format!("demand group {name} has no pair SUMO can route (nothing would drive)")));
@@ -195,6 +224,7 @@ impl TrafficEnv {
             zones,
             lane_km,
             first_occurrence,
+            routed: vec![eager; routes.len()],
             demand,
             routes,
             wait_feature,

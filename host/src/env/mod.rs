@@ -14,6 +14,7 @@ use plugin_api::{features, EnvSpec, Observation};
 use crate::demand::{sample_window, DemandTable, MixError, PlannedVehicle, WindowDemand};
 
 mod build;
+pub use build::EAGER_ROUTING_MAX_PAIRS;
 pub mod clearance;
 
 /// Seconds between decisions.
@@ -199,8 +200,11 @@ pub struct TrafficEnv {
     /// counts once in the network queue).
     first_occurrence: Vec<bool>,
     demand: DemandTable,
-    /// Route edges per demand pair from the empty network; `None` = unroutable.
+    /// Route edges per demand pair from the empty network; `None` = unroutable, or not routed
+    /// yet where `routed` is false.
     routes: Vec<Option<Vec<String>>>,
+    /// Whether each pair's route is known: all, or (a large demand table) those vehicles used.
+    routed: Vec<bool>,
     wait_feature: bool,
     running: Option<Running>,
     seconds: Vec<SecondRecord>,
@@ -283,9 +287,38 @@ impl TrafficEnv {
         &self.demand
     }
 
-    /// Demand pairs SUMO found no route for, as (origin, destination).
+    /// Demand pairs SUMO found no route for, as (origin, destination); of a large demand table
+    /// ([`EAGER_ROUTING_MAX_PAIRS`]), those found so far.
     pub fn unroutable_pairs(&self) -> Vec<&(String, String)> {
-        self.demand.pairs.iter().zip(&self.routes).filter(|(_, r)| r.is_none()).map(|(p, _)| p).collect()
+        let pairs = self.demand.pairs.iter().zip(&self.routes).zip(&self.routed);
+        pairs.filter(|((_, r), known)| **known && r.is_none()).map(|((p, _), _)| p).collect()
+    }
+
+    /// Whether every pair was routed up front (false for a large demand table, routed as it
+    /// is used).
+    pub fn routed_up_front(&self) -> bool {
+        self.routed.iter().all(|r| *r)
+    }
+
+    /// Routes every pair not routed yet (a large demand table), on the empty network; with no
+    /// episode running (one SUMO per process).
+    pub fn route_every_pair(&mut self) -> Result<(), EnvError> {
+        if self.routed_up_front() {
+            return Ok(());
+        }
+        let mut sim = Simulation::load(&quiet_args(&self.scenario.net_file))
+            .doing(|| format!("loading {}", self.scenario.net_file.display()))?;
+        let vt = &self.scenario.vehicle_type;
+        sim.define_vehicle_type(&vehicle_type(vt)).doing(|| "defining the vehicle type".into())?;
+        for p in 0..self.routes.len() {
+            if !self.routed[p] {
+                let (o, d) = &self.demand.pairs[p];
+                let edges = sim.find_route(o, d, &vt.id).doing(|| format!("routing {o} -> {d}"))?;
+                self.routes[p] = (!edges.is_empty()).then_some(edges);
+                self.routed[p] = true;
+            }
+        }
+        sim.close().doing(|| "closing the routing run".into())
     }
 
     /// Records the signal state of agent `agent` after every simulated second (see
@@ -355,7 +388,8 @@ impl TrafficEnv {
         &self.zones[self.agents[a].lanes.clone()]
     }
 
-    /// Route edges per demand pair (`None` = unroutable), computed on the empty network.
+    /// Route edges per demand pair (`None` = unroutable, or, of a large demand table, not used
+    /// yet: [`TrafficEnv::route_every_pair`]), computed on the empty network.
     pub fn routes(&self) -> &[Option<Vec<String>>] {
         &self.routes
     }
@@ -431,6 +465,14 @@ impl TrafficEnv {
         let run = self.running.as_mut().ok_or(EnvError::NotRunning)?;
         let vtype = &self.scenario.vehicle_type.id;
         for v in vehicles {
+            if !self.routed.get(v.pair).copied().unwrap_or(true) {
+                // Static travel times (no rerouting device, no loaded weights): the route of the
+                // empty network, whatever the traffic now.
+                let (o, d) = &self.demand.pairs[v.pair];
+                let edges = run.sim.find_route(o, d, vtype).doing(|| format!("routing {o} -> {d}"))?;
+                self.routes[v.pair] = (!edges.is_empty()).then_some(edges);
+                self.routed[v.pair] = true;
+            }
             let Some(edges) = self.routes.get(v.pair).and_then(|r| r.as_ref()) else {
                 self.stats.unroutable_vehicles += 1;
                 continue;

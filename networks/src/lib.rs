@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 pub mod demand;
 pub mod directional;
+pub mod geo;
 pub mod grid5x5;
 pub mod import;
 pub mod monaco;

@@ -91,7 +91,7 @@ pub(crate) fn attr(e: &BytesStart, name: &[u8]) -> Option<String> {
 
 /// Whether a lane with these `allow` / `disallow` attributes admits passenger cars. SUMO's
 /// default is "everything", so a lane with neither attribute does.
-fn admits_passenger(allow: Option<&str>, disallow: Option<&str>) -> bool {
+pub(crate) fn admits_passenger(allow: Option<&str>, disallow: Option<&str>) -> bool {
     let has = |list: &str| list.split_whitespace().any(|c| c == "passenger" || c == "all");
     match (allow, disallow) {
         (Some(a), _) => has(a),

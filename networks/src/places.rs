@@ -8,11 +8,13 @@
 //! A junction's sources are the road edges for cars leaving it and its sinks those entering it
 //! (SUMO's `--junction-taz`); a `<taz>`'s are its `edges`, or its `<tazSource>` / `<tazSink>`
 //! children (weights only matter to od2trips, which picks an edge itself).
+//! A position (`fromXY`, `fromLonLat`) is the road edge nearest to it ([`crate::geo`]).
 use quick_xml::events::Event;
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashMap};
 use std::path::{Path, PathBuf};
 
+use crate::geo::{parse_position, LaneMap, MAP_MATCH_M};
 use crate::net_file::{attr, NetFile};
 use crate::NetworkError;
 
@@ -22,15 +24,24 @@ pub enum Place {
     Edge(String),
     Junction(String),
     Taz(String),
+    /// `x,y` in the network's metres, as the file gives it.
+    Position(String),
+    /// `lon,lat` in degrees, as the file gives it.
+    LonLat(String),
 }
 
 impl Place {
-    /// The end `side` ("from" or "to") of a `<trip>`, `<vehicle>` or `<flow>`: its edge, else its
-    /// junction, else its TAZ (SUMO's precedence: edges win over a TAZ given beside them, as
-    /// od2trips writes both).
+    /// The end `side` ("from" or "to") of a `<trip>`, `<vehicle>` or `<flow>`, in SUMO's
+    /// precedence (checked with bare `sumo`): a position (x/y, else lon/lat) wins over an edge,
+    /// and an edge over a junction or TAZ given beside it (od2trips writes both).
     pub fn of(e: &quick_xml::events::BytesStart, side: &str) -> Option<Place> {
         let get = |suffix: &str| attr(e, format!("{side}{suffix}").as_bytes());
-        get("").map(Place::Edge).or_else(|| get("Junction").map(Place::Junction)).or_else(|| get("Taz").map(Place::Taz))
+        get("XY")
+            .map(Place::Position)
+            .or_else(|| get("LonLat").map(Place::LonLat))
+            .or_else(|| get("").map(Place::Edge))
+            .or_else(|| get("Junction").map(Place::Junction))
+            .or_else(|| get("Taz").map(Place::Taz))
     }
 
     fn describe(&self) -> String {
@@ -38,6 +49,8 @@ impl Place {
             Place::Edge(id) => format!("edge {id:?}"),
             Place::Junction(id) => format!("junction {id:?}"),
             Place::Taz(id) => format!("TAZ {id:?}"),
+            Place::Position(xy) => format!("position {xy:?}"),
+            Place::LonLat(ll) => format!("longitude,latitude {ll:?}"),
         }
     }
 }
@@ -149,6 +162,8 @@ impl Graph {
 pub struct Places {
     net_path: Option<PathBuf>,
     graph: Option<Graph>,
+    /// The lanes' shapes, read when a trip first gives a position.
+    lanes: Option<LaneMap>,
     tazs: HashMap<String, Taz>,
     /// Where each TAZ was defined, for messages.
     taz_files: Vec<PathBuf>,
@@ -161,6 +176,7 @@ impl Clone for Places {
         Places {
             net_path: self.net_path.clone(),
             graph: None,
+            lanes: None,
             tazs: self.tazs.clone(),
             taz_files: self.taz_files.clone(),
             resolved: HashMap::new(),
@@ -176,7 +192,14 @@ impl Places {
 
     /// No network: trips between junctions or TAZs are refused (parsing a route file alone).
     pub fn without_network() -> Places {
-        Places { net_path: None, graph: None, tazs: HashMap::new(), taz_files: Vec::new(), resolved: HashMap::new() }
+        Places {
+            net_path: None,
+            graph: None,
+            lanes: None,
+            tazs: HashMap::new(),
+            taz_files: Vec::new(),
+            resolved: HashMap::new(),
+        }
     }
 
     /// Adds the `<taz>` elements of a SUMO XML file (an additional file, a network).
@@ -260,10 +283,44 @@ impl Places {
         Ok(self.graph.as_ref().expect("just built"))
     }
 
+    /// The network's lanes for placing positions, read on first use.
+    fn lanes(&mut self) -> Result<&LaneMap, String> {
+        if self.lanes.is_none() {
+            let Some(path) = self.net_path.clone() else {
+                return Err("a trip between positions needs the network; give the route file with --demand-dir \
+                            beside a network"
+                    .into());
+            };
+            let text = crate::net_file::read_text(&path).map_err(|e| e.to_string())?;
+            self.lanes = Some(LaneMap::parse(&text).map_err(|e| format!("{}: {e}", path.display()))?);
+        }
+        Ok(self.lanes.as_ref().expect("just read"))
+    }
+
+    /// The road edge nearest to a position, as SUMO maps it ([`crate::geo`]).
+    /// `text` is the position `place` gives, in degrees when `geo`.
+    fn edge_at(&mut self, place: &Place, text: &str, geo: bool, origin: bool) -> Result<String, String> {
+        let what = if geo { "longitude,latitude" } else { "x,y" };
+        let point = parse_position(text, origin).ok_or_else(|| format!("{text:?} is not a position {what}"))?;
+        let lanes = self.lanes()?;
+        let xy = if geo { lanes.to_xy(point)? } else { point };
+        match lanes.nearest_edge(xy) {
+            Some((edge, _)) => Ok(edge.to_string()),
+            None => Err(format!(
+                "no lane for cars within {MAP_MATCH_M} m of {} (x,y {:.2},{:.2}), as SUMO would refuse it",
+                place.describe(),
+                xy[0],
+                xy[1]
+            )),
+        }
+    }
+
     /// The edges a trip may start on (`origin`) or end on at `place`, as graph indices.
     fn edges(&mut self, place: &Place, origin: bool) -> Result<Vec<usize>, String> {
         let list = match place {
             Place::Edge(id) => vec![id.clone()],
+            Place::Position(t) => vec![self.edge_at(place, t, false, origin)?],
+            Place::LonLat(t) => vec![self.edge_at(place, t, true, origin)?],
             Place::Junction(id) => {
                 let g = self.graph()?;
                 let (map, way) = if origin { (&g.leaving, "leaving") } else { (&g.entering, "entering") };

@@ -1,7 +1,7 @@
 //! Demand groups from SUMO route files: `<vehicle>`s (with a route), `<trip>`s (from/to) and
 //! `<flow>`s (from/to or a route; vehsPerHour, period, number or probability over begin..end,
 //! ended by SUMO's rules), on a route, a route distribution (split by its probabilities) or
-//! from/to edges (or junctions and TAZs, [`crate::places`]), read as origin–destination rates
+//! from/to edges (or junctions, TAZs and positions, [`crate::places`]), read as origin–destination rates
 //! per 600 s window, so a file's time profile (a peak inside the hour) survives, from the
 //! window of its first departure (or a configuration's `<begin>`).
 //! The host routes every vehicle itself between the origin and destination edges; a file's own

@@ -654,6 +654,7 @@ fn trips_between_junctions_and_zones_drive_between_their_roads() {
   <flow id="we" begin="0" end="600" vehsPerHour="300" fromJunction="W" toJunction="E"/>
   <flow id="sn" begin="0" end="600" vehsPerHour="120" fromTaz="south" toTaz="north"/>
   <trip id="od" depart="10" from="W2C" to="C2N" fromTaz="west" toTaz="north"/>
+  <flow id="xy" begin="0" end="600" vehsPerHour="60" fromXY="150,297" toXY="302,450"/>
 </routes>"#,
     )
     .unwrap();
@@ -668,10 +669,11 @@ S2C,C2N,100
     let (n, dd) = (net.display().to_string(), demand.display().to_string());
     let (code, stdout, stderr) = run_host(&["networks", &n, "--demand-dir", &dd]);
     assert_eq!(code, 0, "{stderr}");
-    // 300 + 120 veh/h and one trip in a 600 s window (6 veh/h), over three pairs.
+    // 300 + 120 veh/h, one trip in a 600 s window (6 veh/h) and 60 veh/h between two points,
+    // on W2C and beside C2N, over three pairs (the points' is the trip's).
     let zones = stdout.lines().find(|l| l.contains(" zones ")).unwrap_or_else(|| panic!("{stdout}"));
     let cols: Vec<&str> = zones.split_whitespace().collect();
-    assert_eq!(cols[cols.len() - 2..], ["3", "426.0"], "{zones}");
+    assert_eq!(cols[cols.len() - 2..], ["3", "486.0"], "{zones}");
     // SUMO routes all three, and both controllers run the group.
     let all = eval_both(&net, &dir.path().join("eval"), &["--demand-dir", &dd]);
     assert!(!all.contains("no route"), "{all}");
@@ -691,6 +693,18 @@ S2C,C2N,100
             && stderr.contains("districts.taz.xml"),
         "{stderr}"
     );
+    // So is a point no lane comes near, and a longitude/latitude on a network without a
+    // geographic projection (netconvert's from plain nodes).
+    for (trip, why) in [
+        (r#"fromXY="150,297" toXY="450,450""#, "no lane for cars within 100 m of position \"450,450\""),
+        (r#"fromLonLat="7.42,43.74" to="C2E""#, "no geographic projection"),
+    ] {
+        std::fs::write(demand.join("zones.trips.xml"), format!(r#"<routes><trip id="x" depart="0" {trip}/></routes>"#))
+            .unwrap();
+        let (code, _, stderr) = run_host(&["networks", &n, "--demand-dir", &dd]);
+        assert_ne!(code, 0);
+        assert!(stderr.contains("zones.trips.xml") && stderr.contains(why), "{stderr}");
+    }
 }
 
 #[test]
@@ -876,4 +890,88 @@ fn generated_demand_takes_a_time_profile_and_chosen_entries() {
         run_host(&["networks", &ring.display().to_string(), "--env-config", &cfg.display().to_string()]);
     assert_eq!(code, 1);
     assert!(stderr.contains("\"nowhere\" is not a road edge"), "{stderr}");
+}
+
+/// The first and last edge of each vehicle's route in bare `sumo`'s `--vehroute-output`.
+fn sumo_route_ends(vehroutes: &Path) -> std::collections::HashMap<String, (String, String)> {
+    let text = std::fs::read_to_string(vehroutes).unwrap();
+    let mut reader = quick_xml::Reader::from_str(&text);
+    let mut ends = std::collections::HashMap::new();
+    let mut vehicle = String::new();
+    loop {
+        match reader.read_event().unwrap() {
+            quick_xml::events::Event::Eof => break,
+            quick_xml::events::Event::Start(e) | quick_xml::events::Event::Empty(e) => {
+                let get = |name: &[u8]| {
+                    e.attributes()
+                        .flatten()
+                        .find(|a| a.key.as_ref() == name)
+                        .map(|a| String::from_utf8_lossy(&a.value).into_owned())
+                };
+                match e.name().as_ref() {
+                    b"vehicle" => vehicle = get(b"id").unwrap_or_default(),
+                    b"route" => {
+                        let edges = get(b"edges").unwrap_or_default();
+                        let list: Vec<&str> = edges.split_whitespace().collect();
+                        if let (Some(first), Some(last)) = (list.first(), list.last()) {
+                            ends.insert(vehicle.clone(), (first.to_string(), last.to_string()));
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            _ => {}
+        }
+    }
+    ends
+}
+
+#[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
+fn positions_go_on_the_edges_sumo_maps_them_to() {
+    // Trips may give their ends as x/y in the network's metres or as longitude/latitude (tools
+    // that turn GPS traces or zone centroids into trips write them). On Monaco (UTM zone 32),
+    // 200 points drawn over its area, half of them as lon/lat, each a trip from the point to
+    // itself: bare sumo's route for it is the one edge it mapped the point to.
+    let net = integration_tests::shared_data("monaco/most.net.xml");
+    let lanes = networks::geo::LaneMap::parse(&networks::net_file::read_text(&net).unwrap()).unwrap();
+    // A fixed draw (an LCG) over the network's bounds, in metres and in degrees.
+    let mut state: u64 = 12345;
+    let mut uniform = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (mut trips, mut ours) = (String::from("<routes>\n"), Vec::new());
+    while ours.len() < 200 {
+        let n = ours.len();
+        let (attr, text, xy) = if n % 2 == 0 {
+            let (x, y) = (714.5 * uniform(), 37.6 + 676.6 * uniform());
+            ("XY", format!("{x:.2},{y:.2}"), [x, y])
+        } else {
+            let (lon, lat) = (7.419972 + 0.010166 * uniform(), 43.736993 + 0.008159 * uniform());
+            ("LonLat", format!("{lon:.7},{lat:.7}"), lanes.to_xy([lon, lat]).unwrap())
+        };
+        // SUMO refuses a file with a point 100 m from every lane.
+        let Some((edge, _)) = lanes.nearest_edge(xy) else { continue };
+        trips += &format!("  <trip id=\"p{n}\" depart=\"{}\" from{attr}=\"{text}\" to{attr}=\"{text}\"/>\n", 2 * n);
+        ours.push(edge.to_string());
+    }
+    trips += "</routes>\n";
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("points.trips.xml"), &trips).unwrap();
+    let netarg = net.display().to_string();
+    sumo_tool(
+        "sumo",
+        dir.path(),
+        &["-n", &netarg, "-r", "points.trips.xml", "--vehroute-output", "vr.xml", "--no-step-log", "--no-warnings"],
+    );
+    let sumo = sumo_route_ends(&dir.path().join("vr.xml"));
+    assert_eq!(sumo.len(), 200, "every trip drove");
+    let differ: Vec<String> = ours
+        .iter()
+        .enumerate()
+        .filter(|(n, edge)| sumo[&format!("p{n}")] != (edge.to_string(), edge.to_string()))
+        .map(|(n, edge)| format!("p{n}: ours {edge}, sumo {:?}", sumo[&format!("p{n}")]))
+        .collect();
+    assert!(differ.is_empty(), "{} of 200 differ: {differ:?}", differ.len());
 }

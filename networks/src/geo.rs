@@ -7,7 +7,8 @@
 //! none does, the square doubles, up to the map-matching distance (`--mapmatch.distance`,
 //! 100 m), beyond which the point has no edge. So a long lane whose box covers the point can win
 //! over a nearer short one found only in a wider square, as in SUMO. A lane inside a junction
-//! stands for the edge it leads onto. Checked against bare `sumo` (tests/wild_networks.rs).
+//! stands for the edge it leads onto, unless cars may not use that edge (SUMO would put the trip
+//! there and then refuse its departure). Checked against bare `sumo` (tests/wild_networks.rs).
 use quick_xml::events::Event;
 use std::collections::HashMap;
 
@@ -131,9 +132,9 @@ impl LaneMap {
     /// `<location>` of a network file's text.
     pub fn parse(text: &str) -> Result<LaneMap, String> {
         let mut reader = quick_xml::Reader::from_str(text);
-        // Road lanes by edge, internal lanes by their own id, with their shapes.
-        let mut road: Vec<(String, Vec<[f64; 2]>)> = Vec::new();
-        let mut internal: Vec<(String, Vec<[f64; 2]>)> = Vec::new();
+        // In file order (SUMO's own order, in which it meets ties): a road lane by its edge, an
+        // internal lane by its own id (whether it is a road's), with its shape.
+        let mut lanes: Vec<(String, bool, Vec<[f64; 2]>)> = Vec::new();
         // Out of internal edge e's lane k: the edge and lane it continues on.
         let mut next: HashMap<(String, String), (String, String)> = HashMap::new();
         let (mut offset, mut projection) = ([0.0, 0.0], Projection::None);
@@ -173,9 +174,9 @@ impl LaneMap {
                     }
                     let Some(shape) = attr(&e, b"shape").and_then(|s| parse_shape(&s)) else { continue };
                     if *is_road {
-                        road.push((edge.clone(), shape));
+                        lanes.push((edge.clone(), true, shape));
                     } else if let Some(id) = attr(&e, b"id") {
-                        internal.push((id, shape));
+                        lanes.push((id, false, shape));
                     }
                 }
                 b"connection" => {
@@ -190,7 +191,7 @@ impl LaneMap {
         }
         // An internal lane's id is `<edge>_<index>`; follow it through the junction (internal
         // junctions chain a few) to the road edge it joins.
-        let road_edges: std::collections::HashSet<&str> = road.iter().map(|(e, _)| e.as_str()).collect();
+        let road_edges: std::collections::HashSet<String> = lanes.iter().filter(|l| l.1).map(|l| l.0.clone()).collect();
         let lead_to = |lane_id: &str| {
             let (mut edge, mut lane) = lane_id.rsplit_once('_').map(|(e, k)| (e.to_string(), k.to_string()))?;
             for _ in 0..16 {
@@ -202,8 +203,10 @@ impl LaneMap {
             }
             None
         };
-        let internal: Vec<_> = internal.iter().filter_map(|(id, shape)| Some((lead_to(id)?, shape.clone()))).collect();
-        road.extend(internal);
+        let lanes = lanes.into_iter().filter_map(|(id, is_road, shape)| {
+            let edge = if is_road { id } else { lead_to(&id)? };
+            Some((edge, shape))
+        });
         let boxed = |(edge, shape): (String, Vec<[f64; 2]>)| {
             let (xs, ys) = (shape.iter().map(|p| p[0]), shape.iter().map(|p| p[1]));
             let bounds = [
@@ -214,12 +217,14 @@ impl LaneMap {
             ];
             (edge, shape, bounds)
         };
-        Ok(LaneMap { lanes: road.into_iter().map(boxed).collect(), offset, projection })
+        Ok(LaneMap { lanes: lanes.map(boxed).collect(), offset, projection })
     }
 
     /// The road edge SUMO maps `point` to (the module's rule), with its lane's distance from the
     /// point; `None` when no car lane comes within [`MAP_MATCH_M`]. Ties go to the lane listed
-    /// first.
+    /// first in the file (SUMO breaks them by where it keeps the lanes in memory, which mostly
+    /// follows the file: an internal lane, listed before the roads, then wins over the road
+    /// whose end it touches).
     pub fn nearest_edge(&self, point: [f64; 2]) -> Option<(&str, f64)> {
         let mut half = MAP_MATCH_M.min(10.0);
         loop {
@@ -244,6 +249,21 @@ impl LaneMap {
             }
             half = (half * 2.0).min(MAP_MATCH_M);
         }
+    }
+
+    /// The box [xmin, ymin, xmax, ymax] around every car lane (zeros when there is none).
+    pub fn bounds(&self) -> [f64; 4] {
+        if self.lanes.is_empty() {
+            return [0.0; 4];
+        }
+        let fold =
+            |k: usize, f: fn(f64, f64) -> f64, start: f64| self.lanes.iter().map(|l| l.2[k] as f64).fold(start, f);
+        [
+            fold(0, f64::min, f64::INFINITY),
+            fold(1, f64::min, f64::INFINITY),
+            fold(2, f64::max, f64::NEG_INFINITY),
+            fold(3, f64::max, f64::NEG_INFINITY),
+        ]
     }
 
     /// The network's x/y of a longitude and latitude (degrees), or why it has none.

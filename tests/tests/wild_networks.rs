@@ -926,30 +926,33 @@ fn sumo_route_ends(vehroutes: &Path) -> std::collections::HashMap<String, (Strin
     ends
 }
 
-#[test]
-#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
-fn positions_go_on_the_edges_sumo_maps_them_to() {
-    // Trips may give their ends as x/y in the network's metres or as longitude/latitude (tools
-    // that turn GPS traces or zone centroids into trips write them). On Monaco (UTM zone 32),
-    // 200 points drawn over its area, half of them as lon/lat, each a trip from the point to
-    // itself: bare sumo's route for it is the one edge it mapped the point to.
-    let net = integration_tests::shared_data("monaco/most.net.xml");
-    let lanes = networks::geo::LaneMap::parse(&networks::net_file::read_text(&net).unwrap()).unwrap();
-    // A fixed draw (an LCG) over the network's bounds, in metres and in degrees.
+/// Trips from a point to itself on `net`, `count` of them drawn over the network (an LCG), in
+/// its metres or, where `geo` gives its bounds as (lon, lat, lon, lat), half of them as lon/lat:
+/// the edges bare sumo drives them on (its route of one edge), set beside drmarl's, one line per
+/// trip where they differ.
+fn points_against_sumo(net: &Path, count: usize, geo: Option<[f64; 4]>) -> Vec<String> {
+    let lanes = networks::geo::LaneMap::parse(&networks::net_file::read_text(net).unwrap()).unwrap();
     let mut state: u64 = 12345;
     let mut uniform = || {
         state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (state >> 11) as f64 / (1u64 << 53) as f64
     };
+    let (x0, y0, x1, y1) = {
+        let bounds = lanes.bounds();
+        (bounds[0], bounds[1], bounds[2], bounds[3])
+    };
     let (mut trips, mut ours) = (String::from("<routes>\n"), Vec::new());
-    while ours.len() < 200 {
+    while ours.len() < count {
         let n = ours.len();
-        let (attr, text, xy) = if n % 2 == 0 {
-            let (x, y) = (714.5 * uniform(), 37.6 + 676.6 * uniform());
-            ("XY", format!("{x:.2},{y:.2}"), [x, y])
-        } else {
-            let (lon, lat) = (7.419972 + 0.010166 * uniform(), 43.736993 + 0.008159 * uniform());
-            ("LonLat", format!("{lon:.7},{lat:.7}"), lanes.to_xy([lon, lat]).unwrap())
+        let (attr, text, xy) = match geo {
+            Some([lon0, lat0, lon1, lat1]) if n % 2 == 1 => {
+                let (lon, lat) = (lon0 + (lon1 - lon0) * uniform(), lat0 + (lat1 - lat0) * uniform());
+                ("LonLat", format!("{lon:.7},{lat:.7}"), lanes.to_xy([lon, lat]).unwrap())
+            }
+            _ => {
+                let (x, y) = (x0 + (x1 - x0) * uniform(), y0 + (y1 - y0) * uniform());
+                ("XY", format!("{x:.2},{y:.2}"), [x, y])
+            }
         };
         // SUMO refuses a file with a point 100 m from every lane.
         let Some((edge, _)) = lanes.nearest_edge(xy) else { continue };
@@ -963,15 +966,56 @@ fn positions_go_on_the_edges_sumo_maps_them_to() {
     sumo_tool(
         "sumo",
         dir.path(),
-        &["-n", &netarg, "-r", "points.trips.xml", "--vehroute-output", "vr.xml", "--no-step-log", "--no-warnings"],
+        &[
+            "-n",
+            &netarg,
+            "-r",
+            "points.trips.xml",
+            "--vehroute-output",
+            "vr.xml",
+            "--ignore-route-errors",
+            "--no-step-log",
+            "--no-warnings",
+        ],
     );
     let sumo = sumo_route_ends(&dir.path().join("vr.xml"));
-    assert_eq!(sumo.len(), 200, "every trip drove");
-    let differ: Vec<String> = ours
-        .iter()
-        .enumerate()
-        .filter(|(n, edge)| sumo[&format!("p{n}")] != (edge.to_string(), edge.to_string()))
-        .map(|(n, edge)| format!("p{n}: ours {edge}, sumo {:?}", sumo[&format!("p{n}")]))
-        .collect();
-    assert!(differ.is_empty(), "{} of 200 differ: {differ:?}", differ.len());
+    // A vehicle SUMO did not insert has no route written: one it could not insert before the
+    // end, or one it put inside a junction whose lane leads onto a road cars may not use (it
+    // then refuses the departure; drmarl leaves such lanes out). Most are written.
+    assert!(sumo.len() * 10 >= count * 9, "{} of {count} trips drove in {}", sumo.len(), net.display());
+    let mut differ = Vec::new();
+    for (n, edge) in ours.iter().enumerate() {
+        if let Some(route) = sumo.get(&format!("p{n}")) {
+            if *route != (edge.clone(), edge.clone()) {
+                differ.push(format!("{}: p{n}: ours {edge}, sumo {route:?}", net.display()));
+            }
+        }
+    }
+    differ
+}
+
+#[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
+fn positions_go_on_the_edges_sumo_maps_them_to() {
+    // Trips may give their ends as x/y in the network's metres or as longitude/latitude (tools
+    // that turn GPS traces or zone centroids into trips write them). On Monaco (UTM zone 32)
+    // and on four of SUMO's own OpenStreetMap scenarios (zones 32 and 33, 43.7° to 53.1° N),
+    // points over each network, half of them as lon/lat, must go on the edge bare sumo puts
+    // them on, including where a long lane's box beats a nearer lane and where a lane inside a
+    // junction ties with the road it ends.
+    let mut differ = points_against_sumo(
+        &integration_tests::shared_data("monaco/most.net.xml"),
+        200,
+        Some([7.419972, 43.736993, 7.430138, 43.745152]),
+    );
+    let game = libsumo::sumo_home().join("tools/game");
+    for (net, lon_lat) in [
+        ("DRT/osm.net.xml", [13.453860, 52.424406, 13.575739, 52.459757]),
+        ("highway/highway.net.xml", [8.973461, 53.037575, 9.019344, 53.059235]),
+        ("bs3d/bs.net.xml", [10.525796, 52.269679, 10.549189, 52.288860]),
+        ("A10KW/osm.net.xml", [13.576712, 52.291597, 13.630952, 52.319872]),
+    ] {
+        differ.extend(points_against_sumo(&game.join(net), 150, Some(lon_lat)));
+    }
+    assert!(differ.is_empty(), "{} differ: {differ:?}", differ.len());
 }

@@ -123,8 +123,21 @@ pub struct LaneMap {
     /// (edge, shape, bounding box [xmin, ymin, xmax, ymax] in single precision, as SUMO's
     /// R-tree keeps it).
     lanes: Vec<(String, Vec<[f64; 2]>, [f32; 4])>,
+    /// The lanes whose boxes reach each [`CELL_M`] square of the plane, in file order: a
+    /// search looks only at the cells its square reaches (a city has many lanes and a route
+    /// file many points).
+    cells: HashMap<(i64, i64), Vec<usize>>,
     offset: [f64; 2],
     projection: Projection,
+}
+
+/// The side of a cell of [`LaneMap`]'s index (metres).
+const CELL_M: f64 = 100.0;
+
+/// The cells a box [xmin, ymin, xmax, ymax] reaches, as ranges of column and row.
+fn cell_span(b: [f32; 4]) -> (std::ops::RangeInclusive<i64>, std::ops::RangeInclusive<i64>) {
+    let cell = |v: f32| (v as f64 / CELL_M).floor() as i64;
+    (cell(b[0])..=cell(b[2]), cell(b[1])..=cell(b[3]))
 }
 
 impl LaneMap {
@@ -217,7 +230,17 @@ impl LaneMap {
             ];
             (edge, shape, bounds)
         };
-        Ok(LaneMap { lanes: lanes.map(boxed).collect(), offset, projection })
+        let lanes: Vec<_> = lanes.map(boxed).collect();
+        let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+        for (i, (_, _, b)) in lanes.iter().enumerate() {
+            let (columns, rows) = cell_span(*b);
+            for c in columns {
+                for r in rows.clone() {
+                    cells.entry((c, r)).or_default().push(i);
+                }
+            }
+        }
+        Ok(LaneMap { lanes, cells, offset, projection })
     }
 
     /// The road edge SUMO maps `point` to (the module's rule), with its lane's distance from the
@@ -234,18 +257,28 @@ impl LaneMap {
                 (point[0] + half) as f32,
                 (point[1] + half) as f32,
             ];
-            let mut best: Option<(&str, f64)> = None;
-            for (edge, shape, b) in &self.lanes {
-                let overlaps = b[0] <= square[2] && square[0] <= b[2] && b[1] <= square[3] && square[1] <= b[3];
-                if overlaps {
-                    let d = distance_to_shape(point, shape);
-                    if best.is_none_or(|b| d < b.1) {
-                        best = Some((edge, d));
+            // (distance, lane index): the nearest, the first listed among equals.
+            let mut best: Option<(f64, usize)> = None;
+            let (columns, rows) = cell_span(square);
+            for c in columns {
+                for r in rows.clone() {
+                    for &i in self.cells.get(&(c, r)).map(Vec::as_slice).unwrap_or_default() {
+                        let (_, shape, b) = &self.lanes[i];
+                        let overlaps = b[0] <= square[2] && square[0] <= b[2] && b[1] <= square[3] && square[1] <= b[3];
+                        if overlaps {
+                            let d = distance_to_shape(point, shape);
+                            if best.is_none_or(|(bd, bi)| d < bd || (d == bd && i < bi)) {
+                                best = Some((d, i));
+                            }
+                        }
                     }
                 }
             }
-            if best.is_some() || half >= MAP_MATCH_M {
-                return best;
+            if let Some((d, i)) = best {
+                return Some((self.lanes[i].0.as_str(), d));
+            }
+            if half >= MAP_MATCH_M {
+                return None;
             }
             half = (half * 2.0).min(MAP_MATCH_M);
         }
@@ -385,6 +418,58 @@ mod tests {
         assert_eq!(edge, "diagonal");
         assert!((d - 80.0 / 2f64.sqrt()).abs() < 1e-9, "{d}");
         assert_eq!(map.nearest_edge([90.0, -5.0]).map(|e| e.0), Some("short"), "both boxes in reach: the nearer");
+    }
+
+    #[test]
+    fn the_cell_index_finds_what_a_scan_of_every_lane_finds() {
+        // 300 random lanes (short and long, across negative and positive coordinates and cell
+        // borders) and 3000 random points: the indexed search against the same rule over all.
+        let mut state: u64 = 3;
+        let mut uniform = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut net = String::from("<net>\n");
+        for k in 0..300 {
+            let (x, y) = (-1000.0 + 2000.0 * uniform(), -1000.0 + 2000.0 * uniform());
+            let len = if k % 10 == 0 { 900.0 } else { 60.0 };
+            let (dx, dy) = (len * (uniform() - 0.5), len * (uniform() - 0.5));
+            net += &format!(
+                "<edge id=\"e{k}\" from=\"a\" to=\"b\"><lane id=\"e{k}_0\" index=\"0\" length=\"1\" \
+                 shape=\"{x},{y} {},{} {},{}\"/></edge>\n",
+                x + dx,
+                y + dy,
+                x + dx + 10.0,
+                y
+            );
+        }
+        let map = LaneMap::parse(&(net + "</net>")).unwrap();
+        let scan = |point: [f64; 2]| {
+            let mut half = 10.0;
+            loop {
+                let sq = [point[0] - half, point[1] - half, point[0] + half, point[1] + half].map(|v| v as f32);
+                let mut best: Option<(&str, f64)> = None;
+                for (edge, shape, b) in &map.lanes {
+                    if b[0] <= sq[2] && sq[0] <= b[2] && b[1] <= sq[3] && sq[1] <= b[3] {
+                        let d = distance_to_shape(point, shape);
+                        if best.is_none_or(|b| d < b.1) {
+                            best = Some((edge.as_str(), d));
+                        }
+                    }
+                }
+                if best.is_some() || half >= MAP_MATCH_M {
+                    return best;
+                }
+                half = (half * 2.0).min(MAP_MATCH_M);
+            }
+        };
+        let mut found = 0;
+        for _ in 0..3000 {
+            let p = [-1100.0 + 2200.0 * uniform(), -1100.0 + 2200.0 * uniform()];
+            assert_eq!(map.nearest_edge(p), scan(p), "{p:?}");
+            found += map.nearest_edge(p).is_some() as usize;
+        }
+        assert!(found > 1000 && found < 3000, "both kinds of point: {found} found");
     }
 
     #[test]

@@ -127,12 +127,18 @@ pub struct LaneMap {
     /// search looks only at the cells its square reaches (a city has many lanes and a route
     /// file many points).
     cells: HashMap<(i64, i64), Vec<usize>>,
+    /// Lanes whose boxes span more than [`MAX_CELLS_PER_LANE`] cells (a malformed shape, or a
+    /// lane kilometres long on the diagonal): every search looks at them.
+    wide: Vec<usize>,
     offset: [f64; 2],
     projection: Projection,
 }
 
 /// The side of a cell of [`LaneMap`]'s index (metres).
 const CELL_M: f64 = 100.0;
+
+/// The most cells one lane is filed under.
+const MAX_CELLS_PER_LANE: u128 = 4096;
 
 /// The cells a box [xmin, ymin, xmax, ymax] reaches, as ranges of column and row.
 fn cell_span(b: [f32; 4]) -> (std::ops::RangeInclusive<i64>, std::ops::RangeInclusive<i64>) {
@@ -185,7 +191,8 @@ impl LaneMap {
                     if !admits_passenger(attr(&e, b"allow").as_deref(), attr(&e, b"disallow").as_deref()) {
                         continue;
                     }
-                    let Some(shape) = attr(&e, b"shape").and_then(|s| parse_shape(&s)) else { continue };
+                    let shape = attr(&e, b"shape").and_then(|s| parse_shape(&s)).filter(|s| !s.is_empty());
+                    let Some(shape) = shape else { continue };
                     if *is_road {
                         lanes.push((edge.clone(), true, shape));
                     } else if let Some(id) = attr(&e, b"id") {
@@ -232,15 +239,21 @@ impl LaneMap {
         };
         let lanes: Vec<_> = lanes.map(boxed).collect();
         let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+        let mut wide = Vec::new();
         for (i, (_, _, b)) in lanes.iter().enumerate() {
             let (columns, rows) = cell_span(*b);
+            let count = |r: &std::ops::RangeInclusive<i64>| (*r.end() as i128 - *r.start() as i128 + 1) as u128;
+            if count(&columns) * count(&rows) > MAX_CELLS_PER_LANE {
+                wide.push(i);
+                continue;
+            }
             for c in columns {
                 for r in rows.clone() {
                     cells.entry((c, r)).or_default().push(i);
                 }
             }
         }
-        Ok(LaneMap { lanes, cells, offset, projection })
+        Ok(LaneMap { lanes, cells, wide, offset, projection })
     }
 
     /// The road edge SUMO maps `point` to (the module's rule), with its lane's distance from the
@@ -260,17 +273,15 @@ impl LaneMap {
             // (distance, lane index): the nearest, the first listed among equals.
             let mut best: Option<(f64, usize)> = None;
             let (columns, rows) = cell_span(square);
-            for c in columns {
-                for r in rows.clone() {
-                    for &i in self.cells.get(&(c, r)).map(Vec::as_slice).unwrap_or_default() {
-                        let (_, shape, b) = &self.lanes[i];
-                        let overlaps = b[0] <= square[2] && square[0] <= b[2] && b[1] <= square[3] && square[1] <= b[3];
-                        if overlaps {
-                            let d = distance_to_shape(point, shape);
-                            if best.is_none_or(|(bd, bi)| d < bd || (d == bd && i < bi)) {
-                                best = Some((d, i));
-                            }
-                        }
+            let near = columns.flat_map(|c| rows.clone().map(move |r| (c, r)));
+            let filed = near.flat_map(|cell| self.cells.get(&cell).map(Vec::as_slice).unwrap_or_default());
+            for &i in filed.chain(&self.wide) {
+                let (_, shape, b) = &self.lanes[i];
+                let overlaps = b[0] <= square[2] && square[0] <= b[2] && b[1] <= square[3] && square[1] <= b[3];
+                if overlaps {
+                    let d = distance_to_shape(point, shape);
+                    if best.is_none_or(|(bd, bi)| d < bd || (d == bd && i < bi)) {
+                        best = Some((d, i));
                     }
                 }
             }
@@ -304,6 +315,9 @@ impl LaneMap {
         let [lon, lat] = lon_lat;
         if !(-180.0..=180.0).contains(&lon) || !(-90.0..=90.0).contains(&lat) {
             return Err(format!("{lon},{lat} is not a longitude,latitude in degrees"));
+        }
+        if !(-80.0..=84.0).contains(&lat) {
+            return Err(format!("latitude {lat} is outside UTM's range (80° S to 84° N)"));
         }
         match &self.projection {
             Projection::Utm { zone, south } => {
@@ -470,6 +484,27 @@ mod tests {
             found += map.nearest_edge(p).is_some() as usize;
         }
         assert!(found > 1000 && found < 3000, "both kinds of point: {found} found");
+    }
+
+    #[test]
+    fn a_lane_too_wide_to_file_is_still_found_and_costs_no_memory() {
+        // A shape a billion metres across (a malformed file) would span 10^14 cells.
+        let map = LaneMap::parse(
+            r#"<net><edge id="far" from="a" to="b"><lane id="far_0" index="0" length="1" shape="0,0 1e9,1e9"/></edge>
+  <edge id="near" from="a" to="b"><lane id="near_0" index="0" length="1" shape="500,400 600,400"/></edge></net>"#,
+        )
+        .unwrap();
+        assert_eq!(map.wide, [0]);
+        assert_eq!(map.nearest_edge([550.0, 550.0]).map(|e| e.0), Some("far"), "0 m from the diagonal");
+        assert_eq!(map.nearest_edge([550.0, 405.0]).map(|e| e.0), Some("near"));
+    }
+
+    #[test]
+    fn utm_is_refused_outside_its_latitudes() {
+        let map =
+            LaneMap::parse(r#"<net><location netOffset="0,0" projParameter="+proj=utm +zone=32"/></net>"#).unwrap();
+        assert!(map.to_xy([9.0, 84.0]).is_ok());
+        assert!(map.to_xy([9.0, 85.0]).unwrap_err().contains("outside UTM's range"));
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Random mutations of a valid demand CSV and of a valid .net.xml (bytes flipped, inserted,
-//! deleted, lines duplicated) never make the parsers or the import panic: each either reads the
-//! input or returns an error naming the file.
+//! deleted, lines duplicated) never make the parsers, the import or the placing of points on the
+//! lanes panic: each either reads the input or returns an error naming the file.
+use networks::geo::LaneMap;
 use networks::import::{import_net, ImportConfig};
 use networks::net_file::NetFile;
 use networks::DemandGroup;
@@ -12,10 +13,11 @@ const CSV: &str =
 
 const NET: &str = r#"<?xml version="1.0"?>
 <net version="1.20">
-  <edge id=":c_0" function="internal"><lane id=":c_0_0" index="0" speed="5" length="3.5"/></edge>
-  <edge id="a" from="w" to="c"><lane id="a_0" index="0" speed="13.9" length="100.0"/></edge>
+  <location netOffset="-372770.12,-4843872.33" projParameter="+proj=utm +zone=32 +ellps=WGS84"/>
+  <edge id=":c_0" function="internal"><lane id=":c_0_0" index="0" speed="5" length="3.5" shape="98,0 102,0"/></edge>
+  <edge id="a" from="w" to="c"><lane id="a_0" index="0" speed="13.9" length="100.0" shape="0,-1.6 98,-1.6"/></edge>
   <edge id="d" from="n" to="c"><lane id="d_0" index="0" speed="13.9" length="100.0"/></edge>
-  <edge id="b" from="c" to="e"><lane id="b_0" index="0" speed="13.9" length="80.0"/></edge>
+  <edge id="b" from="c" to="e"><lane id="b_0" index="0" speed="13.9" length="80.0" shape="102,-1.6 180,-1.6"/></edge>
   <edge id="f" from="c" to="s"><lane id="f_0" index="0" speed="13.9" length="80.0"/></edge>
   <tlLogic id="c" type="static" programID="0" offset="0">
     <phase duration="30" state="Gr"/><phase duration="3" state="yr"/><phase duration="30" state="rG"/>
@@ -27,6 +29,7 @@ const NET: &str = r#"<?xml version="1.0"?>
   <junction id="c" type="traffic_light" x="100.0" y="0.0" incLanes="a_0 d_0" intLanes=":c_0_0"/>
   <connection from="a" to="b" fromLane="0" toLane="0" tl="c" linkIndex="0" dir="s" state="O"/>
   <connection from="d" to="f" fromLane="0" toLane="0" tl="c" linkIndex="1" dir="s" state="O"/>
+  <connection from=":c_0" to="b" fromLane="0" toLane="0" dir="s" state="M"/>
 </net>"#;
 
 #[derive(Debug, Clone)]
@@ -106,6 +109,11 @@ proptest! {
             Ok(net) => { let _ = import_net(net, &ImportConfig::default()); }
             Err(err) => prop_assert!(err.to_string().contains("m.net.xml"), "{err}"),
         }
+        // And placing points on its lanes (shapes, projection) reads or refuses it too.
+        if let Ok(lanes) = LaneMap::parse(&text) {
+            let _ = lanes.nearest_edge([50.0, 0.0]);
+            let _ = lanes.to_xy([7.42, 43.74]).map(|xy| lanes.nearest_edge(xy));
+        }
     }
 }
 
@@ -114,4 +122,8 @@ fn the_unmutated_inputs_are_valid() {
     DemandGroup::parse_csv(CSV.as_bytes(), Path::new("Uniform.csv")).unwrap();
     let net = NetFile::parse(NET, Path::new("m.net.xml")).unwrap();
     import_net(net, &ImportConfig::default()).unwrap();
+    let lanes = LaneMap::parse(NET).unwrap();
+    assert_eq!(lanes.nearest_edge([50.0, 0.0]).map(|e| e.0), Some("a"));
+    assert_eq!(lanes.nearest_edge([100.0, 0.5]).map(|e| e.0), Some("b"), "the internal lane leads onto b");
+    assert!(lanes.to_xy([7.42, 43.74]).is_ok());
 }

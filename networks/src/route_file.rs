@@ -33,6 +33,10 @@ struct Counts {
 
 impl Counts {
     fn add(&mut self, origin: &str, dest: &str, from_s: f64, to_s: f64, vehicles: f64) -> Result<(), String> {
+        // No cars (a bicycle flow, a vehicle left out): no pair, whose route would be looked for.
+        if vehicles <= 0.0 {
+            return Ok(());
+        }
         let key = (origin.to_string(), dest.to_string());
         let p = match self.index.get(&key) {
             Some(&p) => p,
@@ -123,11 +127,9 @@ fn flow_span(e: &quick_xml::events::BytesStart, begin: f64, default_end: Option<
     };
     let number = attr(e, "number").map(|v| parse("number", &v)).transpose()?;
     let end = match attr(e, "end") {
-        Some(v) => Some(clock_seconds(&v).ok_or_else(|| {
-            format!(
-                "<flow> end = {v:?} is not a time in seconds or h:m:s (\"triggered\" and the like are not supported)"
-            )
-        })?),
+        Some(v) => {
+            Some(clock_seconds(&v).ok_or_else(|| format!("<flow> end = {v:?} is not a time in seconds or h:m:s"))?)
+        }
         None => None,
     };
     match (rate, number, end) {
@@ -205,6 +207,7 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
         classes,
         by_stops: left.iter().map(|l| l.by_stops).sum(),
         unconnected: left.iter().map(|l| l.unconnected).sum(),
+        triggered: left.iter().map(|l| l.triggered).sum(),
         starts_at_s: 0.0,
     };
     require_cars(&g, &left, path)?;
@@ -392,6 +395,8 @@ pub struct LeftOut {
     pub by_stops: f64,
     /// Vehicles between junctions or TAZs that no road for cars connects.
     pub unconnected: f64,
+    /// Vehicles that depart when a person or container boards them (`depart="triggered"`).
+    pub triggered: f64,
     /// The file's time where an episode's t = 0 falls (s): the start of the window of its first
     /// departure, or a configuration's `<begin>`; the windows before it are left out.
     pub starts_at_s: f64,
@@ -434,6 +439,12 @@ impl LeftOut {
             parts.push(format!(
                 "{:.0} vehicles between junctions or TAZs that no road for cars connects left out",
                 self.unconnected
+            ));
+        }
+        if self.triggered > 0.0 {
+            parts.push(format!(
+                "{:.0} vehicles that depart when a person or container boards them (depart=\"triggered\") left out",
+                self.triggered
             ));
         }
         parts
@@ -726,7 +737,7 @@ fn parse_with(
         let time = |name: &str, v: String| -> Result<f64, NetworkError> {
             // Seconds, or SUMO's clock form (h:m:s, d:h:m:s).
             clock_seconds(&v)
-                .ok_or_else(|| bad(pos, format!("<{tag}> {name} = {v:?} is not a time in seconds or h:m:s (\"triggered\" and the like are not supported)")))
+                .ok_or_else(|| bad(pos, format!("<{tag}> {name} = {v:?} is not a time in seconds or h:m:s")))
         };
         let edges_od = |edges: &str| -> Option<(String, String)> {
             let mut it = edges.split_whitespace();
@@ -785,6 +796,10 @@ fn parse_with(
                 }
             }
             "vehicle" | "trip" | "flow" => {
+                // It departs when a person or container it is to carry boards (SUMO's rides): at
+                // no time a file says, and drmarl inserts no persons; left out and counted.
+                let triggered = tag != "flow"
+                    && matches!(attr(&e, "depart").as_deref(), Some("triggered" | "containerTriggered" | "split"));
                 let (from, to, n) = if tag == "flow" {
                     let begin = match attr(&e, "begin") {
                         Some(v) => time("begin", v)?,
@@ -795,8 +810,20 @@ fn parse_with(
                         return Err(bad(pos, format!("<flow> ends at {end} s, not after its begin at {begin} s")));
                     }
                     (begin, end, n)
+                } else if triggered {
+                    (0.0, 0.0, 1.0)
                 } else {
-                    let t = time("depart", need("depart")?)?;
+                    let v = need("depart")?;
+                    let t = clock_seconds(&v).ok_or_else(|| {
+                        bad(
+                            pos,
+                            format!(
+                                "<{tag}> depart = {v:?} is not read: a departure is a time in seconds or h:m:s, \
+                                 and vehicles that depart \"triggered\", \"containerTriggered\" or \"split\" are \
+                                 left out"
+                            ),
+                        )
+                    })?;
                     (t, t, 1.0)
                 };
                 // Only road vehicles are demand: a bicycle flow is no car flow.
@@ -810,6 +837,12 @@ fn parse_with(
                     }
                 }
                 let n = n * share;
+                let n = if triggered {
+                    left_out.triggered += n;
+                    0.0
+                } else {
+                    n
+                };
                 // Edges from/to, else a named route (or distribution), else the places its ends
                 // name (junctions, TAZs) joined by the fastest road.
                 let drives = match (Place::of(&e, "from"), Place::of(&e, "to"), attr(&e, "route")) {
@@ -838,6 +871,7 @@ fn parse_with(
                         open_attrs = drives;
                         open_stops = false;
                     }
+                    (None, true) if triggered => {}
                     (None, true) => return Err(bad(pos, format!("<{tag}> {NO_ROUTE}"))),
                 }
             }
@@ -1011,6 +1045,31 @@ mod tests {
     }
 
     #[test]
+    fn vehicles_that_wait_for_their_passengers_are_left_out() {
+        // A shuttle that departs when its person boards (SUMO's rides), one with its route
+        // inside, and a split-off car, beside 6 cars from 0 to 600 s (36 veh/h): the three are
+        // counted, the cars stay, and none of the three adds a pair.
+        let text = r#"<routes>
+  <route id="r" edges="a b"/>
+  <vehicle id="shuttle" depart="triggered" route="r"/>
+  <vehicle id="van" depart="containerTriggered"><route edges="c d"/></vehicle>
+  <trip id="part" depart="split" from="e" to="f"/>
+  <flow id="cars" begin="0" end="600" number="6" route="r"/>
+  <person id="p" depart="0"><ride from="a" to="b" lines="shuttle"/></person>
+</routes>"#;
+        let (g, left) = parse(text, Path::new("x.rou.xml")).unwrap();
+        assert_eq!(g.profile, [vec![36.0]], "one window, one pair");
+        assert_eq!(left.triggered, 3.0);
+        assert_eq!(
+            left.describe().as_deref(),
+            Some("3 vehicles that depart when a person or container boards them (depart=\"triggered\") left out")
+        );
+        let only = r#"<routes><vehicle id="s" depart="triggered"><route edges="a b"/></vehicle></routes>"#;
+        let err = parse(only, Path::new("rides.rou.xml")).unwrap_err().to_string();
+        assert!(err.contains("1 vehicles that depart when a person"), "{err}");
+    }
+
+    #[test]
     fn vehicles_given_only_by_their_stops_are_left_out() {
         // A DRT bus and a line of 6 buses routed by their stops, beside 12 cars: the cars stay
         // (12 in the window = 72 veh/h), the 7 others are counted; a person's stops are no vehicle.
@@ -1097,7 +1156,7 @@ mod tests {
         let err = |t: &str| group(t).unwrap_err();
         assert!(err("<additional/>").contains("not a SUMO route file"));
         assert!(err("<routes/>").contains("no vehicles"));
-        assert!(err(r#"<routes><vehicle id="v" depart="triggered" route="r"/></routes>"#).contains("triggered"));
+        assert!(err(r#"<routes><vehicle id="v" depart="begin" route="r"/></routes>"#).contains("\"begin\" is not read"));
         assert!(err(r#"<routes><vehicle id="v" depart="1" route="r"/></routes>"#).contains("not defined before it"));
         assert!(err(r#"<routes><trip id="t" depart="7:00" from="a" to="b"/></routes>"#).contains("or h:m:s"));
         assert!(

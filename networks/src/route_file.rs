@@ -191,10 +191,17 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
             places.read_tazs(&f)?;
         }
     }
+    // The simulation starts at the configuration's <begin>, else where the demand does.
+    let begin = match options.get("begin") {
+        Some(v) => Some(
+            clock_seconds(v).ok_or_else(|| bad(format!("<begin value={v:?}> is not a time (seconds, or h:m:s)")))?,
+        ),
+        None => None,
+    };
     let mut named = NamedRoutes::default();
     let read = sumocfg_sources(path, &options)?
         .iter()
-        .map(|f| parse_with(&read_route_text(f)?, f, &mut types, &mut places, &mut named))
+        .map(|f| parse_with(&read_route_text(f)?, f, &mut types, &mut places, &mut named, begin.unwrap_or(0.0)))
         .collect::<Result<Vec<_>, _>>()?;
     let (groups, left): (Vec<DemandGroup>, Vec<LeftOut>) = read.into_iter().unzip();
     let mut g = merge(&groups);
@@ -211,13 +218,8 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
         starts_at_s: 0.0,
     };
     require_cars(&g, &left, path)?;
-    // The simulation starts at the configuration's <begin>, else where the demand does.
-    let start = match options.get("begin") {
-        Some(v) => {
-            let t = clock_seconds(v)
-                .ok_or_else(|| bad(format!("<begin value={v:?}> is not a time (seconds, or h:m:s)")))?;
-            (t / WINDOW_S).floor() as usize
-        }
+    let start = match begin {
+        Some(t) => (t / WINDOW_S).floor() as usize,
         None => first_busy_window(&g),
     };
     if start >= g.profile.len() {
@@ -648,7 +650,7 @@ fn parse_typed(
     types: &VehicleTypes,
     places: &mut Places,
 ) -> Result<(DemandGroup, LeftOut), NetworkError> {
-    let (g, left) = parse_with(text, path, &mut types.clone(), places, &mut NamedRoutes::default())?;
+    let (g, left) = parse_with(text, path, &mut types.clone(), places, &mut NamedRoutes::default(), 0.0)?;
     require_cars(&g, &left, path)?;
     Ok((g, left))
 }
@@ -663,13 +665,14 @@ fn require_cars(g: &DemandGroup, left: &LeftOut, path: &Path) -> Result<(), Netw
 
 /// Parses route-file text with the vehicle types known so far (SUMO's built-in ones, and those
 /// of the files loaded before it), adding its own; `places` turns trips between junctions or
-/// TAZs into edge pairs.
+/// TAZs into edge pairs; `begin_s` is the simulation's begin, when `depart="begin"`.
 fn parse_with(
     text: &str,
     path: &Path,
     types: &mut VehicleTypes,
     places: &mut Places,
     named: &mut NamedRoutes,
+    begin_s: f64,
 ) -> Result<(DemandGroup, LeftOut), NetworkError> {
     let NamedRoutes { routes, distributions } = named;
     let line_of = |pos: usize| text[..pos.min(text.len())].bytes().filter(|&b| b == b'\n').count() as u64 + 1;
@@ -814,13 +817,16 @@ fn parse_with(
                     (0.0, 0.0, 1.0)
                 } else {
                     let v = need("depart")?;
-                    let t = clock_seconds(&v).ok_or_else(|| {
+                    // "begin": the simulation's begin (a configuration's, else 0, as for
+                    // `sumo -r` without --begin).
+                    let t = if v == "begin" { Some(begin_s) } else { clock_seconds(&v) };
+                    let t = t.ok_or_else(|| {
                         bad(
                             pos,
                             format!(
                                 "<{tag}> depart = {v:?} is not read: a departure is a time in seconds or h:m:s, \
-                                 and vehicles that depart \"triggered\", \"containerTriggered\" or \"split\" are \
-                                 left out"
+                                 \"begin\", and vehicles that depart \"triggered\", \"containerTriggered\" or \
+                                 \"split\" are left out"
                             ),
                         )
                     })?;
@@ -1156,7 +1162,7 @@ mod tests {
         let err = |t: &str| group(t).unwrap_err();
         assert!(err("<additional/>").contains("not a SUMO route file"));
         assert!(err("<routes/>").contains("no vehicles"));
-        assert!(err(r#"<routes><vehicle id="v" depart="begin" route="r"/></routes>"#).contains("\"begin\" is not read"));
+        assert!(err(r#"<routes><vehicle id="v" depart="now" route="r"/></routes>"#).contains("\"now\" is not read"));
         assert!(err(r#"<routes><vehicle id="v" depart="1" route="r"/></routes>"#).contains("not defined before it"));
         assert!(err(r#"<routes><trip id="t" depart="7:00" from="a" to="b"/></routes>"#).contains("or h:m:s"));
         assert!(
@@ -1204,6 +1210,24 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("no <route-files>"));
+    }
+
+    #[test]
+    fn a_departure_at_begin_is_the_simulation_s_begin() {
+        // Alone, a file's simulation begins at 0; in a configuration that begins at 07:00, at
+        // 07:00, where its cars' first window (07:00-07:10) is t = 0: the vehicle departing at
+        // "begin" is one more in that window (6 veh/h on its own pair).
+        let text = r#"<routes><vehicle id="v" depart="begin"><route edges="y x"/></vehicle>
+<flow id="f" begin="7:00:00" end="7:20:00" vehsPerHour="60" from="x" to="y"/></routes>"#;
+        let (g, _) = parse(text, Path::new("x.rou.xml")).unwrap();
+        assert_eq!(g.profile[0], [6.0, 0.0], "t = 0 is the window of 0 s, the vehicle's");
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("a.rou.xml"), text).unwrap();
+        let cfg = dir.path().join("am.sumocfg");
+        std::fs::write(&cfg, r#"<configuration><input><net-file value="n.net.xml"/><route-files value="a.rou.xml"/></input><time><begin value="25200"/></time></configuration>"#).unwrap();
+        let (g, left) = read_sumocfg(&cfg, &Places::without_network()).unwrap();
+        assert_eq!(left.starts_at_s, 25200.0);
+        assert_eq!(g.profile, [vec![6.0, 60.0], vec![0.0, 60.0]]);
     }
 
     #[test]

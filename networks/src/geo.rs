@@ -316,10 +316,10 @@ impl LaneMap {
         if !(-180.0..=180.0).contains(&lon) || !(-90.0..=90.0).contains(&lat) {
             return Err(format!("{lon},{lat} is not a longitude,latitude in degrees"));
         }
-        if !(-80.0..=84.0).contains(&lat) {
-            return Err(format!("latitude {lat} is outside UTM's range (80° S to 84° N)"));
-        }
         match &self.projection {
+            Projection::Utm { .. } if !(-80.0..=84.0).contains(&lat) => {
+                Err(format!("latitude {lat} is outside UTM's range (80° S to 84° N)"))
+            }
             Projection::Utm { zone, south } => {
                 let (e, n) = utm(lon, lat, *zone, *south);
                 Ok([e + self.offset[0], n + self.offset[1]])

@@ -260,15 +260,21 @@ impl Places {
         Ok(())
     }
 
-    /// The network's graph, read on first use (with the TAZs the network file holds).
-    fn graph(&mut self) -> Result<&Graph, String> {
+    /// Reads the network file once for what is asked and not built yet: the graph (with the
+    /// TAZs the network file holds) and, when `lanes`, the lanes for placing positions (a trip
+    /// between positions needs both, so they come from one read).
+    fn load(&mut self, lanes: bool) -> Result<(), String> {
+        let want_lanes = lanes && self.lanes.is_none();
+        if self.graph.is_some() && !want_lanes {
+            return Ok(());
+        }
+        let Some(path) = self.net_path.clone() else {
+            return Err("a trip between junctions, TAZs or positions needs the network; give the route file \
+                        with --demand-dir beside a network"
+                .into());
+        };
+        let text = crate::net_file::read_text(&path).map_err(|e| e.to_string())?;
         if self.graph.is_none() {
-            let Some(path) = self.net_path.clone() else {
-                return Err("a trip between junctions or TAZs needs the network; give the route file with \
-                            --demand-dir beside a network"
-                    .into());
-            };
-            let text = crate::net_file::read_text(&path).map_err(|e| e.to_string())?;
             let net = NetFile::parse(&text, &path).map_err(|e| e.to_string())?;
             // A TAZ an additional file defines wins over the network's of the same id (read later
             // by SUMO).
@@ -280,20 +286,21 @@ impl Places {
             self.taz_files.extend(own.taz_files);
             self.graph = Some(Graph::new(&net));
         }
+        if want_lanes {
+            self.lanes = Some(LaneMap::parse(&text).map_err(|e| format!("{}: {e}", path.display()))?);
+        }
+        Ok(())
+    }
+
+    /// The network's graph, read on first use.
+    fn graph(&mut self) -> Result<&Graph, String> {
+        self.load(false)?;
         Ok(self.graph.as_ref().expect("just built"))
     }
 
     /// The network's lanes for placing positions, read on first use.
     fn lanes(&mut self) -> Result<&LaneMap, String> {
-        if self.lanes.is_none() {
-            let Some(path) = self.net_path.clone() else {
-                return Err("a trip between positions needs the network; give the route file with --demand-dir \
-                            beside a network"
-                    .into());
-            };
-            let text = crate::net_file::read_text(&path).map_err(|e| e.to_string())?;
-            self.lanes = Some(LaneMap::parse(&text).map_err(|e| format!("{}: {e}", path.display()))?);
-        }
+        self.load(true)?;
         Ok(self.lanes.as_ref().expect("just read"))
     }
 

@@ -298,7 +298,8 @@ impl Scenario {
         // Whether the training groups are named (by groups.toml or the scenario's names): a
         // named group must have cars; a file nobody named that has none (a published folder's
         // bicycles or pedestrians) is left out with the reason.
-        let named = manifest.exists() || self.training_groups.iter().any(|g| files.iter().any(|p| stem(p) == g.name));
+        let scenario_names = self.training_groups.iter().any(|g| files.iter().any(|p| stem(p) == g.name));
+        let named = manifest.exists() || scenario_names;
         let names: Vec<String> = if manifest.exists() {
             #[derive(Deserialize)]
             #[serde(deny_unknown_fields)]
@@ -316,7 +317,7 @@ impl Scenario {
                 }
             }
             m.training
-        } else if self.training_groups.iter().any(|g| files.iter().any(|p| stem(p) == g.name)) {
+        } else if scenario_names {
             self.training_groups.iter().map(|g| g.name.clone()).collect()
         } else {
             files.iter().map(stem).collect()

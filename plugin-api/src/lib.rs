@@ -58,7 +58,7 @@ pub use spec::{AgentSpec, EnvSpec, GraphEdge, GridPos, Layout, LinkSpec};
 /// The helpers outside the boundary ([`hold`], [`testing`], [`parse_config`],
 /// [`UpdateReport::mean_stats`]) are not covered:
 /// they are compiled into each plugin, so changing them never breaks a built library.
-pub const ABI_VERSION: &str = "0.2.2";
+pub const ABI_VERSION: &str = "0.2.3";
 
 /// Names of the per-lane observation features the host offers (see `EnvSpec::lane_features`).
 pub mod features {

@@ -33,6 +33,10 @@ pub struct PluginModule {
     pub new_controller: ROption<NewControllerFn>,
     /// Present for estimator-backbone plugins.
     pub new_backbone: ROption<NewBackboneFn>,
+    /// Whether the library was built to unwind on panic (ABI 0.2.3; the export macros set it
+    /// from `cfg!(panic = "unwind")`). Built with `panic = "abort"`, a panic ends the whole
+    /// process before the guard can turn it into an error, so the host refuses such a library.
+    pub unwinds: bool,
 }
 
 impl RootModule for PluginModule_Ref {
@@ -59,6 +63,7 @@ macro_rules! export_controller {
                     $crate::controller::new_controller::<$ty>,
                 )),
                 new_backbone: ::abi_stable::std_types::RNone,
+                unwinds: cfg!(panic = "unwind"),
             }
             .leak_into_prefix()
         }
@@ -78,6 +83,7 @@ macro_rules! export_backbone {
                 new_backbone: ::abi_stable::std_types::RSome($crate::NewBackboneFn(
                     $crate::backbone::new_backbone::<$ty>,
                 )),
+                unwinds: cfg!(panic = "unwind"),
             }
             .leak_into_prefix()
         }

@@ -54,6 +54,12 @@ fn copy_dir(from: &Path, to: &Path) {
 /// `path = ".../plugin-api"` dependency pointed at `plugin_api` (default: this workspace's), with
 /// this workspace's Cargo.lock so dependency versions match. Returns the cdylib.
 pub fn build_outside_crate(src: &Path, work: &Path, plugin_api: Option<&Path>) -> PathBuf {
+    build_outside_crate_with(src, work, plugin_api, "")
+}
+
+/// [`build_outside_crate`], with `manifest_tail` (TOML, such as a `[profile.dev]` section)
+/// appended to the copy's Cargo.toml.
+pub fn build_outside_crate_with(src: &Path, work: &Path, plugin_api: Option<&Path>, manifest_tail: &str) -> PathBuf {
     let name = src.file_name().expect("crate folder").to_string_lossy().into_owned();
     let dst = work.join(&name);
     copy_dir(src, &dst);
@@ -72,10 +78,20 @@ pub fn build_outside_crate(src: &Path, work: &Path, plugin_api: Option<&Path>) -
         .collect::<Vec<_>>()
         .join("\n");
     let text = if text.lines().any(|l| l.trim() == "[workspace]") { text + "\n" } else { text + "\n[workspace]\n" };
+    let text = text + manifest_tail;
     std::fs::write(&manifest, text).expect("write manifest");
     std::fs::copy(workspace_root().join("Cargo.lock"), dst.join("Cargo.lock")).expect("copy Cargo.lock");
-    // One target folder for every outside build keeps abi_stable compiled once.
-    let target = workspace_root().join("target/outside");
+    // One target folder for every outside build keeps abi_stable compiled once. A build with its
+    // own manifest tail (another profile) gets its own: both would write the same library file.
+    let target = match manifest_tail {
+        "" => workspace_root().join("target/outside"),
+        tail => {
+            use std::hash::{Hash, Hasher};
+            let mut h = std::collections::hash_map::DefaultHasher::new();
+            tail.hash(&mut h);
+            workspace_root().join(format!("target/outside-{:016x}", h.finish()))
+        }
+    };
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let out = std::process::Command::new(cargo)
         .args(["build", "--quiet", "--manifest-path"])

@@ -1,6 +1,6 @@
 //! The `host` binary end to end on the real grid: smoke runs of each baseline, the report files,
 //! determinism, identical seeds across controllers, and bad input ending in a clear message.
-use integration_tests::{build_outside_crate, run_host, shared_data, workspace_root};
+use integration_tests::{build_outside_crate, build_outside_crate_with, run_host, shared_data, workspace_root};
 use serde_json::Value;
 use std::path::Path;
 
@@ -218,6 +218,26 @@ fn a_plugin_that_panics_or_misbehaves_mid_run_is_reported_by_name() {
         let out = work.path().join(mode).display().to_string();
         fails_with(&["run", "--plugin", &spec, "--budget", "smoke", "--out", &out], &needles);
     }
+}
+
+/// Built with panic = "abort", the same plugin's panic would kill the host by SIGABRT before the
+/// guard could turn it into an error, so the library is refused at load, before any episode.
+#[test]
+fn a_plugin_built_to_abort_on_panic_is_refused_before_it_runs() {
+    let work = tempfile::tempdir().unwrap();
+    let fixture = workspace_root().join("tests/fixtures/misbehaving-plugin");
+    let lib = build_outside_crate_with(&fixture, work.path(), None, "[profile.dev]\npanic = \"abort\"\n");
+    let cfg = work.path().join("panic-act.toml");
+    std::fs::write(&cfg, "panic-act").unwrap();
+    let spec = format!("{}@{}", lib.display(), cfg.display());
+    let out = work.path().join("run");
+    let lib_name = lib.file_name().unwrap().to_string_lossy().into_owned();
+    fails_with(
+        &["run", "--plugin", &spec, "--budget", "smoke", "--out", &out.display().to_string()],
+        &[&lib_name, "built with panic = \"abort\"", "panic = \"unwind\""],
+    );
+    assert!(!out.join("phase1").exists(), "refused before any training");
+    fails_with(&["plugins", &lib.display().to_string()], &["built with panic = \"abort\""]);
 }
 
 #[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]

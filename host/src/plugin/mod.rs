@@ -39,6 +39,12 @@ pub enum LoadError {
     Layout { path: PathBuf, host: String, detail: String },
     #[error("{path}: the plugin failed while initialising: {message}")]
     Init { path: PathBuf, message: String },
+    #[error(
+        "{path}: built with panic = \"abort\": a panic in it would end the host at once, without its message or \
+         the run's last progress; rebuild it with the default panic = \"unwind\" (remove `panic = \"abort\"` from \
+         the [profile] sections of its Cargo.toml and `-C panic=abort` from RUSTFLAGS)"
+    )]
+    AbortsOnPanic { path: PathBuf },
     #[error("{path}: reading the manifest failed: {cause}")]
     Manifest { path: PathBuf, cause: PluginError },
     #[error("{path}: a plugin of a role this host does not know (built against a newer plugin-api?)")]
@@ -196,6 +202,11 @@ impl PluginLibrary {
         } else {
             header.init_root_module::<PluginModule_Ref>().map_err(init_error)?
         };
+        // Before any of its code runs: its panics could not be caught (libraries before ABI
+        // 0.2.3 do not say; they are trusted, as before).
+        if module.unwinds() == Some(false) {
+            return Err(LoadError::AbortsOnPanic { path });
+        }
         let manifest = match (module.manifest())() {
             RResult::ROk(m) => Manifest::from_abi(m).map_err(|_| LoadError::UnknownKind { path: path.clone() })?,
             RResult::RErr(e) => return Err(LoadError::Manifest { path, cause: e }),

@@ -4,8 +4,8 @@
 //! netconvert writes an OpenStreetMap import). A point goes on an edge as SUMO's map matching
 //! puts it there: among the lanes its vehicle may use whose bounding boxes reach a square of
 //! half-width 10 m around the point, the one whose shape passes closest (in the plane); when
-//! none does, the square doubles, up to the map-matching distance (`--mapmatch.distance`,
-//! 100 m), beyond which the point has no edge. So a long lane whose box covers the point can win
+//! none does, the square doubles, up to the map-matching distance (`--mapmatch.distance`:
+//! 100 m, or what a SUMO configuration sets), beyond which the point has no edge. So a long lane whose box covers the point can win
 //! over a nearer short one found only in a wider square, as in SUMO. A lane inside a junction
 //! stands for the edge it leads onto, unless cars may not use that edge (SUMO would put the trip
 //! there and then refuse its departure). Checked against bare `sumo` (tests/wild_networks.rs).
@@ -257,12 +257,13 @@ impl LaneMap {
     }
 
     /// The road edge SUMO maps `point` to (the module's rule), with its lane's distance from the
-    /// point; `None` when no car lane comes within [`MAP_MATCH_M`]. Ties go to the lane listed
+    /// point; `None` when no car lane comes within `reach_m` (`--mapmatch.distance`,
+    /// [`MAP_MATCH_M`] unless a configuration sets it). Ties go to the lane listed
     /// first in the file (SUMO breaks them by where it keeps the lanes in memory, which mostly
     /// follows the file: an internal lane, listed before the roads, then wins over the road
     /// whose end it touches).
-    pub fn nearest_edge(&self, point: [f64; 2]) -> Option<(&str, f64)> {
-        let mut half = MAP_MATCH_M.min(10.0);
+    pub fn nearest_edge(&self, point: [f64; 2], reach_m: f64) -> Option<(&str, f64)> {
+        let mut half = reach_m.min(10.0);
         loop {
             let square = [
                 (point[0] - half) as f32,
@@ -288,10 +289,10 @@ impl LaneMap {
             if let Some((d, i)) = best {
                 return Some((self.lanes[i].0.as_str(), d));
             }
-            if half >= MAP_MATCH_M {
+            if half >= reach_m {
                 return None;
             }
-            half = (half * 2.0).min(MAP_MATCH_M);
+            half = (half * 2.0).min(reach_m);
         }
     }
 
@@ -405,15 +406,27 @@ mod tests {
 </net>"#,
         )
         .unwrap();
-        assert_eq!(map.nearest_edge([50.0, 4.0]), Some(("a", 4.0)), "the bus lane is nearer but not for cars");
-        assert_eq!(map.nearest_edge([105.0, -1.0]).map(|e| e.0), Some("b"), "inside the junction: where it leads");
-        assert_eq!(map.nearest_edge([150.0, 99.0]).map(|e| e.0), Some("b"));
-        assert_eq!(map.nearest_edge([150.0, 101.0]), None, "beyond 100 m");
+        assert_eq!(
+            map.nearest_edge([50.0, 4.0], MAP_MATCH_M),
+            Some(("a", 4.0)),
+            "the bus lane is nearer but not for cars"
+        );
+        assert_eq!(
+            map.nearest_edge([105.0, -1.0], MAP_MATCH_M).map(|e| e.0),
+            Some("b"),
+            "inside the junction: where it leads"
+        );
+        assert_eq!(map.nearest_edge([150.0, 99.0], MAP_MATCH_M).map(|e| e.0), Some("b"));
+        assert_eq!(map.nearest_edge([150.0, 101.0], MAP_MATCH_M), None, "beyond 100 m");
+        // A configuration's --mapmatch.distance moves the limit both ways.
+        assert_eq!(map.nearest_edge([150.0, 101.0], 200.0), Some(("b", 101.0)));
+        assert_eq!(map.nearest_edge([150.0, 99.0], 50.0), None);
+        assert_eq!(map.nearest_edge([150.0, 45.0], 50.0).map(|e| e.0), Some("b"));
         // 9 m below a's middle, a's box is within 10 m; the bus lane's would be too, but not for
         // cars. At x = -15 the 10 m square misses every box; at 20 m it reaches a's start, 15 m
         // away, though a lane farther along (b, c…) would still lose to it.
-        assert_eq!(map.nearest_edge([50.0, -9.0]), Some(("a", 9.0)));
-        assert_eq!(map.nearest_edge([-15.0, 0.0]), Some(("a", 15.0)));
+        assert_eq!(map.nearest_edge([50.0, -9.0], MAP_MATCH_M), Some(("a", 9.0)));
+        assert_eq!(map.nearest_edge([-15.0, 0.0], MAP_MATCH_M), Some(("a", 15.0)));
     }
 
     #[test]
@@ -428,10 +441,14 @@ mod tests {
 </net>"#,
         )
         .unwrap();
-        let (edge, d) = map.nearest_edge([90.0, 10.0]).unwrap();
+        let (edge, d) = map.nearest_edge([90.0, 10.0], MAP_MATCH_M).unwrap();
         assert_eq!(edge, "diagonal");
         assert!((d - 80.0 / 2f64.sqrt()).abs() < 1e-9, "{d}");
-        assert_eq!(map.nearest_edge([90.0, -5.0]).map(|e| e.0), Some("short"), "both boxes in reach: the nearer");
+        assert_eq!(
+            map.nearest_edge([90.0, -5.0], MAP_MATCH_M).map(|e| e.0),
+            Some("short"),
+            "both boxes in reach: the nearer"
+        );
     }
 
     #[test]
@@ -480,8 +497,8 @@ mod tests {
         let mut found = 0;
         for _ in 0..3000 {
             let p = [-1100.0 + 2200.0 * uniform(), -1100.0 + 2200.0 * uniform()];
-            assert_eq!(map.nearest_edge(p), scan(p), "{p:?}");
-            found += map.nearest_edge(p).is_some() as usize;
+            assert_eq!(map.nearest_edge(p, MAP_MATCH_M), scan(p), "{p:?}");
+            found += map.nearest_edge(p, MAP_MATCH_M).is_some() as usize;
         }
         assert!(found > 1000 && found < 3000, "both kinds of point: {found} found");
     }
@@ -495,8 +512,8 @@ mod tests {
         )
         .unwrap();
         assert_eq!(map.wide, [0]);
-        assert_eq!(map.nearest_edge([550.0, 550.0]).map(|e| e.0), Some("far"), "0 m from the diagonal");
-        assert_eq!(map.nearest_edge([550.0, 405.0]).map(|e| e.0), Some("near"));
+        assert_eq!(map.nearest_edge([550.0, 550.0], MAP_MATCH_M).map(|e| e.0), Some("far"), "0 m from the diagonal");
+        assert_eq!(map.nearest_edge([550.0, 405.0], MAP_MATCH_M).map(|e| e.0), Some("near"));
     }
 
     #[test]

@@ -168,6 +168,8 @@ pub struct Places {
     /// Where each TAZ was defined, for messages.
     taz_files: Vec<PathBuf>,
     resolved: HashMap<(Place, Place), Option<(String, String)>>,
+    /// How far from a lane a position may be (`--mapmatch.distance`).
+    reach_m: f64,
 }
 
 impl Clone for Places {
@@ -180,6 +182,7 @@ impl Clone for Places {
             tazs: self.tazs.clone(),
             taz_files: self.taz_files.clone(),
             resolved: HashMap::new(),
+            reach_m: self.reach_m,
         }
     }
 }
@@ -199,7 +202,15 @@ impl Places {
             tazs: HashMap::new(),
             taz_files: Vec::new(),
             resolved: HashMap::new(),
+            reach_m: MAP_MATCH_M,
         }
+    }
+
+    /// How far from every car lane a position may lie before it has no edge (SUMO's
+    /// `--mapmatch.distance`, which a configuration may set; [`MAP_MATCH_M`] otherwise).
+    pub fn set_map_match_distance(&mut self, metres: f64) {
+        self.reach_m = metres;
+        self.resolved.clear();
     }
 
     /// Adds the `<taz>` elements of a SUMO XML file (an additional file, a network).
@@ -309,12 +320,14 @@ impl Places {
     fn edge_at(&mut self, place: &Place, text: &str, geo: bool, origin: bool) -> Result<String, String> {
         let what = if geo { "longitude,latitude" } else { "x,y" };
         let point = parse_position(text, origin).ok_or_else(|| format!("{text:?} is not a position {what}"))?;
+        let reach = self.reach_m;
         let lanes = self.lanes()?;
         let xy = if geo { lanes.to_xy(point)? } else { point };
-        match lanes.nearest_edge(xy) {
+        match lanes.nearest_edge(xy, reach) {
             Some((edge, _)) => Ok(edge.to_string()),
             None => Err(format!(
-                "no lane for cars within {MAP_MATCH_M} m of {} (x,y {:.2},{:.2}), as SUMO would refuse it",
+                "no lane for cars within {reach} m (--mapmatch.distance) of {} (x,y {:.2},{:.2}), as SUMO would \
+                 refuse it",
                 place.describe(),
                 xy[0],
                 xy[1]

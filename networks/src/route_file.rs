@@ -185,6 +185,12 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
     // vehicle types defined before it.
     let mut types = VehicleTypes::builtin();
     let mut places = places.clone();
+    if let Some(v) = options.get("mapmatch.distance") {
+        match v.trim().parse::<f64>() {
+            Ok(m) if m.is_finite() && m >= 0.0 => places.set_map_match_distance(m),
+            _ => return Err(bad(format!("<mapmatch.distance value={v:?}> is not a distance in metres"))),
+        }
+    }
     for f in sumocfg_files(path, &options, "additional-files") {
         if f.exists() {
             types.read_file(&f)?;
@@ -1228,6 +1234,46 @@ mod tests {
         let (g, left) = read_sumocfg(&cfg, &Places::without_network()).unwrap();
         assert_eq!(left.starts_at_s, 25200.0);
         assert_eq!(g.profile, [vec![6.0, 60.0], vec![0.0, 60.0]]);
+    }
+
+    #[test]
+    fn a_configuration_s_map_matching_distance_reaches_positions_farther_away() {
+        // x runs east from (0,0) to (100,0), y on to (200,0). (180,150) is 150 m from y: beyond
+        // SUMO's default 100 m, within the 200 m the configuration sets.
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        std::fs::write(
+            d.join("n.net.xml"),
+            r#"<net><junction id="a" type="priority" x="0" y="0"/><junction id="b" type="priority" x="100" y="0"/>
+  <junction id="c" type="dead_end" x="200" y="0"/>
+  <edge id="x" from="a" to="b"><lane id="x_0" index="0" speed="10" length="100" shape="0,0 100,0"/></edge>
+  <edge id="y" from="b" to="c"><lane id="y_0" index="0" speed="10" length="100" shape="100,0 200,0"/></edge>
+  <connection from="x" to="y" fromLane="0" toLane="0"/></net>"#,
+        )
+        .unwrap();
+        let trips = d.join("far.trips.xml");
+        std::fs::write(&trips, r#"<routes><trip id="t" depart="0" fromXY="50,-5" toXY="180,150"/></routes>"#).unwrap();
+        let places = Places::of_network(&d.join("n.net.xml"));
+        let alone = read(&trips, &VehicleTypes::builtin(), &mut places.clone()).unwrap_err().to_string();
+        assert!(alone.contains("no lane for cars within 100 m"), "{alone}");
+        let cfg = |value: &str| {
+            let path = d.join("far.sumocfg");
+            std::fs::write(
+                &path,
+                format!(
+                    r#"<configuration><input><route-files value="far.trips.xml"/></input>
+  <processing><mapmatch.distance value="{value}"/></processing></configuration>"#
+                ),
+            )
+            .unwrap();
+            read_sumocfg(&path, &places)
+        };
+        let (g, _) = cfg("200").unwrap();
+        assert_eq!((g.pairs[0].origin.as_str(), g.pairs[0].dest.as_str()), ("x", "y"));
+        let near = cfg("120").unwrap_err().to_string();
+        assert!(near.contains("within 120 m"), "{near}");
+        let bad = cfg("far").unwrap_err().to_string();
+        assert!(bad.contains("far.sumocfg") && bad.contains("mapmatch.distance"), "{bad}");
     }
 
     #[test]

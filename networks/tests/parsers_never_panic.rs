@@ -111,8 +111,8 @@ proptest! {
         }
         // And placing points on its lanes (shapes, projection) reads or refuses it too.
         if let Ok(lanes) = LaneMap::parse(&text) {
-            let _ = lanes.nearest_edge([50.0, 0.0]);
-            let _ = lanes.to_xy([7.42, 43.74]).map(|xy| lanes.nearest_edge(xy));
+            let _ = lanes.nearest_edge([50.0, 0.0], networks::geo::MAP_MATCH_M);
+            let _ = lanes.to_xy([7.42, 43.74]).map(|xy| lanes.nearest_edge(xy, networks::geo::MAP_MATCH_M));
         }
     }
 }
@@ -123,7 +123,11 @@ fn the_unmutated_inputs_are_valid() {
     let net = NetFile::parse(NET, Path::new("m.net.xml")).unwrap();
     import_net(net, &ImportConfig::default()).unwrap();
     let lanes = LaneMap::parse(NET).unwrap();
-    assert_eq!(lanes.nearest_edge([50.0, 0.0]).map(|e| e.0), Some("a"));
-    assert_eq!(lanes.nearest_edge([100.0, 0.5]).map(|e| e.0), Some("b"), "the internal lane leads onto b");
+    assert_eq!(lanes.nearest_edge([50.0, 0.0], networks::geo::MAP_MATCH_M).map(|e| e.0), Some("a"));
+    assert_eq!(
+        lanes.nearest_edge([100.0, 0.5], networks::geo::MAP_MATCH_M).map(|e| e.0),
+        Some("b"),
+        "the internal lane leads onto b"
+    );
     assert!(lanes.to_xy([7.42, 43.74]).is_ok());
 }

@@ -696,7 +696,10 @@ S2C,C2N,100
     // So is a point no lane comes near, and a longitude/latitude on a network without a
     // geographic projection (netconvert's from plain nodes).
     for (trip, why) in [
-        (r#"fromXY="150,297" toXY="450,450""#, "no lane for cars within 100 m of position \"450,450\""),
+        (
+            r#"fromXY="150,297" toXY="450,450""#,
+            "no lane for cars within 100 m (--mapmatch.distance) of position \"450,450\"",
+        ),
         (r#"fromLonLat="7.42,43.74" to="C2E""#, "no geographic projection"),
     ] {
         std::fs::write(demand.join("zones.trips.xml"), format!(r#"<routes><trip id="x" depart="0" {trip}/></routes>"#))
@@ -705,6 +708,32 @@ S2C,C2N,100
         assert_ne!(code, 0);
         assert!(stderr.contains("zones.trips.xml") && stderr.contains(why), "{stderr}");
     }
+    // A configuration may reach farther (--mapmatch.distance): the point 150 m from C2N is then
+    // SUMO's destination (bare sumo run on the same configuration) and drmarl's.
+    let far = dir.path().join("far");
+    std::fs::create_dir(&far).unwrap();
+    std::fs::write(
+        far.join("far.trips.xml"),
+        r#"<routes><trip id="t" depart="0" fromXY="150,297" toXY="450,450"/></routes>"#,
+    )
+    .unwrap();
+    std::fs::write(
+        far.join("far.sumocfg"),
+        format!(
+            r#"<configuration><input><net-file value="{n}"/><route-files value="far.trips.xml"/></input>
+  <processing><mapmatch.distance value="300"/></processing></configuration>"#
+        ),
+    )
+    .unwrap();
+    sumo_tool("sumo", &far, &["-c", "far.sumocfg", "--vehroute-output", "routes.xml", "--no-step-log"]);
+    let routes = std::fs::read_to_string(far.join("routes.xml")).unwrap();
+    assert!(routes.contains(r#"edges="W2C C2N""#), "{routes}");
+    std::fs::remove_file(far.join("routes.xml")).unwrap();
+    let (code, stdout, stderr) = run_host(&["networks", &n, "--demand-dir", &far.display().to_string()]);
+    assert_eq!(code, 0, "{stderr}");
+    let group =
+        stdout.lines().find(|l| l.split_whitespace().nth(1) == Some("far")).unwrap_or_else(|| panic!("{stdout}"));
+    assert_eq!(group.split_whitespace().collect::<Vec<_>>()[2..], ["1", "6.0"], "{group}");
 }
 
 #[test]
@@ -955,7 +984,7 @@ fn points_against_sumo(net: &Path, count: usize, geo: Option<[f64; 4]>) -> Vec<S
             }
         };
         // SUMO refuses a file with a point 100 m from every lane.
-        let Some((edge, _)) = lanes.nearest_edge(xy) else { continue };
+        let Some((edge, _)) = lanes.nearest_edge(xy, networks::geo::MAP_MATCH_M) else { continue };
         trips += &format!("  <trip id=\"p{n}\" depart=\"{}\" from{attr}=\"{text}\" to{attr}=\"{text}\"/>\n", 2 * n);
         ours.push(edge.to_string());
     }

@@ -263,7 +263,8 @@ impl Scenario {
         // for SUMO given them with `-a` (a configuration names its own).
         let mut types = route_file::VehicleTypes::builtin();
         let mut places = route_file::Places::of_network(&self.net_file);
-        for p in files.iter().filter(|p| route_file::is_additional(p)) {
+        let additional: Vec<PathBuf> = files.iter().filter(|p| route_file::is_additional(p)).cloned().collect();
+        for p in &additional {
             types.read_file(p)?;
             places.read_tazs(p)?;
         }
@@ -274,6 +275,23 @@ impl Scenario {
             named.extend(route_file::sumocfg_route_files(p)?.iter().filter_map(|f| f.canonicalize().ok()));
         }
         files.retain(|p| !p.canonicalize().is_ok_and(|c| named.contains(&c)));
+        // Vehicles in an additional file no configuration names would, for SUMO given the file
+        // with -a, join every run: no group of their own. They are left out, and said so.
+        let mut dropped = Vec::new();
+        for p in &additional {
+            if !p.canonicalize().is_ok_and(|c| named.contains(&c)) && route_file::holds_vehicles(p)? {
+                let name = p.file_name().unwrap_or_default().to_string_lossy().into_owned();
+                let rename = name.replace(".add.xml", ".rou.xml").replace(".taz.xml", ".rou.xml");
+                dropped.push((
+                    name,
+                    format!(
+                        "its vehicles are not read: an additional file gives the folder's route files their \
+                         vehicle types and zones; rename it {rename} to make its vehicles a group, or name it \
+                         among a .sumocfg's additional files"
+                    ),
+                ));
+            }
+        }
         let stem = |p: &PathBuf| route_file::group_name(p).unwrap_or_default();
         for (i, p) in files.iter().enumerate() {
             if let Some(q) = files[..i].iter().find(|q| stem(q) == stem(p)) {
@@ -326,7 +344,6 @@ impl Scenario {
             return Err(bad("no demand group: the folder has no .csv, .rou.xml or .trips.xml file".into()));
         }
         let mut training = Vec::new();
-        let mut dropped = Vec::new();
         let mut keep = |read: Result<DemandGroup, NetworkError>, name: &str, into: &mut Vec<DemandGroup>, may_drop| {
             match read {
                 Ok(g) => into.push(g),
@@ -505,6 +522,52 @@ mod tests {
         std::fs::remove_file(d.join("cars.trips.xml")).unwrap();
         let err = s.load_demand_dir(d).unwrap_err().to_string();
         assert!(err.contains("no training group holds cars: bikes: no vehicles"), "{err}");
+    }
+
+    #[test]
+    fn vehicles_in_an_additional_file_are_read_where_sumo_would_give_them_a_run() {
+        // types.add.xml defines the cars' type and a flow beside it. Given with -a to every group
+        // (the folder's rule), its flow would join them all: left out, with the reason. Named
+        // among a configuration's additional files, SUMO loads the flow with that run: read.
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let write = |name: &str, text: &str| std::fs::write(d.join(name), text).unwrap();
+        write(
+            "types.add.xml",
+            r#"<additional><vType id="auto" vClass="passenger"/><flow id="f" begin="0" end="600" vehsPerHour="120" type="auto" from="b" to="a"/></additional>"#,
+        );
+        write("cars.trips.xml", r#"<routes><trip id="c" depart="1" type="auto" from="a" to="b"/></routes>"#);
+        let mut s = scenario();
+        s.load_demand_dir(d).unwrap();
+        let names: Vec<&str> = s.training_groups.iter().map(|g| g.name.as_str()).collect();
+        assert_eq!(names, ["cars"], "the type the additional file defines holds for the route file");
+        assert_eq!(s.training_groups[0].total(), 6.0, "one trip in a 600 s window");
+        assert_eq!(s.dropped_groups.len(), 1, "{:?}", s.dropped_groups);
+        let (name, why) = &s.dropped_groups[0];
+        assert_eq!(name, "types.add.xml");
+        assert!(why.contains("its vehicles are not read") && why.contains("types.rou.xml"), "{why}");
+        // The same files in a configuration: the flow is the configuration's, the trip too.
+        std::fs::remove_file(d.join("cars.trips.xml")).unwrap();
+        let sub = d.join("cfg");
+        std::fs::create_dir(&sub).unwrap();
+        std::fs::rename(d.join("types.add.xml"), sub.join("types.add.xml")).unwrap();
+        std::fs::write(
+            sub.join("cars.trips.xml"),
+            r#"<routes><trip id="c" depart="1" type="auto" from="a" to="b"/></routes>"#,
+        )
+        .unwrap();
+        std::fs::write(
+            sub.join("city.sumocfg"),
+            r#"<configuration><input><route-files value="cars.trips.xml"/><additional-files value="types.add.xml"/></input></configuration>"#,
+        )
+        .unwrap();
+        s.load_demand_dir(&sub).unwrap();
+        let g = &s.training_groups[0];
+        assert_eq!(g.name, "city");
+        let pairs: Vec<(&str, &str, f64)> =
+            g.pairs.iter().map(|p| (p.origin.as_str(), p.dest.as_str(), p.veh_per_hour)).collect();
+        assert_eq!(pairs, [("b", "a", 120.0), ("a", "b", 6.0)]);
+        assert!(s.dropped_groups.is_empty(), "{:?}", s.dropped_groups);
     }
 
     #[test]

@@ -236,20 +236,40 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
     Ok((g, left))
 }
 
-/// The name of the first element of an XML text.
-fn root_element(text: &str) -> Option<String> {
+/// Whether an XML text is a route file (its root is `<routes>`) or holds what one holds:
+/// SUMO reads vehicles, flows, trips and routes from an `<additional>` file as from a route file.
+fn holds_routes(text: &str) -> bool {
+    holds(text, true, &[b"vehicle", b"flow", b"trip", b"route", b"routeDistribution"])
+}
+
+/// Whether a file (an additional file) defines vehicles: a `<vehicle>`, `<flow>` or `<trip>`.
+pub fn holds_vehicles(path: &Path) -> Result<bool, NetworkError> {
+    Ok(holds(&read_route_text(path)?, false, &[b"vehicle", b"flow", b"trip"]))
+}
+
+/// Whether the text has an element named one of `names` (or, when `routes_root`, a `<routes>`
+/// root). A malformed text answers yes: the route reader reports it, with its line.
+fn holds(text: &str, routes_root: bool, names: &[&[u8]]) -> bool {
     let mut reader = quick_xml::Reader::from_str(text);
+    let mut root = true;
     loop {
-        match reader.read_event().ok()? {
-            Event::Start(e) | Event::Empty(e) => return Some(String::from_utf8_lossy(e.name().as_ref()).into_owned()),
-            Event::Eof => return None,
-            _ => {}
+        match reader.read_event() {
+            Ok(Event::Start(e) | Event::Empty(e)) => {
+                let name = e.name();
+                if (root && routes_root && name.as_ref() == b"routes") || names.contains(&name.as_ref()) {
+                    return true;
+                }
+                root = false;
+            }
+            Err(_) => return true,
+            Ok(Event::Eof) => return false,
+            Ok(_) => {}
         }
     }
 }
 
 /// The files of a SUMO configuration that hold its vehicles, in SUMO's loading order: the
-/// additional files that are route files (`<routes>`; SUMO loads vehicles from those too), then
+/// additional files that hold vehicles or routes (SUMO loads them from any additional file), then
 /// its route files; relative to its folder.
 pub fn sumocfg_route_files(path: &Path) -> Result<Vec<std::path::PathBuf>, NetworkError> {
     sumocfg_sources(path, &sumocfg_options(path)?)
@@ -258,13 +278,13 @@ pub fn sumocfg_route_files(path: &Path) -> Result<Vec<std::path::PathBuf>, Netwo
 fn sumocfg_sources(path: &Path, options: &HashMap<String, String>) -> Result<Vec<std::path::PathBuf>, NetworkError> {
     let mut files = Vec::new();
     for f in sumocfg_files(path, options, "additional-files") {
-        if f.exists() && root_element(&read_route_text(&f)?).as_deref() == Some("routes") {
+        if f.exists() && holds_routes(&read_route_text(&f)?) {
             files.push(f);
         }
     }
     files.extend(sumocfg_files(path, options, "route-files"));
     if files.is_empty() {
-        let msg = "names no <route-files> (nor an additional file of <routes>)".into();
+        let msg = "names no <route-files> (nor an additional file with vehicles or routes)".into();
         return Err(NetworkError::Demand { path: path.to_path_buf(), line: 0, msg });
     }
     Ok(files)
@@ -761,7 +781,7 @@ fn parse_with(
         };
         let probability = |v: Option<String>| probability(&tag, v).map_err(|m| bad(pos, m));
         match tag.as_str() {
-            "routes" => saw_routes = true,
+            "routes" | "additional" => saw_routes = true,
             "stop" => open_stops |= open.is_some(),
             "vType" | "vTypeDistribution" => types.start(&tag, &e, empty).map_err(|m| bad(pos, m))?,
             "interval" => {
@@ -891,7 +911,7 @@ fn parse_with(
         }
     }
     if !saw_routes {
-        return Err(bad(0, "no <routes> element: not a SUMO route file".into()));
+        return Err(bad(0, "no <routes> (nor <additional>) element: not a SUMO route file".into()));
     }
     left_out.classes.sort();
     if counts.pairs.is_empty() {
@@ -1166,7 +1186,9 @@ mod tests {
     #[test]
     fn what_it_cannot_read_is_named() {
         let err = |t: &str| group(t).unwrap_err();
-        assert!(err("<additional/>").contains("not a SUMO route file"));
+        assert!(err("<net/>").contains("not a SUMO route file"));
+        // SUMO reads vehicles from an additional file's root as from <routes>.
+        assert!(err("<additional/>").contains("no vehicles"));
         assert!(err("<routes/>").contains("no vehicles"));
         assert!(err(r#"<routes><vehicle id="v" depart="now" route="r"/></routes>"#).contains("\"now\" is not read"));
         assert!(err(r#"<routes><vehicle id="v" depart="1" route="r"/></routes>"#).contains("not defined before it"));

@@ -8,7 +8,8 @@
 //! A junction's sources are the road edges for cars leaving it and its sinks those entering it
 //! (SUMO's `--junction-taz`); a `<taz>`'s are its `edges`, or its `<tazSource>` / `<tazSink>`
 //! children (weights only matter to od2trips, which picks an edge itself).
-//! A position (`fromXY`, `fromLonLat`) is the road edge nearest to it ([`crate::geo`]).
+//! A position (`fromXY`, `fromLonLat`) is the road edge nearest to it ([`crate::geo`]), or,
+//! under a configuration's `--mapmatch.junctions`, a junction at one end of that edge.
 use quick_xml::events::Event;
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashMap};
@@ -71,6 +72,9 @@ struct Graph {
     /// Per junction: road edges for cars leaving it, and entering it, in file order.
     leaving: HashMap<String, Vec<String>>,
     entering: HashMap<String, Vec<String>>,
+    /// Per edge, the junctions it leaves and enters; per junction, its position.
+    ends: Vec<(String, String)>,
+    junction_xy: HashMap<String, [f64; 2]>,
 }
 
 impl Graph {
@@ -108,7 +112,18 @@ impl Graph {
             leaving.entry(e.from.clone()).or_default().push(e.id.clone());
             entering.entry(e.to.clone()).or_default().push(e.id.clone());
         }
-        Graph { ids: roads.iter().map(|e| e.id.clone()).collect(), index, seconds, next, leaving, entering }
+        let ends = roads.iter().map(|e| (e.from.clone(), e.to.clone())).collect();
+        let junction_xy = net.junctions.iter().map(|j| (j.id.clone(), [j.x, j.y])).collect();
+        Graph {
+            ids: roads.iter().map(|e| e.id.clone()).collect(),
+            index,
+            seconds,
+            next,
+            leaving,
+            entering,
+            ends,
+            junction_xy,
+        }
     }
 
     /// The fastest (origin, destination) among `origins` × `destinations`, or `None` when no
@@ -170,6 +185,8 @@ pub struct Places {
     resolved: HashMap<(Place, Place), Option<(String, String)>>,
     /// How far from a lane a position may be (`--mapmatch.distance`).
     reach_m: f64,
+    /// Whether a position stands for a junction (`--mapmatch.junctions`).
+    match_junctions: bool,
 }
 
 impl Clone for Places {
@@ -183,6 +200,7 @@ impl Clone for Places {
             taz_files: self.taz_files.clone(),
             resolved: HashMap::new(),
             reach_m: self.reach_m,
+            match_junctions: self.match_junctions,
         }
     }
 }
@@ -203,6 +221,7 @@ impl Places {
             taz_files: Vec::new(),
             resolved: HashMap::new(),
             reach_m: MAP_MATCH_M,
+            match_junctions: false,
         }
     }
 
@@ -210,6 +229,14 @@ impl Places {
     /// `--mapmatch.distance`, which a configuration may set; [`MAP_MATCH_M`] otherwise).
     pub fn set_map_match_distance(&mut self, metres: f64) {
         self.reach_m = metres;
+        self.resolved.clear();
+    }
+
+    /// Whether a position stands for a junction rather than an edge (SUMO's
+    /// `--mapmatch.junctions`): of the two ends of the edge it maps to, the nearer one (the edge's
+    /// end on a tie), then a trip from or to that junction.
+    pub fn set_map_match_junctions(&mut self, on: bool) {
+        self.match_junctions = on;
         self.resolved.clear();
     }
 
@@ -315,16 +342,16 @@ impl Places {
         Ok(self.lanes.as_ref().expect("just read"))
     }
 
-    /// The road edge nearest to a position, as SUMO maps it ([`crate::geo`]).
-    /// `text` is the position `place` gives, in degrees when `geo`.
-    fn edge_at(&mut self, place: &Place, text: &str, geo: bool, origin: bool) -> Result<String, String> {
+    /// The road edge nearest to a position, as SUMO maps it ([`crate::geo`]), and the position
+    /// in the network's metres. `text` is the position `place` gives, in degrees when `geo`.
+    fn edge_at(&mut self, place: &Place, text: &str, geo: bool, origin: bool) -> Result<(String, [f64; 2]), String> {
         let what = if geo { "longitude,latitude" } else { "x,y" };
         let point = parse_position(text, origin).ok_or_else(|| format!("{text:?} is not a position {what}"))?;
         let reach = self.reach_m;
         let lanes = self.lanes()?;
         let xy = if geo { lanes.to_xy(point)? } else { point };
         match lanes.nearest_edge(xy, reach) {
-            Some((edge, _)) => Ok(edge.to_string()),
+            Some((edge, _)) => Ok((edge.to_string(), xy)),
             None => Err(format!(
                 "no lane for cars within {reach} m (--mapmatch.distance) of {} (x,y {:.2},{:.2}), as SUMO would \
                  refuse it",
@@ -335,12 +362,33 @@ impl Places {
         }
     }
 
+    /// Of the junctions road `edge` leaves and enters, the one nearer to `xy` (the one it
+    /// enters on a tie), as SUMO maps a position to a junction; the other one when no road for
+    /// cars leaves the nearer (for an `origin`) or enters it (checked with bare `sumo`).
+    fn nearer_end(&mut self, edge: &str, xy: [f64; 2], origin: bool) -> Result<String, String> {
+        let g = self.graph()?;
+        let i = *g.index.get(edge).ok_or_else(|| format!("edge {edge:?} is no road for cars in the network"))?;
+        let (from, to) = &g.ends[i];
+        let squared =
+            |j: &str| g.junction_xy.get(j).map_or(f64::INFINITY, |p| (p[0] - xy[0]).powi(2) + (p[1] - xy[1]).powi(2));
+        let (near, far) = if squared(from) < squared(to) { (from, to) } else { (to, from) };
+        let roads = if origin { &g.leaving } else { &g.entering };
+        Ok(if roads.contains_key(near) { near.clone() } else { far.clone() })
+    }
+
     /// The edges a trip may start on (`origin`) or end on at `place`, as graph indices.
     fn edges(&mut self, place: &Place, origin: bool) -> Result<Vec<usize>, String> {
         let list = match place {
             Place::Edge(id) => vec![id.clone()],
-            Place::Position(t) => vec![self.edge_at(place, t, false, origin)?],
-            Place::LonLat(t) => vec![self.edge_at(place, t, true, origin)?],
+            Place::Position(t) | Place::LonLat(t) => {
+                let (edge, xy) = self.edge_at(place, t, matches!(place, Place::LonLat(_)), origin)?;
+                if !self.match_junctions {
+                    vec![edge]
+                } else {
+                    let junction = self.nearer_end(&edge, xy, origin)?;
+                    return self.edges(&Place::Junction(junction), origin);
+                }
+            }
             Place::Junction(id) => {
                 let g = self.graph()?;
                 let (map, way) = if origin { (&g.leaving, "leaving") } else { (&g.entering, "entering") };

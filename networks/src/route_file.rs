@@ -191,6 +191,12 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
             _ => return Err(bad(format!("<mapmatch.distance value={v:?}> is not a distance in metres"))),
         }
     }
+    if let Some(v) = options.get("mapmatch.junctions") {
+        match sumo_bool(v) {
+            Some(on) => places.set_map_match_junctions(on),
+            None => return Err(bad(format!("<mapmatch.junctions value={v:?}> is not true or false"))),
+        }
+    }
     for f in sumocfg_files(path, &options, "additional-files") {
         if f.exists() {
             types.read_file(&f)?;
@@ -234,6 +240,15 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
     drop_windows(&mut g, start);
     left.starts_at_s = start as f64 * WINDOW_S;
     Ok((g, left))
+}
+
+/// A boolean option's value as SUMO reads it.
+fn sumo_bool(v: &str) -> Option<bool> {
+    match v.trim().to_ascii_lowercase().as_str() {
+        "true" | "1" | "yes" | "on" | "x" | "t" => Some(true),
+        "false" | "0" | "no" | "off" | "-" | "f" => Some(false),
+        _ => None,
+    }
 }
 
 /// Whether an XML text is a route file (its root is `<routes>`) or holds what one holds:
@@ -1296,6 +1311,27 @@ mod tests {
         assert!(near.contains("within 120 m"), "{near}");
         let bad = cfg("far").unwrap_err().to_string();
         assert!(bad.contains("far.sumocfg") && bad.contains("mapmatch.distance"), "{bad}");
+        // With --mapmatch.junctions a point stands for the nearer end of its edge: (50,-5) is as
+        // near a as b, so b (the end x enters), whose road out is y; (180,150) is nearer c, the
+        // end of y. So y to y.
+        let junctions = |value: &str| {
+            let path = d.join("j.sumocfg");
+            std::fs::write(
+                &path,
+                format!(
+                    r#"<configuration><input><route-files value="far.trips.xml"/></input>
+  <processing><mapmatch.distance value="200"/><mapmatch.junctions value="{value}"/></processing></configuration>"#
+                ),
+            )
+            .unwrap();
+            read_sumocfg(&path, &places)
+        };
+        let (g, _) = junctions("true").unwrap();
+        assert_eq!((g.pairs[0].origin.as_str(), g.pairs[0].dest.as_str()), ("y", "y"));
+        let (g, _) = junctions("false").unwrap();
+        assert_eq!((g.pairs[0].origin.as_str(), g.pairs[0].dest.as_str()), ("x", "y"));
+        let bad = junctions("maybe").unwrap_err().to_string();
+        assert!(bad.contains("mapmatch.junctions") && bad.contains("not true or false"), "{bad}");
     }
 
     #[test]

@@ -1048,3 +1048,75 @@ fn positions_go_on_the_edges_sumo_maps_them_to() {
     }
     assert!(differ.is_empty(), "{} differ: {differ:?}", differ.len());
 }
+
+/// `count` trips between random points of `net` (each within 100 m of a car lane) with
+/// positions standing for junctions (`--mapmatch.junctions`), through bare `sumo` and through
+/// drmarl's places: those whose junctions differ (where SUMO's route starts and ends, against
+/// where drmarl's pair does). Which road out of a junction and into the other each picks is
+/// the routers' business, not the map matching's: the free-flow pair drmarl picks differs from
+/// SUMO's route on about one trip in twenty (SUMO adds turn penalties).
+fn junction_points_against_sumo(net: &Path, count: usize) -> Vec<String> {
+    use networks::places::{Place, Places};
+    let text = networks::net_file::read_text(net).unwrap();
+    let lanes = networks::geo::LaneMap::parse(&text).unwrap();
+    let ends: std::collections::HashMap<String, (String, String)> = networks::net_file::NetFile::parse(&text, net)
+        .unwrap()
+        .edges
+        .into_iter()
+        .map(|e| (e.id, (e.from, e.to)))
+        .collect();
+    let junctions = |(first, last): &(String, String)| (ends[first].0.clone(), ends[last].1.clone());
+    let mut state: u64 = 11;
+    let mut uniform = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let [x0, y0, x1, y1] = lanes.bounds();
+    let mut point = || loop {
+        let xy = [x0 + (x1 - x0) * uniform(), y0 + (y1 - y0) * uniform()];
+        if lanes.nearest_edge(xy, networks::geo::MAP_MATCH_M).is_some() {
+            return format!("{:.2},{:.2}", xy[0], xy[1]);
+        }
+    };
+    let mut places = Places::of_network(net);
+    places.set_map_match_junctions(true);
+    let (mut trips, mut ours) = (String::from("<routes>\n"), Vec::new());
+    for n in 0..count {
+        let (a, b) = (point(), point());
+        trips += &format!("  <trip id=\"p{n}\" depart=\"{n}\" fromXY=\"{a}\" toXY=\"{b}\"/>\n");
+        ours.push(places.resolve(&Place::Position(a), &Place::Position(b)).unwrap());
+    }
+    trips += "</routes>\n";
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("points.trips.xml"), &trips).unwrap();
+    let netarg = net.display().to_string();
+    let args = ["-n", &netarg, "-r", "points.trips.xml", "--mapmatch.junctions", "--vehroute-output", "vr.xml"];
+    sumo_tool("sumo", dir.path(), &[&args[..], &["--ignore-route-errors", "--no-step-log", "--no-warnings"]].concat());
+    let sumo = sumo_route_ends(&dir.path().join("vr.xml"));
+    let mut differ = Vec::new();
+    let mut dropped = 0;
+    for (n, pair) in ours.iter().enumerate() {
+        match (pair.as_ref().map(junctions), sumo.get(&format!("p{n}")).map(junctions)) {
+            (mine, theirs) if mine == theirs => {}
+            // As for edges, SUMO drops a trip whose point it puts inside a junction whose lane
+            // leads onto a road cars may not use; drmarl leaves such lanes out.
+            (Some(_), None) => dropped += 1,
+            (mine, theirs) => differ.push(format!("{}: p{n}: ours {mine:?}, sumo {theirs:?}", net.display())),
+        }
+    }
+    assert!(dropped * 10 <= count, "sumo dropped {dropped} of {count} trips drmarl drives in {}", net.display());
+    differ
+}
+
+#[test]
+#[cfg_attr(not(shared_data), ignore = "needs ../shared/data, absent when the tests were built")]
+fn positions_mapped_to_junctions_start_and_end_where_sumo_puts_them() {
+    // With --mapmatch.junctions a point stands for the nearer end of the edge it maps to, or the
+    // other end when no road for cars leaves (for an origin) or enters (a destination) it.
+    let mut differ = junction_points_against_sumo(&integration_tests::shared_data("monaco/most.net.xml"), 200);
+    let game = libsumo::sumo_home().join("tools/game");
+    for net in ["DRT/osm.net.xml", "bs3d/bs.net.xml"] {
+        differ.extend(junction_points_against_sumo(&game.join(net), 150));
+    }
+    assert!(differ.is_empty(), "{} differ: {differ:?}", differ.len());
+}

@@ -68,7 +68,8 @@ struct Graph {
     index: HashMap<String, usize>,
     ids: Vec<String>,
     seconds: Vec<f64>,
-    next: Vec<Vec<usize>>,
+    /// Per road, the roads it continues onto and the seconds between (through the junction).
+    next: Vec<Vec<(usize, f64)>>,
     /// Per junction: road edges for cars leaving it, and entering it, in file order.
     leaving: HashMap<String, Vec<String>>,
     entering: HashMap<String, Vec<String>>,
@@ -77,8 +78,89 @@ struct Graph {
     junction_xy: HashMap<String, [f64; 2]>,
 }
 
+/// A connection between two roads: (from, fromLane, to, toLane).
+type Turn = (String, usize, String, usize);
+
+/// SUMO's `--weights.minor-penalty` and `--weights.turnaround-penalty` (seconds), the
+/// defaults its router adds for a minor link and for a turnaround.
+const MINOR_PENALTY_S: f64 = 1.5;
+const TURNAROUND_PENALTY_S: f64 = 5.0;
+
+/// Per connection between two roads, the seconds SUMO's router adds between them: the time
+/// through the junction's internal lanes (length over speed, along a split lane's parts too),
+/// plus its penalties for a link without priority that no signal controls and for a
+/// turnaround. Malformed entries count nothing (the network reader reports the file).
+fn turn_seconds(text: &str) -> HashMap<Turn, f64> {
+    let mut internal: HashMap<String, f64> = HashMap::new();
+    let mut onward: HashMap<String, String> = HashMap::new();
+    let mut roads: Vec<(Turn, Option<String>, f64)> = Vec::new();
+    let mut reader = quick_xml::Reader::from_str(text);
+    let mut in_internal = false;
+    loop {
+        let e = match reader.read_event() {
+            Ok(Event::Start(e)) | Ok(Event::Empty(e)) => e,
+            Ok(Event::End(e)) if e.name().as_ref() == b"edge" => {
+                in_internal = false;
+                continue;
+            }
+            Ok(Event::Eof) | Err(_) => break,
+            Ok(_) => continue,
+        };
+        match e.name().as_ref() {
+            b"edge" => in_internal = attr(&e, b"function").as_deref() == Some("internal"),
+            b"lane" if in_internal => {
+                let number = |name: &[u8]| attr(&e, name).and_then(|v| v.parse::<f64>().ok());
+                if let (Some(id), Some(length), Some(speed)) = (attr(&e, b"id"), number(b"length"), number(b"speed")) {
+                    if speed > 0.0 {
+                        internal.insert(id, length / speed);
+                    }
+                }
+            }
+            b"connection" => {
+                let (Some(from), Some(to)) = (attr(&e, b"from"), attr(&e, b"to")) else { continue };
+                let lane = |name: &[u8]| attr(&e, name).and_then(|v| v.parse::<usize>().ok());
+                let (Some(from_lane), Some(to_lane)) = (lane(b"fromLane"), lane(b"toLane")) else { continue };
+                let via = attr(&e, b"via");
+                if from.starts_with(':') {
+                    if let Some(via) = via {
+                        onward.insert(format!("{from}_{from_lane}"), via);
+                    }
+                    continue;
+                }
+                let priority =
+                    attr(&e, b"state").is_some_and(|s| s.chars().next().is_some_and(|c| c.is_ascii_uppercase()));
+                let signal = attr(&e, b"tl").is_some();
+                let mut penalty = 0.0;
+                if !signal && !priority {
+                    penalty += MINOR_PENALTY_S;
+                }
+                if attr(&e, b"dir").as_deref() == Some("t") {
+                    penalty += TURNAROUND_PENALTY_S;
+                }
+                roads.push(((from, from_lane, to, to_lane), via, penalty));
+            }
+            _ => {}
+        }
+    }
+    roads
+        .into_iter()
+        .map(|(turn, via, penalty)| {
+            let mut seconds = penalty;
+            let mut lane = via;
+            // A split internal lane has a few parts; the bound guards against a cycle.
+            for _ in 0..8 {
+                let Some(l) = lane else { break };
+                seconds += internal.get(&l).copied().unwrap_or(0.0);
+                lane = onward.get(&l).cloned();
+            }
+            (turn, seconds)
+        })
+        .collect()
+}
+
 impl Graph {
-    fn new(net: &NetFile) -> Graph {
+    /// `turns`: the seconds SUMO's router adds between two roads ([`turn_seconds`]).
+    fn new(net: &NetFile, turns: &HashMap<Turn, f64>) -> Graph {
         let roads: Vec<_> = net.edges.iter().filter(|e| e.passenger()).collect();
         let index: HashMap<String, usize> = roads.iter().enumerate().map(|(i, e)| (e.id.clone(), i)).collect();
         let seconds = roads
@@ -97,12 +179,16 @@ impl Graph {
         let lane_ok = |edge: &str, lane: usize| {
             index.get(edge).is_some_and(|&i| roads[i].lanes.get(lane).is_some_and(|l| l.passenger))
         };
-        let mut next = vec![Vec::new(); roads.len()];
+        // Per road its successors, each with the cheapest of the connections between them.
+        let mut next: Vec<Vec<(usize, f64)>> = vec![Vec::new(); roads.len()];
         for c in &net.connections {
             if lane_ok(&c.from, c.from_lane) && lane_ok(&c.to, c.to_lane) {
                 let (a, b) = (index[&c.from], index[&c.to]);
-                if !next[a].contains(&b) {
-                    next[a].push(b);
+                let key = (c.from.clone(), c.from_lane, c.to.clone(), c.to_lane);
+                let turn = turns.get(&key).copied().unwrap_or(0.0);
+                match next[a].iter_mut().find(|(n, _)| *n == b) {
+                    Some((_, t)) => *t = t.min(turn),
+                    None => next[a].push((b, turn)),
                 }
             }
         }
@@ -153,9 +239,9 @@ impl Graph {
                 continue;
             }
             best[e] = Some((t, rank));
-            for &n in &self.next[e] {
+            for &(n, turn) in &self.next[e] {
                 if best[n].is_none() {
-                    heap.push(Item(t + self.seconds[n], rank, n));
+                    heap.push(Item(t + turn + self.seconds[n], rank, n));
                 }
             }
         }
@@ -322,7 +408,7 @@ impl Places {
                 self.tazs.entry(id).or_insert(taz);
             }
             self.taz_files.extend(own.taz_files);
-            self.graph = Some(Graph::new(&net));
+            self.graph = Some(Graph::new(&net, &turn_seconds(&text)));
         }
         if want_lanes {
             self.lanes = Some(LaneMap::parse(&text).map_err(|e| format!("{}: {e}", path.display()))?);
@@ -499,6 +585,48 @@ mod tests {
         assert_eq!(p.resolve(&Place::Edge("w_b".into()), &e).unwrap(), pair("w_b", "b_e"));
         // Nothing leads on from b_e for cars (e_w is a bus lane): no pair back to w.
         assert_eq!(p.resolve(&Place::Edge("b_e".into()), &w).unwrap(), None);
+    }
+
+    #[test]
+    fn the_time_through_a_junction_and_the_router_s_penalties_count() {
+        // Through a, 20 s of roads; through b, 35 s. A 200 m internal lane at 10 m/s at a (20 s)
+        // makes a's way 40 s: b's wins. A minor link at b (1.5 s) and b's own 100 m inside
+        // (10 s) make b's 46.5 s: a's wins again.
+        let with = |connections: &str, internal: &str| {
+            let net = TEST_NET
+                .replace(
+                    r#"<connection from="w_a" to="a_e" fromLane="0" toLane="0"/><connection from="w_b" to="b_e" fromLane="0" toLane="0"/>"#,
+                    connections,
+                )
+                .replace("</net>", &format!("{internal}</net>"));
+            assert_ne!(net, TEST_NET.replace("</net>", &format!("{internal}</net>")), "the connections were replaced");
+            let dir = tempfile::tempdir().unwrap();
+            std::fs::write(dir.path().join("n.net.xml"), net).unwrap();
+            let mut p = Places::of_network(&dir.path().join("n.net.xml"));
+            p.resolve(&Place::Junction("w".into()), &Place::Junction("e".into())).unwrap()
+        };
+        let slow_a =
+            r#"<edge id=":a_0" function="internal"><lane id=":a_0_0" index="0" speed="10" length="200"/></edge>"#;
+        let slow_b =
+            r#"<edge id=":b_0" function="internal"><lane id=":b_0_0" index="0" speed="10" length="100"/></edge>"#;
+        let major_a = r#"<connection from="w_a" to="a_e" fromLane="0" toLane="0" via=":a_0_0" state="M"/>"#;
+        assert_eq!(
+            with(&format!(r#"{major_a}<connection from="w_b" to="b_e" fromLane="0" toLane="0" state="M"/>"#), slow_a),
+            pair("w_b", "b_e")
+        );
+        let minor_b = r#"<connection from="w_b" to="b_e" fromLane="0" toLane="0" via=":b_0_0" state="m"/>"#;
+        assert_eq!(with(&format!("{major_a}{minor_b}"), &format!("{slow_a}{slow_b}")), pair("w_a", "a_e"));
+        // The same minor link under a signal pays no penalty: 45 s, under a's 40 s still.
+        let signal_b = minor_b.replace("state=\"m\"", "state=\"o\" tl=\"b\" linkIndex=\"0\"");
+        assert_eq!(with(&format!("{major_a}{signal_b}"), &format!("{slow_a}{slow_b}")), pair("w_a", "a_e"));
+        assert_eq!(
+            turn_seconds(&format!("<net>{slow_b}{signal_b}</net>")).values().copied().collect::<Vec<_>>(),
+            [10.0]
+        );
+        assert_eq!(
+            turn_seconds(&format!("<net>{slow_b}{minor_b}</net>")).values().copied().collect::<Vec<_>>(),
+            [11.5]
+        );
     }
 
     #[test]

@@ -1052,10 +1052,9 @@ fn positions_go_on_the_edges_sumo_maps_them_to() {
 /// `count` trips between random points of `net` (each within 100 m of a car lane) with
 /// positions standing for junctions (`--mapmatch.junctions`), through bare `sumo` and through
 /// drmarl's places: those whose junctions differ (where SUMO's route starts and ends, against
-/// where drmarl's pair does). Which road out of a junction and into the other each picks is
-/// the routers' business, not the map matching's: the free-flow pair drmarl picks differs from
-/// SUMO's route on about one trip in twenty (SUMO adds turn penalties).
-fn junction_points_against_sumo(net: &Path, count: usize) -> Vec<String> {
+/// where drmarl's pair does); then how many trips both drive and how many of those start or end
+/// on another road of the right junctions (the fastest pair at free flow against SUMO's router).
+fn junction_points_against_sumo(net: &Path, count: usize) -> (Vec<String>, usize, usize) {
     use networks::places::{Place, Places};
     let text = networks::net_file::read_text(net).unwrap();
     let lanes = networks::geo::LaneMap::parse(&text).unwrap();
@@ -1094,8 +1093,12 @@ fn junction_points_against_sumo(net: &Path, count: usize) -> Vec<String> {
     sumo_tool("sumo", dir.path(), &[&args[..], &["--ignore-route-errors", "--no-step-log", "--no-warnings"]].concat());
     let sumo = sumo_route_ends(&dir.path().join("vr.xml"));
     let mut differ = Vec::new();
-    let mut dropped = 0;
+    let (mut dropped, mut driven, mut other_roads) = (0, 0, 0);
     for (n, pair) in ours.iter().enumerate() {
+        if let (Some(p), Some(route)) = (pair, sumo.get(&format!("p{n}"))) {
+            driven += 1;
+            other_roads += (p != route) as usize;
+        }
         match (pair.as_ref().map(junctions), sumo.get(&format!("p{n}")).map(junctions)) {
             (mine, theirs) if mine == theirs => {}
             // As for edges, SUMO drops a trip whose point it puts inside a junction whose lane
@@ -1105,7 +1108,7 @@ fn junction_points_against_sumo(net: &Path, count: usize) -> Vec<String> {
         }
     }
     assert!(dropped * 10 <= count, "sumo dropped {dropped} of {count} trips drmarl drives in {}", net.display());
-    differ
+    (differ, driven, other_roads)
 }
 
 #[test]
@@ -1113,10 +1116,23 @@ fn junction_points_against_sumo(net: &Path, count: usize) -> Vec<String> {
 fn positions_mapped_to_junctions_start_and_end_where_sumo_puts_them() {
     // With --mapmatch.junctions a point stands for the nearer end of the edge it maps to, or the
     // other end when no road for cars leaves (for an origin) or enters (a destination) it.
-    let mut differ = junction_points_against_sumo(&integration_tests::shared_data("monaco/most.net.xml"), 200);
     let game = libsumo::sumo_home().join("tools/game");
-    for net in ["DRT/osm.net.xml", "bs3d/bs.net.xml"] {
-        differ.extend(junction_points_against_sumo(&game.join(net), 150));
+    let nets = [
+        integration_tests::shared_data("monaco/most.net.xml"),
+        game.join("DRT/osm.net.xml"),
+        game.join("bs3d/bs.net.xml"),
+    ];
+    let (mut differ, mut driven, mut other_roads) = (Vec::new(), 0, 0);
+    for (net, count) in nets.iter().zip([200, 150, 150]) {
+        let (d, n, o) = junction_points_against_sumo(net, count);
+        differ.extend(d);
+        driven += n;
+        other_roads += o;
     }
     assert!(differ.is_empty(), "{} differ: {differ:?}", differ.len());
+    // Between the same junctions, the road pair is the fastest at free flow counting the time
+    // through each junction and SUMO's router penalties (1.5 s for a minor link, 5 s for a
+    // turnaround): 13 of the 397 trips both drive start or end on another road than SUMO's
+    // (whose vehicles each route with their own speed factor); 27 without the junctions' time.
+    assert!(other_roads * 25 <= driven, "{other_roads} of {driven} trips take other roads than SUMO's");
 }

@@ -1293,18 +1293,20 @@ mod tests {
         let places = Places::of_network(&d.join("n.net.xml"));
         let alone = read(&trips, &VehicleTypes::builtin(), &mut places.clone()).unwrap_err().to_string();
         assert!(alone.contains("no lane for cars within 100 m"), "{alone}");
-        let cfg = |value: &str| {
+        // A configuration of the trips with `processing` as its <processing> options.
+        let config = |processing: &str| {
             let path = d.join("far.sumocfg");
             std::fs::write(
                 &path,
                 format!(
                     r#"<configuration><input><route-files value="far.trips.xml"/></input>
-  <processing><mapmatch.distance value="{value}"/></processing></configuration>"#
+  <processing>{processing}</processing></configuration>"#
                 ),
             )
             .unwrap();
             read_sumocfg(&path, &places)
         };
+        let cfg = |value: &str| config(&format!(r#"<mapmatch.distance value="{value}"/>"#));
         let (g, _) = cfg("200").unwrap();
         assert_eq!((g.pairs[0].origin.as_str(), g.pairs[0].dest.as_str()), ("x", "y"));
         let near = cfg("120").unwrap_err().to_string();
@@ -1314,18 +1316,8 @@ mod tests {
         // With --mapmatch.junctions a point stands for the nearer end of its edge: (50,-5) is as
         // near a as b, so b (the end x enters), whose road out is y; (180,150) is nearer c, the
         // end of y. So y to y.
-        let junctions = |value: &str| {
-            let path = d.join("j.sumocfg");
-            std::fs::write(
-                &path,
-                format!(
-                    r#"<configuration><input><route-files value="far.trips.xml"/></input>
-  <processing><mapmatch.distance value="200"/><mapmatch.junctions value="{value}"/></processing></configuration>"#
-                ),
-            )
-            .unwrap();
-            read_sumocfg(&path, &places)
-        };
+        let junctions =
+            |value: &str| config(&format!(r#"<mapmatch.distance value="200"/><mapmatch.junctions value="{value}"/>"#));
         let (g, _) = junctions("true").unwrap();
         assert_eq!((g.pairs[0].origin.as_str(), g.pairs[0].dest.as_str()), ("y", "y"));
         let (g, _) = junctions("false").unwrap();

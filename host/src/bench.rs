@@ -355,7 +355,6 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         return run_train_bench(args);
     }
     let scenario = crate::scenario::load(&args.network, None)?;
-    let net = scenario.net_file.clone();
     let tt = scenario.time_to_teleport;
     let mut env = TrafficEnv::new(scenario).context("preparing the environment")?;
     env.set_trip_statistics(!args.without_tripinfo);
@@ -378,12 +377,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let config = format!("green_s = [{FIXED_GREEN_S:.1}]");
     let mut controller = lib.controller(env.spec(), &config, derive(args.seed, Stream::PluginInit, &[0]))?;
     let sumo = libsumo::sumo_binary("sumo");
-    let mut sumo_args = crate::env::quiet_args(&net);
+    // The configuration's own programs too, for the lights that are no agents.
+    let mut sumo_args = crate::env::scenario_args(env.scenario(), &[&program]);
     sumo_args.extend([
         "-r".into(),
         routes.display().to_string(),
-        "-a".into(),
-        program.display().to_string(),
         "--end".into(),
         args.horizon.to_string(),
         "--seed".into(),

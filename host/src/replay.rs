@@ -19,6 +19,8 @@ use crate::rollout::{run_episode, EpisodePlan};
 pub const NETWORK: &str = "network.net.xml";
 pub const VEHICLES: &str = "vehicles.rou.xml";
 pub const SIGNALS: &str = "signals.add.xml";
+/// The signal programs the scenario's configuration adds (run by the lights that are no agents).
+pub const PROGRAMS: &str = "programs.add.xml";
 pub const CONFIG: &str = "replay.sumocfg";
 pub const EPISODE_CSV: &str = "episode.csv";
 pub const QUEUE_LANES: &str = "queue-lanes.txt";
@@ -75,12 +77,16 @@ pub fn write(env: &TrafficEnv, rec: &Recorded, info: &ReplayInfo, out: &Path) ->
     let net_text = networks::net_file::read_text(net)?;
     networks::write_atomic(&out.join(NETWORK), net_text.as_bytes()).with_context(|| format!("writing {NETWORK}"))?;
     put(VEHICLES, &routes_xml(env, &rec.recording)?)?;
+    if let Some(p) = &env.scenario().signal_programs {
+        let text = std::fs::read_to_string(&p.file).with_context(|| format!("reading {}", p.file.display()))?;
+        put(PROGRAMS, &text)?;
+    }
     put(SIGNALS, &signals_xml(env, &rec.recording)?)?;
     put(CONFIG, &config_xml(env, info))?;
     put(EPISODE_CSV, &episode_csv(&rec.seconds))?;
     put(QUEUE_LANES, &(env.queue_lanes().join("\n") + "\n"))?;
     put(METADATA, &(serde_json::to_string_pretty(info)? + "\n"))?;
-    put("README.md", &readme(info))?;
+    put("README.md", &readme(info, env.scenario().signal_programs.is_some()))?;
     Ok(())
 }
 
@@ -191,7 +197,7 @@ fn config_xml(env: &TrafficEnv, info: &ReplayInfo) -> String {
          \x20 <input>\n\
          \x20   <net-file value=\"{NETWORK}\"/>\n\
          \x20   <route-files value=\"{VEHICLES}\"/>\n\
-         \x20   <additional-files value=\"{SIGNALS}\"/>\n\
+         \x20   <additional-files value=\"{additional}\"/>\n\
          \x20 </input>\n\
          \x20 <time>\n\
          \x20   <begin value=\"0\"/>\n\
@@ -208,6 +214,8 @@ fn config_xml(env: &TrafficEnv, info: &ReplayInfo) -> String {
          \x20   <no-step-log value=\"true\"/>\n\
          \x20 </report>\n\
          </configuration>\n",
+        // The agents' recorded programs load last, so they are the ones the agents run.
+        additional = if sc.signal_programs.is_some() { format!("{PROGRAMS},{SIGNALS}") } else { SIGNALS.into() },
         controller = xml(&info.controller).replace("--", "- -"),
         network = xml(&info.network).replace("--", "- -"),
         group = info.group,
@@ -233,7 +241,12 @@ fn episode_csv(seconds: &[SecondRecord]) -> String {
     s
 }
 
-fn readme(i: &ReplayInfo) -> String {
+fn readme(i: &ReplayInfo, programs: bool) -> String {
+    let programs = if programs {
+        format!("| `{PROGRAMS}` | the signal programs the configuration's additional files add (the lights that are no agents run them) |\n")
+    } else {
+        String::new()
+    };
     format!(
         "# Replay: {controller} on {network}, group {group} ({name})\n\n\
          Evaluation rollout {rollout} of master seed {seed}: {vehicles} vehicles over {h} s, mean \
@@ -247,6 +260,7 @@ fn readme(i: &ReplayInfo) -> String {
          | `{NETWORK}` | the network, as the host loaded it |\n\
          | `{VEHICLES}` | every vehicle the host inserted: id, departure, speed factor, route |\n\
          | `{SIGNALS}` | each agent's signal state in every second, as a static program `{PROGRAM_ID}` |\n\
+         {programs}\
          | `{CONFIG}` | the episode's SUMO seed, horizon and settings |\n\
          | `{EPISODE_CSV}` | the host's per-second metrics (queue = halting vehicles on the lanes of `{QUEUE_LANES}`) |\n\
          | `{METADATA}` | what this is a replay of |\n\n\

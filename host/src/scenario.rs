@@ -91,7 +91,7 @@ fn load_plain(network: &str, demand_dir: Option<&Path>, import: &ImportConfig) -
             bail!("{network} does not exist");
         }
         if network.ends_with(".sumocfg") {
-            networks::import::config_scenario(path, import, demand_dir.is_none())
+            networks::import::config_scenario(path, import, demand_dir.is_none(), &cache_dir().join("programs"))
                 .with_context(|| format!("importing the network and demand of {network}"))?
         } else {
             networks::import::scenario(path, import, demand_dir.is_none())
@@ -100,6 +100,13 @@ fn load_plain(network: &str, demand_dir: Option<&Path>, import: &ImportConfig) -
     };
     if let Some(dir) = demand_dir {
         scenario.load_demand_dir(dir)?;
+    }
+    for f in scenario.signal_programs.iter().flat_map(|p| &p.wauts) {
+        eprintln!(
+            "warning: {network}: the <WAUT> program switches of {} are not loaded (the host sets the agents' \
+             states; the lights that are no agents run the program loaded last)",
+            f.display()
+        );
     }
     for note in &scenario.demand_notes {
         eprintln!("note: {network}: {note}");

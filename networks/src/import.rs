@@ -1,8 +1,9 @@
 //! Any SUMO network as a scenario: its traffic-light programs become agents.
 //!
 //! - Agents: one per traffic light (`tlLogic` id), in lexicographic order of ids.
-//! - Actions: the green phases of its programs (a state with a `G`/`g` and no `y`/`Y`),
-//!   duplicates removed, in program order (the file's order of programs, then of phases).
+//! - Actions: the green phases of its programs (a state with a `G`/`g` and no `y`/`Y` or
+//!   `u`), duplicates removed, in program order (the file's order of programs, then of phases;
+//!   a configuration's added programs after the network's).
 //!   Yellow and all-red phases are dropped: the environment applies its own 2 s clearance
 //!   between greens. Both tests read only the links cars use (every vehicle
 //!   here is one), not pedestrian crossings or bike and bus lanes: a pedestrian clearance phase
@@ -239,7 +240,15 @@ pub fn real_network_settings() -> (ObservationConfig, RewardConfig, VehicleTypeS
 /// With `generate_demand` false the groups are only named, for demand read from elsewhere
 /// (`--demand-dir`), so a network the rules cannot serve (no dead ends, one-way) still imports.
 pub fn scenario(path: &Path, config: &ImportConfig, generate_demand: bool) -> Result<Scenario, ImportError> {
-    let imp = import(path, config)?;
+    scenario_of(NetFile::read(path)?, config, generate_demand)
+}
+
+/// [`scenario`] of an already parsed network (a configuration's, with the programs of its
+/// additional files added).
+fn scenario_of(net: NetFile, config: &ImportConfig, generate_demand: bool) -> Result<Scenario, ImportError> {
+    let path = net.path.clone();
+    let path = path.as_path();
+    let imp = import_net(net, config)?;
     let generated = if generate_demand {
         crate::directional::groups(&imp, &config.demand)
             .map_err(|e| ImportError::Demand { path: path.to_path_buf(), msg: e.to_string() })?
@@ -258,6 +267,7 @@ pub fn scenario(path: &Path, config: &ImportConfig, generate_demand: bool) -> Re
         layout: Layout::General,
         signals: imp.signal_specs(),
         left_alone: imp.left_alone,
+        signal_programs: None,
         observation,
         reward,
         vehicle_type,
@@ -271,14 +281,17 @@ pub fn scenario(path: &Path, config: &ImportConfig, generate_demand: bool) -> Re
 }
 
 /// A SUMO configuration (`.sumocfg`) as a scenario: its `<net-file>` imported as [`scenario`]
-/// imports a network file, and, when demand is generated, the configuration's own demand (its
-/// `<route-files>`, read as `--demand-dir` reads a configuration) as one more group, unseen in
-/// training and evaluated beside the generated ones. A configuration whose files hold no cars
-/// keeps the generated groups, its own listed as left out.
+/// imports a network file, with the signal programs of its additional files added
+/// ([`crate::signal_programs`]; their file for SUMO is written into `programs_dir`), and, when
+/// demand is generated, the configuration's own demand (its `<route-files>`, read as
+/// `--demand-dir` reads a configuration) as one more group, unseen in training and evaluated
+/// beside the generated ones. A configuration whose files hold no cars keeps the generated
+/// groups, its own listed as left out.
 pub fn config_scenario(
     cfg: &Path,
     config: &ImportConfig,
     generate_demand: bool,
+    programs_dir: &Path,
 ) -> Result<Scenario, crate::NetworkError> {
     let net = crate::route_file::sumocfg_net_file(cfg)?;
     if !net.exists() {
@@ -288,7 +301,14 @@ pub fn config_scenario(
             msg: format!("its <net-file> {} does not exist", net.display()),
         });
     }
-    let mut s = scenario(&net, config, generate_demand)?;
+    let added =
+        crate::signal_programs::read(&crate::route_file::sumocfg_additional_files(cfg)?).map_err(ImportError::File)?;
+    let mut net_file = NetFile::read(&net).map_err(ImportError::File)?;
+    added.add_to(&mut net_file).map_err(ImportError::File)?;
+    let mut s = scenario_of(net_file, config, generate_demand)?;
+    s.signal_programs = added
+        .write_to(programs_dir, &s.name)
+        .map_err(|cause| crate::NetworkError::Io { path: programs_dir.to_path_buf(), cause })?;
     if !generate_demand {
         return Ok(s);
     }
@@ -321,6 +341,7 @@ mod tests {
         assert!(is_green_phase("rrrrrG"));
         assert!(!is_green_phase("yyygrrr"), "a transition with a lingering g is still a transition");
         assert!(!is_green_phase("rrrrrr"));
+        assert!(!is_green_phase("GGuurr"), "red-yellow announces the next green");
     }
 
     #[test]

@@ -16,6 +16,7 @@ pub mod monaco;
 pub mod net_file;
 pub mod places;
 pub mod route_file;
+pub mod signal_programs;
 pub mod topology;
 
 pub use demand::{DemandGroup, OdRate};
@@ -168,6 +169,9 @@ pub struct Scenario {
     /// Signal programs of the network that are not agents, with the reason (they run their own
     /// program).
     pub left_alone: Vec<(String, String)>,
+    /// Programs a SUMO configuration's additional files add to the network's lights, given to
+    /// every SUMO the scenario starts.
+    pub signal_programs: Option<signal_programs::SignalPrograms>,
     pub observation: ObservationConfig,
     pub reward: RewardConfig,
     pub vehicle_type: VehicleTypeSpec,
@@ -445,6 +449,7 @@ mod tests {
             layout: Layout::General,
             signals: Vec::new(),
             left_alone: Vec::new(),
+            signal_programs: None,
             dropped_groups: Vec::new(),
             demand_notes: Vec::new(),
             demand_left_out: Vec::new(),

@@ -118,6 +118,7 @@ pub fn build_from(dir: &Path) -> Result<Scenario, NetworkError> {
         layout: Layout::General,
         signals,
         left_alone: imp.left_alone,
+        signal_programs: None,
         observation,
         reward,
         vehicle_type,

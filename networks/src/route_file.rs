@@ -305,6 +305,11 @@ fn sumocfg_sources(path: &Path, options: &HashMap<String, String>) -> Result<Vec
     Ok(files)
 }
 
+/// The additional files a SUMO configuration names, in its order, relative to its folder.
+pub fn sumocfg_additional_files(path: &Path) -> Result<Vec<std::path::PathBuf>, NetworkError> {
+    Ok(sumocfg_files(path, &sumocfg_options(path)?, "additional-files"))
+}
+
 /// The network file a SUMO configuration names (`<net-file value="…"/>`, relative to its folder).
 pub fn sumocfg_net_file(path: &Path) -> Result<std::path::PathBuf, NetworkError> {
     let bad = |msg: String| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg };

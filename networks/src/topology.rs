@@ -28,9 +28,10 @@ pub struct Imported {
     pub left_alone: Vec<(String, String)>,
 }
 
-/// A state string that gives some movement right of way and is not a yellow transition.
+/// A state string that gives some movement right of way and is not a transition: no yellow, and
+/// no red-yellow (`u`, the announcement of green that German plans show before it).
 pub fn is_green_phase(state: &str) -> bool {
-    state.contains(['G', 'g']) && !state.contains(['y', 'Y'])
+    state.contains(['G', 'g']) && !state.contains(['y', 'Y', 'u'])
 }
 
 /// Bearing of (dx, dy) in degrees clockwise from north, in [0, 360).

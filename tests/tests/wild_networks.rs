@@ -3,8 +3,8 @@
 //! no pair), a gzip-compressed copy, a network without dead ends given its demand with
 //! --demand-dir, connections SUMO marks uncontrolled with linkIndex -1, signalised pedestrian
 //! crossings, a link index no connection uses, a signal id with XML's special characters, right
-//! turns on red, a light with one program per green, and a published scenario's demand (clock
-//! times, bicycles and pedestrians).
+//! turns on red, a light with one program per green, a published scenario's demand (clock
+//! times, bicycles and pedestrians) and its signal programs in additional files.
 //! Each imports and evaluates fixed-time and max-pressure on real SUMO.
 use integration_tests::{run_host, sumo_tool};
 use std::path::{Path, PathBuf};
@@ -608,7 +608,11 @@ fn a_sumo_configuration_is_a_network_with_its_own_demand_as_one_more_group() {
         r#"<routes><flow id="we" begin="0" end="600" vehsPerHour="240" from="W2C" to="C2E"/></routes>"#,
     );
     write("sn.rou.xml", r#"<routes><flow id="sn" begin="0" end="600" vehsPerHour="60" from="S2C" to="C2N"/></routes>"#);
-    write("tls.add.xml", r#"<additional><tlLogic id="C" type="static" programID="x" offset="0"/></additional>"#);
+    // A second program for C: the network's own, under another id (SUMO refuses an empty one).
+    let net_text = std::fs::read_to_string(dir.path().join("junction.net.xml")).unwrap();
+    let (from, to) = (net_text.find("<tlLogic").unwrap(), net_text.find("</tlLogic>").unwrap() + 10);
+    let program = net_text[from..to].replacen(r#"programID="0""#, r#"programID="x""#, 1);
+    write("tls.add.xml", &format!("<additional>{program}</additional>"));
     write(
         "town.sumocfg",
         r#"<configuration><input><net-file value="junction.net.xml"/><route-files value="we.rou.xml"/>
@@ -618,6 +622,7 @@ fn a_sumo_configuration_is_a_network_with_its_own_demand_as_one_more_group() {
     let (code, stdout, stderr) = run_host(&["networks", &cfg.display().to_string()]);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("network junction"), "{stdout}");
+    assert!(stdout.contains("1 signal program(s) of 1 light(s) added from"), "{stdout}");
     // Beside the generated groups, the configuration's 240 + 60 veh/h as an unseen group.
     let town = stdout.lines().find(|l| l.contains(" town ")).unwrap_or_else(|| panic!("{stdout}"));
     assert!(town.split_whitespace().rev().take(3).eq(["(unseen)", "300.0", "2"]), "{town}");
@@ -1135,4 +1140,140 @@ fn positions_mapped_to_junctions_start_and_end_where_sumo_puts_them() {
     // turnaround): 13 of the 397 trips both drive start or end on another road than SUMO's
     // (whose vehicles each route with their own speed factor); 27 without the junctions' time.
     assert!(other_roads * 25 <= driven, "{other_roads} of {driven} trips take other roads than SUMO's");
+}
+
+/// Every light's state in each of the first `seconds` seconds of a SUMO given `args` (no
+/// vehicles needed: the programs are static).
+fn light_states(args: &[String], seconds: usize) -> Vec<Vec<String>> {
+    let mut sim = libsumo::Simulation::load(args).unwrap();
+    let ids = sim.tls_ids().unwrap();
+    let mut out = Vec::new();
+    for _ in 0..seconds {
+        out.push(ids.iter().map(|i| sim.tls_state(i).unwrap()).collect());
+        sim.step().unwrap();
+    }
+    sim.close().unwrap();
+    out
+}
+
+#[test]
+fn a_configuration_s_signal_programs_run_as_sumo_runs_them() {
+    // SUMO's own scenarios whose signal plans live in additional files: a game's manual
+    // program, a DLR signal plan with red-yellow, netconvert's plain .tll.xml. SUMO given the
+    // configuration's program files runs the program loaded last at every light; so must the
+    // environment's SUMO, second by second, and it shows other states without them.
+    let game = libsumo::sumo_home().join("tools/game");
+    for name in ["cross", "fkk_in", "fokr_bs_demo", "grid6", "square"] {
+        let cfg = game.join(format!("{name}.sumocfg"));
+        let scenario = host::scenario::load(&cfg.display().to_string(), None).unwrap();
+        let programs = scenario.signal_programs.clone().unwrap_or_else(|| panic!("{name}: no programs added"));
+        // SUMO's own loading of the files with programs (the others hold outputs, POIs, stops).
+        let files: Vec<String> = networks::route_file::sumocfg_additional_files(&cfg)
+            .unwrap()
+            .into_iter()
+            .filter(|f| std::fs::read_to_string(f).unwrap().contains("<tlLogic"))
+            .map(|f| f.display().to_string())
+            .collect();
+        assert_eq!(files.len(), programs.sources.len(), "{name}");
+        let mut own = host::env::quiet_args(&scenario.net_file);
+        own.extend(["-a".into(), files.join(",")]);
+        let expected = light_states(&own, 300);
+        let got = light_states(&host::env::scenario_args(&scenario, &[]), 300);
+        let first_difference = |a: &[Vec<String>]| (0..300).find(|&t| a[t] != expected[t]);
+        if let Some(t) = first_difference(&got) {
+            panic!("{name}: at t = {t} s the lights show {:?}, in SUMO {:?}", got[t], expected[t]);
+        }
+        let without = light_states(&host::env::quiet_args(&scenario.net_file), 300);
+        assert!(first_difference(&without).is_some(), "{name}: its added programs change what its lights show");
+    }
+    // cross: the manual program's protected turns are greens the network's program lacks.
+    let cross = host::scenario::load(&game.join("cross.sumocfg").display().to_string(), None).unwrap();
+    let phases = &cross.signals[0].phases;
+    assert!(phases.contains(&"rrrGGrrrrGGr".to_string()) && phases.contains(&"GGgrrrGGgrrr".to_string()), "{phases:?}");
+    // fokr_bs_demo: the plan's red-yellow states announce a green; no action holds one.
+    let fokr = host::scenario::load(&game.join("fokr_bs_demo.sumocfg").display().to_string(), None).unwrap();
+    let s = &fokr.signals[0];
+    let on_car_links = |p: &String| -> String {
+        p.char_indices().filter(|(i, _)| !s.idle_links.contains(i)).map(|(_, c)| c).collect()
+    };
+    assert!(s.phases.iter().map(on_car_links).all(|p| !p.contains('u')), "{:?}", s.phases);
+    assert!(s.phases.iter().any(|p| p.contains('u')), "red-yellow on a bike lane changes no car's green");
+}
+
+#[test]
+fn a_light_that_is_no_agent_runs_its_configuration_s_program_in_episodes_and_replays() {
+    // W -> A -> M -> E with S -> A -> N: light A has two greens (an agent), M on the road east
+    // has one (no agent). The configuration holds M at red; the cars east then never arrive
+    // and queue back into A, and the replay of an episode (plain SUMO files) shows the same
+    // queue, departures and arrivals each second.
+    let dir = tempfile::tempdir().unwrap();
+    let put = |f: &str, text: &str| std::fs::write(dir.path().join(f), text).unwrap();
+    put(
+        "l.nod.xml",
+        r#"<nodes><node id="A" x="0" y="0" type="traffic_light"/><node id="M" x="200" y="0" type="traffic_light"/>
+  <node id="W" x="-400" y="0"/><node id="E" x="400" y="0"/><node id="S" x="0" y="-300"/><node id="N" x="0" y="300"/></nodes>"#,
+    );
+    put(
+        "l.edg.xml",
+        r#"<edges><edge id="W2A" from="W" to="A" numLanes="1" speed="13.9"/><edge id="A2M" from="A" to="M" numLanes="1" speed="13.9"/>
+  <edge id="M2E" from="M" to="E" numLanes="1" speed="13.9"/><edge id="S2A" from="S" to="A" numLanes="1" speed="13.9"/>
+  <edge id="A2N" from="A" to="N" numLanes="1" speed="13.9"/></edges>"#,
+    );
+    sumo_tool(
+        "netconvert",
+        dir.path(),
+        &[
+            "-n",
+            "l.nod.xml",
+            "-e",
+            "l.edg.xml",
+            "-o",
+            "line.net.xml",
+            "--no-turnarounds",
+            "true",
+            "--no-warnings",
+            "true",
+        ],
+    );
+    put(
+        "cars.rou.xml",
+        r#"<routes><flow id="east" begin="0" end="600" vehsPerHour="600" from="W2A" to="M2E"/>
+  <flow id="north" begin="0" end="600" vehsPerHour="300" from="S2A" to="A2N"/></routes>"#,
+    );
+    put(
+        "hold.add.xml",
+        r#"<additional><tlLogic id="M" type="static" programID="hold" offset="0"><phase duration="3600" state="r"/></tlLogic></additional>"#,
+    );
+    let cfg = |name: &str, additional: &str| {
+        let text = format!(
+            r#"<configuration><input><net-file value="line.net.xml"/><route-files value="cars.rou.xml"/>{additional}</input></configuration>"#
+        );
+        put(name, &text);
+        dir.path().join(name).display().to_string()
+    };
+    let held = cfg("held.sumocfg", r#"<additional-files value="hold.add.xml"/>"#);
+    let open = cfg("open.sumocfg", "");
+    let (code, stdout, stderr) = run_host(&["networks", &held]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains("1 signal program(s) of 1 light(s) added from") && stdout.contains("hold.add.xml"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("1 agents,") && stdout.contains("M ") && stdout.contains("not an agent"), "{stdout}");
+    let mut outcome = Vec::new();
+    for (name, net) in [("held", &held), ("open", &open)] {
+        let out = dir.path().join(format!("replay-{name}"));
+        let o = out.display().to_string();
+        let args = ["replay", "--plugin", "fixed-time", "--network", net, "--group", name, "--budget", "smoke"];
+        let (code, stdout, stderr) = run_host(&[&args[..], &["--out", &o]].concat());
+        assert_eq!(code, 0, "{stderr}");
+        assert!(stdout.contains("matches the episode in all 600 seconds"), "{name}: {stdout}");
+        assert_eq!(out.join("programs.add.xml").exists(), name == "held", "{name}");
+        let arrived: f64 = integration_tests::csv_column(&out.join("episode.csv"), "arrived").iter().sum();
+        let queue = integration_tests::csv_column(&out.join("episode.csv"), "queue");
+        outcome.push((arrived, queue.iter().sum::<f64>() / queue.len() as f64));
+    }
+    let ((held_arrived, held_queue), (open_arrived, open_queue)) = (outcome[0], outcome[1]);
+    assert!(open_arrived > held_arrived + 30.0, "the cars east arrive only when M is not held: {outcome:?}");
+    assert!(held_queue > open_queue + 3.0, "held at M, the cars east queue back into A: {outcome:?}");
 }

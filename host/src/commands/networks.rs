@@ -24,6 +24,16 @@ pub fn describe(network: &str, demand_dir: Option<&Path>, env_config: Option<&Pa
              left out of their lanes and actions"
         );
     }
+    if let Some(p) = &sc.signal_programs {
+        let files: Vec<String> = p.sources.iter().map(|f| f.display().to_string()).collect();
+        println!(
+            "{} signal program(s) of {} light(s) added from {}: their greens are actions too, and a light that is \
+             no agent runs the program loaded last, as in SUMO",
+            p.programs,
+            p.lights,
+            files.join(", ")
+        );
+    }
     // OSM ids (`cluster_104171179_…`) run long: the id column fits the longest.
     let w = spec
         .agents

@@ -7,7 +7,7 @@ use plugin_api::abi_stable::std_types::{RNone, RSome};
 use plugin_api::{AgentSpec, EnvSpec, GraphEdge, GridPos, Layout, LinkSpec};
 use std::collections::{BTreeSet, HashMap};
 
-use super::{lane_features, quiet_args, vehicle_type, AgentRuntime, Doing, EnvError, EpisodeStats, TrafficEnv};
+use super::{lane_features, scenario_args, vehicle_type, AgentRuntime, Doing, EnvError, EpisodeStats, TrafficEnv};
 use super::{CLEARANCE_S, DECISION_S, WINDOW_S};
 use crate::demand::DemandTable;
 
@@ -34,7 +34,7 @@ impl TrafficEnv {
         if !scenario.net_file.exists() {
             return Err(net_err(format!("network file {} does not exist", scenario.net_file.display())));
         }
-        let mut sim = Simulation::load(&quiet_args(&scenario.net_file))
+        let mut sim = Simulation::load(&scenario_args(&scenario, &[]))
             .doing(|| format!("loading {}", scenario.net_file.display()))?;
         let known: BTreeSet<String> = sim.tls_ids().doing(|| "listing traffic lights".into())?.into_iter().collect();
         if scenario.signals.is_empty() {

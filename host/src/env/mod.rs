@@ -268,6 +268,18 @@ pub fn quiet_args(net: &std::path::Path) -> Vec<String> {
     ]
 }
 
+/// SUMO arguments every run of `scenario` uses: [`quiet_args`] of its network, and as additional
+/// files the signal programs its configuration adds, then `extra`.
+pub fn scenario_args(scenario: &Scenario, extra: &[&std::path::Path]) -> Vec<String> {
+    let mut args = quiet_args(&scenario.net_file);
+    let programs = scenario.signal_programs.iter().map(|p| p.file.as_path());
+    let files: Vec<String> = programs.chain(extra.iter().copied()).map(|p| p.display().to_string()).collect();
+    if !files.is_empty() {
+        args.extend(["-a".into(), files.join(",")]);
+    }
+    args
+}
+
 impl TrafficEnv {
     pub fn spec(&self) -> &EnvSpec {
         &self.spec
@@ -306,7 +318,7 @@ impl TrafficEnv {
         if self.routed_up_front() {
             return Ok(());
         }
-        let mut sim = Simulation::load(&quiet_args(&self.scenario.net_file))
+        let mut sim = Simulation::load(&scenario_args(&self.scenario, &[]))
             .doing(|| format!("loading {}", self.scenario.net_file.display()))?;
         let vt = &self.scenario.vehicle_type;
         sim.define_vehicle_type(&vehicle_type(vt)).doing(|| "defining the vehicle type".into())?;
@@ -410,7 +422,7 @@ impl TrafficEnv {
         if let Some(run) = self.running.take() {
             run.sim.close().doing(|| "closing the previous episode".into())?;
         }
-        let mut args = quiet_args(&self.scenario.net_file);
+        let mut args = scenario_args(&self.scenario, &[]);
         args.extend([
             "--seed".into(),
             sumo_seed.to_string(),

@@ -201,7 +201,7 @@ pub fn definition_files() -> Vec<(&'static str, String)> {
 }
 
 /// FNV-1a, stable across Rust versions (the cache key must not change with the toolchain).
-fn fnv1a(parts: &[&[u8]]) -> u64 {
+pub(crate) fn fnv1a(parts: &[&[u8]]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for p in parts {
         for b in *p {
@@ -313,6 +313,7 @@ pub fn build(ctx: &BuildContext) -> Result<Scenario, NetworkError> {
         layout: Layout::Grid { rows: N, cols: N },
         signals: agents,
         left_alone: imp.left_alone,
+        signal_programs: None,
         observation: ObservationConfig::default(),
         reward: RewardConfig::default(),
         vehicle_type: VehicleTypeSpec { id: "type1".into(), length: 5.0, accel: 5.0, decel: 10.0, speed_dev: None },

@@ -633,7 +633,17 @@ fn a_sumo_configuration_is_a_network_with_its_own_demand_as_one_more_group() {
     // A configuration without a network, or with one that is not there, says so.
     write("nonet.sumocfg", r#"<configuration><input><route-files value="we.rou.xml"/></input></configuration>"#);
     write("gone.sumocfg", r#"<configuration><input><net-file value="gone.net.xml"/></input></configuration>"#);
-    for (file, needle) in [("nonet.sumocfg", "names no <net-file>"), ("gone.sumocfg", "gone.net.xml does not exist")] {
+    // A program for a light the network lacks, as SUMO refuses it, names the file.
+    write("stray.add.xml", &format!("<additional>{}</additional>", program.replacen(r#"id="C""#, r#"id="Q""#, 1)));
+    write(
+        "stray.sumocfg",
+        r#"<configuration><input><net-file value="junction.net.xml"/><additional-files value="stray.add.xml"/></input></configuration>"#,
+    );
+    for (file, needle) in [
+        ("nonet.sumocfg", "names no <net-file>"),
+        ("gone.sumocfg", "gone.net.xml does not exist"),
+        ("stray.sumocfg", "stray.add.xml: program \"x\" of traffic light Q: the network"),
+    ] {
         let (code, _, stderr) = run_host(&["networks", &dir.path().join(file).display().to_string()]);
         assert_ne!(code, 0);
         assert!(stderr.contains(file) && stderr.contains(needle), "{stderr}");

@@ -139,6 +139,7 @@ fn run_phase_bench(args: &BenchArgs, plugin: &str) -> Result<()> {
             estimator_config: String::new(),
             controller_from: String::new(),
             estimator_from: String::new(),
+            environment: String::new(),
         };
         let est = if phase.uses_estimator() { Some(&mut est) } else { None };
         let dir = tmp.path().join(phase.name());

@@ -246,3 +246,37 @@ fn a_demand_table_routed_as_vehicles_come_runs_the_episode_of_one_routed_up_fron
     assert!(lazy.routed_up_front());
     assert_eq!(lazy.routes(), eager.routes());
 }
+
+#[test]
+fn the_fingerprint_follows_the_network_and_the_demand_not_its_comments() {
+    let grid = || host::scenario::load("grid5x5", None).unwrap();
+    let print = |s: networks::Scenario| TrafficEnv::new(s).unwrap().fingerprint().unwrap();
+    let base = print(grid());
+    assert_eq!(print(grid()), base, "the same scenario, the same print");
+    assert_eq!(base.len(), 64);
+
+    // The same network with a comment and other layout (netconvert dates its files): the same.
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(&grid().net_file).unwrap();
+    let copy = dir.path().join("copy.net.xml");
+    std::fs::write(&copy, text.replacen("<net ", "<!-- generated on another day -->\n\n  <net ", 1)).unwrap();
+    let mut s = grid();
+    s.net_file = copy.clone();
+    assert_eq!(print(s), base);
+
+    // A lane's length changed, or one vehicle an hour more on one pair of one group: another.
+    let at = text.match_indices(r#"<lane id=""#).map(|(i, _)| i).find(|&i| text[i + 10..].starts_with(|c| c != ':'));
+    let at = at.expect("a road lane");
+    let end = at + text[at..].find("/>").unwrap();
+    let lane = &text[at..end];
+    let length = lane.split("length=\"").nth(1).unwrap().split('"').next().unwrap();
+    let longer = lane
+        .replace(&format!("length=\"{length}\""), &format!("length=\"{:.2}\"", length.parse::<f64>().unwrap() + 1.0));
+    std::fs::write(&copy, text.replacen(lane, &longer, 1)).unwrap();
+    let mut s = grid();
+    s.net_file = copy;
+    assert_ne!(print(s), base);
+    let mut s = grid();
+    s.training_groups[3].pairs[0].veh_per_hour += 1.0;
+    assert_ne!(print(s), base);
+}

@@ -439,3 +439,27 @@ fn a_second_command_on_a_folder_in_use_is_refused_and_the_lock_ends_with_its_hol
     assert_eq!(latest(), format!("ep{:06}", done + 1));
     assert_eq!(curve(&out).len(), done + 2, "the header and every episode once");
 }
+
+#[test]
+fn a_run_does_not_resume_on_a_network_that_changed_since() {
+    // A Phase I on an imported network; the file is edited (one lane 1 m longer); resuming is
+    // refused naming why, and with the file as it was the run resumes.
+    let dir = tempfile::tempdir().unwrap();
+    let net = integration_tests::signalised_grid3(dir.path());
+    let original = std::fs::read_to_string(&net).unwrap();
+    let out = dir.path().join("p1").display().to_string();
+    let n = net.display().to_string();
+    train(&["--plugin", "ppo", "--network", &n, "--windows", "1", "--episodes", "1", "--out", &out]);
+    let at = original.match_indices(r#"<lane id=""#).map(|(i, _)| i).find(|&i| !original[i + 10..].starts_with(':'));
+    let lane = &original[at.unwrap()..];
+    let lane = &lane[..lane.find("/>").unwrap()];
+    let length = lane.split("length=\"").nth(1).unwrap().split('"').next().unwrap();
+    let longer = format!("length=\"{:.2}\"", length.parse::<f64>().unwrap() + 1.0);
+    std::fs::write(&net, original.replacen(lane, &lane.replace(&format!("length=\"{length}\""), &longer), 1)).unwrap();
+    let (code, _, stderr) = run_host(&["train", "--resume", &out, "--episodes", "2"]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("cannot resume: the network, its signal programs or the demand differ"), "{stderr}");
+    std::fs::write(&net, &original).unwrap();
+    train(&["--resume", &out, "--episodes", "2"]);
+    assert_eq!(curve(Path::new(&out)).len(), 3, "the header and two episodes");
+}

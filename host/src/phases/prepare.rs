@@ -323,6 +323,7 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
         estimator_config: if phase.reads_estimator_config() { est_text } else { String::new() },
         controller_from: controller_from.as_ref().map(|p| p.display().to_string()).unwrap_or_default(),
         estimator_from: estimator_from.as_ref().map(|p| p.display().to_string()).unwrap_or_default(),
+        environment: env.fingerprint().context("fingerprinting the environment")?,
     };
     let per_episode = decisions_per_window() * spec.schedule(k)?.len() as u64;
     spec.episodes = match &r.target {

@@ -53,6 +53,10 @@ pub struct PhaseSpec {
     pub controller_from: String,
     #[serde(default)]
     pub estimator_from: String,
+    /// [`crate::env::TrafficEnv::fingerprint`]: the network, its added signal programs, the
+    /// demand and the agents' actions (empty in folders of older builds, which are not checked).
+    #[serde(default)]
+    pub environment: String,
 }
 
 impl PhaseSpec {
@@ -113,6 +117,15 @@ impl PhaseSpec {
         }
         if self.envs != now.envs {
             bail!("cannot resume: the run was started with --envs {}, this command has {}", self.envs, now.envs);
+        }
+        if !self.environment.is_empty() && !now.environment.is_empty() && self.environment != now.environment {
+            bail!(
+                "cannot resume: the network, its signal programs or the demand differ from those the run was started \
+                 with (a file changed since: environment fingerprint {} then, {} now); start a new --out for the \
+                 changed files",
+                &self.environment[..12.min(self.environment.len())],
+                &now.environment[..12.min(now.environment.len())]
+            );
         }
         if self.seed != now.seed {
             bail!("cannot resume: the run was started with --seed {}, this command has {}", self.seed, now.seed);
@@ -178,6 +191,7 @@ mod tests {
             estimator_config: String::new(),
             controller_from: String::new(),
             estimator_from: String::new(),
+            environment: String::new(),
         }
     }
 
@@ -196,6 +210,20 @@ mod tests {
         let mut d = spec();
         d.phase = Phase::Estimator;
         assert!(a.check_resume(&d).unwrap_err().to_string().contains("phase robust"));
+    }
+
+    #[test]
+    fn resume_refuses_an_environment_whose_files_changed() {
+        let mut a = spec();
+        a.environment = "ab".repeat(32);
+        let mut b = a.clone();
+        a.check_resume(&b).unwrap();
+        b.environment = "cd".repeat(32);
+        let e = a.check_resume(&b).unwrap_err().to_string();
+        assert!(e.contains("differ from those the run was started with") && e.contains("abababababab then"), "{e}");
+        // A folder of an older build recorded none: nothing to compare.
+        a.environment.clear();
+        a.check_resume(&b).unwrap();
     }
 
     #[test]

@@ -344,7 +344,8 @@ pub fn run(env: &TrafficEnv, r: &AttackRequest) -> Result<AttackReport> {
     }
     let varying = if b.per_window { windows } else { 1 };
     let sources: Vec<ControllerSource> = r.entries.iter().map(|x| x.source(r.seed)).collect();
-    let (mut kept, note) = progress::Progress::resume(r.out, progress::Settings::of(&env.scenario().name, r));
+    let (mut kept, note) =
+        progress::Progress::resume(r.out, progress::Settings::of(&env.scenario().name, env.fingerprint()?, r));
     if let Some(note) = note {
         eprintln!("warning: {note}");
     }

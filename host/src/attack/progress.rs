@@ -56,12 +56,18 @@ pub struct Settings {
     #[serde(deserialize_with = "extra_of_any_build")]
     pub extra: Vec<(String, Mixture)>,
     pub scenario: crate::worker::protocol::ScenarioSource,
+    /// [`crate::env::TrafficEnv::fingerprint`], so costs measured before a network, program or
+    /// demand file changed are not reused; absent in files of earlier builds, which resume
+    /// without the check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub environment: Option<String>,
 }
 
 impl Settings {
-    pub fn of(network: &str, r: &AttackRequest) -> Settings {
+    pub fn of(network: &str, environment: String, r: &AttackRequest) -> Settings {
         let b = &r.budget;
         Settings {
+            environment: Some(environment),
             network: network.to_string(),
             seed: r.seed,
             final_seed: r.distinct_final_seed(),
@@ -132,14 +138,23 @@ impl Progress {
             Ok(None) => return (Progress::new(settings), None),
             Err(e) => return (Progress::new(settings), Some(format!("{e:#}; starting over"))),
         };
+        // A file of a build before the fingerprint says nothing of the environment.
+        let mut settings = settings;
+        let fingerprint = settings.environment.take();
+        if kept.settings.environment.is_some() {
+            settings.environment = fingerprint.clone();
+        }
         if kept.settings != settings {
             let why = format!(
                 "{} was measured under other settings ({}); this attack starts over",
                 path(out).display(),
                 first_difference(&kept.settings, &settings)
             );
+            settings.environment = fingerprint;
             return (Progress::new(settings), Some(why));
         }
+        let mut kept = kept;
+        kept.settings.environment = fingerprint;
         (kept, None)
     }
 
@@ -235,6 +250,7 @@ pub fn example_settings() -> Settings {
             trip_statistics: true,
             co2: false,
         },
+        environment: Some("e".repeat(64)),
     }
 }
 
@@ -272,6 +288,22 @@ mod tests {
         let mut other = settings();
         other.horizon_s = 1200;
         assert!(Progress::resume(dir.path(), other).1.unwrap().contains("(horizon s)"));
+        let mut other = settings();
+        other.environment = Some("f".repeat(64));
+        assert!(Progress::resume(dir.path(), other).1.unwrap().contains("(environment)"));
+    }
+
+    #[test]
+    fn costs_kept_by_a_build_before_the_fingerprint_resume_and_then_carry_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut old = Progress::new(settings());
+        old.settings.environment = None;
+        old.generations[0].push(vec![cost(1.0), cost(2.0), cost(3.0), cost(4.0)]);
+        old.save(dir.path()).unwrap();
+        assert!(!std::fs::read_to_string(dir.path().join(FILE)).unwrap().contains("environment"));
+        let (back, note) = Progress::resume(dir.path(), settings());
+        assert_eq!((back.episodes(), note), (4, None));
+        assert_eq!(back.settings, settings(), "saved again, the file records this environment");
     }
 
     #[test]

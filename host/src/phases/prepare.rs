@@ -252,6 +252,17 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
     }
     let scenario = crate::scenario::load_text(&network, demand_dir.as_deref(), &env_text, &env_origin)?;
     let env = TrafficEnv::new(scenario).context("preparing the environment")?;
+    let fingerprint = env.fingerprint().context("fingerprinting the environment")?;
+    if let (Some(o), Some(from)) = (&origin, &controller_from) {
+        // Not refused: starting from a controller trained on other demand can be the point.
+        if !o.environment.is_empty() && o.environment != fingerprint {
+            eprintln!(
+                "warning: {} was trained on another network, signal programs or demand than this phase runs on \
+                 (a file changed since, or another --demand-dir)",
+                from.display()
+            );
+        }
+    }
     let network_name = env.scenario().name.clone();
     let seed = r.seed.or(saved.as_ref().map(|s| s.seed)).or(origin.as_ref().map(|o| o.seed)).unwrap_or(DEFAULT_SEED);
 
@@ -323,7 +334,7 @@ pub fn prepare(r: &PhaseRequest) -> Result<PreparedPhase> {
         estimator_config: if phase.reads_estimator_config() { est_text } else { String::new() },
         controller_from: controller_from.as_ref().map(|p| p.display().to_string()).unwrap_or_default(),
         estimator_from: estimator_from.as_ref().map(|p| p.display().to_string()).unwrap_or_default(),
-        environment: env.fingerprint().context("fingerprinting the environment")?,
+        environment: fingerprint,
     };
     let per_episode = decisions_per_window() * spec.schedule(k)?.len() as u64;
     spec.episodes = match &r.target {

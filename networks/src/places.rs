@@ -336,7 +336,7 @@ impl Places {
         self.add_tazs(&text, path)
     }
 
-    fn add_tazs(&mut self, text: &str, path: &Path) -> Result<(), NetworkError> {
+    pub(crate) fn add_tazs(&mut self, text: &str, path: &Path) -> Result<(), NetworkError> {
         let bad = |msg: String| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg };
         let mut reader = quick_xml::Reader::from_str(text);
         let mut open: Option<(String, Taz)> = None;

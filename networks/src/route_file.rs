@@ -197,11 +197,11 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
             None => return Err(bad(format!("<mapmatch.junctions value={v:?}> is not true or false"))),
         }
     }
-    for f in sumocfg_files(path, &options, "additional-files") {
-        if f.exists() {
-            types.read_file(&f)?;
-            places.read_tazs(&f)?;
-        }
+    // Each file is read once, for its types, its TAZs and, below, its vehicles.
+    let additional = additional_texts(path, &options)?;
+    for (f, text) in &additional {
+        types.add_from(text, f)?;
+        places.add_tazs(text, f)?;
     }
     // The simulation starts at the configuration's <begin>, else where the demand does.
     let begin = match options.get("begin") {
@@ -211,9 +211,18 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
         None => None,
     };
     let mut named = NamedRoutes::default();
-    let read = sumocfg_sources(path, &options)?
+    let mut sources: Vec<(std::path::PathBuf, String)> =
+        additional.into_iter().filter(|(_, text)| holds_routes(text)).collect();
+    for f in sumocfg_files(path, &options, "route-files") {
+        let text = read_route_text(&f)?;
+        sources.push((f, text));
+    }
+    if sources.is_empty() {
+        return Err(no_sources(path));
+    }
+    let read = sources
         .iter()
-        .map(|f| parse_with(&read_route_text(f)?, f, &mut types, &mut places, &mut named, begin.unwrap_or(0.0)))
+        .map(|(f, text)| parse_with(text, f, &mut types, &mut places, &mut named, begin.unwrap_or(0.0)))
         .collect::<Result<Vec<_>, _>>()?;
     let (groups, left): (Vec<DemandGroup>, Vec<LeftOut>) = read.into_iter().unzip();
     let mut g = merge(&groups);
@@ -291,18 +300,28 @@ pub fn sumocfg_route_files(path: &Path) -> Result<Vec<std::path::PathBuf>, Netwo
 }
 
 fn sumocfg_sources(path: &Path, options: &HashMap<String, String>) -> Result<Vec<std::path::PathBuf>, NetworkError> {
-    let mut files = Vec::new();
-    for f in sumocfg_files(path, options, "additional-files") {
-        if f.exists() && holds_routes(&read_route_text(&f)?) {
-            files.push(f);
-        }
-    }
+    let additional = additional_texts(path, options)?;
+    let mut files: Vec<std::path::PathBuf> =
+        additional.into_iter().filter(|(_, text)| holds_routes(text)).map(|(f, _)| f).collect();
     files.extend(sumocfg_files(path, options, "route-files"));
     if files.is_empty() {
-        let msg = "names no <route-files> (nor an additional file with vehicles or routes)".into();
-        return Err(NetworkError::Demand { path: path.to_path_buf(), line: 0, msg });
+        return Err(no_sources(path));
     }
     Ok(files)
+}
+
+/// A configuration's additional files that exist, each with its text.
+fn additional_texts(
+    path: &Path,
+    options: &HashMap<String, String>,
+) -> Result<Vec<(std::path::PathBuf, String)>, NetworkError> {
+    let files = sumocfg_files(path, options, "additional-files").into_iter().filter(|f| f.exists());
+    files.map(|f| read_route_text(&f).map(|text| (f, text))).collect()
+}
+
+fn no_sources(path: &Path) -> NetworkError {
+    let msg = "names no <route-files> (nor an additional file with vehicles or routes)".into();
+    NetworkError::Demand { path: path.to_path_buf(), line: 0, msg }
 }
 
 /// The additional files a SUMO configuration names, in its order, relative to its folder.
@@ -618,9 +637,13 @@ impl VehicleTypes {
 
     /// Adds the types an additional file (or any SUMO XML) defines.
     pub fn read_file(&mut self, path: &Path) -> Result<(), NetworkError> {
+        self.add_from(&read_route_text(path)?, path)
+    }
+
+    /// [`VehicleTypes::read_file`] of a file's text; `path` names it in errors.
+    fn add_from(&mut self, text: &str, path: &Path) -> Result<(), NetworkError> {
         let bad = |msg: String| NetworkError::Demand { path: path.to_path_buf(), line: 0, msg };
-        let text = crate::net_file::read_text(path).map_err(|e| bad(e.msg))?;
-        let mut reader = quick_xml::Reader::from_str(&text);
+        let mut reader = quick_xml::Reader::from_str(text);
         loop {
             let (e, empty) = match reader.read_event().map_err(|e| bad(format!("malformed XML: {e}")))? {
                 Event::Eof => return Ok(()),

@@ -381,6 +381,9 @@ mod tests {
             from_lane: 0,
             to_lane: 0,
             tl: Some((tl.into(), i)),
+            via: None,
+            dir: None,
+            state: None,
         };
         NetFile {
             path: "plus.net.xml".into(),
@@ -413,6 +416,7 @@ mod tests {
                 },
             ],
             edges,
+            internal_lanes: Vec::new(),
         }
     }
 
@@ -446,6 +450,9 @@ mod tests {
             from_lane: 0,
             to_lane: 0,
             tl: Some((tl.into(), 2 + k)),
+            via: None,
+            dir: None,
+            state: None,
         };
         net.connections.extend([crossing("c", 0), crossing("c", 1)]);
         net.connections.push(Connection { tl: Some(("e".into(), 3)), ..crossing("e", 1) });

@@ -53,6 +53,12 @@ pub struct Connection {
     pub to_lane: usize,
     /// The signal controlling it and its index in the signal's state string.
     pub tl: Option<(String, usize)>,
+    /// The internal lane a vehicle crosses the junction on (its first part when split).
+    pub via: Option<String>,
+    /// SUMO's direction (`s`, `l`, `r`, `t` for a turnaround, …) and link state (upper case: the
+    /// link has priority), as the file writes them.
+    pub dir: Option<String>,
+    pub state: Option<String>,
 }
 
 /// One signal program (`tlLogic`).
@@ -72,6 +78,8 @@ pub struct NetFile {
     pub edges: Vec<Edge>,
     pub connections: Vec<Connection>,
     pub tl_logics: Vec<TlLogic>,
+    /// The lanes of internal edges (through junctions), for the time a turn takes.
+    pub internal_lanes: Vec<Lane>,
 }
 
 /// Why a network file could not be read.
@@ -133,8 +141,10 @@ impl NetFile {
         let bad = |msg: String| NetFileError { path: path.to_path_buf(), msg };
         let mut reader = quick_xml::Reader::from_str(text);
         let mut net = NetFile { path: path.to_path_buf(), ..Default::default() };
-        // The edge whose lanes follow, or `None` inside a non-road edge.
+        // The edge whose lanes follow, or `None` inside a non-road edge; whether that is an
+        // internal one.
         let mut edge: Option<Edge> = None;
+        let mut internal = false;
         let mut logic: Option<TlLogic> = None;
         let mut saw_net = false;
         loop {
@@ -177,14 +187,24 @@ impl NetFile {
                             if let Some(done) = edge.take() {
                                 net.edges.push(done);
                             }
-                            let road = attr(&e, b"function").is_none_or(|f| f == "normal");
-                            if road {
+                            let function = attr(&e, b"function");
+                            internal = function.as_deref() == Some("internal");
+                            if function.is_none_or(|f| f == "normal") {
                                 edge = Some(Edge {
                                     id: need(b"id")?,
                                     from: need(b"from")?,
                                     to: need(b"to")?,
                                     lanes: Vec::new(),
                                 });
+                            }
+                        }
+                        b"lane" if internal => {
+                            // Only a turn's time needs them: one without its numbers counts none.
+                            let value = |name: &[u8]| attr(&e, name).and_then(|v| v.parse::<f64>().ok());
+                            if let (Some(id), Some(length), Some(speed)) =
+                                (attr(&e, b"id"), value(b"length"), value(b"speed"))
+                            {
+                                net.internal_lanes.push(Lane { id, length, speed, passenger: true });
                             }
                         }
                         b"lane" => {
@@ -227,6 +247,9 @@ impl NetFile {
                                 to_lane: lane(b"toLane")?,
                                 from,
                                 tl,
+                                via: attr(&e, b"via"),
+                                dir: attr(&e, b"dir"),
+                                state: attr(&e, b"state"),
                             });
                         }
                         b"tlLogic" => {
@@ -246,6 +269,7 @@ impl NetFile {
                 }
                 Event::End(e) => match e.name().as_ref() {
                     b"edge" => {
+                        internal = false;
                         if let Some(done) = edge.take() {
                             net.edges.push(done);
                         }

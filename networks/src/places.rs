@@ -90,57 +90,29 @@ const TURNAROUND_PENALTY_S: f64 = 5.0;
 /// through the junction's internal lanes (length over speed, along a split lane's parts too),
 /// plus its penalties for a link without priority that no signal controls and for a
 /// turnaround. Malformed entries count nothing (the network reader reports the file).
-fn turn_seconds(text: &str) -> HashMap<Turn, f64> {
-    let mut internal: HashMap<String, f64> = HashMap::new();
-    let mut onward: HashMap<String, String> = HashMap::new();
-    let mut roads: Vec<(Turn, Option<String>, f64)> = Vec::new();
-    let mut reader = quick_xml::Reader::from_str(text);
-    let mut in_internal = false;
-    loop {
-        let e = match reader.read_event() {
-            Ok(Event::Start(e)) | Ok(Event::Empty(e)) => e,
-            Ok(Event::End(e)) if e.name().as_ref() == b"edge" => {
-                in_internal = false;
-                continue;
+fn turn_seconds(net: &NetFile) -> HashMap<Turn, f64> {
+    let internal: HashMap<&str, f64> =
+        net.internal_lanes.iter().filter(|l| l.speed > 0.0).map(|l| (l.id.as_str(), l.length / l.speed)).collect();
+    let mut onward: HashMap<String, &str> = HashMap::new();
+    let mut roads: Vec<(Turn, Option<&str>, f64)> = Vec::new();
+    for c in &net.connections {
+        let via = c.via.as_deref();
+        if c.from.starts_with(':') {
+            if let Some(via) = via {
+                onward.insert(format!("{}_{}", c.from, c.from_lane), via);
             }
-            Ok(Event::Eof) | Err(_) => break,
-            Ok(_) => continue,
-        };
-        match e.name().as_ref() {
-            b"edge" => in_internal = attr(&e, b"function").as_deref() == Some("internal"),
-            b"lane" if in_internal => {
-                let number = |name: &[u8]| attr(&e, name).and_then(|v| v.parse::<f64>().ok());
-                if let (Some(id), Some(length), Some(speed)) = (attr(&e, b"id"), number(b"length"), number(b"speed")) {
-                    if speed > 0.0 {
-                        internal.insert(id, length / speed);
-                    }
-                }
-            }
-            b"connection" => {
-                let (Some(from), Some(to)) = (attr(&e, b"from"), attr(&e, b"to")) else { continue };
-                let lane = |name: &[u8]| attr(&e, name).and_then(|v| v.parse::<usize>().ok());
-                let (Some(from_lane), Some(to_lane)) = (lane(b"fromLane"), lane(b"toLane")) else { continue };
-                let via = attr(&e, b"via");
-                if from.starts_with(':') {
-                    if let Some(via) = via {
-                        onward.insert(format!("{from}_{from_lane}"), via);
-                    }
-                    continue;
-                }
-                let priority =
-                    attr(&e, b"state").is_some_and(|s| s.chars().next().is_some_and(|c| c.is_ascii_uppercase()));
-                let signal = attr(&e, b"tl").is_some();
-                let mut penalty = 0.0;
-                if !signal && !priority {
-                    penalty += MINOR_PENALTY_S;
-                }
-                if attr(&e, b"dir").as_deref() == Some("t") {
-                    penalty += TURNAROUND_PENALTY_S;
-                }
-                roads.push(((from, from_lane, to, to_lane), via, penalty));
-            }
-            _ => {}
+            continue;
         }
+        let priority = c.state.as_deref().is_some_and(|s| s.chars().next().is_some_and(|c| c.is_ascii_uppercase()));
+        // linkIndex -1 is a link its signal does not control, as in SUMO.
+        let mut penalty = 0.0;
+        if c.tl.is_none() && !priority {
+            penalty += MINOR_PENALTY_S;
+        }
+        if c.dir.as_deref() == Some("t") {
+            penalty += TURNAROUND_PENALTY_S;
+        }
+        roads.push(((c.from.clone(), c.from_lane, c.to.clone(), c.to_lane), via, penalty));
     }
     roads
         .into_iter()
@@ -150,8 +122,8 @@ fn turn_seconds(text: &str) -> HashMap<Turn, f64> {
             // A split internal lane has a few parts; the bound guards against a cycle.
             for _ in 0..8 {
                 let Some(l) = lane else { break };
-                seconds += internal.get(&l).copied().unwrap_or(0.0);
-                lane = onward.get(&l).cloned();
+                seconds += internal.get(l).copied().unwrap_or(0.0);
+                lane = onward.get(l).copied();
             }
             (turn, seconds)
         })
@@ -408,7 +380,7 @@ impl Places {
                 self.tazs.entry(id).or_insert(taz);
             }
             self.taz_files.extend(own.taz_files);
-            self.graph = Some(Graph::new(&net, &turn_seconds(&text)));
+            self.graph = Some(Graph::new(&net, &turn_seconds(&net)));
         }
         if want_lanes {
             self.lanes = Some(LaneMap::parse(&text).map_err(|e| format!("{}: {e}", path.display()))?);
@@ -605,6 +577,9 @@ mod tests {
             let mut p = Places::of_network(&dir.path().join("n.net.xml"));
             p.resolve(&Place::Junction("w".into()), &Place::Junction("e".into())).unwrap()
         };
+        let turns = |text: &str| -> Vec<f64> {
+            turn_seconds(&NetFile::parse(text, Path::new("t.net.xml")).unwrap()).values().copied().collect()
+        };
         let slow_a =
             r#"<edge id=":a_0" function="internal"><lane id=":a_0_0" index="0" speed="10" length="200"/></edge>"#;
         let slow_b =
@@ -619,14 +594,10 @@ mod tests {
         // The same minor link under a signal pays no penalty: 45 s, under a's 40 s still.
         let signal_b = minor_b.replace("state=\"m\"", "state=\"o\" tl=\"b\" linkIndex=\"0\"");
         assert_eq!(with(&format!("{major_a}{signal_b}"), &format!("{slow_a}{slow_b}")), pair("w_a", "a_e"));
-        assert_eq!(
-            turn_seconds(&format!("<net>{slow_b}{signal_b}</net>")).values().copied().collect::<Vec<_>>(),
-            [10.0]
-        );
-        assert_eq!(
-            turn_seconds(&format!("<net>{slow_b}{minor_b}</net>")).values().copied().collect::<Vec<_>>(),
-            [11.5]
-        );
+        assert_eq!(turns(&format!("<net>{slow_b}{signal_b}</net>")), [10.0]);
+        assert_eq!(turns(&format!("<net>{slow_b}{minor_b}</net>")), [11.5]);
+        let turnaround = minor_b.replace("state=\"m\"", "state=\"M\" dir=\"t\"");
+        assert_eq!(turns(&format!("<net>{slow_b}{turnaround}</net>")), [15.0]);
     }
 
     #[test]

@@ -1,6 +1,7 @@
-//! Random mutations of a valid demand CSV and of a valid .net.xml (bytes flipped, inserted,
-//! deleted, lines duplicated) never make the parsers, the import or the placing of points on the
-//! lanes panic: each either reads the input or returns an error naming the file.
+//! Random mutations of a valid demand CSV, of a valid .net.xml and of an additional file of
+//! signal programs (bytes flipped, inserted, deleted, lines duplicated) never make the parsers,
+//! the import or the placing of points on the lanes panic: each either reads the input or
+//! returns an error naming the file.
 use networks::geo::LaneMap;
 use networks::import::{import_net, ImportConfig};
 use networks::net_file::NetFile;
@@ -115,6 +116,28 @@ proptest! {
             let _ = lanes.to_xy([7.42, 43.74]).map(|xy| lanes.nearest_edge(xy, networks::geo::MAP_MATCH_M));
         }
     }
+
+    #[test]
+    fn mutated_signal_program_files_are_read_or_refused(e in edits()) {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("m.add.xml");
+        std::fs::write(&file, mutate(&programs_file(), &e)).unwrap();
+        match networks::signal_programs::read(std::slice::from_ref(&file)) {
+            Ok(added) => {
+                let mut net = NetFile::parse(NET, Path::new("m.net.xml")).unwrap();
+                if let Err(err) = added.add_to(&mut net) {
+                    prop_assert!(err.to_string().contains("m.add.xml"), "{err}");
+                }
+            }
+            Err(err) => prop_assert!(err.to_string().contains("m.add.xml"), "{err}"),
+        }
+    }
+}
+
+/// The network's own program under another id, as a configuration's additional file.
+fn programs_file() -> String {
+    let (from, to) = (NET.find("<tlLogic").unwrap(), NET.find("</tlLogic>").unwrap() + 10);
+    format!("<additional>\n  {}\n</additional>\n", NET[from..to].replacen(r#"programID="0""#, r#"programID="plan""#, 1))
 }
 
 #[test]
@@ -130,4 +153,10 @@ fn the_unmutated_inputs_are_valid() {
         "the internal lane leads onto b"
     );
     assert!(lanes.to_xy([7.42, 43.74]).is_ok());
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("m.add.xml"), programs_file()).unwrap();
+    let added = networks::signal_programs::read(&[dir.path().join("m.add.xml")]).unwrap();
+    let mut net = NetFile::parse(NET, Path::new("m.net.xml")).unwrap();
+    added.add_to(&mut net).unwrap();
+    assert_eq!(net.tl_logics.len(), 2);
 }

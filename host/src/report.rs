@@ -95,6 +95,9 @@ pub struct Report {
     pub budget_name: String,
     pub budget: EvalBudget,
     pub host_version: &'static str,
+    /// [`crate::env::TrafficEnv::fingerprint`]: which network, signal programs and demand the
+    /// controllers ran on, so `host aggregate` pools seeds of one environment only.
+    pub environment: String,
     pub groups: Vec<GroupInfo>,
     /// Demand pairs SUMO could not route, skipped at insertion (origin, destination).
     pub unroutable_pairs: Vec<(String, String)>,
@@ -663,6 +666,7 @@ mod tests {
             budget_name: "quick".into(),
             budget: EvalBudget { rollouts, horizon_s: 600 },
             host_version: "0",
+            environment: String::new(),
             groups: base.iter().map(|g| GroupInfo { index: g.index, name: g.name.clone(), unseen: false }).collect(),
             unroutable_pairs: Vec::new(),
             dropped_groups: Vec::new(),

@@ -130,6 +130,16 @@ fn the_aggregate_is_the_mean_over_seeds_and_the_paired_difference() {
     assert_eq!(code, 0, "{err}");
     assert_eq!(read(&again.join("arms.csv")), read(&s.join("aggregate/arms.csv")));
     assert_eq!(read(&again.join("paired.csv")), read(&s.join("aggregate/paired.csv")));
+    // Every report names the environment it ran on; seeds of one arm on two environments (the
+    // network edited between them, say) do not pool.
+    let print = report("fixed-time_seed1")["environment"].as_str().unwrap().to_string();
+    assert_eq!(print.len(), 64);
+    assert_eq!(report("fixed-time_seed2")["environment"], print.as_str(), "the seed changes no file");
+    let edited = s.join("jobs/fixed-time_seed2/report.json");
+    std::fs::write(&edited, read(&edited).replace(&print, &"0".repeat(64))).unwrap();
+    let (code, _, err) = run_host(&args);
+    assert_ne!(code, 0);
+    assert!(err.contains("ran on different environments") && err.contains("fixed-time_seed1"), "{err}");
 }
 
 #[test]

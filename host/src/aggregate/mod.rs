@@ -41,6 +41,9 @@ impl Default for Options {
 #[derive(Debug, Deserialize)]
 struct ReportIn {
     network: String,
+    /// Absent in reports of builds before the fingerprint.
+    #[serde(default)]
+    environment: String,
     seed: u64,
     budget_name: String,
     budget: serde_json::Value,
@@ -306,6 +309,24 @@ fn scenario(jobs: &[JobIn], members: &[usize], o: &Options) -> Result<Scenario> 
                     arms.len() - 1
                 }
             };
+            // Seeds of one arm must have run on one environment: an edited network or demand
+            // between them is no second sample of the same thing.
+            let env = &j.report.environment;
+            let clash = arms[k].seeds.values().map(|&(o, _)| o).find(|&o| {
+                let theirs = &jobs[o].report.environment;
+                !env.is_empty() && !theirs.is_empty() && theirs != env
+            });
+            if let Some(o) = clash {
+                bail!(
+                    "jobs {} and {} of `{}` ran on different environments (fingerprints {} and {}): the network, \
+                     its signal programs or the demand changed between them; aggregate runs of one environment",
+                    jobs[o].name,
+                    j.name,
+                    c.label,
+                    &jobs[o].report.environment[..12.min(jobs[o].report.environment.len())],
+                    &env[..12.min(env.len())]
+                );
+            }
             if let Some((other, _)) = arms[k].seeds.insert(j.report.seed, (i, ci)) {
                 let other = &jobs[other].name;
                 bail!(

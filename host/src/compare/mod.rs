@@ -323,6 +323,7 @@ pub fn run(env: &mut TrafficEnv, entries: &[Entry], e: Evaluation, observer: &mu
         budget_name: e.budget_name.to_string(),
         budget: e.budget,
         host_version: env!("CARGO_PKG_VERSION"),
+        environment: env.fingerprint().context("fingerprinting the environment")?,
         groups: names
             .iter()
             .enumerate()

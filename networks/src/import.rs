@@ -75,7 +75,7 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
     }
     // Junctions and link counts of each signal, from the connections it controls.
     let mut junctions: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
-    let mut links: BTreeMap<&str, usize> = BTreeMap::new();
+    let links = net.signal_links();
     // The link indices of each signal that cars use (every vehicle here is one): from a road
     // lane that admits passenger cars. A pedestrian crossing's link starts on a walking area,
     // an internal edge, which is no road; a bike, bus or tram lane admits no cars.
@@ -89,8 +89,6 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
     let edge_to: HashMap<&str, &str> = net.edges.iter().map(|e| (e.id.as_str(), e.to.as_str())).collect();
     for c in &net.connections {
         if let Some((tl, i)) = &c.tl {
-            let n = links.entry(tl).or_default();
-            *n = (*n).max(i + 1);
             // A lane the file does not list counts as a car's, unless it is internal.
             let car = car_lane.get(&(c.from.as_str(), c.from_lane)).copied().unwrap_or(!c.from.starts_with(':'));
             (if car { &mut car_links } else { &mut other_links }).entry(tl).or_default().insert(*i);

@@ -290,6 +290,17 @@ impl NetFile {
         Ok(net)
     }
 
+    /// How many links each signal controls: one past the highest link index its connections
+    /// name (as SUMO sizes its state strings).
+    pub fn signal_links(&self) -> std::collections::BTreeMap<&str, usize> {
+        let mut links = std::collections::BTreeMap::new();
+        for (tl, i) in self.connections.iter().filter_map(|c| c.tl.as_ref()) {
+            let n: &mut usize = links.entry(tl.as_str()).or_default();
+            *n = (*n).max(i + 1);
+        }
+        links
+    }
+
     pub fn junction(&self, id: &str) -> Option<&Junction> {
         self.junctions.iter().find(|j| j.id == id)
     }

@@ -211,18 +211,16 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
         None => None,
     };
     let mut named = NamedRoutes::default();
-    let mut sources: Vec<(std::path::PathBuf, String)> =
-        additional.into_iter().filter(|(_, text)| holds_routes(text)).collect();
-    for f in sumocfg_files(path, &options, "route-files") {
-        let text = read_route_text(&f)?;
-        sources.push((f, text));
-    }
-    if sources.is_empty() {
-        return Err(no_sources(path));
-    }
-    let read = sources
+    let read = source_files(path, &options, &additional)?
         .iter()
-        .map(|(f, text)| parse_with(text, f, &mut types, &mut places, &mut named, begin.unwrap_or(0.0)))
+        .map(|f| {
+            // An additional file's text is the one read above; a route file is read here.
+            let text = match additional.iter().find(|(a, _)| a == f) {
+                Some((_, text)) => std::borrow::Cow::Borrowed(text.as_str()),
+                None => std::borrow::Cow::Owned(read_route_text(f)?),
+            };
+            parse_with(&text, f, &mut types, &mut places, &mut named, begin.unwrap_or(0.0))
+        })
         .collect::<Result<Vec<_>, _>>()?;
     let (groups, left): (Vec<DemandGroup>, Vec<LeftOut>) = read.into_iter().unzip();
     let mut g = merge(&groups);
@@ -300,12 +298,22 @@ pub fn sumocfg_route_files(path: &Path) -> Result<Vec<std::path::PathBuf>, Netwo
 }
 
 fn sumocfg_sources(path: &Path, options: &HashMap<String, String>) -> Result<Vec<std::path::PathBuf>, NetworkError> {
-    let additional = additional_texts(path, options)?;
+    source_files(path, options, &additional_texts(path, options)?)
+}
+
+/// [`sumocfg_route_files`] of a configuration whose additional files (`additional`, with their
+/// texts) are read already.
+fn source_files(
+    path: &Path,
+    options: &HashMap<String, String>,
+    additional: &[(std::path::PathBuf, String)],
+) -> Result<Vec<std::path::PathBuf>, NetworkError> {
     let mut files: Vec<std::path::PathBuf> =
-        additional.into_iter().filter(|(_, text)| holds_routes(text)).map(|(f, _)| f).collect();
+        additional.iter().filter(|(_, text)| holds_routes(text)).map(|(f, _)| f.clone()).collect();
     files.extend(sumocfg_files(path, options, "route-files"));
     if files.is_empty() {
-        return Err(no_sources(path));
+        let msg = "names no <route-files> (nor an additional file with vehicles or routes)".into();
+        return Err(NetworkError::Demand { path: path.to_path_buf(), line: 0, msg });
     }
     Ok(files)
 }
@@ -317,11 +325,6 @@ fn additional_texts(
 ) -> Result<Vec<(std::path::PathBuf, String)>, NetworkError> {
     let files = sumocfg_files(path, options, "additional-files").into_iter().filter(|f| f.exists());
     files.map(|f| read_route_text(&f).map(|text| (f, text))).collect()
-}
-
-fn no_sources(path: &Path) -> NetworkError {
-    let msg = "names no <route-files> (nor an additional file with vehicles or routes)".into();
-    NetworkError::Demand { path: path.to_path_buf(), line: 0, msg }
 }
 
 /// The additional files a SUMO configuration names, in its order, relative to its folder.

@@ -11,7 +11,7 @@
 //! configuration's own files may also hold vehicles (which drmarl inserts itself), detectors
 //! (which write output files) or points of interest, none of which an episode should load.
 use quick_xml::events::Event;
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use crate::net_file::{attr, read_text, NetFile, NetFileError, TlLogic};
@@ -111,13 +111,7 @@ impl AddedPrograms {
     /// the network's own (the greens of every program of a light are its actions, the
     /// network's first).
     pub fn add_to(&self, net: &mut NetFile) -> Result<(), NetFileError> {
-        let mut links: BTreeMap<&str, usize> = BTreeMap::new();
-        for c in &net.connections {
-            if let Some((tl, i)) = &c.tl {
-                let n = links.entry(tl.as_str()).or_default();
-                *n = (*n).max(i + 1);
-            }
-        }
+        let links = net.signal_links();
         let mut known: BTreeSet<(String, String)> =
             net.tl_logics.iter().map(|l| (l.id.clone(), l.program_id.clone())).collect();
         let mut added = Vec::new();

@@ -136,7 +136,7 @@ proptest! {
 
 /// The network's own program under another id, as a configuration's additional file.
 fn programs_file() -> String {
-    let (from, to) = (NET.find("<tlLogic").unwrap(), NET.find("</tlLogic>").unwrap() + 10);
+    let (from, to) = (NET.find("<tlLogic").expect("a program"), NET.find("</tlLogic>").expect("its end") + 10);
     format!("<additional>\n  {}\n</additional>\n", NET[from..to].replacen(r#"programID="0""#, r#"programID="plan""#, 1))
 }
 

@@ -323,8 +323,8 @@ fn scenario(jobs: &[JobIn], members: &[usize], o: &Options) -> Result<Scenario> 
                     jobs[o].name,
                     j.name,
                     c.label,
-                    &jobs[o].report.environment[..12.min(jobs[o].report.environment.len())],
-                    &env[..12.min(env.len())]
+                    crate::env::fingerprint::short(&jobs[o].report.environment),
+                    crate::env::fingerprint::short(env)
                 );
             }
             if let Some((other, _)) = arms[k].seeds.insert(j.report.seed, (i, ci)) {

@@ -138,23 +138,22 @@ impl Progress {
             Ok(None) => return (Progress::new(settings), None),
             Err(e) => return (Progress::new(settings), Some(format!("{e:#}; starting over"))),
         };
-        // A file of a build before the fingerprint says nothing of the environment.
-        let mut settings = settings;
-        let fingerprint = settings.environment.take();
-        if kept.settings.environment.is_some() {
-            settings.environment = fingerprint.clone();
+        // A file of a build before the fingerprint says nothing of the environment: compared
+        // without it, and saved again with this one.
+        let mut compared = settings.clone();
+        if kept.settings.environment.is_none() {
+            compared.environment = None;
         }
-        if kept.settings != settings {
+        if kept.settings != compared {
             let why = format!(
                 "{} was measured under other settings ({}); this attack starts over",
                 path(out).display(),
-                first_difference(&kept.settings, &settings)
+                first_difference(&kept.settings, &compared)
             );
-            settings.environment = fingerprint;
             return (Progress::new(settings), Some(why));
         }
         let mut kept = kept;
-        kept.settings.environment = fingerprint;
+        kept.settings.environment = settings.environment;
         (kept, None)
     }
 

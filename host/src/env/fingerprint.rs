@@ -60,3 +60,8 @@ impl TrafficEnv {
         Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
     }
 }
+
+/// The first 12 hex digits of a fingerprint, to name it in a message.
+pub fn short(fingerprint: &str) -> &str {
+    fingerprint.get(..12).unwrap_or(fingerprint)
+}

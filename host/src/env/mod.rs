@@ -14,7 +14,7 @@ use plugin_api::{features, EnvSpec, Observation};
 use crate::demand::{sample_window, DemandTable, MixError, PlannedVehicle, WindowDemand};
 
 mod build;
-mod fingerprint;
+pub mod fingerprint;
 pub use build::EAGER_ROUTING_MAX_PAIRS;
 pub mod clearance;
 

@@ -123,8 +123,8 @@ impl PhaseSpec {
                 "cannot resume: the network, its signal programs or the demand differ from those the run was started \
                  with (a file changed since: environment fingerprint {} then, {} now); start a new --out for the \
                  changed files",
-                &self.environment[..12.min(self.environment.len())],
-                &now.environment[..12.min(now.environment.len())]
+                crate::env::fingerprint::short(&self.environment),
+                crate::env::fingerprint::short(&now.environment)
             );
         }
         if self.seed != now.seed {

@@ -881,8 +881,10 @@ fn parse_with(
                         None => interval.map_or(0.0, |i| i.0),
                     };
                     let (end, n) = flow_span(&e, begin, interval.and_then(|i| i.1)).map_err(|m| bad(pos, m))?;
-                    if end <= begin && n > 0.0 {
-                        return Err(bad(pos, format!("<flow> ends at {end} s, not after its begin at {begin} s")));
+                    // As SUMO: an end before the begin is an error; an end at the begin inserts a
+                    // `number` of vehicles all at once (a rate over no time inserts none).
+                    if end < begin {
+                        return Err(bad(pos, format!("<flow> ends at {end} s, before its begin at {begin} s")));
                     }
                     (begin, end, n)
                 } else if triggered {
@@ -1058,6 +1060,14 @@ mod tests {
         assert!(spread.iter().all(|w| (w[0] - 0.5).abs() < 1e-9));
         // A Poisson flow stopped by its number: 6 vehicles at 0.01 per second take 600 s on average.
         assert_eq!(rates(r#"<flow id="f" number="6" period="exp(0.01)" from="a" to="b"/>"#), [vec![36.0]]);
+        // Ending at its begin, a number departs at once (sumo-rl's 4x4loop: 200 vehicles at 0 s):
+        // 12 vehicles in window 1 are 72 veh/h there; a rate over no time departs none.
+        assert_eq!(
+            rates(r#"<flow id="f" begin="700" end="700" number="12" from="a" to="b"/>"#),
+            [vec![0.0], vec![72.0]]
+        );
+        let none = group(r#"<routes><flow id="f" begin="60" end="60" period="2" from="a" to="b"/></routes>"#);
+        assert!(none.unwrap_err().to_string().contains("no vehicles"), "a rate over no time");
     }
 
     #[test]
@@ -1242,8 +1252,8 @@ mod tests {
         assert!(
             err(r#"<routes><trip id="t" depart="1" fromTaz="z" toTaz="y"/></routes>"#).contains("needs the network")
         );
-        assert!(err(r#"<routes><flow id="f" begin="5" end="5" number="1" from="a" to="b"/></routes>"#)
-            .contains("not after"));
+        assert!(err(r#"<routes><flow id="f" begin="10" end="5" number="3" from="a" to="b"/></routes>"#)
+            .contains("<flow> ends at 5 s, before its begin at 10 s"));
         assert!(err(r#"<routes><flow id="f" end="60" from="a" to="b"/></routes>"#).contains("vehsPerHour, period"));
         let flow = |attrs: &str| err(&format!(r#"<routes><flow id="f" {attrs} from="a" to="b"/></routes>"#));
         assert!(flow(r#"end="60" period="5" vehsPerHour="60""#).contains("both vehsPerHour and period"));

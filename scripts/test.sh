@@ -4,9 +4,11 @@
 # process per test (libsumo holds one simulation per process). --video: the replay test renders
 # a video with xvfb and ffmpeg. The sweep test submits to a real Slurm: a one-node cluster is
 # started here (scripts/slurm-local.sh) unless SLURM_CONF names one already, and stopped after.
+# sumo-rl's networks (the RESCO benchmark) are fetched once into the cache for the tests on them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 eval "$(scripts/setup.sh --video)"
+eval "$(scripts/sumo-rl-nets.sh)"
 if ! cargo nextest --version >/dev/null 2>&1; then
   echo "test: installing cargo-nextest" >&2
   cargo install cargo-nextest --locked --quiet

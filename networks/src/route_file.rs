@@ -22,13 +22,25 @@ pub const WINDOW_S: f64 = 600.0;
 /// The most windows a route file may span (a week).
 const MAX_WINDOWS: usize = 7 * 24 * 6;
 
-/// Counts of vehicles per (pair, window).
+/// The part of a file's time that SUMO simulates: a configuration's `<begin>` and `<end>`.
+/// Vehicles departing before the begin or at the end and after it are never inserted.
+#[derive(Debug, Clone, Copy, Default)]
+struct SimSpan {
+    begin: Option<f64>,
+    end: Option<f64>,
+}
+
+/// Counts of vehicles per (pair, window); windows count from the span's begin (else 0 s).
 #[derive(Default)]
 struct Counts {
     index: HashMap<(String, String), usize>,
     pairs: Vec<(String, String)>,
     /// `per_window[w][p]`: vehicles of pair p departing in window w (fractional for flows).
     per_window: Vec<Vec<f64>>,
+    span: SimSpan,
+    /// Vehicles departing outside the span: before its begin, and at its end or after.
+    before_begin: f64,
+    after_end: f64,
 }
 
 impl Counts {
@@ -37,6 +49,28 @@ impl Counts {
         if vehicles <= 0.0 {
             return Ok(());
         }
+        let (begin, end) = (self.span.begin.unwrap_or(0.0), self.span.end.unwrap_or(f64::INFINITY));
+        let (from_s, to_s, vehicles) = if to_s <= from_s {
+            if from_s < begin {
+                self.before_begin += vehicles;
+                return Ok(());
+            }
+            if from_s >= end {
+                self.after_end += vehicles;
+                return Ok(());
+            }
+            (from_s - begin, from_s - begin, vehicles)
+        } else {
+            // A flow's vehicles outside the span are cut off, evenly spread as they are.
+            let rate = vehicles / (to_s - from_s);
+            self.before_begin += rate * (begin - from_s).clamp(0.0, to_s - from_s);
+            self.after_end += rate * (to_s - end).clamp(0.0, to_s - from_s);
+            let (a, b) = (from_s.max(begin), to_s.min(end));
+            if b <= a {
+                return Ok(());
+            }
+            (a - begin, b - begin, rate * (b - a))
+        };
         let key = (origin.to_string(), dest.to_string());
         let p = match self.index.get(&key) {
             Some(&p) => p,
@@ -203,13 +237,23 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
         types.add_from(text, f)?;
         places.add_tazs(text, f)?;
     }
-    // The simulation starts at the configuration's <begin>, else where the demand does.
-    let begin = match options.get("begin") {
-        Some(v) => Some(
-            clock_seconds(v).ok_or_else(|| bad(format!("<begin value={v:?}> is not a time (seconds, or h:m:s)")))?,
-        ),
-        None => None,
+    // The simulation runs from the configuration's <begin> (else where the demand starts) to its
+    // <end> (SUMO's -1, its default: until the demand ends).
+    let time = |name: &str| -> Result<Option<f64>, NetworkError> {
+        match options.get(name) {
+            None => Ok(None),
+            Some(v) if name == "end" && v.trim().parse::<f64>().is_ok_and(|t| t < 0.0) => Ok(None),
+            Some(v) => clock_seconds(v)
+                .map(Some)
+                .ok_or_else(|| bad(format!("<{name} value={v:?}> is not a time (seconds, or h:m:s)"))),
+        }
     };
+    let span = SimSpan { begin: time("begin")?, end: time("end")? };
+    if let SimSpan { begin: Some(b), end: Some(e) } = span {
+        if e <= b {
+            return Err(bad(format!("its <end> ({e} s) is not after its <begin> ({b} s)")));
+        }
+    }
     let mut named = NamedRoutes::default();
     let read = source_files(path, &options, &additional)?
         .iter()
@@ -219,7 +263,7 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
                 Some((_, text)) => std::borrow::Cow::Borrowed(text.as_str()),
                 None => std::borrow::Cow::Owned(read_route_text(f)?),
             };
-            parse_with(&text, f, &mut types, &mut places, &mut named, begin.unwrap_or(0.0))
+            parse_with(&text, f, &mut types, &mut places, &mut named, span)
         })
         .collect::<Result<Vec<_>, _>>()?;
     let (groups, left): (Vec<DemandGroup>, Vec<LeftOut>) = read.into_iter().unzip();
@@ -234,18 +278,18 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
         by_stops: left.iter().map(|l| l.by_stops).sum(),
         unconnected: left.iter().map(|l| l.unconnected).sum(),
         triggered: left.iter().map(|l| l.triggered).sum(),
+        before_begin: left.iter().map(|l| l.before_begin).sum(),
+        after_end: left.iter().map(|l| l.after_end).sum(),
         starts_at_s: 0.0,
     };
     require_cars(&g, &left, path)?;
-    let start = match begin {
-        Some(t) => (t / WINDOW_S).floor() as usize,
-        None => first_busy_window(&g),
-    };
-    if start >= g.profile.len() {
-        return Err(bad("no departure after its <begin>".into()));
-    }
+    // Windows count from the begin, where t = 0 of an episode is, as SUMO's first second.
+    let start = if span.begin.is_some() { 0 } else { first_busy_window(&g) };
     drop_windows(&mut g, start);
-    left.starts_at_s = start as f64 * WINDOW_S;
+    if let Some(end) = span.end {
+        end_at(&mut g, end - span.begin.unwrap_or(start as f64 * WINDOW_S));
+    }
+    left.starts_at_s = span.begin.unwrap_or(start as f64 * WINDOW_S);
     Ok((g, left))
 }
 
@@ -467,6 +511,10 @@ pub struct LeftOut {
     pub unconnected: f64,
     /// Vehicles that depart when a person or container boards them (`depart="triggered"`).
     pub triggered: f64,
+    /// Cars departing before a configuration's `<begin>`, and at its `<end>` or after: SUMO
+    /// never inserts them.
+    pub before_begin: f64,
+    pub after_end: f64,
     /// The file's time where an episode's t = 0 falls (s): the start of the window of its first
     /// departure, or a configuration's `<begin>`; the windows before it are left out.
     pub starts_at_s: f64,
@@ -511,6 +559,18 @@ impl LeftOut {
                 self.unconnected
             ));
         }
+        if self.before_begin > 0.0 {
+            parts.push(format!(
+                "{:.0} vehicles that depart before the configuration's <begin> left out (as by SUMO)",
+                self.before_begin
+            ));
+        }
+        if self.after_end > 0.0 {
+            parts.push(format!(
+                "{:.0} vehicles that depart at or after the configuration's <end> left out (as by SUMO)",
+                self.after_end
+            ));
+        }
         if self.triggered > 0.0 {
             parts.push(format!(
                 "{:.0} vehicles that depart when a person or container boards them (depart=\"triggered\") left out",
@@ -529,9 +589,36 @@ fn drop_windows(g: &mut DemandGroup, windows: usize) {
         return;
     }
     g.profile.drain(..windows);
+    mean_rates(g);
+}
+
+/// Windows at most padded to: a day.
+const MAX_PADDED_WINDOWS: usize = 24 * 6;
+
+/// Ends a configuration's group `span_s` after its first window, as SUMO ends it: the windows
+/// after its last departure up to the end are empty (an episode that runs on does not repeat the
+/// demand, where it cycles a profile; up to a day), and an end inside the last window leaves its
+/// rates those of the seconds SUMO runs (a game's 180 s), not diluted over the whole window.
+fn end_at(g: &mut DemandGroup, span_s: f64) {
+    let windows = (span_s / WINDOW_S).ceil() as usize;
+    let pairs = g.pairs.len();
+    if g.profile.len() < windows.min(MAX_PADDED_WINDOWS) {
+        g.profile.resize(windows.min(MAX_PADDED_WINDOWS), vec![0.0; pairs]);
+    }
+    let covered = span_s - (windows as f64 - 1.0) * WINDOW_S;
+    if g.profile.len() == windows && covered < WINDOW_S {
+        if let Some(last) = g.profile.last_mut() {
+            last.iter_mut().for_each(|v| *v *= WINDOW_S / covered);
+        }
+    }
+    mean_rates(g);
+}
+
+/// Each pair's rate: its mean over the group's windows.
+fn mean_rates(g: &mut DemandGroup) {
     let n = g.profile.len().max(1) as f64;
     for (i, p) in g.pairs.iter_mut().enumerate() {
-        p.veh_per_hour = g.profile.iter().map(|w| w[i]).sum::<f64>() / n;
+        p.veh_per_hour = g.profile.iter().map(|w| w.get(i).copied().unwrap_or(0.0)).sum::<f64>() / n;
     }
 }
 
@@ -722,7 +809,8 @@ fn parse_typed(
     types: &VehicleTypes,
     places: &mut Places,
 ) -> Result<(DemandGroup, LeftOut), NetworkError> {
-    let (g, left) = parse_with(text, path, &mut types.clone(), places, &mut NamedRoutes::default(), 0.0)?;
+    let (g, left) =
+        parse_with(text, path, &mut types.clone(), places, &mut NamedRoutes::default(), SimSpan::default())?;
     require_cars(&g, &left, path)?;
     Ok((g, left))
 }
@@ -744,13 +832,14 @@ fn parse_with(
     types: &mut VehicleTypes,
     places: &mut Places,
     named: &mut NamedRoutes,
-    begin_s: f64,
+    span: SimSpan,
 ) -> Result<(DemandGroup, LeftOut), NetworkError> {
+    let begin_s = span.begin.unwrap_or(0.0);
     let NamedRoutes { routes, distributions } = named;
     let line_of = |pos: usize| text[..pos.min(text.len())].bytes().filter(|&b| b == b'\n').count() as u64 + 1;
     let bad = |pos: usize, msg: String| NetworkError::Demand { path: path.to_path_buf(), line: line_of(pos), msg };
     let mut reader = quick_xml::Reader::from_str(text);
-    let mut counts = Counts::default();
+    let mut counts = Counts { span, ..Counts::default() };
     // A <vehicle> or <flow> with elements inside: its destinations filled by the route (or route
     // distribution) inside, else those of its attributes.
     let mut open: Option<(String, f64, f64, f64)> = None; // (tag, from_s, to_s, vehicles)
@@ -962,6 +1051,7 @@ fn parse_with(
         return Err(bad(0, "no <routes> (nor <additional>) element: not a SUMO route file".into()));
     }
     left_out.classes.sort();
+    (left_out.before_begin, left_out.after_end) = (counts.before_begin, counts.after_end);
     if counts.pairs.is_empty() {
         // Persons only, say: a configuration may list such a file beside its vehicles.
         let name = group_name(path).unwrap_or_else(|| "routes".into());
@@ -1312,6 +1402,57 @@ mod tests {
         let (g, left) = read_sumocfg(&cfg, &Places::without_network()).unwrap();
         assert_eq!(left.starts_at_s, 25200.0);
         assert_eq!(g.profile, [vec![6.0, 60.0], vec![0.0, 60.0]]);
+    }
+
+    #[test]
+    fn a_configuration_s_begin_and_end_bound_its_demand_as_sumo_inserts_it() {
+        // sumo-rl's ingolstadt21 ends at 16:00 + 1 h with trips departing at its end and after:
+        // SUMO never inserts them, nor those before its begin. Begin 25500 (07:05): windows
+        // count from there. The flow's 0.2 veh/s over 25200..26700 puts 300 s (60 vehicles)
+        // before the begin and 300 s after the end; 600 s in window 0 (720 veh/h) and 300 s in
+        // window 1, which the end cuts to those 300 s: 60 vehicles, still 720 veh/h. Vehicles at
+        // 25400 and 26400 are out, at 25500 and 26399 in, one per window (6 veh/h, 12 in the
+        // half window).
+        let text = r#"<routes><route id="r" edges="y x"/>
+<vehicle id="a" depart="25400" route="r"/><vehicle id="b" depart="25500" route="r"/>
+<vehicle id="c" depart="26399" route="r"/><vehicle id="d" depart="26400" route="r"/>
+<flow id="f" begin="25200" end="26700" vehsPerHour="720" from="x" to="y"/></routes>"#;
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("a.rou.xml"), text).unwrap();
+        let cfg = |name: &str, time: &str| {
+            let p = dir.path().join(name);
+            std::fs::write(&p, format!(r#"<configuration><input><net-file value="n.net.xml"/><route-files value="a.rou.xml"/></input><time>{time}</time></configuration>"#)).unwrap();
+            read_sumocfg(&p, &Places::without_network())
+        };
+        let (g, left) = cfg("span.sumocfg", r#"<begin value="25500"/><end value="26400"/>"#).unwrap();
+        assert_eq!(g.profile, [vec![6.0, 720.0], vec![12.0, 720.0]]);
+        assert_eq!((g.pairs[0].veh_per_hour, g.pairs[1].veh_per_hour), (9.0, 720.0));
+        assert_eq!((left.before_begin, left.after_end, left.starts_at_s), (61.0, 61.0, 25500.0));
+        let said = left.describe().unwrap();
+        assert!(said.contains("starts at 07:05:00") && said.contains("61 vehicles that depart before"), "{said}");
+        assert!(said.contains("61 vehicles that depart at or after the configuration's <end>"), "{said}");
+        // SUMO's default end, -1: until the demand ends, two windows from 25500 with the flow's
+        // 120 vehicles each, and c and d in the second.
+        let (g, left) = cfg("open.sumocfg", r#"<begin value="25500"/><end value="-1"/>"#).unwrap();
+        assert_eq!(g.profile, [vec![6.0, 720.0], vec![12.0, 720.0]]);
+        assert_eq!(left.after_end, 0.0);
+        // An end 40 min after the begin, after the demand: the windows up to it are empty, so
+        // an episode that runs on sees no more cars, as in SUMO (sumo-rl's arterial4x4 ends its
+        // demand at 50 min of 60; its 4x4loop inserts 200 vehicles at 0 s of 100000).
+        let (g, _) = cfg("long.sumocfg", r#"<begin value="25500"/><end value="27900"/>"#).unwrap();
+        assert_eq!(g.profile, [vec![6.0, 720.0], vec![12.0, 720.0], vec![0.0, 0.0], vec![0.0, 0.0]]);
+        assert_eq!((g.pairs[0].veh_per_hour, g.pairs[1].veh_per_hour), (4.5, 360.0));
+        // Padded up to a day at most.
+        let (g, _) = cfg("week.sumocfg", r#"<begin value="25500"/><end value="1000000"/>"#).unwrap();
+        assert_eq!(g.profile.len(), 144);
+        let err = cfg("back.sumocfg", r#"<begin value="25500"/><end value="25500"/>"#).unwrap_err().to_string();
+        assert!(err.contains("its <end> (25500 s) is not after its <begin> (25500 s)"), "{err}");
+        // Nothing inside the span: no car, and why (the 4 vehicles and the flow's 300).
+        let err = cfg("late.sumocfg", r#"<begin value="30000"/>"#).unwrap_err().to_string();
+        assert!(
+            err.contains("no vehicles, trips or flows of cars") && err.contains("304 vehicles that depart before"),
+            "{err}"
+        );
     }
 
     #[test]

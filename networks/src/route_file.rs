@@ -539,45 +539,19 @@ impl LeftOut {
 
     /// The vehicles left out, one phrase per reason.
     fn vehicles_left_out(&self) -> Vec<String> {
-        let mut parts = Vec::new();
-        if self.vehicles > 0.0 {
-            parts.push(format!(
-                "{:.0} vehicles of class {} left out (drmarl simulates cars only)",
-                self.vehicles,
-                self.classes.join(", ")
-            ));
-        }
-        if self.by_stops > 0.0 {
-            parts.push(format!(
-                "{:.0} vehicles given only by their stops (demand-responsive buses, taxis) left out",
-                self.by_stops
-            ));
-        }
-        if self.unconnected > 0.0 {
-            parts.push(format!(
-                "{:.0} vehicles between junctions or TAZs that no road for cars connects left out",
-                self.unconnected
-            ));
-        }
-        if self.before_begin > 0.0 {
-            parts.push(format!(
-                "{:.0} vehicles that depart before the configuration's <begin> left out (as by SUMO)",
-                self.before_begin
-            ));
-        }
-        if self.after_end > 0.0 {
-            parts.push(format!(
-                "{:.0} vehicles that depart at or after the configuration's <end> left out (as by SUMO)",
-                self.after_end
-            ));
-        }
-        if self.triggered > 0.0 {
-            parts.push(format!(
-                "{:.0} vehicles that depart when a person or container boards them (depart=\"triggered\") left out",
-                self.triggered
-            ));
-        }
-        parts
+        let class = format!("of class {} left out (drmarl simulates cars only)", self.classes.join(", "));
+        [
+            (self.vehicles, class.as_str()),
+            (self.by_stops, "given only by their stops (demand-responsive buses, taxis) left out"),
+            (self.unconnected, "between junctions or TAZs that no road for cars connects left out"),
+            (self.before_begin, "that depart before the configuration's <begin> left out (as by SUMO)"),
+            (self.after_end, "that depart at or after the configuration's <end> left out (as by SUMO)"),
+            (self.triggered, "that depart when a person or container boards them (depart=\"triggered\") left out"),
+        ]
+        .into_iter()
+        .filter(|(n, _)| *n > 0.0)
+        .map(|(n, why)| format!("{n:.0} vehicles {why}"))
+        .collect()
     }
 }
 

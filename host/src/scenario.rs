@@ -108,7 +108,7 @@ fn load_plain(network: &str, demand_dir: Option<&Path>, import: &ImportConfig) -
             f.display()
         );
     }
-    for note in &scenario.demand_notes {
+    for note in &scenario.import_notes {
         eprintln!("note: {network}: {note}");
     }
     for (name, why) in &scenario.dropped_groups {

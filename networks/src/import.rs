@@ -174,10 +174,49 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
         return Err(ImportError::NothingToChoose { path, details });
     }
     let neighbours = topology_neighbours(&net, &candidates, config.neighbour_hops);
+    let neighbour_note = neighbour_note(&net, &candidates, &neighbours, config.neighbour_hops);
     for (s, n) in candidates.iter_mut().zip(neighbours) {
         s.neighbours = n;
     }
-    Ok(Imported { net, signals: candidates, left_alone })
+    Ok(Imported { net, signals: candidates, left_alone, neighbour_note })
+}
+
+/// Most hops [`neighbour_note`] tries.
+const MOST_HOPS_TRIED: usize = 12;
+
+/// Says which agents have no neighbour (MA2C's neighbour terms and the GCN's graph leave them
+/// alone), when there are others to be neighbours, and the least `neighbour_hops` that gives
+/// some of them one: OSM networks split a road at every side street and shape point, so signals
+/// a block apart can be more edges apart than the default.
+fn neighbour_note(net: &NetFile, signals: &[ImportedSignal], found: &[Vec<String>], hops: usize) -> Option<String> {
+    let alone: Vec<&str> =
+        signals.iter().zip(found).filter(|(_, n)| n.is_empty()).map(|(s, _)| s.id.as_str()).collect();
+    if alone.is_empty() || signals.len() < 2 {
+        return None;
+    }
+    let mut ids = alone.iter().take(3).copied().collect::<Vec<_>>().join(", ");
+    if alone.len() > 3 {
+        ids.push_str(", …");
+    }
+    let head = format!(
+        "{} of {} agents have no neighbour within neighbour_hops = {hops} road edges ({ids})",
+        alone.len(),
+        signals.len()
+    );
+    let more = (hops + 1..=MOST_HOPS_TRIED.max(hops + 1)).find_map(|h| {
+        let linked = topology_neighbours(net, signals, h)
+            .iter()
+            .zip(found)
+            .filter(|(n, old)| old.is_empty() && !n.is_empty())
+            .count();
+        (linked > 0).then_some((h, linked))
+    });
+    Some(match more {
+        Some((h, linked)) => format!(
+            "{head}; `[import] neighbour_hops = {h}` in --env-config gives {linked} of them one (`host networks` lists them)"
+        ),
+        None => format!("{head}, nor within {} edges", MOST_HOPS_TRIED.max(hops + 1)),
+    })
 }
 
 /// Neighbours of each signal by the rule in the module comment.
@@ -246,7 +285,8 @@ pub fn scenario(path: &Path, config: &ImportConfig, generate_demand: bool) -> Re
 fn scenario_of(net: NetFile, config: &ImportConfig, generate_demand: bool) -> Result<Scenario, ImportError> {
     let path = net.path.clone();
     let path = path.as_path();
-    let imp = import_net(net, config)?;
+    let mut imp = import_net(net, config)?;
+    let neighbour_note = imp.neighbour_note.take();
     let generated = if generate_demand {
         crate::directional::groups(&imp, &config.demand)
             .map_err(|e| ImportError::Demand { path: path.to_path_buf(), msg: e.to_string() })?
@@ -273,7 +313,7 @@ fn scenario_of(net: NetFile, config: &ImportConfig, generate_demand: bool) -> Re
         training_groups: generated.groups,
         unseen_groups: Vec::new(),
         dropped_groups: generated.dropped,
-        demand_notes: generated.notes,
+        import_notes: generated.notes.into_iter().chain(neighbour_note).collect(),
         demand_left_out: Vec::new(),
     })
 }
@@ -431,8 +471,17 @@ mod tests {
         let imp = import_net(plus_net(["GGr", "yyr", "rrG"]), &one_hop).unwrap();
         let c = &imp.signals[0];
         assert_eq!(c.neighbours, ["e"], "n is two edges away");
+        // So n has none, and is named, with the hops that would give it one.
+        assert_eq!(
+            imp.neighbour_note.as_deref(),
+            Some(
+                "1 of 3 agents have no neighbour within neighbour_hops = 1 road edges (n); `[import] \
+                 neighbour_hops = 2` in --env-config gives 1 of them one (`host networks` lists them)"
+            )
+        );
         let imp = import_net(plus_net(["GGr", "yyr", "rrG"]), &ImportConfig::default()).unwrap();
         assert_eq!(imp.signals[0].neighbours, ["n", "e"], "clockwise from north");
+        assert_eq!(imp.neighbour_note, None, "every agent has one");
         assert_eq!(imp.signals[1].neighbours, ["c"], "n is three edges from e, but only through signal c");
         assert_eq!(imp.signals[2].neighbours, ["c"]);
     }

@@ -184,9 +184,10 @@ pub struct Scenario {
     /// Generated demand groups the network cannot carry, left out with the reason (an
     /// imported one-way network has no S_to_N, say).
     pub dropped_groups: Vec<(String, String)>,
-    /// How generated demand chose its entries and exits, where the network needed something
-    /// other than the fringe rules (a closed network's boundary).
-    pub demand_notes: Vec<String>,
+    /// What an import chose that the user may want to change: how generated demand chose its
+    /// entries and exits, where the network needed something other than the fringe rules (a
+    /// closed network's boundary); agents the neighbour rule left without neighbours.
+    pub import_notes: Vec<String>,
     /// What the route files of `--demand-dir` hold that their groups leave out (vehicles of
     /// classes other than cars), per group: (group, description).
     pub demand_left_out: Vec<(String, String)>,
@@ -451,7 +452,7 @@ mod tests {
             left_alone: Vec::new(),
             signal_programs: None,
             dropped_groups: Vec::new(),
-            demand_notes: Vec::new(),
+            import_notes: Vec::new(),
             demand_left_out: Vec::new(),
             observation: ObservationConfig::default(),
             reward: RewardConfig::default(),

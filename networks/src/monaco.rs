@@ -129,7 +129,7 @@ pub fn build_from(dir: &Path) -> Result<Scenario, NetworkError> {
             .collect(),
         unseen_groups: Vec::new(),
         dropped_groups: Vec::new(),
-        demand_notes: Vec::new(),
+        import_notes: Vec::new(),
         demand_left_out: Vec::new(),
     };
     scenario.load_demand_dir(&dir.join(DEMAND_DIR))?;

@@ -26,6 +26,9 @@ pub struct Imported {
     pub signals: Vec<ImportedSignal>,
     /// Programs that are not agents, with the reason.
     pub left_alone: Vec<(String, String)>,
+    /// Agents the neighbour rule leaves without neighbours, and the `neighbour_hops` that would
+    /// give some of them one, for the user.
+    pub neighbour_note: Option<String>,
 }
 
 /// A state string that gives some movement right of way and is not a transition: no yellow, and

@@ -103,6 +103,19 @@ fn resco_scenarios_import_their_signals_and_the_demand_sumo_inserts() {
         let veh_h: f64 = line.split_whitespace().nth(3).unwrap().parse().unwrap();
         assert!((veh_h - inside).abs() < 0.5, "{name}: {veh_h} veh/h, {inside} vehicles depart within its hour");
     }
+    // cologne3's three signals are four edges apart along the corridor (side streets between):
+    // none is a neighbour at the default, and the note names the setting that links them.
+    let cfg = resco_cfg("cologne3").display().to_string();
+    let (_, stdout, stderr) = run_host(&["networks", &cfg]);
+    assert!(stdout.contains(" 0 neighbour pairs"), "{stdout}");
+    assert!(stderr.contains("3 of 3 agents have no neighbour within neighbour_hops = 3 road edges"), "{stderr}");
+    assert!(stderr.contains("`[import] neighbour_hops = 4` in --env-config gives 3 of them one"), "{stderr}");
+    let dir = tempfile::tempdir().unwrap();
+    let env = dir.path().join("hops.toml");
+    std::fs::write(&env, "[import]\nneighbour_hops = 4\n").unwrap();
+    let (code, stdout, stderr) = run_host(&["networks", &cfg, "--env-config", &env.display().to_string()]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains(" 2 neighbour pairs") && !stderr.contains("no neighbour"), "{stdout}{stderr}");
 }
 
 #[test]

@@ -55,7 +55,7 @@ pub fn describe(network: &str, demand_dir: Option<&Path>, env_config: Option<&Pa
         let active = g.pairs.iter().filter(|p| p.veh_per_hour > 0.0).count();
         println!("{:4} {:24} {active:>6} {:>10.1}{unseen}", k + 1, g.name, g.total());
     }
-    for note in &sc.demand_notes {
+    for note in &sc.import_notes {
         println!("     {note}");
     }
     for (name, why) in &sc.dropped_groups {

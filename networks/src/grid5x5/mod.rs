@@ -321,7 +321,7 @@ pub fn build(ctx: &BuildContext) -> Result<Scenario, NetworkError> {
         training_groups: demand::training_groups(),
         unseen_groups: vec![demand::unseen_group()],
         dropped_groups: Vec::new(),
-        demand_notes: Vec::new(),
+        import_notes: Vec::new(),
         demand_left_out: Vec::new(),
     })
 }

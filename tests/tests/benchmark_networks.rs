@@ -121,8 +121,9 @@ fn resco_scenarios_import_their_signals_and_the_demand_sumo_inserts() {
 #[test]
 #[cfg_attr(not(sumo_rl_nets), ignore = "needs sumo-rl's networks (scripts/sumo-rl-nets.sh)")]
 fn every_sumo_rl_configuration_imports_or_says_why() {
-    // Every configuration sumo-rl ships imports, or is refused with the reason SUMO gives too: a
-    // network without signals, a route file the configuration names and the package lacks.
+    // Every configuration sumo-rl ships imports, or is refused naming why: a network without
+    // traffic lights (nothing to control), a route file the configuration names and the package
+    // lacks (which SUMO refuses too).
     let mut configs = Vec::new();
     let mut dirs = vec![nets()];
     while let Some(d) = dirs.pop() {

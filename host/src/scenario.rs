@@ -33,6 +33,18 @@ pub fn load(network: &str, demand_dir: Option<&Path>) -> Result<Scenario> {
     load_with(network, demand_dir, None)
 }
 
+/// Prints a line about a loaded network once per process: `host run` loads its network for
+/// every phase and evaluation, and the same notes five times over hide the rest of its output.
+fn say_once(line: String) {
+    static SAID: std::sync::Mutex<std::collections::BTreeSet<String>> =
+        std::sync::Mutex::new(std::collections::BTreeSet::new());
+    let mut said = SAID.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    if !said.contains(&line) {
+        eprintln!("{line}");
+        said.insert(line);
+    }
+}
+
 /// Whether `--network` names a file to import rather than a built-in network.
 pub fn is_file(network: &str) -> bool {
     network.ends_with(".xml") || network.ends_with(".xml.gz") || network.ends_with(".sumocfg") || network.contains('/')
@@ -102,20 +114,20 @@ fn load_plain(network: &str, demand_dir: Option<&Path>, import: &ImportConfig) -
         scenario.load_demand_dir(dir)?;
     }
     for f in scenario.signal_programs.iter().flat_map(|p| &p.wauts) {
-        eprintln!(
+        say_once(format!(
             "warning: {network}: the <WAUT> program switches of {} are not loaded (the host sets the agents' \
              states; the lights that are no agents run the program loaded last)",
             f.display()
-        );
+        ));
     }
     for note in &scenario.import_notes {
-        eprintln!("note: {network}: {note}");
+        say_once(format!("note: {network}: {note}"));
     }
     for (name, why) in &scenario.dropped_groups {
-        eprintln!("warning: {network}: demand group {name} left out: {why}");
+        say_once(format!("warning: {network}: demand group {name} left out: {why}"));
     }
     for (name, what) in &scenario.demand_left_out {
-        eprintln!("warning: demand group {name}: {what}");
+        say_once(format!("warning: demand group {name}: {what}"));
     }
     Ok(scenario)
 }

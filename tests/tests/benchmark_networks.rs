@@ -195,3 +195,28 @@ fn resco_scenarios_run_their_own_first_ten_minutes() {
         assert!(arrived > 0.5 * first, "{name}: {arrived} of {first} arrived within 600 s");
     }
 }
+
+#[test]
+#[cfg_attr(not(sumo_rl_nets), ignore = "needs sumo-rl's networks (scripts/sumo-rl-nets.sh)")]
+fn the_pipeline_runs_on_a_resco_scenario_and_says_each_note_once() {
+    // cologne3 at the smoke budget: a learner through the three phases and the evaluation, with
+    // the scenario's own demand as group 12. Its notes (where its demand starts, how many cars
+    // depart before its begin, its agents without neighbours) were printed at every load, once
+    // per phase and evaluation; each is said once.
+    let out = tempfile::tempdir().unwrap();
+    let folder = out.path().join("run");
+    let cfg = resco_cfg("cologne3").display().to_string();
+    let args =
+        ["run", "--plugin", "ppo", "--budget", "smoke", "--network", &cfg, "--out", &folder.display().to_string()];
+    let (code, stdout, stderr) = run_host(&args);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("cologne3*"), "its own demand is evaluated as the unseen group\n{stdout}");
+    for note in ["its demand starts at 07:00:00", "1638 vehicles that depart before", "have no neighbour within"] {
+        assert_eq!(stderr.matches(note).count(), 1, "{note:?} once in\n{stderr}");
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(folder.join("report.json")).unwrap()).unwrap();
+    let labels: Vec<&str> =
+        report["controllers"].as_array().unwrap().iter().map(|c| c["label"].as_str().unwrap()).collect();
+    assert_eq!(labels, ["ppo (Phase I)", "ppo (DR)"]);
+}

@@ -286,10 +286,10 @@ pub fn read_sumocfg(path: &Path, places: &Places) -> Result<(DemandGroup, LeftOu
     // Windows count from the begin, where t = 0 of an episode is, as SUMO's first second.
     let start = if span.begin.is_some() { 0 } else { first_busy_window(&g) };
     drop_windows(&mut g, start);
-    if let Some(end) = span.end {
-        end_at(&mut g, end - span.begin.unwrap_or(start as f64 * WINDOW_S));
-    }
     left.starts_at_s = span.begin.unwrap_or(start as f64 * WINDOW_S);
+    if let Some(end) = span.end {
+        end_at(&mut g, end - left.starts_at_s);
+    }
     Ok((g, left))
 }
 

@@ -104,7 +104,7 @@ pub fn run_round(
     let one = n == 1;
     let mode = plans[0].mode;
     let windows = plans[0].windows.len();
-    let mut obs = envs.reset(&plans.iter().map(|p| p.sumo_seed).collect::<Vec<_>>())?;
+    let mut obs = envs.reset(&plans.iter().map(|p| p.sumo_seed).collect::<Vec<_>>(), controller.signal_control())?;
     let mut summaries = envs.take_windows()?;
     let mut in_controller = std::time::Duration::ZERO;
     let t = std::time::Instant::now();

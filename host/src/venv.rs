@@ -5,7 +5,7 @@
 use plugin_api::Observation;
 
 use crate::demand::WindowDemand;
-use crate::env::{EnvError, EpisodeStats, SecondRecord, StepOutcome, TrafficEnv, WindowSummary};
+use crate::env::{EnvError, EpisodeStats, SecondRecord, SignalControl, StepOutcome, TrafficEnv, WindowSummary};
 use crate::worker::client::{Fleet, WorkerError};
 use crate::worker::protocol::{Request, Response, ScenarioSource};
 use crate::worker::WorkerOptions;
@@ -86,11 +86,16 @@ impl<'a> Envs<'a> {
         Ok(out)
     }
 
-    pub fn reset(&mut self, seeds: &[u32]) -> Result<Vec<Observation>, EnvsError> {
+    /// Starts an episode in each environment, environment i with SUMO seed `seeds[i]` and its
+    /// lights set by `signals`.
+    pub fn reset(&mut self, seeds: &[u32], signals: SignalControl) -> Result<Vec<Observation>, EnvsError> {
         match self {
-            Envs::Local(env) => Ok(vec![env.reset(seeds[0])?]),
+            Envs::Local(env) => {
+                env.set_signal_control(signals);
+                Ok(vec![env.reset(seeds[0])?])
+            }
             Envs::Remote(_) => self.broadcast(
-                |i| Request::Reset { sumo_seed: seeds[i] },
+                |i| Request::Reset { sumo_seed: seeds[i], signals },
                 |r| match r {
                     Response::Observation(o) => Some(o.into()),
                     _ => None,

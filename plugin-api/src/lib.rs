@@ -75,6 +75,17 @@ pub mod features {
     pub const LANE_QUEUE: &str = "lane_queue";
 }
 
+/// What a controller's manifest may say it needs (`Manifest::needs`) that the host acts on;
+/// the other entries are read by people (`host plugins`).
+pub mod needs {
+    /// The host leaves every light to the program SUMO loaded for it (the network file's, or
+    /// the last one a configuration's additional files add): no state is set, the controller's
+    /// actions are checked and ignored. For the baseline "the network's own signal plans"
+    /// (plugins/network-program). An older host, which does not know this need, would drive the
+    /// lights with the actions instead.
+    pub const NETWORK_PROGRAMS: &str = "signals: the network's own programs";
+}
+
 /// A manifest for an estimator backbone with the given config schema.
 pub fn backbone_manifest(name: &str, version: &str, description: &str, config_schema: &str) -> Manifest {
     Manifest {

@@ -36,7 +36,7 @@ fn smoke(plugin: &str, out: &Path, extra: &[&str]) -> Value {
 #[test]
 fn each_baseline_runs_the_smoke_evaluation_and_writes_the_report() {
     let dir = tempfile::tempdir().unwrap();
-    for plugin in ["fixed-time", "max-pressure", "greedy"] {
+    for plugin in ["fixed-time", "max-pressure", "greedy", "network-program"] {
         let out = dir.path().join(plugin);
         let r = smoke(plugin, &out, &[]);
         assert_eq!(r["schema"], "drmarl.report.v1");
@@ -257,7 +257,7 @@ fn the_authors_demand_files_can_drive_the_evaluation() {
 fn plugins_lists_and_inspects_the_libraries() {
     let (code, stdout, stderr) = run_host(&["plugins"]);
     assert_eq!(code, 0, "{stderr}");
-    for name in ["fixed-time", "max-pressure", "greedy"] {
+    for name in ["fixed-time", "max-pressure", "greedy", "network-program"] {
         assert!(
             stdout.contains(&format!("{name} 0.1.0 (controller, plugin-api {})", plugin_api::ABI_VERSION)),
             "{stdout}"

@@ -8,8 +8,10 @@ use host::plugin::{Backbone, Controller, PluginLibrary};
 use integration_tests::plugin_lib;
 use plugin_api::{testing, ActMode, BackboneSpec, EnvSpec, ErrorKind, Observation};
 
-const CONTROLLERS: [&str; 7] = ["fixed-time", "max-pressure", "greedy", "ia2c", "ma2c", "ppo", "iql-lr"];
-/// The controllers that read the lanes of an observation (fixed-time runs on the clock alone).
+const CONTROLLERS: [&str; 8] =
+    ["fixed-time", "max-pressure", "greedy", "network-program", "ia2c", "ma2c", "ppo", "iql-lr"];
+/// The controllers that read the lanes of an observation (fixed-time runs on the clock alone,
+/// network-program leaves the lights to SUMO).
 const READ_LANES: [&str; 6] = ["max-pressure", "greedy", "ia2c", "ma2c", "ppo", "iql-lr"];
 const BACKBONES: [&str; 2] = ["cnn", "gcn"];
 

@@ -1,7 +1,7 @@
 //! The environment on the real 5x5 grid in SUMO: its spec, the clearance rule as SUMO shows it,
 //! observations and rewards recomputed from raw SUMO reads, per-second metrics, determinism.
 use host::demand::sample_window;
-use host::env::{TrafficEnv, WINDOW_S};
+use host::env::{SignalControl, TrafficEnv, WINDOW_S};
 use networks::grid5x5::PHASES;
 use plugin_api::features;
 
@@ -60,6 +60,63 @@ fn sumo_shows_two_seconds_of_clearance_then_the_new_green() {
     assert_eq!(&trace[5..7], ["yyyrrryyyrrr", "yyyrrryyyrrr"]);
     assert!(trace[7..15].iter().all(|s| s == PHASES[1]), "{trace:?}");
     env.finish().unwrap();
+}
+
+/// Light `id`'s program in the network file, as (state, seconds) in order.
+fn net_program(env: &TrafficEnv, id: &str) -> Vec<(String, u32)> {
+    let text = std::fs::read_to_string(&env.scenario().net_file).unwrap();
+    let from = text.find(&format!("<tlLogic id=\"{id}\"")).expect("the light has a program");
+    let logic = &text[from..from + text[from..].find("</tlLogic>").unwrap()];
+    let attr = |phase: &str, name: &str| -> String {
+        let at = phase.find(&format!("{name}=\"")).unwrap() + name.len() + 2;
+        phase[at..at + phase[at..].find('"').unwrap()].to_string()
+    };
+    assert!(logic.contains("type=\"static\"") && logic.contains("offset=\"0\""), "{logic}");
+    logic.split("<phase ").skip(1).map(|p| (attr(p, "state"), attr(p, "duration").parse().unwrap())).collect()
+}
+
+#[test]
+fn under_the_network_programs_each_light_runs_its_own_plan_whatever_the_actions() {
+    // The static plan netconvert wrote into the grid (30 s greens, 3 s yellows): under
+    // SignalControl::Programs the host sets no state, so SUMO shows that plan second by second
+    // while every action asks for phase 1 (which the host would otherwise hold from 2 s on).
+    let mut env = grid_env();
+    let a = agent(&env, "nt13");
+    let program = net_program(&env, "nt13");
+    let cycle: u32 = program.iter().map(|p| p.1).sum();
+    let state_at = |t: u32| -> &str {
+        let mut k = t % cycle;
+        for (state, d) in &program {
+            if k < *d {
+                return state;
+            }
+            k -= d;
+        }
+        unreachable!()
+    };
+    env.trace_signal(Some(a));
+    env.set_signal_control(SignalControl::Programs);
+    env.reset(1).unwrap();
+    env.insert_window(&host::demand::WindowDemand::Group(2), 5).unwrap();
+    let ones = vec![1u32; 25];
+    for _ in 0..48 {
+        env.step(&ones).unwrap();
+    }
+    // Trace entry t is the state of second t (from t to t + 1): SUMO switches a program's
+    // light at the start of a step.
+    let expected: Vec<&str> = (0..240).map(state_at).collect();
+    assert_eq!(env.signal_trace(), expected.as_slice());
+    assert!(expected.contains(&"yyyrrryyyrrr") && expected.iter().any(|s| *s == PHASES[1]), "two cycles and more");
+    assert!(env.seconds().last().unwrap().vehicles > 0, "the traffic runs as in any episode");
+    assert!(env.step(&[9; 25]).is_err(), "actions are still checked");
+    env.finish().unwrap();
+    // Back under the actions, the same steps hold phase 1.
+    env.set_signal_control(SignalControl::Actions);
+    env.reset(1).unwrap();
+    for _ in 0..4 {
+        env.step(&ones).unwrap();
+    }
+    assert!(env.signal_trace()[2..].iter().all(|s| s == PHASES[1]), "{:?}", env.signal_trace());
 }
 
 #[test]

@@ -19,7 +19,9 @@ fn grid_spec() -> plugin_api::EnvSpec {
 
 #[test]
 fn the_baseline_libraries_load_with_their_manifests() {
-    for (name, needs_config) in [("fixed-time", true), ("max-pressure", true), ("greedy", true)] {
+    for (name, needs_config) in
+        [("fixed-time", true), ("max-pressure", true), ("greedy", true), ("network-program", true)]
+    {
         let lib = PluginLibrary::open(&plugin_lib(name)).unwrap();
         assert_eq!(lib.name(), name);
         assert_eq!(lib.manifest.kind, PluginKind::Controller);

@@ -189,6 +189,23 @@ fn a_replay_reproduces_the_evaluation_episode_in_bare_sumo() {
     assert!(stderr.contains("--checkpoint"), "{stderr}");
 }
 
+#[test]
+fn a_replay_of_the_network_programs_holds_their_yellows_and_matches_the_episode() {
+    // Under `network-program` SUMO runs the grid's own plan; the replay reads the states back
+    // every second, so its programs hold the plan's 3 s yellows (drmarl's clearance is 2 s), and
+    // bare SUMO replaying them matches the episode.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("replay").display().to_string();
+    let (code, stdout, stderr) =
+        run_host(&["replay", "--plugin", "network-program", "--group", "3", "--budget", "smoke", "--out", &out]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("matches the episode in all 600 seconds"), "{stdout}");
+    let signals = std::fs::read_to_string(dir.path().join("replay/signals.add.xml")).unwrap();
+    let nt13 = signals.split("<tlLogic ").find(|p| p.starts_with("id=\"nt13\"")).expect("nt13's program");
+    assert!(nt13.contains(r#"<phase duration="3" state="yyyrrryyyrrr"/>"#), "{nt13}");
+    assert!(nt13.contains(r#"<phase duration="30" state="rrrGrGrrrGrG"/>"#), "{nt13}");
+}
+
 /// Distinct colours and the share of pixels unlike the corner's (the background) in an RGB(A) PNG.
 fn picture_stats(path: &Path) -> (usize, f64) {
     let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());

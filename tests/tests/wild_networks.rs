@@ -1211,6 +1211,43 @@ fn a_configuration_s_signal_programs_run_as_sumo_runs_them() {
 }
 
 #[test]
+fn under_the_network_programs_an_agent_runs_its_configuration_s_program() {
+    // The `network-program` baseline: an agent's light left to SUMO runs the program the
+    // configuration adds (cross: a manual plan; fokr_bs_demo: a DLR plan with red-yellow), as
+    // bare SUMO given the same files runs it, and not what the actions would set.
+    let game = libsumo::sumo_home().join("tools/game");
+    for name in ["cross", "fokr_bs_demo"] {
+        let scenario = host::scenario::load(&game.join(format!("{name}.sumocfg")).display().to_string(), None).unwrap();
+        let expected = light_states(&host::env::scenario_args(&scenario, &[]), 301);
+        let mut env = host::env::TrafficEnv::new(scenario).unwrap();
+        let id = env.spec().agents[0].id.to_string();
+        let column = libsumo::Simulation::load(&host::env::scenario_args(env.scenario(), &[]))
+            .and_then(|s| {
+                let ids = s.tls_ids()?;
+                s.close()?;
+                Ok(ids.iter().position(|i| *i == id).unwrap())
+            })
+            .unwrap();
+        env.trace_signal(Some(0));
+        let last = env.spec().agents[0].phases.len() as u32 - 1;
+        let mut trace = |signals| {
+            env.set_signal_control(signals);
+            env.reset(3).unwrap();
+            for _ in 0..60 {
+                env.step(&[last]).unwrap();
+            }
+            env.signal_trace().to_vec()
+        };
+        let run = trace(host::env::SignalControl::Programs);
+        let own: Vec<String> = expected[1..].iter().map(|states| states[column].clone()).collect();
+        if let Some(t) = (0..300).find(|&t| run[t] != own[t]) {
+            panic!("{name}: at t = {} s {id} shows {}, in SUMO {}", t + 1, run[t], own[t]);
+        }
+        assert_ne!(trace(host::env::SignalControl::Actions), own, "{name}: the actions set other states");
+    }
+}
+
+#[test]
 fn a_light_that_is_no_agent_runs_its_configuration_s_program_in_episodes_and_replays() {
     // W -> A -> M -> E with S -> A -> N: light A has two greens (an agent), M on the road east
     // has one (no agent). The configuration holds M at red; the cars east then never arrive

@@ -26,8 +26,20 @@ pub struct NewPlugin {
 }
 
 /// The names a plugin of one's own may not take: the bundled ones, found by name before it.
-const BUNDLED: &[&str] =
-    &["fixed-time", "max-pressure", "greedy", "ia2c", "ma2c", "ppo", "iql-lr", "cnn", "gcn", "rl-common", "plugin-api"];
+const BUNDLED: &[&str] = &[
+    "fixed-time",
+    "max-pressure",
+    "greedy",
+    "network-program",
+    "ia2c",
+    "ma2c",
+    "ppo",
+    "iql-lr",
+    "cnn",
+    "gcn",
+    "rl-common",
+    "plugin-api",
+];
 
 /// A plugin name: lower-case ASCII letters, digits and `-`, starting with a letter, neither a
 /// bundled plugin nor a Rust keyword once `-` becomes `_`.

@@ -7,7 +7,9 @@ use plugin_api::abi_stable::std_types::{RNone, RSome};
 use plugin_api::{AgentSpec, EnvSpec, GraphEdge, GridPos, Layout, LinkSpec};
 use std::collections::{BTreeSet, HashMap};
 
-use super::{lane_features, scenario_args, vehicle_type, AgentRuntime, Doing, EnvError, EpisodeStats, TrafficEnv};
+use super::{
+    lane_features, scenario_args, vehicle_type, AgentRuntime, Doing, EnvError, EpisodeStats, SignalControl, TrafficEnv,
+};
 use super::{CLEARANCE_S, DECISION_S, WINDOW_S};
 use crate::demand::DemandTable;
 
@@ -238,6 +240,7 @@ impl TrafficEnv {
             audit: None,
             trip_statistics: true,
             co2: false,
+            signals: SignalControl::Actions,
         })
     }
 }

@@ -223,6 +223,21 @@ pub struct TrafficEnv {
     trip_statistics: bool,
     /// Whether every second's CO₂ is read (15–25 % more episode time; `--co2`).
     co2: bool,
+    /// Who sets the lights: the controller's actions, or SUMO's own programs.
+    signals: SignalControl,
+}
+
+/// Who sets the agents' lights in an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub enum SignalControl {
+    /// Every decision's actions, with the host's clearance between phases (the paper's protocol).
+    #[default]
+    Actions,
+    /// The program SUMO loaded for each light (the network file's, or the one a configuration's
+    /// additional files load last) runs untouched, yellows and actuation included; actions are
+    /// checked but not applied. The baseline "the network's own signal plans"
+    /// (`plugin_api::needs::NETWORK_PROGRAMS`).
+    Programs,
 }
 
 /// What an episode did, for a replay outside drmarl: the vehicles the host inserted and the
@@ -346,6 +361,15 @@ impl TrafficEnv {
     /// turns it off.
     /// Measures the CO₂ of every episode from the next second on (off by default: SUMO's
     /// emission model adds 15–25 % to an episode, docs/benchmarks.md).
+    /// Who sets the lights from the next [`TrafficEnv::reset`] on.
+    pub fn set_signal_control(&mut self, signals: SignalControl) {
+        self.signals = signals;
+    }
+
+    pub fn signal_control(&self) -> SignalControl {
+        self.signals
+    }
+
     pub fn set_co2(&mut self, on: bool) {
         self.co2 = on;
     }
@@ -441,8 +465,10 @@ impl TrafficEnv {
         let in_set = sim.register_lanes(&self.in_lanes).doing(|| "registering incoming lanes".into())?;
         let out_set = sim.register_lanes(&self.out_lanes).doing(|| "registering outgoing lanes".into())?;
         let all_set = sim.register_lanes(&self.all_lanes).doing(|| "registering the network's lanes".into())?;
-        for a in &self.agents {
-            sim.set_tls_state(&a.id, &a.phases[0]).doing(|| format!("setting the phase of {}", a.id))?;
+        if self.signals == SignalControl::Actions {
+            for a in &self.agents {
+                sim.set_tls_state(&a.id, &a.phases[0]).doing(|| format!("setting the phase of {}", a.id))?;
+            }
         }
         self.running = Some(Running {
             sim,
@@ -528,7 +554,8 @@ impl TrafficEnv {
         self.insert(&vehicles)
     }
 
-    /// Runs one decision step with one action per agent.
+    /// Runs one decision step with one action per agent (checked, and under
+    /// [`SignalControl::Programs`] not applied).
     pub fn step(&mut self, actions: &[u32]) -> Result<StepOutcome, EnvError> {
         if actions.len() != self.agents.len() {
             return Err(EnvError::ActionCount { expected: self.agents.len(), got: actions.len() });
@@ -540,7 +567,10 @@ impl TrafficEnv {
         }
         let run = self.running.as_mut().ok_or(EnvError::NotRunning)?;
         let mut clearing = Vec::new();
-        for (i, a) in self.agents.iter().enumerate() {
+        // Under the lights' own programs no state is set: a state set once would switch the
+        // light to SUMO's "online" program for the rest of the episode.
+        let apply = self.signals == SignalControl::Actions;
+        for (i, a) in self.agents.iter().enumerate().filter(|_| apply) {
             let (old, new) = (run.prev[i] as usize, actions[i] as usize);
             if old == new {
                 continue;
@@ -573,7 +603,11 @@ impl TrafficEnv {
 
     fn advance_second(&mut self) -> Result<(), EnvError> {
         let run = self.running.as_mut().ok_or(EnvError::NotRunning)?;
+        run.sim.step().doing(|| "advancing the simulation".into())?;
         if let Some(r) = self.recording.as_mut() {
+            // Read after the step: a program switches its light at the start of a step, so only
+            // then does the light show the state its vehicles saw in this second (under the
+            // host's actions the state set before the step holds all second, either way).
             let states = self
                 .agents
                 .iter()
@@ -581,7 +615,6 @@ impl TrafficEnv {
                 .collect::<Result<Vec<_>, _>>()?;
             r.signals.push(states);
         }
-        run.sim.step().doing(|| "advancing the simulation".into())?;
         run.sim.read_halting(&run.in_set, &mut run.in_halting).doing(|| "reading lane queues".into())?;
         let queue: i32 = run.in_halting.iter().zip(&self.first_occurrence).filter(|(_, f)| **f).map(|(h, _)| *h).sum();
         if self.trip_statistics {

@@ -1,4 +1,5 @@
 //! Live plugin objects: every call returns the plugin's error as a Rust `Result`.
+use crate::env::SignalControl;
 use abi_stable::std_types::{RResult, RSlice};
 use plugin_api::{ActMode, BackboneBox, ControllerBox, Observation, PluginError, TrainingPlan, UpdateReport};
 
@@ -32,6 +33,9 @@ impl Backbone {
 pub struct Controller {
     pub(super) inner: ControllerBox,
     pub(super) name: String,
+    /// Who sets the lights while it runs: its actions, or (its manifest needs
+    /// [`plugin_api::needs::NETWORK_PROGRAMS`]) the network's own programs.
+    pub(super) signals: SignalControl,
 }
 
 fn lift<T>(r: RResult<T, PluginError>) -> Result<T, PluginError> {
@@ -41,6 +45,9 @@ fn lift<T>(r: RResult<T, PluginError>) -> Result<T, PluginError> {
 impl Controller {
     pub fn name(&self) -> &str {
         &self.name
+    }
+    pub fn signal_control(&self) -> SignalControl {
+        self.signals
     }
     pub fn start_episode(&mut self, seed: u64) -> Result<(), PluginError> {
         lift(self.inner.start_episode(seed))

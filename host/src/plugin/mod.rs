@@ -223,6 +223,15 @@ impl PluginLibrary {
         self.manifest.name.as_str()
     }
 
+    /// Who sets the lights while this library's controller runs (its manifest's needs).
+    pub fn signal_control(&self) -> crate::env::SignalControl {
+        if self.manifest.needs.iter().any(|n| n == plugin_api::needs::NETWORK_PROGRAMS) {
+            crate::env::SignalControl::Programs
+        } else {
+            crate::env::SignalControl::Actions
+        }
+    }
+
     /// Creates a controller, or explains why this library cannot.
     pub fn controller(&self, spec: &EnvSpec, config: &str, seed: u64) -> Result<Controller, ControllerError> {
         if self.manifest.kind != PluginKind::Controller {
@@ -240,7 +249,9 @@ impl PluginLibrary {
             }));
         };
         match (ctor.0)(spec, config.into(), seed) {
-            RResult::ROk(inner) => Ok(Controller { inner, name: self.name().to_string() }),
+            RResult::ROk(inner) => {
+                Ok(Controller { inner, name: self.name().to_string(), signals: self.signal_control() })
+            }
             RResult::RErr(e) => Err(ControllerError::Plugin(e)),
         }
     }

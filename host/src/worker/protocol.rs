@@ -7,11 +7,11 @@ use serde::{Deserialize, Serialize};
 use std::io::{Read, Write};
 use std::path::PathBuf;
 
-use crate::env::{EpisodeStats, SecondRecord, StepOutcome, WindowSummary};
+use crate::env::{EpisodeStats, SecondRecord, SignalControl, StepOutcome, WindowSummary};
 use crate::rollout::{EpisodePlan, WindowDemand};
 
 /// Changes with every change of a message below; a worker of another version is refused.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Largest frame accepted (a step of a city-sized network is kilobytes; an episode's per-second
 /// records of a 3600 s horizon about 150 kB).
@@ -136,6 +136,7 @@ pub enum Request {
     /// Training: the environment step by step.
     Reset {
         sumo_seed: u32,
+        signals: SignalControl,
     },
     Window {
         demand: WindowDemand,

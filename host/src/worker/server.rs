@@ -108,7 +108,11 @@ impl Worker {
                     rss_mb: crate::memory_mb().map_or(f64::NAN, |m| m.0),
                 }
             }
-            Request::Reset { sumo_seed } => Response::Observation(ObsData::from(&self.env()?.reset(sumo_seed)?)),
+            Request::Reset { sumo_seed, signals } => {
+                let env = self.env()?;
+                env.set_signal_control(signals);
+                Response::Observation(ObsData::from(&env.reset(sumo_seed)?))
+            }
             Request::Window { demand, seed } => {
                 self.env()?.insert_window(&demand, seed)?;
                 Response::Done

@@ -28,8 +28,9 @@ pub const AVENUE_SPEED: f64 = 11.0;
 /// each right, straight, left.
 pub const PHASES: [&str; 5] = ["GGgrrrGGgrrr", "rrrGrGrrrGrG", "rrrGGrrrrGGr", "rrrGGGrrrrrr", "rrrrrrrrrGGG"];
 
-/// The static program given to netconvert. It is never run (the host sets states every step)
-/// but it shapes the junction interiors, so it is needed to reproduce the authors' network.
+/// The static program given to netconvert. It shapes the junction interiors, so it is needed to
+/// reproduce the authors' network; it runs only under the `network-program` baseline (otherwise
+/// the host sets the states every step).
 const STATIC_PROGRAM: [(u32, &str); 6] = [
     (30, "GGgrrrGGgrrr"),
     (3, "yyyrrryyyrrr"),

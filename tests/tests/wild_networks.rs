@@ -1248,6 +1248,57 @@ fn under_the_network_programs_an_agent_runs_its_configuration_s_program() {
 }
 
 #[test]
+fn under_the_network_programs_an_actuated_plan_answers_the_traffic() {
+    // netconvert's actuated programs extend a green while their detectors see cars and end it
+    // when the gap is long: left to SUMO, a light shows other states with traffic than on an
+    // empty network, where a static plan would show the same.
+    let dir = tempfile::tempdir().unwrap();
+    let net = integration_tests::signalised_grid3(dir.path());
+    let actuated = dir.path().join("actuated.net.xml");
+    sumo_tool(
+        "netconvert",
+        dir.path(),
+        &[
+            "-s",
+            &net.display().to_string(),
+            "--tls.default-type",
+            "actuated",
+            "--tls.rebuild",
+            "true",
+            "-o",
+            "actuated.net.xml",
+        ],
+    );
+    assert!(std::fs::read_to_string(&actuated).unwrap().contains(r#"type="actuated""#));
+    // The centre light's states in the first 600 s, on an empty network and with group 11.
+    let traces = |net: &Path| {
+        let scenario = host::scenario::load(&net.display().to_string(), None).unwrap();
+        let mut env = host::env::TrafficEnv::new(scenario).unwrap();
+        env.set_signal_control(host::env::SignalControl::Programs);
+        let centre = (0..env.spec().agents.len()).max_by_key(|&a| env.spec().agents[a].in_lanes.len()).unwrap();
+        env.trace_signal(Some(centre));
+        let zeros = vec![0u32; env.spec().agents.len()];
+        let mut trace = |demand: Option<usize>| {
+            env.reset(1).unwrap();
+            if let Some(k) = demand {
+                env.insert_window(&host::demand::WindowDemand::Group(k), 3).unwrap();
+            }
+            for _ in 0..120 {
+                env.step(&zeros).unwrap();
+            }
+            env.signal_trace().to_vec()
+        };
+        (trace(None), trace(Some(10)))
+    };
+    let (empty, busy) = traces(&actuated);
+    assert_ne!(empty, busy, "the actuated plan reacts to the cars");
+    let states = |t: &[String]| t.iter().collect::<std::collections::BTreeSet<_>>().len();
+    assert!(states(&busy) >= 3, "it runs its phases and yellows: {busy:?}");
+    let (empty, busy) = traces(&net);
+    assert_eq!(empty, busy, "the static plan runs on the clock alone");
+}
+
+#[test]
 fn a_light_that_is_no_agent_runs_its_configuration_s_program_in_episodes_and_replays() {
     // W -> A -> M -> E with S -> A -> N: light A has two greens (an agent), M on the road east
     // has one (no agent). The configuration holds M at red; the cars east then never arrive

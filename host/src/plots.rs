@@ -705,6 +705,7 @@ mod tests {
             budget: crate::eval::EvalBudget { rollouts: 1, horizon_s: 60 },
             host_version: "0",
             environment: String::new(),
+            environment_settings: None,
             groups: (1..=3).map(|i| GroupInfo { index: i, name: format!("G{i}"), unseen: i == 3 }).collect(),
             unroutable_pairs: Vec::new(),
             dropped_groups: Vec::new(),

@@ -98,6 +98,11 @@ pub struct Report {
     /// [`crate::env::TrafficEnv::fingerprint`]: which network, signal programs and demand the
     /// controllers ran on, so `host aggregate` pools seeds of one environment only.
     pub environment: String,
+    /// The observation and reward settings the controllers ran under (the network's, with any
+    /// `--env-config` applied), so `host aggregate` pools seeds of one setting only; the
+    /// fingerprint above covers the files, not these.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub environment_settings: Option<networks::EnvConfig>,
     pub groups: Vec<GroupInfo>,
     /// Demand pairs SUMO could not route, skipped at insertion (origin, destination).
     pub unroutable_pairs: Vec<(String, String)>,
@@ -667,6 +672,7 @@ mod tests {
             budget: EvalBudget { rollouts, horizon_s: 600 },
             host_version: "0",
             environment: String::new(),
+            environment_settings: None,
             groups: base.iter().map(|g| GroupInfo { index: g.index, name: g.name.clone(), unseen: false }).collect(),
             unroutable_pairs: Vec::new(),
             dropped_groups: Vec::new(),

@@ -140,6 +140,16 @@ fn the_aggregate_is_the_mean_over_seeds_and_the_paired_difference() {
     let (code, _, err) = run_host(&args);
     assert_ne!(code, 0);
     assert!(err.contains("ran on different environments") && err.contains("fixed-time_seed1"), "{err}");
+    // Nor do seeds run under two reward settings (one of them with --env-config).
+    std::fs::write(&edited, read(&edited).replace(&"0".repeat(64), &print)).unwrap();
+    let mut r2 = report("fixed-time_seed2");
+    assert_eq!(r2["environment_settings"], report("fixed-time_seed1")["environment_settings"]);
+    assert_eq!(r2["environment_settings"]["reward"]["wait_coef"], 0.2, "the grid's reward: {r2}");
+    r2["environment_settings"]["reward"]["wait_coef"] = serde_json::json!(0.5);
+    std::fs::write(&edited, r2.to_string()).unwrap();
+    let (code, _, err) = run_host(&args);
+    assert_ne!(code, 0);
+    assert!(err.contains("different environment settings (reward.wait_coef: 0.2 against 0.5"), "{err}");
 }
 
 #[test]

@@ -44,6 +44,9 @@ struct ReportIn {
     /// Absent in reports of builds before the fingerprint.
     #[serde(default)]
     environment: String,
+    /// Absent in reports of builds before it.
+    #[serde(default)]
+    environment_settings: Option<serde_json::Value>,
     seed: u64,
     budget_name: String,
     budget: serde_json::Value,
@@ -295,6 +298,29 @@ fn compute(jobs: &[JobIn], missing: Vec<Missing>, o: &Options) -> Result<Aggrega
     })
 }
 
+/// The first field, by its dotted path, where two JSON values differ, with both values.
+fn first_difference(a: &serde_json::Value, b: &serde_json::Value, path: &str) -> Option<String> {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+            keys.into_iter().find_map(|k| {
+                let inner = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                match (x.get(k), y.get(k)) {
+                    (Some(u), Some(v)) => first_difference(u, v, &inner),
+                    (u, v) => Some(format!("{inner}: {} against {}", show(u), show(v))),
+                }
+            })
+        }
+        _ if a == b => None,
+        _ => Some(format!("{path}: {a} against {b}")),
+    }
+}
+
+fn show(v: Option<&serde_json::Value>) -> String {
+    v.map_or_else(|| "absent".into(), |v| v.to_string())
+}
+
 fn scenario(jobs: &[JobIn], members: &[usize], o: &Options) -> Result<Scenario> {
     let first = &jobs[members[0]].report;
     // Arms in order of first appearance: (tags, controller label).
@@ -325,6 +351,20 @@ fn scenario(jobs: &[JobIn], members: &[usize], o: &Options) -> Result<Scenario> 
                     c.label,
                     crate::env::fingerprint::short(&jobs[o].report.environment),
                     crate::env::fingerprint::short(env)
+                );
+            }
+            // And under one observation and reward setting (`--env-config`).
+            let settings = arms[k].seeds.values().find_map(|&(o, _)| {
+                let (a, b) = (jobs[o].report.environment_settings.as_ref()?, j.report.environment_settings.as_ref()?);
+                first_difference(a, b, "").map(|d| (o, d))
+            });
+            if let Some((o, d)) = settings {
+                bail!(
+                    "jobs {} and {} of `{}` ran under different environment settings ({d}, --env-config): \
+                     aggregate runs of one setting, or tell them apart in a sweep's grid (env_config.X)",
+                    jobs[o].name,
+                    j.name,
+                    c.label
                 );
             }
             if let Some((other, _)) = arms[k].seeds.insert(j.report.seed, (i, ci)) {
@@ -467,5 +507,24 @@ fn arm_names(arms: &[ArmData]) -> Vec<String> {
         plain
     } else {
         arms.iter().map(|a| name(a, true)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::first_difference;
+    use serde_json::json;
+
+    #[test]
+    fn the_first_differing_setting_is_named_by_its_path() {
+        let a = json!({"observation": {"wait": true, "zone_m": 50.0}, "reward": {"wait_coef": 0.2, "queue_cap": null}});
+        assert_eq!(first_difference(&a, &a.clone(), ""), None);
+        let mut b = a.clone();
+        b["reward"]["wait_coef"] = json!(0.5);
+        assert_eq!(first_difference(&a, &b, "").as_deref(), Some("reward.wait_coef: 0.2 against 0.5"));
+        b["observation"]["zone_m"] = json!(null);
+        assert_eq!(first_difference(&a, &b, "").as_deref(), Some("observation.zone_m: 50.0 against null"));
+        let c = json!({"observation": {"wait": true}, "reward": a["reward"].clone()});
+        assert_eq!(first_difference(&a, &c, "").as_deref(), Some("observation.zone_m: 50.0 against absent"));
     }
 }

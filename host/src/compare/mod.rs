@@ -324,6 +324,7 @@ pub fn run(env: &mut TrafficEnv, entries: &[Entry], e: Evaluation, observer: &mu
         budget: e.budget,
         host_version: env!("CARGO_PKG_VERSION"),
         environment: env.fingerprint().context("fingerprinting the environment")?,
+        environment_settings: Some(env.scenario().env_config()),
         groups: names
             .iter()
             .enumerate()

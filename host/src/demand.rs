@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, Poisson};
 use std::collections::HashMap;
 
-use networks::DemandGroup;
+use networks::{DemandGroup, EdgeName};
 
 /// Standard deviation of the per-vehicle speed factor.
 pub const SPEED_FACTOR_STD: f64 = 0.1;
@@ -18,7 +18,7 @@ pub const SPEED_FACTOR_STD: f64 = 0.1;
 /// Every OD pair of every group, with each group's rate per pair.
 #[derive(Debug, Clone)]
 pub struct DemandTable {
-    pub pairs: Vec<(String, String)>,
+    pub pairs: Vec<(EdgeName, EdgeName)>,
     pub group_names: Vec<String>,
     /// `rates[k][p]`: veh/h of group k on pair p (its mean when it has a time profile).
     pub rates: Vec<Vec<f64>>,
@@ -38,7 +38,7 @@ pub enum MixError {
 impl DemandTable {
     pub fn new<'a>(groups: impl IntoIterator<Item = &'a DemandGroup>) -> DemandTable {
         let groups: Vec<&DemandGroup> = groups.into_iter().collect();
-        let mut index: HashMap<(String, String), usize> = HashMap::new();
+        let mut index: HashMap<(EdgeName, EdgeName), usize> = HashMap::new();
         let mut pairs = Vec::new();
         for g in &groups {
             for p in &g.pairs {

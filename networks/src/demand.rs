@@ -3,6 +3,7 @@
 //! SUMO route file, `route_file`).
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+use std::sync::Arc;
 
 use crate::NetworkError;
 
@@ -13,13 +14,98 @@ pub const MAX_PAIR_VEH_PER_HOUR: f64 = 20_000.0;
 /// 170 000 vehicles.
 pub const MAX_GROUP_VEH_PER_HOUR: f64 = 1_000_000.0;
 
+/// A road edge's id in a demand pair. Shared, not copied: the generated groups of a large
+/// network hold every pair each (a 20 × 20 grid: 449 136 pairs in each of 11 groups), and a
+/// clone of this is a reference count, where a `String` was a heap copy of the id.
+#[derive(Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+pub struct EdgeName(Arc<str>);
+
+impl EdgeName {
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::ops::Deref for EdgeName {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::borrow::Borrow<str> for EdgeName {
+    fn borrow(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Display for EdgeName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::fmt::Debug for EdgeName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        std::fmt::Debug::fmt(&*self.0, f)
+    }
+}
+
+impl From<&str> for EdgeName {
+    fn from(s: &str) -> Self {
+        EdgeName(Arc::from(s))
+    }
+}
+
+impl From<String> for EdgeName {
+    fn from(s: String) -> Self {
+        EdgeName(Arc::from(s))
+    }
+}
+
+impl From<&String> for EdgeName {
+    fn from(s: &String) -> Self {
+        EdgeName(Arc::from(s.as_str()))
+    }
+}
+
+impl PartialEq<str> for EdgeName {
+    fn eq(&self, other: &str) -> bool {
+        &*self.0 == other
+    }
+}
+
+impl PartialEq<&str> for EdgeName {
+    fn eq(&self, other: &&str) -> bool {
+        &*self.0 == *other
+    }
+}
+
+impl PartialEq<String> for EdgeName {
+    fn eq(&self, other: &String) -> bool {
+        &*self.0 == other.as_str()
+    }
+}
+
+impl Serialize for EdgeName {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.0)
+    }
+}
+
+impl<'de> Deserialize<'de> for EdgeName {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        String::deserialize(d).map(EdgeName::from)
+    }
+}
+
 /// One origin–destination pair and its rate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OdRate {
     #[serde(rename = "origin_edge")]
-    pub origin: String,
+    pub origin: EdgeName,
     #[serde(rename = "dest_edge")]
-    pub dest: String,
+    pub dest: EdgeName,
     pub veh_per_hour: f64,
 }
 
@@ -63,7 +149,7 @@ impl DemandGroup {
             ));
         }
         let mut pairs: Vec<OdRate> = Vec::new();
-        let mut seen: std::collections::HashMap<(String, String), u64> = std::collections::HashMap::new();
+        let mut seen: std::collections::HashMap<(EdgeName, EdgeName), u64> = std::collections::HashMap::new();
         let mut total = 0.0;
         for record in reader.deserialize::<OdRate>() {
             let line = pairs.len() as u64 + 2;

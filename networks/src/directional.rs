@@ -24,6 +24,7 @@
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
 
+use crate::demand::EdgeName;
 use crate::topology::{bearing, junction_graph, Imported, ImportedSignal};
 use crate::{DemandGroup, OdRate};
 
@@ -428,7 +429,10 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
     let next = successors(imp);
     let origins: BTreeSet<&String> = sets.fringe_in.iter().flatten().chain(&sets.centre_out).collect();
     let dests: BTreeSet<&String> = sets.fringe_out.iter().flatten().chain(&sets.centre_in).collect();
-    let mut keys = Vec::new();
+    // One shared name per edge: every group holds every pair (`EdgeName`).
+    let names: HashMap<&str, EdgeName> =
+        origins.iter().chain(&dests).map(|e| (e.as_str(), EdgeName::from(e.as_str()))).collect();
+    let mut keys: Vec<(EdgeName, EdgeName)> = Vec::new();
     for o in &origins {
         // Breadth-first over edges from o.
         let mut reach: HashSet<&str> = HashSet::from([o.as_str()]);
@@ -443,7 +447,7 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
         for d in &dests {
             let u_turn = ends.get(o.as_str()).map(|x| x.0) == ends.get(d.as_str()).map(|x| x.1);
             if !u_turn && reach.contains(d.as_str()) {
-                keys.push(((*o).clone(), (*d).clone()));
+                keys.push((names[o.as_str()].clone(), names[d.as_str()].clone()));
             }
         }
     }
@@ -462,7 +466,7 @@ pub fn groups(imp: &Imported, rules: &DirectionalRules) -> Result<Generated, Dem
         let main: HashSet<usize> = keys
             .iter()
             .enumerate()
-            .filter(|(_, (o, d))| g.origins.contains(o) && g.dests.contains(d))
+            .filter(|(_, (o, d))| g.origins.contains(o.as_str()) && g.dests.contains(d.as_str()))
             .map(|(i, _)| i)
             .collect();
         if main.is_empty() {

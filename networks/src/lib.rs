@@ -19,7 +19,7 @@ pub mod route_file;
 pub mod signal_programs;
 pub mod topology;
 
-pub use demand::{DemandGroup, OdRate};
+pub use demand::{DemandGroup, EdgeName, OdRate};
 
 /// Errors while building a scenario.
 #[derive(Debug, thiserror::Error)]

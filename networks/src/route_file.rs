@@ -11,7 +11,7 @@ use quick_xml::events::Event;
 use std::collections::HashMap;
 use std::path::Path;
 
-use crate::demand::{MAX_GROUP_VEH_PER_HOUR, MAX_PAIR_VEH_PER_HOUR};
+use crate::demand::{EdgeName, MAX_GROUP_VEH_PER_HOUR, MAX_PAIR_VEH_PER_HOUR};
 use crate::places::Place;
 pub use crate::places::Places;
 use crate::{DemandGroup, NetworkError, OdRate};
@@ -416,7 +416,7 @@ fn sumocfg_files(path: &Path, options: &HashMap<String, String>, option: &str) -
 
 /// One group with the demand of all `groups`, window by window.
 pub fn merge(groups: &[DemandGroup]) -> DemandGroup {
-    let mut index: HashMap<(String, String), usize> = HashMap::new();
+    let mut index: HashMap<(EdgeName, EdgeName), usize> = HashMap::new();
     let mut keys = Vec::new();
     for g in groups {
         for p in &g.pairs {
@@ -1049,7 +1049,7 @@ fn parse_with(
                 format!("{o} -> {d} reaches {peak:.0} veh/h, above the limit of {MAX_PAIR_VEH_PER_HOUR}"),
             ));
         }
-        pairs.push(OdRate { origin: o.clone(), dest: d.clone(), veh_per_hour: mean });
+        pairs.push(OdRate { origin: o.as_str().into(), dest: d.as_str().into(), veh_per_hour: mean });
     }
     if profile.iter().any(|r| r.iter().sum::<f64>() > MAX_GROUP_VEH_PER_HOUR) {
         return Err(bad(0, format!("a window's rates add up past {MAX_GROUP_VEH_PER_HOUR} veh/h")));

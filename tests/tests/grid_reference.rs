@@ -124,7 +124,7 @@ fn generated_demand_groups_match_the_authors_groups() {
             .pairs
             .iter()
             .filter(|p| p.veh_per_hour >= 0.75 * base)
-            .map(|p| (p.origin.clone(), p.dest.clone()))
+            .map(|p| (p.origin.to_string(), p.dest.to_string()))
             .collect();
         for pair in &active {
             assert!(high.contains(pair), "{name}: our active pair {pair:?} is not active in the authors' file");

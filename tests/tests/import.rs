@@ -104,11 +104,16 @@ fn the_grid_goes_through_the_import_and_its_directional_sets_are_the_papers() {
     let keys: BTreeSet<(String, String)> = networks::grid5x5::demand::universal_pairs().into_iter().collect();
     for (g, name) in groups.iter().zip(GROUP_NAMES) {
         assert_eq!(g.name, name);
-        let got: BTreeSet<(String, String)> = g.pairs.iter().map(|p| (p.origin.clone(), p.dest.clone())).collect();
+        let got: BTreeSet<(String, String)> =
+            g.pairs.iter().map(|p| (p.origin.to_string(), p.dest.to_string())).collect();
         same_set(&got, &keys, &format!("{name}: the key set of §3.2"));
         let top = g.pairs.iter().map(|p| p.veh_per_hour).fold(0.0, f64::max);
-        let main: BTreeSet<(String, String)> =
-            g.pairs.iter().filter(|p| p.veh_per_hour == top).map(|p| (p.origin.clone(), p.dest.clone())).collect();
+        let main: BTreeSet<(String, String)> = g
+            .pairs
+            .iter()
+            .filter(|p| p.veh_per_hour == top)
+            .map(|p| (p.origin.to_string(), p.dest.to_string()))
+            .collect();
         let paper: BTreeSet<(String, String)> = networks::grid5x5::demand::active_pairs(name).into_iter().collect();
         same_set(&main, &paper, &format!("{name}: the active pairs of §3.2"));
         assert!((g.total() - 2400.0).abs() < 1e-6, "{name}: {}", g.total());

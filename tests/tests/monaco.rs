@@ -34,7 +34,7 @@ fn agents_phases_lanes_and_neighbours_follow_controllers_csv() {
     assert_eq!(spec.agents.iter().map(|a| a.in_lanes.len()).sum::<usize>(), 116, "environment.md §0");
     assert!(spec.lane_features.iter().all(|f| f.as_str() != features::WAIT), "Monaco has no wait feature");
     assert_eq!(spec.n_groups, 11);
-    let unroutable: Vec<_> = env.unroutable_pairs().into_iter().cloned().collect();
+    let unroutable: Vec<_> = env.unroutable_pairs();
     assert_eq!(unroutable, [("-10051#2".to_string(), "10043".to_string())], "environment.md §3.4 pitfall");
 }
 

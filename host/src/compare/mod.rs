@@ -330,7 +330,7 @@ pub fn run(env: &mut TrafficEnv, entries: &[Entry], e: Evaluation, observer: &mu
             .enumerate()
             .map(|(i, g)| GroupInfo { index: i + 1, name: g.clone(), unseen: i >= n_train })
             .collect(),
-        unroutable_pairs: env.unroutable_pairs().into_iter().cloned().collect(),
+        unroutable_pairs: env.unroutable_pairs(),
         agents: env.spec().agents.iter().map(|a| a.id.to_string()).collect(),
         dropped_groups: env.scenario().dropped_groups.clone(),
         controllers,

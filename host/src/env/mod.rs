@@ -317,9 +317,12 @@ impl TrafficEnv {
 
     /// Demand pairs SUMO found no route for, as (origin, destination); of a large demand table
     /// ([`EAGER_ROUTING_MAX_PAIRS`]), those found so far.
-    pub fn unroutable_pairs(&self) -> Vec<&(String, String)> {
+    pub fn unroutable_pairs(&self) -> Vec<(String, String)> {
         let pairs = self.demand.pairs.iter().zip(&self.routes).zip(&self.routed);
-        pairs.filter(|((_, r), known)| **known && r.is_none()).map(|((p, _), _)| p).collect()
+        pairs
+            .filter(|((_, r), known)| **known && r.is_none())
+            .map(|(((o, d), _), _)| (o.to_string(), d.to_string()))
+            .collect()
     }
 
     /// Whether every pair was routed up front (false for a large demand table, routed as it

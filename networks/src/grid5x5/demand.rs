@@ -198,7 +198,7 @@ pub fn training_group(k: usize) -> DemandGroup {
             } else {
                 0.0
             };
-            OdRate { origin: key.0, dest: key.1, veh_per_hour: rate }
+            OdRate { origin: key.0.into(), dest: key.1.into(), veh_per_hour: rate }
         })
         .collect();
     DemandGroup { name: name.to_string(), pairs, profile: Vec::new() }
@@ -239,7 +239,11 @@ pub fn unseen_group() -> DemandGroup {
         for (di, wd) in picks.iter().zip(&w) {
             let rate = (UNSEEN_TOTAL * share * wd).round();
             if rate >= 1.0 {
-                pairs.push(OdRate { origin: o.id.clone(), dest: candidates[*di].id.clone(), veh_per_hour: rate });
+                pairs.push(OdRate {
+                    origin: o.id.as_str().into(),
+                    dest: candidates[*di].id.as_str().into(),
+                    veh_per_hour: rate,
+                });
             }
         }
     }

@@ -22,8 +22,8 @@ use std::path::{Path, PathBuf};
 
 use crate::directional::DirectionalRules;
 use crate::net_file::{NetFile, NetFileError};
-use crate::topology::junction_graph;
 pub use crate::topology::{bearing, is_green_phase, Imported, ImportedSignal};
+use crate::topology::{junction_graph, JunctionGraph};
 use crate::{DemandGroup, Layout, ObservationConfig, RewardConfig, Scenario, VehicleTypeSpec};
 
 /// Settings of the import, the `[import]` table of an `--env-config` file.
@@ -173,8 +173,10 @@ pub fn import_net(net: NetFile, config: &ImportConfig) -> Result<Imported, Impor
         let details = left_alone.iter().map(|(id, why)| format!("{id}: {why}")).collect::<Vec<_>>().join("; ");
         return Err(ImportError::NothingToChoose { path, details });
     }
-    let neighbours = topology_neighbours(&net, &candidates, config.neighbour_hops);
-    let neighbour_note = neighbour_note(&net, &candidates, &neighbours, config.neighbour_hops);
+    // Built once: the note may search up to MOST_HOPS_TRIED hop counts on it.
+    let graph = junction_graph(&net);
+    let neighbours = topology_neighbours(&graph, &candidates, config.neighbour_hops);
+    let neighbour_note = neighbour_note(&graph, &candidates, &neighbours, config.neighbour_hops);
     for (s, n) in candidates.iter_mut().zip(neighbours) {
         s.neighbours = n;
     }
@@ -188,7 +190,12 @@ const MOST_HOPS_TRIED: usize = 12;
 /// alone), when there are others to be neighbours, and the least `neighbour_hops` that gives
 /// some of them one: OSM networks split a road at every side street and shape point, so signals
 /// a block apart can be more edges apart than the default.
-fn neighbour_note(net: &NetFile, signals: &[ImportedSignal], found: &[Vec<String>], hops: usize) -> Option<String> {
+fn neighbour_note(
+    graph: &JunctionGraph,
+    signals: &[ImportedSignal],
+    found: &[Vec<String>],
+    hops: usize,
+) -> Option<String> {
     let alone: Vec<&str> =
         signals.iter().zip(found).filter(|(_, n)| n.is_empty()).map(|(s, _)| s.id.as_str()).collect();
     if alone.is_empty() || signals.len() < 2 {
@@ -204,7 +211,7 @@ fn neighbour_note(net: &NetFile, signals: &[ImportedSignal], found: &[Vec<String
         signals.len()
     );
     let more = (hops + 1..=MOST_HOPS_TRIED.max(hops + 1)).find_map(|h| {
-        let linked = topology_neighbours(net, signals, h)
+        let linked = topology_neighbours(graph, signals, h)
             .iter()
             .zip(found)
             .filter(|(n, old)| old.is_empty() && !n.is_empty())
@@ -220,8 +227,7 @@ fn neighbour_note(net: &NetFile, signals: &[ImportedSignal], found: &[Vec<String
 }
 
 /// Neighbours of each signal by the rule in the module comment.
-fn topology_neighbours(net: &NetFile, signals: &[ImportedSignal], hops: usize) -> Vec<Vec<String>> {
-    let adj = junction_graph(net);
+fn topology_neighbours(adj: &JunctionGraph, signals: &[ImportedSignal], hops: usize) -> Vec<Vec<String>> {
     let owner: HashMap<&str, usize> =
         signals.iter().enumerate().flat_map(|(i, s)| s.junctions.iter().map(move |j| (j.as_str(), i))).collect();
     signals

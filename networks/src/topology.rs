@@ -42,8 +42,11 @@ pub fn bearing(dx: f64, dy: f64) -> f64 {
     dx.atan2(dy).to_degrees().rem_euclid(360.0)
 }
 
+/// Junction adjacency: each junction's neighbours over road edges.
+pub(crate) type JunctionGraph<'a> = HashMap<&'a str, BTreeSet<&'a str>>;
+
 /// Junction adjacency over road edges passenger cars may use, both directions.
-pub(crate) fn junction_graph(net: &NetFile) -> HashMap<&str, BTreeSet<&str>> {
+pub(crate) fn junction_graph(net: &NetFile) -> JunctionGraph<'_> {
     let mut adj: HashMap<&str, BTreeSet<&str>> = HashMap::new();
     for e in net.edges.iter().filter(|e| e.passenger() && e.from != e.to) {
         adj.entry(&e.from).or_default().insert(&e.to);

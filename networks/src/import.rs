@@ -451,11 +451,22 @@ mod tests {
                 con("eeee", "ec", "e", 2),
             ],
             tl_logics: vec![
-                TlLogic { id: "n".into(), program_id: "0".into(), phases: vec!["Gr".into(), "yr".into(), "rG".into()] },
-                TlLogic { id: "c".into(), program_id: "0".into(), phases: vec!["Gr".into(), "rr".into(), "rG".into()] },
+                TlLogic {
+                    id: "n".into(),
+                    program_id: "0".into(),
+                    kind: "static".into(),
+                    phases: vec!["Gr".into(), "yr".into(), "rG".into()],
+                },
+                TlLogic {
+                    id: "c".into(),
+                    program_id: "0".into(),
+                    kind: "static".into(),
+                    phases: vec!["Gr".into(), "rr".into(), "rG".into()],
+                },
                 TlLogic {
                     id: "e".into(),
                     program_id: "0".into(),
+                    kind: "static".into(),
                     phases: n_states.iter().map(|s| s.to_string()).collect(),
                 },
             ],
@@ -515,10 +526,15 @@ mod tests {
         net.tl_logics[1] = TlLogic {
             id: "c".into(),
             program_id: "0".into(),
+            kind: "static".into(),
             phases: states(&["GrGr", "Grrr", "yrrr", "rGrG", "rGrr", "rrGG"]),
         };
-        net.tl_logics[2] =
-            TlLogic { id: "e".into(), program_id: "0".into(), phases: states(&["GGGr", "yyyr", "rrrG"]) };
+        net.tl_logics[2] = TlLogic {
+            id: "e".into(),
+            program_id: "0".into(),
+            kind: "static".into(),
+            phases: states(&["GGGr", "yyyr", "rrrG"]),
+        };
         let why = "1 distinct green phase(s) for cars (its other phases differ only on links no car uses: crossings, bike or bus lanes)";
         let imp = import_net(net.clone(), &ImportConfig::default()).unwrap();
         let c = imp.signals.iter().find(|s| s.id == "c").unwrap();
@@ -539,8 +555,12 @@ mod tests {
         // e's first program has one green; a second program (SUMO's game scenarios carry one per
         // green) adds the other, and a third repeats the first with other durations.
         let mut net = plus_net(["GGr", "yyr", "GGr"]);
-        let program =
-            |id: &str, phases: &[&str]| TlLogic { id: "e".into(), program_id: id.into(), phases: states(phases) };
+        let program = |id: &str, phases: &[&str]| TlLogic {
+            id: "e".into(),
+            program_id: id.into(),
+            kind: "static".into(),
+            phases: states(phases),
+        };
         net.tl_logics.push(program("1", &["yyr", "rrG"]));
         net.tl_logics.push(program("2", &["GGr", "yyr"]));
         let imp = import_net(net.clone(), &ImportConfig::default()).unwrap();

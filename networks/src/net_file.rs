@@ -66,6 +66,8 @@ pub struct Connection {
 pub struct TlLogic {
     pub id: String,
     pub program_id: String,
+    /// SUMO's program type: `static` (the default), `actuated`, `delay_based`, `NEMA`, …
+    pub kind: String,
     /// The phase state strings in program order.
     pub phases: Vec<String>,
 }
@@ -256,6 +258,7 @@ impl NetFile {
                             logic = Some(TlLogic {
                                 id: need(b"id")?,
                                 program_id: attr(&e, b"programID").unwrap_or_default(),
+                                kind: attr(&e, b"type").unwrap_or_else(|| "static".into()),
                                 phases: Vec::new(),
                             });
                         }

@@ -67,7 +67,8 @@ pub fn read(files: &[PathBuf]) -> Result<AddedPrograms, NetFileError> {
                 Event::Start(e) | Event::Empty(e) if e.name().as_ref() == b"tlLogic" => {
                     let id = attr(&e, b"id").ok_or_else(|| bad("<tlLogic> without an id attribute".into()))?;
                     let program_id = attr(&e, b"programID").unwrap_or_default();
-                    let logic = TlLogic { id, program_id, phases: Vec::new() };
+                    let kind = attr(&e, b"type").unwrap_or_else(|| "static".into());
+                    let logic = TlLogic { id, program_id, kind, phases: Vec::new() };
                     if empty {
                         out.xml.push_str(&text[before..after]);
                         out.xml.push('\n');
@@ -186,9 +187,48 @@ impl AddedPrograms {
     }
 }
 
+/// What each light runs when SUMO is left to it (the `network-program` baseline), counted by
+/// program type: of its programs in the network file and then in the added files, in loading
+/// order, the one loaded last.
+pub fn running_kinds<'a>(
+    net: &'a [TlLogic],
+    added: impl IntoIterator<Item = &'a TlLogic>,
+) -> std::collections::BTreeMap<&'a str, usize> {
+    let mut last: std::collections::HashMap<&str, &str> = std::collections::HashMap::new();
+    for logic in net.iter().chain(added) {
+        last.insert(&logic.id, &logic.kind);
+    }
+    let mut kinds = std::collections::BTreeMap::new();
+    for kind in last.into_values() {
+        *kinds.entry(kind).or_insert(0) += 1;
+    }
+    kinds
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_light_runs_the_type_of_its_program_loaded_last() {
+        let logic = |id: &str, program: &str, kind: &str| TlLogic {
+            id: id.into(),
+            program_id: program.into(),
+            kind: kind.into(),
+            phases: vec!["G".into()],
+        };
+        let net = [logic("a", "0", "static"), logic("b", "0", "static"), logic("b", "night", "actuated")];
+        let added = [logic("a", "x", "actuated"), logic("a", "y", "delay_based")];
+        let kinds = running_kinds(&net, &added);
+        assert_eq!(kinds.into_iter().collect::<Vec<_>>(), [("actuated", 1), ("delay_based", 1)]);
+        assert_eq!(running_kinds(&net[..1], []).into_iter().collect::<Vec<_>>(), [("static", 1)]);
+        // The type is read from the files, `static` where it is left out.
+        let text = NET.replace(r#" type="static""#, "");
+        let parsed = NetFile::parse(&text, Path::new("n.net.xml")).unwrap();
+        assert_eq!(parsed.tl_logics[0].kind, "static");
+        let parsed = NetFile::parse(&NET.replace("static", "actuated"), Path::new("n.net.xml")).unwrap();
+        assert_eq!(parsed.tl_logics[0].kind, "actuated");
+    }
 
     const NET: &str = r#"<net>
   <edge id="a" from="w" to="c"><lane id="a_0" index="0" speed="13.9" length="100"/></edge>

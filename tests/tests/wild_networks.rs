@@ -1296,6 +1296,12 @@ fn under_the_network_programs_an_actuated_plan_answers_the_traffic() {
     assert!(states(&busy) >= 3, "it runs its phases and yellows: {busy:?}");
     let (empty, busy) = traces(&net);
     assert_eq!(empty, busy, "the static plan runs on the clock alone");
+    // `host networks` says which kind of plan the baseline runs.
+    for (file, kind) in [(&actuated, "actuated"), (&net, "static")] {
+        let (code, stdout, stderr) = run_host(&["networks", &file.display().to_string()]);
+        assert_eq!(code, 0, "{stderr}");
+        assert!(stdout.contains(&format!("(what `network-program` runs): 9 {kind}\n")), "{stdout}");
+    }
 }
 
 #[test]

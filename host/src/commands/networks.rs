@@ -34,6 +34,22 @@ pub fn describe(network: &str, demand_dir: Option<&Path>, env_config: Option<&Pa
             files.join(", ")
         );
     }
+    {
+        // What the `network-program` baseline runs: each light's program loaded last.
+        let net = networks::net_file::NetFile::read(&sc.net_file).context("reading the network's programs")?;
+        let added = match &sc.signal_programs {
+            Some(p) => networks::signal_programs::read(std::slice::from_ref(&p.file))
+                .context("reading the added programs")?
+                .programs
+                .into_iter()
+                .map(|(logic, _)| logic)
+                .collect(),
+            None => Vec::new(),
+        };
+        let kinds = networks::signal_programs::running_kinds(&net.tl_logics, &added);
+        let kinds: Vec<String> = kinds.iter().map(|(kind, n)| format!("{n} {kind}")).collect();
+        println!("the lights' own programs (what `network-program` runs): {}", kinds.join(", "));
+    }
     // OSM ids (`cluster_104171179_…`) run long: the id column fits the longest.
     let w = spec
         .agents

@@ -359,11 +359,6 @@ impl TrafficEnv {
         self.trace.clear();
     }
 
-    /// Whether episodes from the next `reset` record trip statistics (mean travel time and
-    /// delay in [`EpisodeStats`]; NaN without). On by default; training, which reports neither,
-    /// turns it off.
-    /// Measures the CO₂ of every episode from the next second on (off by default: SUMO's
-    /// emission model adds 15–25 % to an episode, docs/benchmarks.md).
     /// Who sets the lights from the next [`TrafficEnv::reset`] on.
     pub fn set_signal_control(&mut self, signals: SignalControl) {
         self.signals = signals;
@@ -373,10 +368,15 @@ impl TrafficEnv {
         self.signals
     }
 
+    /// Measures the CO₂ of every episode from the next second on (off by default: SUMO's
+    /// emission model adds 15–25 % to an episode, docs/benchmarks.md).
     pub fn set_co2(&mut self, on: bool) {
         self.co2 = on;
     }
 
+    /// Whether episodes from the next `reset` record trip statistics (mean travel time and
+    /// delay in [`EpisodeStats`]; NaN without). On by default; training, which reports neither,
+    /// turns it off.
     pub fn set_trip_statistics(&mut self, on: bool) {
         self.trip_statistics = on;
     }

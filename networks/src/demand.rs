@@ -17,7 +17,7 @@ pub const MAX_GROUP_VEH_PER_HOUR: f64 = 1_000_000.0;
 /// A road edge's id in a demand pair. Shared, not copied: the generated groups of a large
 /// network hold every pair each (a 20 × 20 grid: 449 136 pairs in each of 11 groups), and a
 /// clone of this is a reference count, where a `String` was a heap copy of the id.
-#[derive(Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+#[derive(Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct EdgeName(Arc<str>);
 
 impl EdgeName {
@@ -63,27 +63,9 @@ impl From<String> for EdgeName {
     }
 }
 
-impl From<&String> for EdgeName {
-    fn from(s: &String) -> Self {
-        EdgeName(Arc::from(s.as_str()))
-    }
-}
-
-impl PartialEq<str> for EdgeName {
-    fn eq(&self, other: &str) -> bool {
-        &*self.0 == other
-    }
-}
-
 impl PartialEq<&str> for EdgeName {
     fn eq(&self, other: &&str) -> bool {
         &*self.0 == *other
-    }
-}
-
-impl PartialEq<String> for EdgeName {
-    fn eq(&self, other: &String) -> bool {
-        &*self.0 == other.as_str()
     }
 }
 
